@@ -1,0 +1,1 @@
+"""BatMobility ground station: FastAPI server, telemetry hub, viser scene and rerun recorder."""
