@@ -1,0 +1,269 @@
+"""Runs a validated :class:`~onboard_agent.flight.mission.Mission` against PX4.
+
+:class:`MissionExecutor` flies the steps on its own thread at the offboard rate:
+``start()``, ``pause()`` (hover; step timers stop), ``resume()``, ``abort()`` (PX4 lands:
+MAV_CMD_NAV_LAND) and ``wait()``. Every change is a :class:`MissionEvent` (``started``,
+``step``, ``progress``, ``paused``, ``resumed``, ``failsafe``, ``blocked``, ``finished``,
+``aborted``, ``failed``) passed to ``on_event`` and kept in ``events``.
+
+Safety does not depend on the mission: the avoidance gate is installed as the offboard guard
+(forward motion stops before an obstacle whatever a step asks), :class:`Failsafes` is
+evaluated every tick (HOVER pauses the step, LAND hands the landing to PX4, STOP stops
+commanding), and vertical motion is held inside the mission's altitude limits.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from onboard_agent.errors import UserError
+from onboard_agent.flight.avoidance import Avoidance
+from onboard_agent.flight.failsafe import Action, Failsafes
+from onboard_agent.flight.mission import (
+    Explore,
+    ForwardUntilBlocked,
+    Hover,
+    Land,
+    Mission,
+    Takeoff,
+    Turn,
+    Velocity,
+)
+from onboard_agent.flight.offboard import Offboard, Setpoint
+from onboard_agent.flight.telemetry import Telemetry
+
+
+@dataclass(frozen=True)
+class MissionEvent:
+    """One executor event; ``step`` is the 0-based step index (-1 outside steps)."""
+
+    t: float
+    kind: str
+    step: int
+    message: str
+
+
+class _Stop(Exception):
+    pass
+
+
+class _Land(Exception):
+    pass
+
+
+class MissionExecutor:
+    """Flies a mission with pause/resume/abort, progress events, avoidance and failsafes."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        offboard: Offboard,
+        telemetry: Telemetry,
+        avoidance: Avoidance,
+        failsafes: Failsafes,
+        on_event: Callable[[MissionEvent], None] | None = None,
+        ready_timeout_s: float = 30.0,
+    ) -> None:
+        self.mission = mission
+        self.ob = offboard
+        self.tel = telemetry
+        self.avoid = avoidance
+        self.fs = failsafes
+        self.clock = offboard.clock
+        self.on_event = on_event
+        self.ready_timeout_s = ready_timeout_s
+        self.events: list[MissionEvent] = []
+        self.state = "idle"
+        self.step = -1
+        self._paused = threading.Event()
+        self._abort = threading.Event()
+        self._abort_reason = ""
+        self._done = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._fs_action = Action.NONE
+        self._last_progress = -math.inf
+
+    # ---- control ------------------------------------------------------------------------
+    def start(self) -> MissionExecutor:
+        if self._thread is not None:
+            raise UserError(f"mission {self.mission.name!r} already {self.state}")
+        self.state = "running"
+        self._thread = threading.Thread(target=self._run, name="mission", daemon=True)
+        self._thread.start()
+        return self
+
+    def pause(self) -> None:
+        if self.state == "running":
+            self._paused.set()
+            self.state = "paused"
+            self._emit("paused", "hovering until resumed")
+
+    def resume(self) -> None:
+        if self.state == "paused":
+            self._paused.clear()
+            self.state = "running"
+            self._emit("resumed", "")
+
+    def abort(self, reason: str = "operator abort") -> None:
+        self._abort_reason = reason
+        self._abort.set()
+
+    def wait(self, timeout_s: float | None = None) -> str:
+        """Block until the mission ends (clock time); returns the final state."""
+        if timeout_s is None:
+            self._done.wait()
+        else:
+            self.clock.wait(self._done, timeout_s)
+        return self.state
+
+    # ---- internals ----------------------------------------------------------------------
+    def _emit(self, kind: str, message: str) -> None:
+        ev = MissionEvent(self.clock.now(), kind, self.step, message)
+        self.events.append(ev)
+        if self.on_event is not None:
+            self.on_event(ev)
+
+    def _tick(self, allow_hover: bool = True) -> bool:
+        """Wait one control period; True when the step may progress (not paused/hovering)."""
+        self.clock.sleep(1.0 / self.ob.rate_hz)
+        if self._abort.is_set():
+            raise _Land(self._abort_reason)
+        action, why = self.fs.evaluate()
+        if action != self._fs_action:
+            self._fs_action = action
+            self._emit("failsafe", f"{action.name}: {'; '.join(why) or 'cleared'}")
+        if action == Action.STOP:
+            raise _Stop("; ".join(why))
+        if action == Action.LAND:
+            raise _Land("; ".join(why))
+        if (action == Action.HOVER or self._paused.is_set()) and allow_hover:
+            self.ob.hold()
+            return False
+        return True
+
+    def _fly(self, sp: Setpoint) -> None:
+        """Send ``sp`` with vertical motion held inside the mission's altitude limits."""
+        lim = self.mission.limits
+        h = self.tel.state.height_m
+        if (sp.vz < 0 and h >= lim.max_altitude_m) or (sp.vz > 0 and h <= lim.min_altitude_m):
+            sp = Setpoint(sp.vx, sp.vy, 0.0, sp.yaw_rate)
+        self.ob.set(sp)
+
+    def _progress(self, done: float, total: float) -> None:
+        now = self.clock.now()
+        if now - self._last_progress >= 1.0:
+            self._last_progress = now
+            self._emit("progress", f"{done:.1f}/{total:.1f}")
+
+    def _run(self) -> None:
+        try:
+            self._emit("started", f"{self.mission.name}: {len(self.mission.steps)} steps")
+            if not self.tel.wait_for(lambda s: s.link_up and s.velocity_valid,
+                                     self.ready_timeout_s):
+                raise UserError(
+                    f"PX4 not ready within {self.ready_timeout_s:g} s: link "
+                    f"{'up' if self.tel.state.link_up else 'down'}, velocity estimate "
+                    f"{'valid' if self.tel.state.velocity_valid else 'invalid'}"
+                )
+            self.ob.guard = self.avoid.gate
+            self.ob.start_stream()
+            for i, step in enumerate(self.mission.steps):
+                self.step = i
+                self._emit("step", step.type)
+                self._run_step(step)
+            self.state = "finished"
+            self._emit("finished", "landed and disarmed")
+        except _Land as exc:
+            self._land_now(str(exc))
+        except _Stop as exc:
+            self.ob.stop_stream()
+            self.state = "failed"
+            self._emit("failed", f"stopped commanding: {exc}")
+        except UserError as exc:
+            self.state = "failed"
+            self._emit("failed", str(exc))
+            if self.tel.state.in_air and self.fs.link.up:
+                self._land_now(f"error: {exc}", final="failed")
+        finally:
+            self._done.set()
+
+    def _land_now(self, reason: str, final: str = "aborted") -> None:
+        self._emit("aborted" if final == "aborted" else "failsafe", f"landing: {reason}")
+        self.ob.hold()
+        if self.tel.state.in_air:
+            self.ob.land_px4()
+            self.tel.wait_for(lambda s: (s.landed and not s.armed) or not s.link_up, 120.0)
+        self.state = final
+
+    def _run_step(self, step: object) -> None:
+        if isinstance(step, Takeoff):
+            self.ob.enter_offboard()
+            self.ob.arm()
+            while True:
+                if not self._tick():
+                    continue
+                err = step.altitude_m - self.tel.state.height_m
+                if err <= 0.05:
+                    break
+                self._fly(Setpoint(vz=-min(step.climb_m_s, max(0.15, err))))
+            self.ob.hold()
+        elif isinstance(step, Hover | Velocity | Explore):
+            sp = Setpoint()
+            if isinstance(step, Velocity):
+                sp = Setpoint(step.vx, step.vy, step.vz, math.radians(step.yaw_rate_deg_s))
+            self._timed(step.duration_s, lambda: sp if not isinstance(step, Explore)
+                        else self.avoid.decide(step.speed_m_s).setpoint)
+        elif isinstance(step, Turn):
+            self._turn(step)
+        elif isinstance(step, ForwardUntilBlocked):
+            done = 0.0
+            while done < step.timeout_s:
+                if self.avoid.blocked[1]:
+                    self._emit("blocked", f"center blocked after {done:.1f} s")
+                    break
+                if self._tick():
+                    done += 1.0 / self.ob.rate_hz
+                    self._fly(Setpoint(vx=step.speed_m_s))
+            self.ob.hold()
+        elif isinstance(step, Land):
+            end = self.clock.now() + 30.0 + 3.0 * self.tel.state.height_m / step.descend_m_s
+            while not (self.tel.state.landed and not self.tel.state.armed):
+                if self.clock.now() > end:
+                    raise UserError(f"landing not confirmed by PX4 ({self.tel.state.mode_name})")
+                self._tick(allow_hover=False)
+                s = self.tel.state
+                vz = step.descend_m_s if s.height_m > 0.5 else max(0.2, 0.6 * step.descend_m_s)
+                self.ob.set(Setpoint(vz=vz))
+            self.ob.hold()
+
+    def _timed(self, duration_s: float, setpoint: Callable[[], Setpoint]) -> None:
+        done = 0.0
+        while done < duration_s:
+            if self._tick():
+                done += 1.0 / self.ob.rate_hz
+                self._fly(setpoint())
+                self._progress(done, duration_s)
+        self.ob.hold()
+
+    def _turn(self, step: Turn) -> None:
+        sign = 1.0 if step.angle_deg > 0 else -1.0
+        target = math.radians(abs(step.angle_deg))
+        turned, last = 0.0, self.tel.state.yaw
+        limit = 2.0 * abs(step.angle_deg) / step.rate_deg_s + 2.0
+        elapsed = 0.0
+        while elapsed < limit:
+            active = self._tick()
+            yaw = self.tel.state.yaw
+            turned += sign * math.remainder(yaw - last, math.tau)
+            last = yaw
+            left = target - turned
+            if left <= math.radians(1.0):
+                break
+            if active:
+                elapsed += 1.0 / self.ob.rate_hz
+                rate = min(math.radians(step.rate_deg_s), max(math.radians(5.0), 2.0 * left))
+                self._fly(Setpoint(yaw_rate=sign * rate))
+        self.ob.hold()

@@ -1,0 +1,145 @@
+"""The PX4 parameters a radar-flow vehicle needs, and reading/writing them over MAVLink.
+
+:func:`recommended_params` lists what to set on an unmodified PX4 (v1.16+) so that EKF2 fuses
+our OPTICAL_FLOW_RAD + DISTANCE_SENSOR without GPS and offboard loss lands the vehicle
+(``../shared/reference/px4_mavlink.md`` 2.1, 4.5). :class:`ParamClient` writes them with
+PARAM_SET and confirms each by the PARAM_VALUE echo, or reads them with PARAM_REQUEST_READ.
+Integer parameters travel bytewise in the float field (PX4's convention): :func:`encode_param`.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+from onboard_agent.errors import UserError
+from onboard_agent.flight.link import MavLink
+
+PARAM_INT32 = 6  # MAV_PARAM_TYPE_INT32
+PARAM_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
+
+
+def encode_param(value: float, ptype: int) -> float:
+    """The float carried on the wire: an INT32 parameter is its 4 bytes read as a float32."""
+    if ptype == PARAM_INT32:
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])
+
+
+def decode_param(wire: float, ptype: int) -> float:
+    """Inverse of :func:`encode_param`."""
+    if ptype == PARAM_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return float(wire)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One PX4 parameter to set: value, MAVLink type, why, and whether PX4 needs a reboot."""
+
+    name: str
+    value: float
+    ptype: int
+    why: str
+    reboot: bool = False
+
+    @property
+    def shown(self) -> str:
+        return str(int(self.value)) if self.ptype == PARAM_INT32 else f"{self.value:g}"
+
+
+def recommended_params(
+    min_distance_m: float, max_distance_m: float, max_flow_rad_s: float, latency_ms: float
+) -> list[Param]:
+    """PX4 settings for flow + range from this radar and no GPS (values from its limits)."""
+    if not (math.isfinite(latency_ms) and 0 <= latency_ms <= 300):
+        raise UserError(f"latency_ms {latency_ms!r}: must be within [0, 300] (EKF2_OF_DELAY)")
+    i, f = PARAM_INT32, PARAM_REAL32
+    return [
+        Param("EKF2_OF_CTRL", 1, i, "fuse optical flow (default 0 before v1.16)"),
+        Param("EKF2_OF_QMIN", 1, i, "quality 0 = invalid, anything else may be fused"),
+        Param("EKF2_OF_QMIN_GND", 0, i, "accept low quality on the ground"),
+        Param("EKF2_OF_GYR_SRC", 0, i, "use the message's gyro fields (radar: 0.0)"),
+        Param("EKF2_OF_DELAY", round(latency_ms), f, "radar pipeline + link latency, ms", True),
+        Param("EKF2_RNG_DELAY", round(latency_ms), f, "same latency for the range", True),
+        Param("EKF2_GPS_CTRL", 0, i, "no GNSS fusion"),
+        Param("SYS_HAS_GPS", 0, i, "no GPS on this vehicle", True),
+        Param("COM_ARM_WO_GPS", 1, i, "allow arming without GPS"),
+        Param("EKF2_HGT_REF", 0, i, "baro height datum (range aids terrain/height)", True),
+        Param("EKF2_RNG_CTRL", 1, i, "range fusion on (conditional)"),
+        Param("SENS_FLOW_ROT", 0, i, "the agent already rotates flow into the body frame"),
+        Param("SENS_FLOW_MINHGT", round(min_distance_m, 3), f, "radar minimum range, m"),
+        Param("SENS_FLOW_MAXHGT", round(min(max(max_distance_m, 1.0), 100.0), 3), f,
+              "radar maximum range, m"),
+        Param("SENS_FLOW_MAXR", round(max(max_flow_rad_s, 1.0), 3), f, "largest flow we send"),
+        Param("SENS_FLOW_SCALE", 1.0, f, "flow is already metric"),
+        Param("SYS_HAS_NUM_OF", 1, i, "missing flow blocks arming"),
+        Param("SYS_HAS_NUM_DIST", 1, i, "missing range blocks arming"),
+        Param("COM_OF_LOSS_T", 1.0, f, "offboard setpoint stream timeout, s"),
+        Param("COM_OBL_RC_ACT", 4, i, "offboard lost -> Land"),
+        Param("NAV_RCL_ACT", 3, i, "RC lost -> Land (Return needs GPS)"),
+        Param("NAV_DLL_ACT", 0, i, "the companion owns ground-station loss"),
+        Param("MAV_FWDEXTSP", 1, i, "accept SET_POSITION_TARGET_* from the companion"),
+    ]
+
+
+class ParamClient:
+    """PARAM_SET / PARAM_REQUEST_READ with PARAM_VALUE confirmation over a link."""
+
+    def __init__(self, link: MavLink) -> None:
+        self.link = link
+        self._values: dict[str, tuple[float, int]] = {}
+        self._cv = threading.Condition()
+        link.subscribe(self._on_message)
+
+    def _on_message(self, m: Any) -> None:
+        if m.get_type() != "PARAM_VALUE":
+            return
+        name = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode()
+        name = name.rstrip("\x00")
+        with self._cv:
+            self._values[name] = (decode_param(m.param_value, int(m.param_type)),
+                                  int(m.param_type))
+            self._cv.notify_all()
+
+    def _await(self, name: str, timeout_s: float) -> tuple[float, int] | None:
+        clock = self.link.clock
+        end = clock.now() + timeout_s
+        with self._cv:
+            while name not in self._values:
+                left = end - clock.now()
+                if left <= 0:
+                    return None
+                self._cv.wait(min(left, 0.05) / clock.scale)
+            return self._values[name]
+
+    def read(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """The parameter's current value; UserError when PX4 does not answer."""
+        for _ in range(retries):
+            with self._cv:
+                self._values.pop(name, None)
+            self.link.send(self.link.encoder.param_request_read_encode(
+                self.link.target_system, self.link.target_component, name.encode(), -1))
+            got = self._await(name, timeout_s)
+            if got is not None:
+                return got[0]
+        raise UserError(f"parameter {name}: no PARAM_VALUE from PX4 after {retries} requests")
+
+    def set(self, p: Param, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """Write ``p`` and return the value PX4 echoes; UserError if it differs or never comes."""
+        for _ in range(retries):
+            with self._cv:
+                self._values.pop(p.name, None)
+            self.link.send(self.link.encoder.param_set_encode(
+                self.link.target_system, self.link.target_component, p.name.encode(),
+                encode_param(p.value, p.ptype), p.ptype))
+            got = self._await(p.name, timeout_s)
+            if got is None:
+                continue
+            if not math.isclose(got[0], p.value, rel_tol=1e-6, abs_tol=1e-6):
+                raise UserError(f"parameter {p.name}: set {p.shown}, PX4 kept {got[0]:g}")
+            return got[0]
+        raise UserError(f"parameter {p.name}: no PARAM_VALUE echo after {retries} PARAM_SETs")

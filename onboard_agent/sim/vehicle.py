@@ -1,0 +1,688 @@
+"""A simulated PX4 quadrotor: a MAVLink 2 peer on loopback UDP that behaves like PX4.
+
+What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours copied):
+
+- UDP like PX4 SITL's onboard link: binds ``127.0.0.1:listen_port`` (14580), sends to
+  ``127.0.0.1:peer_port`` (14540) until a peer writes, then latches that peer.
+- HEARTBEAT 1 Hz (sysid 1, compid 1, quadrotor, autopilot PX4, custom_mode main/sub,
+  armed bit, system_status STANDBY/ACTIVE/CRITICAL); ATTITUDE, LOCAL_POSITION_NED,
+  ESTIMATOR_STATUS, EXTENDED_SYS_STATE, SYS_STATUS, BATTERY_STATUS streams whose rates
+  MAV_CMD_SET_MESSAGE_INTERVAL changes; STATUSTEXT on every rejection and failsafe.
+- Commands with COMMAND_ACK: DO_SET_MODE/SET_MODE (armed: rejected unless the mode can run;
+  LAND always), ARM_DISARM (preflight checks; force only for disarm; auto-disarm
+  COM_DISARM_PRFLT + spool-up after arming without takeoff and COM_DISARM_LAND after
+  landing), NAV_LAND, SET_MESSAGE_INTERVAL; target 0/other -> FAILED; unknown -> UNSUPPORTED.
+  NAV_TAKEOFF is answered UNSUPPORTED (AUTO.TAKEOFF is not simulated; take off in offboard).
+- OFFBOARD needs SET_POSITION_TARGET_LOCAL_NED (frame 1 or 8, velocity not ignored) newer
+  than COM_OF_LOSS_T and a valid velocity estimate; when either is lost in the air it falls
+  back to AUTO.LAND (COM_OBL_RC_ACT; Hold/Return need GPS, so every choice ends in Land).
+- An estimator that fuses the OPTICAL_FLOW_RAD and DISTANCE_SENSOR it receives: IMU
+  (true acceleration + optional bias) prediction, a per-axis Kalman update from flow
+  (noise from quality as EKF2_OF_N_MIN/N_MAX, gate EKF2_OF_GATE, SENS_FLOW_MAXR/MINHGT,
+  EKF2_OF_QMIN), height from range. The controller flies the *estimate*, so biased flow
+  makes the real vehicle drift. No fused flow for EKF2_NOAID_TOUT -> velocity invalid.
+- Quadrotor dynamics: velocity controller with acceleration limits, tilt from acceleration,
+  first-order yaw rate, a flat floor at z = 0 (NED, z down), free fall when disarmed in air.
+- PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET over the table in
+  :mod:`onboard_agent.sim.vehicle_params`; behaviour reads those values.
+
+Ground truth for the radar simulator: :meth:`SimVehicle.truth` returns a :class:`TrueState`
+(NED position/velocity, attitude, altitude above ground, body velocity) and
+:meth:`SimVehicle.on_step` registers a callback run after every physics step.
+Time comes from a :class:`~onboard_agent.flight.clock.Clock`: a ``ScaledClock`` runs it
+faster than real time in tests; the physics integrates the clock's elapsed time in
+``1 / physics_hz`` steps.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import select
+import socket
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+from pymavlink.dialects.v20 import common as mavlink2
+
+from onboard_agent.flight import px4
+from onboard_agent.flight.clock import Clock, WallClock
+from onboard_agent.flight.params import decode_param, encode_param
+from onboard_agent.sim.vehicle_params import PX4_DEFAULTS
+
+G = 9.80665
+LOOPBACK = "127.0.0.1"
+# message id -> default rate (Hz) on an onboard link; PX4's onboard defaults, thinned
+DEFAULT_STREAMS: dict[int, float] = {
+    30: 20.0,  # ATTITUDE
+    32: 30.0,  # LOCAL_POSITION_NED
+    230: 1.0,  # ESTIMATOR_STATUS
+    245: 5.0,  # EXTENDED_SYS_STATE
+    1: 5.0,  # SYS_STATUS
+    147: 0.5,  # BATTERY_STATUS
+}
+ARMING_OK_MODES = {px4.MAIN_OFFBOARD, px4.MAIN_POSCTL, px4.MAIN_ALTCTL}
+KNOWN_MODES = {
+    px4.Px4Mode(px4.MAIN_MANUAL), px4.Px4Mode(px4.MAIN_STABILIZED), px4.ALTCTL, px4.POSCTL,
+    px4.OFFBOARD, px4.LAND, px4.LOITER,
+}
+
+
+class SimVehicleConfig(BaseModel):
+    """Ports and physics of the simulated PX4 (PX4 behaviour itself comes from parameters)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    listen_port: int = Field(default=14580, ge=0, le=65535, description="0 = any free port")
+    peer_port: int = Field(default=14540, ge=1, le=65535, description="where to send first")
+    sysid: int = Field(default=1, ge=1, le=255)
+    physics_hz: float = Field(default=200.0, ge=50, le=2000)
+    vel_gain: float = Field(default=3.0, gt=0, le=20, description="velocity P gain, 1/s")
+    max_accel_xy: float = Field(default=4.0, gt=0, le=20, description="m/s^2")
+    max_accel_z: float = Field(default=4.0, gt=0, le=20, description="m/s^2")
+    yaw_tau_s: float = Field(default=0.15, gt=0, le=2, description="yaw-rate time constant")
+    accel_bias_xy: tuple[float, float] = Field(
+        default=(0.0, 0.0), description="IMU bias (N, E), m/s^2: drift when flow is absent"
+    )
+    velocity_process_noise: float = Field(default=0.05, gt=0, description="m^2/s^3")
+    battery_drain_pct_s: float = Field(default=0.05, ge=0, le=10)
+
+
+@dataclass(frozen=True)
+class TrueState:
+    """Ground truth at sim time ``t`` (s). NED world, z down, floor at z = 0."""
+
+    t: float
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    roll: float
+    pitch: float
+    yaw: float
+    yaw_rate: float
+    armed: bool
+
+    @property
+    def altitude_m(self) -> float:
+        """Height of the vehicle (and its radar) above the floor, m."""
+        return -self.position[2]
+
+    @property
+    def body_velocity(self) -> tuple[float, float, float]:
+        """Velocity in the yaw-rotated body frame: forward, right, down (m/s)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        vn, ve, vd = self.velocity
+        return c * vn + s * ve, -s * vn + c * ve, vd
+
+    @property
+    def slant_range_m(self) -> float:
+        """Range from the downward radar along the body-down axis to the floor, m."""
+        tilt = math.cos(self.roll) * math.cos(self.pitch)
+        return self.altitude_m / max(tilt, 0.2)
+
+
+@dataclass
+class _Estimate:
+    vn: float = 0.0
+    ve: float = 0.0
+    vd: float = 0.0
+    pn: float = 0.0
+    pe: float = 0.0
+    pd: float = 0.0
+    p_var: float = 1.0  # horizontal velocity variance, (m/s)^2
+    flow_samples: int = 0
+    t_flow_msg: float = -math.inf
+    t_flow_fused: float = -math.inf
+    t_range: float = -math.inf
+    range_m: float = math.nan
+    hagl: float = 0.0
+    started: bool = False
+    valid: bool = False
+
+
+class SimVehicle:
+    """The simulated PX4; ``start()`` opens the UDP port and runs it on its own thread."""
+
+    def __init__(self, config: SimVehicleConfig | None = None, clock: Clock | None = None,
+                 params: dict[str, float] | None = None) -> None:
+        self.config = config or SimVehicleConfig()
+        self.clock = clock or WallClock()
+        self.params: dict[str, tuple[float, int]] = dict(PX4_DEFAULTS)
+        for name, value in (params or {}).items():
+            if name not in self.params:
+                raise ValueError(f"unknown simulated PX4 parameter {name!r}")
+            self.params[name] = (value, self.params[name][1])
+        self._mav = mavlink2.MAVLink(None, srcSystem=self.config.sysid,
+                                     srcComponent=px4.COMP_ID_AUTOPILOT)
+        self._sock: socket.socket | None = None
+        self._peer: tuple[str, int] = (LOOPBACK, self.config.peer_port)
+        self._latched = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._step_handlers: list[Callable[[TrueState], None]] = []
+        self.statustexts: list[str] = []
+        self.received: dict[str, int] = {}
+        # true state
+        self.p = [0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0]
+        self.a = [0.0, 0.0, 0.0]
+        self.yaw = 0.0
+        self.yaw_rate = 0.0
+        self.armed = False
+        self.mode = px4.POSCTL
+        self.landed = True
+        self.est = _Estimate()
+        self.battery_pct = 100.0
+        self._t = 0.0
+        self._t_armed = -math.inf
+        self._t_landed = -math.inf
+        self._took_off = False
+        self._sp: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # NED vel + yaw rate
+        self._t_sp = -math.inf
+        self._streams = dict(DEFAULT_STREAMS)
+        self._next_stream: dict[int, float] = {}
+        self._next_hb = 0.0
+        self._truth = self._make_truth()
+
+    # ---- public -------------------------------------------------------------------------
+    @property
+    def port(self) -> int:
+        """The UDP port actually bound (useful with ``listen_port = 0``)."""
+        if self._sock is None:
+            raise RuntimeError("simulated PX4 not started")
+        return int(self._sock.getsockname()[1])
+
+    def param(self, name: str) -> float:
+        return self.params[name][0]
+
+    def truth(self) -> TrueState:
+        """The latest ground truth (immutable snapshot, safe from any thread)."""
+        return self._truth
+
+    def on_step(self, handler: Callable[[TrueState], None]) -> None:
+        """Call ``handler(truth)`` after every physics step (on the simulator thread)."""
+        self._step_handlers.append(handler)
+
+    def start(self) -> SimVehicle:
+        if self._thread is not None:
+            return self
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((LOOPBACK, self.config.listen_port))
+        sock.setblocking(False)
+        self._sock = sock
+        self._t = self.clock.now()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-px4", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> SimVehicle:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- loop ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        step = 1.0 / self.config.physics_hz
+        while not self._stop.is_set():
+            sock = self._sock
+            if sock is None:
+                break
+            ready, _, _ = select.select([sock], [], [], 0.002)
+            if ready:
+                self._drain(sock)
+            now = self.clock.now()
+            elapsed = min(now - self._t, 0.1)
+            while elapsed >= step:
+                self._step(step)
+                elapsed -= step
+                self._t += step
+            if now - self._t > 0.1:
+                self._t = now - elapsed
+            self._timers(now)
+            self._send_streams(now)
+
+    def _drain(self, sock: socket.socket) -> None:
+        while True:
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if not self._latched:
+                self._peer, self._latched = addr, True
+            try:
+                msgs = self._mav.parse_buffer(data) or []
+            except mavlink2.MAVError:
+                continue
+            for m in msgs:
+                self._handle(m)
+
+    def _send(self, msg: Any) -> None:
+        if self._sock is None:
+            return
+        with contextlib.suppress(OSError):
+            self._sock.sendto(msg.pack(self._mav), self._peer)
+
+    def _text(self, severity: int, text: str) -> None:
+        self.statustexts.append(text)
+        self._send(self._mav.statustext_encode(severity, text[:50].encode()))
+
+    # ---- messages -----------------------------------------------------------------------
+    def _handle(self, m: Any) -> None:
+        t = m.get_type()
+        self.received[t] = self.received.get(t, 0) + 1
+        if m.get_srcSystem() == self.config.sysid and m.get_srcComponent() == 1:
+            return  # PX4 ignores commands from its own sys/comp id
+        if t == "COMMAND_LONG":
+            self._command(m)
+        elif t == "SET_MODE":
+            mode = px4.Px4Mode.from_custom_mode(int(m.custom_mode))
+            self._ack(m, 176, self._set_mode(mode))
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
+            self._setpoint(m)
+        elif t == "OPTICAL_FLOW_RAD":
+            self._flow(m)
+        elif t == "DISTANCE_SENSOR":
+            self._range(m)
+        elif t in ("PARAM_SET", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"):
+            self._param(m)
+
+    def _ack(self, m: Any, command: int, result: int) -> None:
+        self._send(self._mav.command_ack_encode(
+            command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+
+    def _command(self, m: Any) -> None:
+        cmd = int(m.command)
+        if m.target_system != self.config.sysid or m.target_component not in (0, 1):
+            self._ack(m, cmd, px4.RESULT_FAILED)
+            return
+        if cmd == px4.CMD_DO_SET_MODE:
+            if not int(m.param1) & px4.MODE_FLAG_CUSTOM:
+                self._ack(m, cmd, px4.RESULT_DENIED)
+                return
+            mode = px4.Px4Mode(int(m.param2), int(m.param3))
+            self._ack(m, cmd, self._set_mode(mode))
+        elif cmd == px4.CMD_COMPONENT_ARM_DISARM:
+            self._ack(m, cmd, self._arm_disarm(m.param1, int(m.param2)))
+        elif cmd == px4.CMD_NAV_LAND:
+            if self.armed and not self.landed:
+                self.mode = px4.LAND
+            self._ack(m, cmd, px4.RESULT_ACCEPTED)
+        elif cmd == px4.CMD_SET_MESSAGE_INTERVAL:
+            self._ack(m, cmd, self._interval(m))
+        else:
+            self._ack(m, cmd, px4.RESULT_UNSUPPORTED)
+
+    def _interval(self, m: Any) -> int:
+        msg_id, interval = int(m.param1), float(m.param2)
+        if msg_id == 0 or m.param3 or m.param4 or m.param7 or msg_id not in DEFAULT_STREAMS:
+            return px4.RESULT_FAILED
+        if interval < 0:
+            self._streams[msg_id] = 0.0
+        elif interval == 0:
+            self._streams[msg_id] = DEFAULT_STREAMS[msg_id]
+        else:
+            self._streams[msg_id] = 1e6 / interval
+        self._next_stream.pop(msg_id, None)
+        return px4.RESULT_ACCEPTED
+
+    def _offboard_signal(self) -> bool:
+        return self._t - self._t_sp < self.param("COM_OF_LOSS_T") and self.est.valid
+
+    def _can_run(self, mode: px4.Px4Mode) -> tuple[bool, str]:
+        if mode == px4.LAND:
+            return True, ""
+        if mode == px4.OFFBOARD:
+            return self._offboard_signal(), "no offboard signal"
+        if mode == px4.LOITER:
+            return False, "no global position (Hold needs GPS)"
+        if mode in (px4.POSCTL, px4.ALTCTL):
+            return False, "manual control lost (no RC)"
+        return False, "mode needs manual control"
+
+    def _set_mode(self, mode: px4.Px4Mode) -> int:
+        if mode not in KNOWN_MODES:
+            self._text(3, f"Mode {mode.main}/{mode.sub} unsupported")
+            return px4.RESULT_DENIED
+        if self.armed:
+            ok, why = self._can_run(mode)
+            if not ok:
+                self._text(3, f"Switching to {mode.name} denied: {why}")
+                return px4.RESULT_TEMPORARILY_REJECTED
+        self.mode = mode
+        return px4.RESULT_ACCEPTED
+
+    def _arm_disarm(self, p1: float, p2: int) -> int:
+        if p1 == 1.0:
+            if self.armed:
+                return px4.RESULT_ACCEPTED
+            why = self._arming_denied()
+            if why:
+                self._text(3, f"Arming denied: {why}")
+                return px4.RESULT_TEMPORARILY_REJECTED
+            self.armed, self._t_armed, self._took_off = True, self._t, False
+            return px4.RESULT_ACCEPTED
+        if p1 == 0.0:
+            if not self.armed:
+                return px4.RESULT_ACCEPTED
+            if not self.landed and p2 != px4.FORCE_DISARM_MAGIC:
+                self._text(3, "Disarming denied: not landed")
+                return px4.RESULT_TEMPORARILY_REJECTED
+            self._disarm()
+            return px4.RESULT_ACCEPTED
+        return px4.RESULT_DENIED
+
+    def _arming_denied(self) -> str:
+        if not self.est.valid:
+            return "horizontal velocity estimate invalid"
+        if not self.landed:
+            return "not landed"
+        if self.mode.main not in ARMING_OK_MODES:
+            return f"{self.mode.name} does not allow arming"
+        ok, why = self._can_run(self.mode)
+        if not ok:
+            return why
+        return ""
+
+    def _disarm(self) -> None:
+        self.armed = False
+        if self.mode == px4.LAND:
+            self.mode = px4.POSCTL
+
+    def _setpoint(self, m: Any) -> None:
+        if m.target_system not in (0, self.config.sysid) or m.target_component not in (0, 1):
+            return
+        if m.coordinate_frame not in (px4.FRAME_LOCAL_NED, px4.FRAME_BODY_NED):
+            self._text(2, "SET_POSITION_TARGET: coordinate frame unsupported")
+            return
+        if int(m.type_mask) & px4.TYPEMASK_IGNORE_VX_VY_VZ:
+            self._text(4, "SET_POSITION_TARGET: velocity ignored, setpoint invalid")
+            return
+        vals = (m.vx, m.vy, m.vz, m.yaw_rate if not int(m.type_mask) & 2048 else 0.0)
+        if not all(math.isfinite(x) for x in vals):
+            return
+        vx, vy, vz, rate = vals
+        if m.coordinate_frame == px4.FRAME_BODY_NED:
+            c, s = math.cos(self.yaw), math.sin(self.yaw)
+            vx, vy = c * vx - s * vy, s * vx + c * vy
+        vmax = self.param("MPC_XY_VEL_MAX")
+        h = math.hypot(vx, vy)
+        if h > vmax:
+            vx, vy = vx * vmax / h, vy * vmax / h
+        self._sp = (vx, vy, vz, rate)
+        self._t_sp = self._t
+
+    def _flow(self, m: Any) -> None:
+        e = self.est
+        e.t_flow_msg = self._t
+        e.flow_samples += 1
+        dt = int(m.integration_time_us) * 1e-6
+        if not 0 < dt < 1.0:
+            return
+        if math.isfinite(m.distance) and m.distance >= 0 and self._t - e.t_range > 1.0:
+            e.range_m, e.hagl = m.distance, m.distance  # flow's own distance as range fallback
+        qmin = self.param("EKF2_OF_QMIN" if not self.landed else "EKF2_OF_QMIN_GND")
+        if self.param("EKF2_OF_CTRL") < 1 or m.quality < max(qmin, 1):
+            return
+        if not all(math.isfinite(g) for g in (m.integrated_xgyro, m.integrated_ygyro)):
+            gx = gy = 0.0  # PX4 would subtract its own gyro; the sim's body rates are ~0
+        else:
+            gx, gy = m.integrated_xgyro, m.integrated_ygyro
+        rate_x = (m.integrated_x - gx) / dt
+        rate_y = (m.integrated_y - gy) / dt
+        if max(abs(rate_x), abs(rate_y)) > self.param("SENS_FLOW_MAXR"):
+            return
+        hagl = e.hagl
+        if hagl < self.param("SENS_FLOW_MINHGT") or hagl > self.param("SENS_FLOW_MAXHGT"):
+            return
+        r = hagl / max(math.cos(self._truth.roll) * math.cos(self._truth.pitch), 0.2)
+        fwd, right = rate_y * r, -rate_x * r
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        mn, me = c * fwd - s * right, s * fwd + c * right
+        n_min, n_max = self.param("EKF2_OF_N_MIN"), self.param("EKF2_OF_N_MAX")
+        w = min(max((m.quality - qmin) / max(255 - qmin, 1), 0.0), 1.0)
+        sigma_v = (n_max + (n_min - n_max) * w) * r
+        var_r = sigma_v * sigma_v
+        s_var = e.p_var + var_r
+        gate = self.param("EKF2_OF_GATE")
+        outlier = max((mn - e.vn) ** 2, (me - e.ve) ** 2) > gate * gate * s_var
+        if outlier and self._t - e.t_flow_fused < 1.0:
+            return  # gated; after 1 s without fusion PX4 resets to flow instead
+        k = e.p_var / s_var
+        e.vn += k * (mn - e.vn)
+        e.ve += k * (me - e.ve)
+        e.p_var *= 1.0 - k
+        e.t_flow_fused = self._t
+
+    def _range(self, m: Any) -> None:
+        if m.orientation != px4.ORIENTATION_PITCH_270_DOWN:
+            return
+        cur, lo, hi = m.current_distance / 100.0, m.min_distance / 100.0, m.max_distance / 100.0
+        if not lo <= cur <= hi or getattr(m, "signal_quality", 0) == 1:
+            return
+        e = self.est
+        e.range_m, e.t_range = cur, self._t
+        e.hagl = cur * math.cos(self._truth.roll) * math.cos(self._truth.pitch)
+
+    def _param(self, m: Any) -> None:
+        if m.target_system != self.config.sysid:
+            return
+        t = m.get_type()
+        if t == "PARAM_REQUEST_LIST":
+            for i, name in enumerate(self.params):
+                self._param_value(name, i)
+            return
+        name = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode()
+        name = name.rstrip("\x00")
+        names = list(self.params)
+        if t == "PARAM_REQUEST_READ" and m.param_index >= 0:
+            if m.param_index < len(names):
+                self._param_value(names[m.param_index], m.param_index)
+            return
+        if name not in self.params:
+            return  # PX4 stays silent about unknown names
+        if t == "PARAM_SET":
+            ptype = self.params[name][1]
+            self.params[name] = (decode_param(m.param_value, ptype), ptype)
+        self._param_value(name, names.index(name))
+
+    def _param_value(self, name: str, index: int) -> None:
+        value, ptype = self.params[name]
+        self._send(self._mav.param_value_encode(
+            name.encode(), encode_param(value, ptype), ptype, len(self.params), index))
+
+    # ---- physics and estimator ----------------------------------------------------------
+    def _target(self) -> tuple[float, float, float, float]:
+        """Velocity setpoint (NED, m/s) and yaw rate the position controller tracks."""
+        if self.mode == px4.OFFBOARD:
+            return self._sp
+        if self.mode == px4.LAND:
+            speed = self.param("MPC_LAND_SPEED")
+            return 0.0, 0.0, speed if self.est.hagl > 1.0 else min(speed, 0.4), 0.0
+        return 0.0, 0.0, 0.0, 0.0
+
+    def _step(self, dt: float) -> None:
+        e = self.est
+        cfg = self.config
+        if self.armed:
+            tn, te, td, trate = self._target()
+            if self.landed and td >= 0:
+                tn = te = 0.0  # on the ground until commanded up
+            ax = cfg.vel_gain * (tn - e.vn)
+            ay = cfg.vel_gain * (te - e.ve)
+            h = math.hypot(ax, ay)
+            if h > cfg.max_accel_xy:
+                ax, ay = ax * cfg.max_accel_xy / h, ay * cfg.max_accel_xy / h
+            az = max(-cfg.max_accel_z, min(cfg.max_accel_z, cfg.vel_gain * (td - e.vd)))
+            self.yaw_rate += (trate - self.yaw_rate) * min(1.0, dt / cfg.yaw_tau_s)
+        else:
+            ax = ay = 0.0
+            az = G if not self.landed else 0.0
+            self.yaw_rate = 0.0
+        if self.landed and az >= 0:
+            ax = ay = az = 0.0
+            self.v = [0.0, 0.0, 0.0]
+            self.yaw_rate = 0.0
+        self.a = [ax, ay, az]
+        for i in range(3):
+            self.v[i] += self.a[i] * dt
+            self.p[i] += self.v[i] * dt
+        self.yaw = math.atan2(math.sin(self.yaw + self.yaw_rate * dt),
+                              math.cos(self.yaw + self.yaw_rate * dt))
+        if self.p[2] >= 0.0:  # floor contact
+            self.p[2] = 0.0
+            if self.v[2] > 0 or not self.landed:
+                self.v = [0.0, 0.0, 0.0]
+            if not self.landed:
+                self.landed, self._t_landed = True, self._t
+        elif self.p[2] < -0.02 and self.landed:
+            self.landed, self._took_off = False, True
+        self._estimate(dt)
+        if self.armed:
+            self.battery_pct = max(0.0, self.battery_pct - cfg.battery_drain_pct_s * dt)
+        self._truth = self._make_truth()
+        for handler in list(self._step_handlers):
+            handler(self._truth)
+
+    def _estimate(self, dt: float) -> None:
+        e = self.est
+        bn, be = self.config.accel_bias_xy
+        if self.landed:
+            e.vn = e.ve = e.vd = 0.0  # at rest on the ground (zero-velocity fusion)
+            e.p_var = min(e.p_var, 0.01)
+        else:
+            e.vn += (self.a[0] + bn) * dt
+            e.ve += (self.a[1] + be) * dt
+            e.vd += self.a[2] * dt
+            e.p_var += self.config.velocity_process_noise * dt
+        e.pn += e.vn * dt
+        e.pe += e.ve * dt
+        # height: range when fresh (alpha-beta on z), else IMU only
+        e.pd += e.vd * dt
+        if self._t - e.t_range < 0.4 and math.isfinite(e.range_m):
+            err = -e.hagl - e.pd  # observer poles at -4, -4 rad/s
+            e.pd += 8.0 * err * dt
+            e.vd += 16.0 * err * dt
+        if self.landed:
+            e.pd = 0.0
+            e.hagl = 0.0 if self._t - e.t_range > 0.4 else e.hagl
+        # validity: PX4 starts flow aiding after > 10 samples with terrain valid or landed
+        range_ok = self._t - e.t_range < 1.0 or self.landed
+        if not e.started and e.flow_samples > 10 and range_ok and self._t - e.t_flow_msg < 1.0:
+            e.started = True
+            e.t_flow_fused = max(e.t_flow_fused, self._t)
+        at_rest_aided = self.landed and self._t - e.t_flow_msg < 1.0
+        if at_rest_aided:
+            e.t_flow_fused = self._t
+        noaid = self.param("EKF2_NOAID_TOUT") * 1e-6
+        e.valid = e.started and self._t - e.t_flow_fused < noaid
+
+    def _timers(self, now: float) -> None:
+        t = self._t
+        if self.armed:
+            if self.mode == px4.OFFBOARD and not self.landed and not self._offboard_signal():
+                why = "velocity estimate lost" if not self.est.valid else "setpoints stopped"
+                self.mode = px4.LAND
+                self._text(1, f"Failsafe: offboard lost ({why}), landing")
+            if (not self._took_off
+                    and t - self._t_armed > self.param("COM_DISARM_PRFLT")
+                    + self.param("COM_SPOOLUP_TIME")):
+                self._text(6, "Disarmed: no takeoff")
+                self._disarm()
+            elif (self._took_off and self.landed
+                  and t - self._t_landed > self.param("COM_DISARM_LAND")):
+                self._text(6, "Landing detected, disarmed")
+                self._disarm()
+
+    def _make_truth(self) -> TrueState:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        a_fwd = c * self.a[0] + s * self.a[1]
+        a_right = -s * self.a[0] + c * self.a[1]
+        pitch = -math.atan2(a_fwd, G) if self.armed else 0.0
+        roll = math.atan2(a_right, G) if self.armed else 0.0
+        return TrueState(self._t, (self.p[0], self.p[1], self.p[2]),
+                         (self.v[0], self.v[1], self.v[2]), roll, pitch, self.yaw,
+                         self.yaw_rate, self.armed)
+
+    # ---- outgoing streams ---------------------------------------------------------------
+    def _send_streams(self, now: float) -> None:
+        if now >= self._next_hb:
+            self._next_hb = now + 1.0
+            self._heartbeat()
+        for msg_id, rate in self._streams.items():
+            if rate <= 0:
+                continue
+            due = self._next_stream.get(msg_id, now)
+            if now >= due:
+                self._next_stream[msg_id] = max(due + 1.0 / rate, now)
+                self._stream(msg_id)
+
+    def _heartbeat(self) -> None:
+        base = px4.MODE_FLAG_CUSTOM | px4.MODE_FLAG_STABILIZE
+        if self.armed:
+            base |= px4.MODE_FLAG_ARMED
+        if self.mode.main == px4.MAIN_AUTO:
+            base |= px4.MODE_FLAG_AUTO | px4.MODE_FLAG_GUIDED
+        if self.armed:
+            status = px4.STATE_CRITICAL if self.mode == px4.LAND and self._failsafe() else \
+                px4.STATE_ACTIVE
+        else:
+            status = px4.STATE_STANDBY if not self._arming_denied() else px4.STATE_UNINIT
+        self._send(self._mav.heartbeat_encode(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4,
+                                              base, self.mode.custom_mode, status))
+
+    def _failsafe(self) -> bool:
+        return bool(self.statustexts) and self.statustexts[-1].startswith("Failsafe")
+
+    def _stream(self, msg_id: int) -> None:
+        tr, e = self._truth, self.est
+        t_ms = int(self._t * 1000) & 0xFFFFFFFF
+        if msg_id == 30:
+            self._send(self._mav.attitude_encode(t_ms, tr.roll, tr.pitch, tr.yaw, 0.0, 0.0,
+                                                 self.yaw_rate))
+        elif msg_id == 32:
+            self._send(self._mav.local_position_ned_encode(t_ms, e.pn, e.pe, e.pd,
+                                                           e.vn, e.ve, e.vd))
+        elif msg_id == 230:
+            flags = px4.EST_ATTITUDE | px4.EST_VELOCITY_VERT | px4.EST_POS_VERT_ABS
+            if e.valid:
+                flags |= px4.EST_VELOCITY_HORIZ | px4.EST_POS_HORIZ_REL
+            if self._t - e.t_range < 1.0:
+                flags |= px4.EST_POS_VERT_AGL
+            if self._t - e.t_flow_fused < 1.0 and not self.landed:
+                flags |= px4.EST_PRED_POS_HORIZ_REL
+            sd = math.sqrt(e.p_var)
+            self._send(self._mav.estimator_status_encode(
+                int(self._t * 1e6), flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sd, 0.1))
+        elif msg_id == 245:
+            if self.landed:
+                landed = px4.LANDED_ON_GROUND
+            elif self.mode == px4.LAND:
+                landed = px4.LANDED_LANDING
+            else:
+                landed = px4.LANDED_IN_AIR
+            self._send(self._mav.extended_sys_state_encode(0, landed))
+        elif msg_id == 1:
+            health = 0x10000000 if not self._arming_denied() else 0
+            volts = int(1000 * (14.0 + 2.8 * self.battery_pct / 100.0))
+            self._send(self._mav.sys_status_encode(0, 0, health, 300, volts, 500,
+                                                   int(self.battery_pct), 0, 0, 0, 0, 0, 0))
+        elif msg_id == 147:
+            volts = int(1000 * (14.0 + 2.8 * self.battery_pct / 100.0))
+            cells = [volts] + [65535] * 9
+            self._send(self._mav.battery_status_encode(0, 0, 0, 2500, cells, 500, -1, -1,
+                                                       int(self.battery_pct)))
