@@ -353,6 +353,13 @@ class Dca1000Receiver:
             frames = reasm.push_datagram(mv[:n])
             if frames:
                 self._put(frames)
+        sock.setblocking(False)  # take what is still queued in the socket, then finish
+        while True:
+            try:
+                n = sock.recv_into(buf)
+            except OSError:
+                break
+            self._put(reasm.push_datagram(mv[:n]))
         self._put(reasm.finish())
         self._put_end()
 

@@ -1,0 +1,300 @@
+"""A DCA1000EVM stand-in on loopback: the config-port protocol and raw-mode data packets.
+
+It answers the FPGA control protocol of :mod:`onboard_agent.radar.dca1000` on a UDP port
+(replying to whoever asked) and, while recording and while its "LVDS input" is active,
+streams frames as the FPGA does in raw mode: the byte stream of consecutive frames cut into
+packets ``[seq u32][byte_count u48][payload]`` with seq from 1 and byte_count from 0 at
+RECORD_START, frame boundaries falling anywhere inside packets. Optional impairments (loss,
+duplication, reordering, jitter) are applied on the wire, with counters, so tests know the
+exact truth.
+
+The LVDS input is a callable ``frame index -> raw bytes`` (for example the simulator encoding
+frames with :func:`onboard_agent.radar.raw.encode_frame`). It is started either at
+construction (the radar is assumed to start right after RECORD_START) or by the TI sensor
+emulator on ``sensorStart`` (:meth:`Dca1000Emulator.lvds_start`), like the real cable.
+Production code never knows it talks to this class.
+"""
+
+from __future__ import annotations
+
+import random
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from onboard_agent.radar.dca1000 import (
+    DEFAULT_PACKET_SIZE,
+    Cmd,
+    FpgaConfig,
+    ProtocolError,
+    decode_command,
+    encode_reply,
+    parse_packet_config,
+)
+from onboard_agent.radar.receiver import HEADER_BYTES, MAX_PAYLOAD, encode_data_packet
+
+FrameBytes = Callable[[int], bytes]
+"""Frame index (0-based) -> that frame's raw LVDS bytes."""
+
+
+@dataclass(frozen=True)
+class Impairments:
+    """Per-packet wire faults: probabilities in 0..1, jitter in seconds per frame burst."""
+
+    loss: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    jitter_s: float = 0.0
+    seed: int = 0
+
+
+@dataclass
+class EmulatorCounters:
+    packets_sent: int = 0
+    packets_dropped: int = 0
+    packets_duplicated: int = 0
+    packets_reordered: int = 0
+    bytes_streamed: int = 0
+    frames_streamed: int = 0
+    commands: int = 0
+
+
+@dataclass
+class _Lvds:
+    frames: FrameBytes
+    frame_period_s: float | None
+    num_frames: int | None
+
+
+class Dca1000Emulator:
+    """DCA1000 on 127.0.0.1: ``config_address`` answers commands, data goes to ``data_dest``.
+
+    ``frame_period_s`` None streams as fast as possible (benchmarks); ``num_frames`` None
+    streams until stopped. ``mute`` makes the card ignore every command (a dead card).
+    """
+
+    def __init__(
+        self,
+        data_dest: tuple[str, int],
+        frames: FrameBytes | None = None,
+        frame_period_s: float | None = None,
+        num_frames: int | None = None,
+        impairments: Impairments | None = None,
+        config_bind: tuple[str, int] = ("127.0.0.1", 0),
+        version: tuple[int, int] = (2, 8),
+        mute: bool = False,
+    ) -> None:
+        if data_dest[0] not in ("127.0.0.1", "localhost"):
+            raise ValueError(f"the emulator only sends to loopback, not {data_dest[0]}")
+        self.data_dest = data_dest
+        self.impairments = impairments or Impairments()
+        self.version = version
+        self.mute = mute
+        self.counters = EmulatorCounters()
+        self.fpga_config: FpgaConfig | None = None
+        self.packet_size = DEFAULT_PACKET_SIZE
+        self.packet_delay_us = 25.0
+        self.recording = False
+        self._lvds: _Lvds | None = None
+        if frames is not None:
+            self._lvds = _Lvds(frames, frame_period_s, num_frames)
+        self._ctrl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._ctrl.bind(config_bind)
+        self._ctrl.settimeout(0.05)
+        self._data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._data.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
+        self._stop = threading.Event()
+        self._stream_stop = threading.Event()
+        self._lock = threading.Lock()
+        self._ctrl_thread = threading.Thread(target=self._serve, name="dca-emu-ctrl", daemon=True)
+        self._stream_thread: threading.Thread | None = None
+        self.streaming_done = threading.Event()
+
+    # ---- lifecycle -----------------------------------------------------------------------
+    @property
+    def config_address(self) -> tuple[str, int]:
+        addr = self._ctrl.getsockname()
+        return str(addr[0]), int(addr[1])
+
+    def start(self) -> Dca1000Emulator:
+        self._ctrl_thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self._stop_stream()
+        if self._ctrl_thread.is_alive():
+            self._ctrl_thread.join()
+        self._ctrl.close()
+        self._data.close()
+
+    def __enter__(self) -> Dca1000Emulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- the LVDS cable ------------------------------------------------------------------
+    def lvds_start(
+        self, frames: FrameBytes, frame_period_s: float | None, num_frames: int | None = None
+    ) -> None:
+        """The radar started streaming (``sensorStart``)."""
+        with self._lock:
+            self._lvds = _Lvds(frames, frame_period_s, num_frames)
+            if self.recording:
+                self._start_stream()
+
+    def lvds_stop(self) -> None:
+        """The radar stopped streaming (``sensorStop``)."""
+        self._stop_stream()
+        with self._lock:
+            self._lvds = None
+
+    # ---- control port --------------------------------------------------------------------
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = self._ctrl.recvfrom(2048)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            if self.mute:
+                continue
+            try:
+                cmd, payload = decode_command(data)
+            except ProtocolError:
+                continue
+            self.counters.commands += 1
+            status = self._handle(cmd, payload)
+            self._ctrl.sendto(encode_reply(cmd, status), addr)
+
+    def _handle(self, cmd: int, payload: bytes) -> int:
+        if cmd == Cmd.SYSTEM_CONNECT:
+            return 0
+        if cmd == Cmd.READ_FPGA_VERSION:
+            return self.version[0] | self.version[1] << 7
+        if cmd == Cmd.RESET_FPGA:
+            self._stop_stream()
+            self.fpga_config = None
+            return 0
+        if cmd == Cmd.RESET_AR_DEV:
+            return 0
+        if cmd == Cmd.CONFIG_FPGA_GEN:
+            try:
+                self.fpga_config = FpgaConfig.from_payload(payload)
+            except ProtocolError:
+                return 1
+            return 0
+        if cmd == Cmd.CONFIG_PACKET_DATA:
+            try:
+                size, delay = parse_packet_config(payload)
+            except ProtocolError:
+                return 1
+            if not 48 <= size <= 1472:
+                return 1
+            self.packet_size, self.packet_delay_us = size, delay
+            return 0
+        if cmd == Cmd.RECORD_START:
+            if self.fpga_config is None or self.recording:
+                return 1
+            with self._lock:
+                self.recording = True
+                if self._lvds is not None:
+                    self._start_stream()
+            return 0
+        if cmd == Cmd.RECORD_STOP:
+            self._stop_stream()
+            self.recording = False
+            return 0
+        return 1
+
+    # ---- data port -----------------------------------------------------------------------
+    def _start_stream(self) -> None:
+        if self._stream_thread is not None:
+            return
+        assert self._lvds is not None
+        self._stream_stop.clear()
+        self.streaming_done.clear()
+        self._stream_thread = threading.Thread(
+            target=self._stream, args=(self._lvds,), name="dca-emu-data", daemon=True
+        )
+        self._stream_thread.start()
+
+    def _stop_stream(self) -> None:
+        self._stream_stop.set()
+        t = self._stream_thread
+        if t is not None and t is not threading.current_thread():
+            t.join()
+        self._stream_thread = None
+
+    def _payload_size(self) -> int:
+        return max(8, min(MAX_PAYLOAD, (self.packet_size - HEADER_BYTES) // 8 * 8))
+
+    def _stream(self, lvds: _Lvds) -> None:
+        imp = self.impairments
+        rng = random.Random(imp.seed)
+        size = self._payload_size()
+        seq = 1
+        pos = 0
+        pending = bytearray()
+        held: bytes | None = None
+        t0 = time.monotonic()
+        k = 0
+        c = self.counters
+
+        def send(pkt: bytes) -> None:
+            nonlocal held
+            if imp.loss and rng.random() < imp.loss:
+                c.packets_dropped += 1
+                return
+            if held is None and imp.reorder and rng.random() < imp.reorder:
+                held = pkt  # goes out right after the next packet
+                c.packets_reordered += 1
+                return
+            copies = 2 if imp.duplicate and rng.random() < imp.duplicate else 1
+            c.packets_duplicated += copies - 1
+            for _ in range(copies):
+                self._send(pkt)
+            if held is not None:
+                self._send(held)
+                held = None
+
+        while not self._stream_stop.is_set() and (lvds.num_frames is None or k < lvds.num_frames):
+            if lvds.frame_period_s is not None:
+                due = t0 + k * lvds.frame_period_s
+                if imp.jitter_s:
+                    due += rng.uniform(0, imp.jitter_s)
+                wait = due - time.monotonic()
+                if wait > 0 and self._stream_stop.wait(wait):
+                    break
+            pending += lvds.frames(k)
+            k += 1
+            c.frames_streamed += 1
+            off = 0
+            while len(pending) - off >= size:
+                send(encode_data_packet(seq, pos, memoryview(pending)[off : off + size]))
+                seq += 1
+                pos += size
+                off += size
+            del pending[:off]
+        if pending:  # the FPGA flushes what it holds when the LVDS goes quiet
+            send(encode_data_packet(seq, pos, bytes(pending)))
+            pos += len(pending)
+        if held is not None:
+            self._send(held)
+        c.bytes_streamed = pos
+        self.streaming_done.set()
+
+    def _send(self, pkt: bytes) -> None:
+        while True:
+            try:
+                self._data.sendto(pkt, self.data_dest)
+                self.counters.packets_sent += 1
+                return
+            except BlockingIOError:
+                time.sleep(0.0001)
+            except OSError:
+                return
