@@ -32,6 +32,9 @@ def _register() -> None:
     from onboard_agent.cli import profiles as _profiles
 
     _profiles.register(app)
+    from onboard_agent.cli import groundstation as _groundstation
+
+    _groundstation.register(app)
 
 
 _register()

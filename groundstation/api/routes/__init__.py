@@ -1,0 +1,1 @@
+"""One router per resource: auth, vehicles, agent, profiles, missions, recordings, viz."""

@@ -1,0 +1,105 @@
+"""Missions: validate, upload, start, pause, abort, status."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Path, status
+from pydantic import BaseModel, ConfigDict, Field
+
+from groundstation.api.deps import (
+    AUTH_RESPONSES,
+    COMMAND_RESPONSES,
+    OperatorDep,
+    StationDep,
+    ViewerDep,
+    relay,
+)
+from groundstation.missions import MissionCheck, check_mission
+from groundstation.vehicles import VehicleUnavailableError
+from onboard_agent.runtime.protocol import (
+    NAME_PATTERN,
+    Ack,
+    MissionAbort,
+    MissionPause,
+    MissionStart,
+    MissionUpload,
+)
+
+router = APIRouter(tags=["missions"], responses=AUTH_RESPONSES)
+VehicleId = Path(pattern=NAME_PATTERN)
+
+
+class MissionDoc(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid")
+    mission: dict[str, Any] = Field(description="the mission document (flight schema, as JSON)")
+
+
+class UploadRequest(MissionDoc):
+    mission_id: str = Field(default="mission", pattern=NAME_PATTERN)
+
+
+class MissionStatus(BaseModel):
+    vehicle_id: str
+    mission_id: str | None
+    mission: dict[str, Any] | None
+    progress: dict[str, Any] | None
+
+
+@router.post("/api/missions/validate")
+def validate(_: ViewerDep, req: MissionDoc) -> MissionCheck:
+    """Check a mission against the flight schema without sending it anywhere."""
+    return check_mission(req.mission)
+
+
+@router.post(
+    "/api/vehicles/{vehicle_id}/mission",
+    responses={**COMMAND_RESPONSES, 422: {"description": "invalid mission"}},
+)
+async def upload(
+    _: OperatorDep, station: StationDep, req: UploadRequest, vehicle_id: str = VehicleId
+) -> Ack:
+    """Validate (where the station can) and upload; the vehicle's ack has the final word."""
+    check = check_mission(req.mission)
+    if not check.valid:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, check.problems)
+    ack = await relay(
+        station, vehicle_id, MissionUpload(mission_id=req.mission_id, mission=req.mission)
+    )
+    if ack.ok:
+        session = station.vehicles.get(vehicle_id)
+        session.mission, session.mission_id = req.mission, req.mission_id
+    return ack
+
+
+@router.post("/api/vehicles/{vehicle_id}/mission/start", responses=COMMAND_RESPONSES)
+async def start(_: OperatorDep, station: StationDep, vehicle_id: str = VehicleId) -> Ack:
+    return await relay(station, vehicle_id, MissionStart())
+
+
+@router.post("/api/vehicles/{vehicle_id}/mission/pause", responses=COMMAND_RESPONSES)
+async def pause(_: OperatorDep, station: StationDep, vehicle_id: str = VehicleId) -> Ack:
+    return await relay(station, vehicle_id, MissionPause())
+
+
+@router.post("/api/vehicles/{vehicle_id}/mission/abort", responses=COMMAND_RESPONSES)
+async def abort(_: OperatorDep, station: StationDep, vehicle_id: str = VehicleId) -> Ack:
+    """Abort the mission now; the vehicle holds position."""
+    return await relay(station, vehicle_id, MissionAbort())
+
+
+@router.get("/api/vehicles/{vehicle_id}/mission", responses={404: {"description": "unknown"}})
+def mission_status(_: ViewerDep, station: StationDep, vehicle_id: str = VehicleId) -> MissionStatus:
+    """The last uploaded mission and the vehicle's latest progress report."""
+    try:
+        session = station.vehicles.get(vehicle_id)
+    except VehicleUnavailableError as exc:
+        raise HTTPException(exc.status, str(exc)) from None
+    progress = session.latest.get("mission")
+    shown = progress.model_dump(mode="json") if progress else None
+    return MissionStatus(
+        vehicle_id=vehicle_id,
+        mission_id=session.mission_id,
+        mission=session.mission,
+        progress=shown,
+    )

@@ -1,0 +1,71 @@
+"""Assembles the ground-station app: middleware, routers, the dashboard, the lifespan.
+
+``create_app(settings)`` loads (or generates and prints once) the tokens, then builds the
+FastAPI app. The lifespan starts the viser 3D view and the recorder and stops them again.
+CORS is closed by default (the dashboard is same-origin); ``cors_origins`` opens it to named
+origins only, for GET/POST/PUT/DELETE with the Authorization and Content-Type headers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import AsyncIterator
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from groundstation.api.routes import agent, auth, missions, profiles, recordings, vehicles, viz
+from groundstation.limits import BodyLimit
+from groundstation.scene import SceneView
+from groundstation.security import load_tokens
+from groundstation.settings import Settings
+from groundstation.station import Station
+from onboard_agent import __version__
+
+
+def create_app(settings: Settings) -> FastAPI:
+    tokens, generated = load_tokens(settings)
+    if generated:
+        _announce(settings, tokens.operator, tokens.viewer, tokens.agent, generated)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        scene = SceneView(settings.host, settings.viser_port) if settings.viser else None
+        station = Station(settings, tokens, scene)
+        app.state.station = station
+        try:
+            yield
+        finally:
+            station.close()
+
+    app = FastAPI(
+        title="BatMobility ground station",
+        version=__version__,
+        description="Vehicles, profiles, missions and recordings of the BatMobility agents. "
+        "Send `Authorization: Bearer <token>` (viewer token to read, operator token to command).",
+        lifespan=lifespan,
+    )
+    app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "PUT", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+            allow_credentials=False,
+        )
+    for module in (auth, vehicles, agent, profiles, missions, recordings, viz):
+        app.include_router(module.router)
+    app.frontend("/", directory=settings.web_dir)
+    return app
+
+
+def _announce(settings: Settings, operator: str, viewer: str, agent: str, new: list[str]) -> None:
+    """Print newly generated tokens once (they are kept in <data_dir>/tokens.toml)."""
+    shown = {"operator": operator, "viewer": viewer, "agent": agent}
+    lines = [f"Generated ground-station tokens (kept in {settings.data_dir / 'tokens.toml'}):"]
+    lines += [f"  {name:8s} {shown[name]}" for name in new]
+    if "operator" in new:
+        lines.append(f"Dashboard: http://{settings.host}:{settings.port}/#token={operator}")
+    print("\n".join(lines), file=sys.stderr, flush=True)

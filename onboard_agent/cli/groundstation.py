@@ -1,0 +1,52 @@
+"""``batmobility groundstation``: the FastAPI ground station, its dashboard and 3D view."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def groundstation(
+    host: Annotated[
+        str | None,
+        typer.Option(
+            help="bind address [default: 127.0.0.1; keep it unless the LAN needs the station]"
+        ),
+    ] = None,
+    port: Annotated[int | None, typer.Option(help="HTTP port [default: 8000]")] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="settings TOML (see docs/groundstation.md)")
+    ] = None,
+    data_dir: Annotated[
+        Path | None, typer.Option(help="tokens, recordings, custom profiles")
+    ] = None,
+    viser_port: Annotated[int | None, typer.Option(help="port of the viser 3D view")] = None,
+    no_viser: Annotated[bool, typer.Option("--no-viser", help="run without the 3D view")] = False,
+) -> None:
+    """Run the ground station: REST + WebSocket API, the browser dashboard, the viser 3D
+    view and rerun recordings. Agents connect to ws://HOST:PORT/api/agent.
+
+    Tokens not set in the settings file or environment (BATMOBILITY_GS_OPERATOR_TOKEN,
+    ..._VIEWER_TOKEN, ..._AGENT_TOKEN) are generated at first start and printed once.
+    """
+    import uvicorn
+
+    from groundstation.app import create_app
+    from groundstation.settings import load_settings
+
+    settings = load_settings(
+        config,
+        host=host,
+        port=port,
+        data_dir=data_dir,
+        viser_port=viser_port,
+        viser=False if no_viser else None,
+    )
+    app = create_app(settings)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info", ws_max_size=1 << 20)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("groundstation")(groundstation)

@@ -1,0 +1,1 @@
+"""The onboard agent runtime: composition, scheduling, profile switching, ground-station link."""

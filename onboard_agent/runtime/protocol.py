@@ -1,0 +1,487 @@
+"""The agent <-> ground-station protocol, version 1 (``docs/protocol.md`` describes it).
+
+One WebSocket per vehicle, opened by the agent. Text frames carry one JSON object each, told
+apart by ``type``; binary frames carry one heatmap each (:class:`Heatmap`, a fixed 44-byte
+little-endian header followed by uint8 pixels). The first text frame from the agent must be
+:class:`Hello` (vehicle id, token, protocol version); the station answers :class:`Welcome` or
+:class:`Reject` and closes. After that the agent streams telemetry and answers every
+:class:`Command` with exactly one :class:`Ack` carrying the command's id.
+
+Anything that does not parse -- unknown ``type``, unknown or missing field, wrong type,
+out-of-range value, oversized message, bad binary header -- raises :class:`ProtocolError`,
+whose message names the field, the value and the limit.
+
+Units and frames: times ``t`` are Unix seconds (the agent's clock) when the quantity was
+measured; velocities ``vx, vy`` are m/s in the downward radar's array frame
+(ARCHITECTURE 4.1); flow is rad/s in the same frame; altitude is m above ground; quality
+is 0..255 as sent to PX4; poses are local NED (m) with a body-to-NED quaternion (w, x, y, z);
+avoidance setpoints are body-frame FRD m/s and rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+PROTOCOL_VERSION = 1
+"""Bump on any incompatible change; the station rejects a hello of another version."""
+
+MAX_TEXT_BYTES = 256 * 1024
+"""Largest JSON message either side accepts (a profile or mission upload fits easily)."""
+
+MAX_HEATMAP_SIDE = 512
+"""Largest heatmap side (rows or columns) a binary frame may carry."""
+
+HEATMAP_MAGIC = b"BH"
+HEATMAP_HEADER = struct.Struct("<2sBBIdHHffffff")
+"""magic, version, kind, frame, t, rows, cols, value lo/hi, row-axis lo/hi, col-axis lo/hi."""
+
+NAME_PATTERN = r"^[A-Za-z0-9_.-]{1,40}$"
+KEY_PATTERN = r"^[a-z][a-z0-9_]{0,39}$"
+COMMAND_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+
+
+class ProtocolError(ValueError):
+    """A message that is not valid protocol: the text names field, value and limit."""
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
+Key = Annotated[str, Field(pattern=KEY_PATTERN)]
+Time = Annotated[float, Field(ge=0, description="Unix time, s")]
+Prob = Annotated[float, Field(ge=0.0, le=1.0)]
+Vec3 = tuple[float, float, float]
+
+
+# ---- session --------------------------------------------------------------------------------
+class Hello(_Msg):
+    """First message of the agent: who it is and its token."""
+
+    type: Literal["hello"] = "hello"
+    version: int = Field(description="protocol version the agent speaks")
+    vehicle_id: Name
+    token: str = Field(min_length=16, max_length=256)
+    agent_version: str = Field(default="", max_length=64)
+    profile: Name | None = Field(default=None, description="active profile at connect time")
+    profiles: list[Name] = Field(default_factory=list, max_length=64)
+
+
+class Welcome(_Msg):
+    """The station accepted the hello."""
+
+    type: Literal["welcome"] = "welcome"
+    version: int = PROTOCOL_VERSION
+    vehicle_id: Name
+    server_time: Time
+
+
+class Reject(_Msg):
+    """The station refused the hello (bad token, wrong version); it closes next."""
+
+    type: Literal["reject"] = "reject"
+    reason: str = Field(max_length=500)
+
+
+# ---- telemetry ------------------------------------------------------------------------------
+class Flow(_Msg):
+    """One downward update: velocity, angular flow, altitude and quality (array frame 4.1)."""
+
+    type: Literal["flow"] = "flow"
+    t: Time
+    frame: int = Field(ge=0)
+    vx: float = Field(ge=-50, le=50, description="m/s along array +X")
+    vy: float = Field(ge=-50, le=50, description="m/s along array +Y")
+    flow_x: float = Field(ge=-100, le=100, description="rad/s, vx / altitude")
+    flow_y: float = Field(ge=-100, le=100, description="rad/s, vy / altitude")
+    altitude: float = Field(ge=0, le=100, description="m above ground")
+    quality: int = Field(ge=0, le=255, description="as sent to PX4")
+
+
+class Obstacles(_Msg):
+    """One forward update: obstacle probability per sector (ARCHITECTURE 4.2)."""
+
+    type: Literal["obstacles"] = "obstacles"
+    t: Time
+    frame: int = Field(ge=0)
+    p_left: Prob
+    p_center: Prob
+    p_right: Prob
+
+
+class Avoidance(_Msg):
+    """An avoidance decision and the body-frame setpoint it produced."""
+
+    type: Literal["avoidance"] = "avoidance"
+    t: Time
+    action: Key = Field(description="e.g. continue, slow, stop, steer_left, steer_right")
+    vx: float = Field(ge=-20, le=20, description="body forward, m/s")
+    vy: float = Field(ge=-20, le=20, description="body right, m/s")
+    vz: float = Field(ge=-20, le=20, description="body down, m/s")
+    yaw_rate: float = Field(ge=-10, le=10, description="rad/s")
+    reason: str = Field(default="", max_length=200)
+
+
+class Aiding(_Msg):
+    """PX4 EKF2 aiding sources in use (estimator_status control flags)."""
+
+    flow: bool = False
+    range: bool = False
+    baro: bool = False
+    gps: bool = False
+
+
+class Battery(_Msg):
+    voltage_v: float = Field(ge=0, le=100)
+    remaining: Prob | None = Field(default=None, description="fraction 0..1, None = unknown")
+
+
+class Link(_Msg):
+    """Health of the agent's own links, as seen on board."""
+
+    px4_age_s: float | None = Field(default=None, ge=0, description="since last HEARTBEAT")
+    down_radar_age_s: float | None = Field(default=None, ge=0, description="since last frame")
+    front_radar_age_s: float | None = Field(default=None, ge=0, description="since last frame")
+
+
+class VehicleState(_Msg):
+    """Low-rate vehicle state (PX4 and agent)."""
+
+    type: Literal["state"] = "state"
+    t: Time
+    mode: str = Field(max_length=40, description="PX4 flight mode, e.g. POSCTL, OFFBOARD")
+    armed: bool
+    aiding: Aiding
+    battery: Battery | None = None
+    link: Link = Field(default_factory=Link)
+    profile: Name | None = None
+    recording: bool = False
+
+
+class Pose(_Msg):
+    """Vehicle pose in local NED; ``source = truth`` only from a simulator."""
+
+    type: Literal["pose"] = "pose"
+    t: Time
+    source: Literal["estimate", "truth"] = "estimate"
+    position: Vec3 = Field(description="NED, m")
+    q_wxyz: tuple[float, float, float, float] = Field(description="body -> NED")
+
+
+class SceneObstacle(_Msg):
+    shape: Literal["box", "cylinder"]
+    center: Vec3 = Field(description="NED, m")
+    size: Vec3 = Field(description="box: extents; cylinder: diameter, diameter, height (m)")
+
+
+class Scene(_Msg):
+    """The simulator's obstacles (sent once after connect, and on change)."""
+
+    type: Literal["scene"] = "scene"
+    obstacles: list[SceneObstacle] = Field(max_length=256)
+
+
+class Timings(_Msg):
+    """Stage durations of one pipeline update, ms (e.g. dsp, inference, mavlink, total)."""
+
+    type: Literal["timings"] = "timings"
+    t: Time
+    pipeline: Literal["down", "front"]
+    frame: int = Field(ge=0)
+    stages_ms: dict[Key, Annotated[float, Field(ge=0, le=10_000)]] = Field(max_length=16)
+
+
+class Counters(_Msg):
+    """Monotonic counters (frames, dropped, late, telemetry_dropped, ...)."""
+
+    type: Literal["counters"] = "counters"
+    t: Time
+    values: dict[Key, Annotated[int, Field(ge=0)]] = Field(max_length=32)
+
+
+class Event(_Msg):
+    """Something worth a line in the event log (failsafe, STATUSTEXT, avoidance, switch)."""
+
+    type: Literal["event"] = "event"
+    t: Time
+    level: Literal["debug", "info", "warning", "error", "critical"]
+    source: Key = Field(description="e.g. px4, failsafe, avoidance, profile, mission, agent")
+    text: str = Field(min_length=1, max_length=500)
+
+
+MissionStateName = Literal["idle", "uploaded", "running", "paused", "done", "aborted", "failed"]
+
+
+class MissionProgress(_Msg):
+    """Where the vehicle is in its mission."""
+
+    type: Literal["mission"] = "mission"
+    t: Time
+    state: MissionStateName
+    mission_id: Name | None = None
+    step: int = Field(default=0, ge=0, description="current step, 0-based")
+    steps: int = Field(default=0, ge=0, description="steps in the mission")
+    step_elapsed_s: float = Field(default=0.0, ge=0)
+
+
+# ---- commands -------------------------------------------------------------------------------
+class ProfileSwitch(_Msg):
+    kind: Literal["profile_switch"] = "profile_switch"
+    profile: Name
+
+
+class ProfileEdit(_Msg):
+    """A complete profile (the TOML tables as JSON); the agent validates it before applying."""
+
+    kind: Literal["profile_edit"] = "profile_edit"
+    profile: dict[str, Any]
+
+
+class MissionUpload(_Msg):
+    """A mission document (the flight schema, as JSON); the agent validates it."""
+
+    kind: Literal["mission_upload"] = "mission_upload"
+    mission_id: Name
+    mission: dict[str, Any]
+
+
+class MissionStart(_Msg):
+    kind: Literal["mission_start"] = "mission_start"
+
+
+class MissionPause(_Msg):
+    kind: Literal["mission_pause"] = "mission_pause"
+
+
+class MissionAbort(_Msg):
+    """Stop the mission now and hold position."""
+
+    kind: Literal["mission_abort"] = "mission_abort"
+
+
+class Land(_Msg):
+    kind: Literal["land"] = "land"
+
+
+class RecordingSwitch(_Msg):
+    """Onboard raw capture / telemetry log on or off."""
+
+    kind: Literal["recording"] = "recording"
+    on: bool
+
+
+CommandBody = Annotated[
+    ProfileSwitch
+    | ProfileEdit
+    | MissionUpload
+    | MissionStart
+    | MissionPause
+    | MissionAbort
+    | Land
+    | RecordingSwitch,
+    Field(discriminator="kind"),
+]
+COMMAND_KINDS: tuple[str, ...] = (
+    "profile_switch",
+    "profile_edit",
+    "mission_upload",
+    "mission_start",
+    "mission_pause",
+    "mission_abort",
+    "land",
+    "recording",
+)
+
+CommandId = Annotated[str, Field(pattern=COMMAND_ID_PATTERN)]
+
+
+class Command(_Msg):
+    """A command from the station; the agent answers with one :class:`Ack` of the same id."""
+
+    type: Literal["command"] = "command"
+    id: CommandId
+    body: CommandBody
+
+
+class Ack(_Msg):
+    """The agent's answer to a command: ``ok`` or a reason it was refused or failed."""
+
+    type: Literal["ack"] = "ack"
+    id: CommandId
+    ok: bool
+    reason: str | None = Field(default=None, max_length=2000)
+    detail: dict[str, Any] | None = Field(default=None, description="e.g. switch_time_ms")
+
+    @classmethod
+    def success(cls, command: Command, **detail: Any) -> Ack:
+        return cls(id=command.id, ok=True, detail=detail or None)
+
+    @classmethod
+    def failure(cls, command: Command | str, reason: str) -> Ack:
+        cid = command.id if isinstance(command, Command) else command
+        return cls(id=cid, ok=False, reason=reason[:2000])
+
+
+Telemetry = (
+    Flow
+    | Obstacles
+    | Avoidance
+    | VehicleState
+    | Pose
+    | Scene
+    | Timings
+    | Counters
+    | Event
+    | MissionProgress
+)
+AgentMessage = Annotated[Hello | Ack | Telemetry, Field(discriminator="type")]
+StationMessage = Annotated[Welcome | Reject | Command, Field(discriminator="type")]
+
+_AGENT = TypeAdapter(AgentMessage)
+_STATION = TypeAdapter(StationMessage)
+
+
+def _problems(exc: ValidationError) -> str:
+    out = []
+    for err in exc.errors()[:5]:
+        loc = ".".join(str(p) for p in err["loc"]) or "(message)"
+        got = err.get("input")
+        shown = "" if isinstance(got, dict | list) else f" (got {str(got)[:60]!r})"
+        out.append(f"{loc}: {err['msg']}{shown}")
+    return "; ".join(out)
+
+
+def _parse(adapter: TypeAdapter[Any], text: str | bytes, who: str) -> Any:
+    if len(text) > MAX_TEXT_BYTES:
+        raise ProtocolError(f"{who} message: {len(text)} bytes exceeds {MAX_TEXT_BYTES}")
+    try:
+        return adapter.validate_json(text)
+    except ValidationError as exc:
+        raise ProtocolError(f"{who} message: {_problems(exc)}") from None
+
+
+def parse_agent_message(text: str | bytes) -> Hello | Ack | Telemetry:
+    """Validate one JSON text frame sent by an agent; :class:`ProtocolError` if invalid."""
+    return _parse(_AGENT, text, "agent")
+
+
+def parse_station_message(text: str | bytes) -> Welcome | Reject | Command:
+    """Validate one JSON text frame sent by the station; :class:`ProtocolError` if invalid."""
+    return _parse(_STATION, text, "station")
+
+
+def encode(msg: BaseModel) -> str:
+    """A message as its JSON text frame."""
+    return msg.model_dump_json()
+
+
+# ---- binary heatmaps ------------------------------------------------------------------------
+class HeatmapKind(IntEnum):
+    """What a binary frame holds (rows x cols)."""
+
+    DOWN_X = 0
+    """Downward doppler-angle, X sub-array: rows doppler (m/s), cols angle (deg)."""
+    DOWN_Y = 1
+    """Downward doppler-angle, Y sub-array: rows doppler (m/s), cols angle (deg)."""
+    FRONT = 2
+    """Forward Capon range-angle: rows range (m), cols azimuth (deg, + right)."""
+
+
+@dataclass(frozen=True)
+class Heatmap:
+    """A heatmap quantised to uint8: pixel 0..255 maps linearly to ``value_range``.
+
+    ``row_range`` / ``col_range`` give the axis values of the first and last row / column
+    (m/s or m for rows, deg for columns), so a viewer can draw axes and sector lines.
+    """
+
+    kind: HeatmapKind
+    frame: int
+    t: float
+    pixels: np.ndarray
+    value_range: tuple[float, float] = (0.0, 1.0)
+    row_range: tuple[float, float] = (0.0, 1.0)
+    col_range: tuple[float, float] = (0.0, 1.0)
+
+    def encode(self) -> bytes:
+        """The binary frame: header then ``rows * cols`` uint8, row-major."""
+        px = self.pixels
+        if px.dtype != np.uint8 or px.ndim != 2:
+            raise ProtocolError(
+                f"heatmap pixels: need a 2-D uint8 array, got {px.dtype} {px.shape}"
+            )
+        rows, cols = px.shape
+        _check_shape(rows, cols)
+        if not 0 <= self.frame < 2**32:
+            raise ProtocolError(f"heatmap frame: {self.frame} outside 0..2^32-1")
+        nums = (self.t, *self.value_range, *self.row_range, *self.col_range)
+        if not all(math.isfinite(v) for v in nums):
+            raise ProtocolError(f"heatmap header: non-finite number in {nums}")
+        head = HEATMAP_HEADER.pack(
+            HEATMAP_MAGIC,
+            PROTOCOL_VERSION,
+            int(self.kind),
+            self.frame,
+            self.t,
+            rows,
+            cols,
+            *self.value_range,
+            *self.row_range,
+            *self.col_range,
+        )
+        return head + np.ascontiguousarray(px).tobytes()
+
+
+def _check_shape(rows: int, cols: int) -> None:
+    for name, n in (("rows", rows), ("cols", cols)):
+        if not 1 <= n <= MAX_HEATMAP_SIDE:
+            raise ProtocolError(f"heatmap {name}: {n} outside 1..{MAX_HEATMAP_SIDE}")
+
+
+def decode_heatmap(data: bytes) -> Heatmap:
+    """Parse a binary heatmap frame; :class:`ProtocolError` on any header or size mismatch."""
+    size = HEATMAP_HEADER.size
+    if len(data) < size:
+        raise ProtocolError(
+            f"heatmap frame: {len(data)} bytes is shorter than the {size}-byte header"
+        )
+    magic, version, kind, frame, t, rows, cols, *ranges = HEATMAP_HEADER.unpack_from(data)
+    if magic != HEATMAP_MAGIC:
+        raise ProtocolError(f"heatmap magic: {magic!r}, expected {HEATMAP_MAGIC!r}")
+    if version != PROTOCOL_VERSION:
+        raise ProtocolError(f"heatmap version: {version}, this side speaks {PROTOCOL_VERSION}")
+    if kind not in HeatmapKind._value2member_map_:
+        raise ProtocolError(f"heatmap kind: {kind}, known kinds 0..{len(HeatmapKind) - 1}")
+    _check_shape(rows, cols)
+    if len(data) != size + rows * cols:
+        raise ProtocolError(
+            f"heatmap frame: {len(data)} bytes, header says {size} + {rows} x {cols}"
+        )
+    if not all(math.isfinite(v) for v in (t, *ranges)) or t < 0:
+        raise ProtocolError(f"heatmap header: bad time or range in {(t, *ranges)}")
+    px = np.frombuffer(data, dtype=np.uint8, offset=size).reshape(rows, cols)
+    return Heatmap(
+        kind=HeatmapKind(kind),
+        frame=frame,
+        t=t,
+        pixels=px,
+        value_range=(ranges[0], ranges[1]),
+        row_range=(ranges[2], ranges[3]),
+        col_range=(ranges[4], ranges[5]),
+    )
+
+
+def quantize(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Map ``values`` linearly from [lo, hi] to uint8 0..255, clipping outside."""
+    if not hi > lo:
+        raise ProtocolError(f"quantize: range [{lo}, {hi}] must be increasing")
+    scaled = (np.asarray(values, dtype=np.float32) - lo) * (255.0 / (hi - lo))
+    return np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
