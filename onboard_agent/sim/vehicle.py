@@ -164,6 +164,8 @@ class SimVehicle:
         self._step_handlers: list[Callable[[TrueState], None]] = []
         self.statustexts: list[str] = []
         self.received: dict[str, int] = {}
+        self.flow_quality_counts = [0, 0]  # OPTICAL_FLOW_RAD received with quality 0 / > 0
+        self.mute = False  # True: send nothing (a one-way radio loss, for tests)
         # true state
         self.p = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
@@ -272,7 +274,7 @@ class SimVehicle:
                 self._handle(m)
 
     def _send(self, msg: Any) -> None:
-        if self._sock is None:
+        if self._sock is None or self.mute:
             return
         with contextlib.suppress(OSError):
             self._sock.sendto(msg.pack(self._mav), self._peer)
@@ -430,6 +432,7 @@ class SimVehicle:
         e = self.est
         e.t_flow_msg = self._t
         e.flow_samples += 1
+        self.flow_quality_counts[m.quality > 0] += 1
         dt = int(m.integration_time_us) * 1e-6
         if not 0 < dt < 1.0:
             return

@@ -1,10 +1,11 @@
 """Fly a mission end to end against the simulated PX4 over loopback UDP.
 
-:func:`run_sim_mission` starts a :class:`~onboard_agent.sim.vehicle.SimVehicle` on a free
-127.0.0.1 port, a :class:`~onboard_agent.flight.stack.FlightStack` connected to it with
-``udpout:``, IDEAL flow (and, with ``walls``, IDEAL obstacles) from the simulator's ground
-truth, and runs the :class:`~onboard_agent.flight.executor.MissionExecutor`. The same code
-paths as a real flight are used everywhere except the ideal radar stand-ins.
+:class:`SimRun` starts a :class:`~onboard_agent.sim.vehicle.SimVehicle` on a free 127.0.0.1
+port, a :class:`~onboard_agent.flight.stack.FlightStack` connected to it with ``udpout:``,
+IDEAL flow and IDEAL obstacles (walls, or open space) from the simulator's ground truth, and
+runs the :class:`~onboard_agent.flight.executor.MissionExecutor`. Everything except the ideal
+radar stand-ins is the code that flies a real vehicle. Tests reach ``run.vehicle``,
+``run.stack`` and ``run.feeder`` from ``on_event`` to inject faults.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from onboard_agent.flight.clock import Clock, WallClock
-from onboard_agent.flight.executor import MissionEvent
+from onboard_agent.flight.executor import MissionEvent, MissionExecutor
+from onboard_agent.flight.failsafe import FailsafeConfig
 from onboard_agent.flight.link import LinkConfig
 from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.offboard import SetpointLimits
@@ -36,6 +38,79 @@ class SimRunResult:
     min_wall_distance_m: float = math.inf
 
 
+class SimRun:
+    """One mission against a fresh simulated PX4 (see module doc)."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        flow_rate_hz: float,
+        clock: Clock | None = None,
+        walls: list[Wall] | None = None,
+        gs_last_seen: Callable[[], float] | None = None,
+        failsafe: FailsafeConfig | None = None,
+        flow_bias_body_m_s: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        self.mission = mission
+        self.clock = clock or WallClock()
+        self.walls = walls or []
+        self.vehicle = SimVehicle(SimVehicleConfig(listen_port=0), self.clock)
+        lim = mission.limits
+        self.stack = FlightStack(
+            LinkConfig(connection="udpout:127.0.0.1:1"),  # port set in run()
+            flow_rate_hz,
+            self.clock,
+            setpoint_limits=SetpointLimits(
+                max_horizontal_m_s=lim.max_speed_m_s, max_vertical_m_s=lim.max_vertical_m_s,
+                max_yaw_rate_deg_s=lim.max_yaw_rate_deg_s),
+            failsafe=failsafe,
+            gs_last_seen=gs_last_seen,
+        )
+        self.feeder = IdealFlowFeeder(self.vehicle, self.stack.flow, flow_rate_hz,
+                                      bias_body_m_s=flow_bias_body_m_s)
+        # avoidance is always live: open space gives ideal p = 0 (no input would block forward)
+        self.obstacles = IdealObstacles(self.vehicle, self.walls, self.stack.avoidance.update,
+                                        flow_rate_hz)
+        self.executor: MissionExecutor | None = None
+
+    def run(self, on_event: Callable[[MissionEvent], None] | None = None,
+            timeout_s: float = 900.0) -> SimRunResult:
+        result = SimRunResult(state="idle", events=[])
+        last_track = [-math.inf]
+
+        def record(tr: TrueState) -> None:
+            result.max_altitude_m = max(result.max_altitude_m, tr.altitude_m)
+            if tr.t - last_track[0] >= 0.1:
+                last_track[0] = tr.t
+                result.track.append(tr)
+
+        self.vehicle.on_step(record)
+        self.vehicle.start()
+        self.stack.link.config = self.stack.link.config.model_copy(
+            update={"connection": f"udpout:127.0.0.1:{self.vehicle.port}"})
+        try:
+            self.stack.link.start()
+            self.feeder.start()  # flow flows before anything is asked, as on a real vehicle
+            self.obstacles.start()
+            self.stack.start()
+            self.executor = self.stack.executor(self.mission, on_event)
+            self.executor.start()
+            result.state = self.executor.wait(timeout_s)
+            result.events = list(self.executor.events)
+        finally:
+            self.obstacles.stop()
+            self.feeder.stop()
+            result.flow_sent = self.stack.flow.sent
+            result.setpoints_sent = self.stack.offboard.sent
+            self.stack.close()
+            self.vehicle.close()
+        if self.walls:
+            result.min_wall_distance_m = min(
+                (min(ray_distance((t.position[0], t.position[1]), math.radians(a), self.walls)
+                     for a in range(0, 360, 5)) for t in result.track), default=math.inf)
+        return result
+
+
 def run_sim_mission(
     mission: Mission,
     flow_rate_hz: float,
@@ -45,48 +120,4 @@ def run_sim_mission(
     timeout_s: float = 900.0,
 ) -> SimRunResult:
     """Run ``mission`` against a fresh simulated PX4; returns the final state and the track."""
-    clock = clock or WallClock()
-    vehicle = SimVehicle(SimVehicleConfig(listen_port=0), clock).start()
-    lim = mission.limits
-    stack = FlightStack(
-        LinkConfig(connection=f"udpout:127.0.0.1:{vehicle.port}"),
-        flow_rate_hz,
-        clock,
-        setpoint_limits=SetpointLimits(
-            max_horizontal_m_s=lim.max_speed_m_s, max_vertical_m_s=lim.max_vertical_m_s,
-            max_yaw_rate_deg_s=lim.max_yaw_rate_deg_s),
-    )
-    result = SimRunResult(state="idle", events=[])
-    last_track = [-math.inf]
-
-    def record(tr: TrueState) -> None:
-        result.max_altitude_m = max(result.max_altitude_m, tr.altitude_m)
-        if tr.t - last_track[0] >= 0.1:
-            last_track[0] = tr.t
-            result.track.append(tr)
-
-    vehicle.on_step(record)
-    feeder = IdealFlowFeeder(vehicle, stack.flow, flow_rate_hz)
-    # avoidance is always live: no walls means ideal p = 0 (an unknown scene blocks forward)
-    obstacles = IdealObstacles(vehicle, walls or [], stack.avoidance.update, flow_rate_hz)
-    try:
-        stack.link.start()
-        feeder.start()  # flow flows before we ask anything, like on a real vehicle
-        obstacles.start()
-        stack.start()
-        ex = stack.executor(mission, on_event)
-        ex.start()
-        result.state = ex.wait(timeout_s)
-        result.events = list(ex.events)
-    finally:
-        obstacles.stop()
-        feeder.stop()
-        result.flow_sent = stack.flow.sent
-        result.setpoints_sent = stack.offboard.sent
-        stack.close()
-        vehicle.close()
-    if walls:
-        result.min_wall_distance_m = min(
-            (min(ray_distance((t.position[0], t.position[1]), math.radians(a), walls)
-                 for a in range(0, 360, 5)) for t in result.track), default=math.inf)
-    return result
+    return SimRun(mission, flow_rate_hz, clock, walls).run(on_event, timeout_s)

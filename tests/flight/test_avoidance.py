@@ -1,0 +1,96 @@
+"""N-of-M sector filter, the reactive policy and the safety gate."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from onboard_agent.flight.avoidance import Avoidance, AvoidanceConfig, ObstacleReading
+from onboard_agent.flight.clock import Clock
+from onboard_agent.flight.offboard import Setpoint
+
+
+class FakeTime(Clock):
+    """A clock the test advances by hand (the real clock type, with settable time)."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def now(self) -> float:
+        return self.t
+
+
+def _feed(av: Avoidance, clock: FakeTime, probs: list[tuple[float, float, float]]) -> None:
+    for p in probs:
+        clock.t += 0.025
+        av.update(ObstacleReading(clock.t, *p))
+
+
+def test_n_of_m_with_hysteresis() -> None:
+    clock = FakeTime()
+    av = Avoidance(AvoidanceConfig(window=5, enter_votes=3, exit_votes=1), clock)
+    _feed(av, clock, [(0, 0.9, 0), (0, 0.1, 0), (0, 0.9, 0)])
+    assert av.blocked == (False, False, False)  # 2 of 5 votes
+    _feed(av, clock, [(0, 0.8, 0)])
+    assert av.blocked == (False, True, False)  # 3 of 5
+    _feed(av, clock, [(0, 0.1, 0), (0, 0.1, 0), (0, 0.1, 0)])
+    assert av.blocked[1]  # 2 votes left in the window (0.9, 0.8): hysteresis holds it
+    _feed(av, clock, [(0, 0.1, 0)])
+    assert not av.blocked[1]  # 1 vote left -> clear
+
+
+def test_stale_or_missing_input_blocks_everything() -> None:
+    clock = FakeTime()
+    av = Avoidance(AvoidanceConfig(max_age_s=0.5), clock)
+    assert av.blocked == (True, True, True)
+    _feed(av, clock, [(0, 0, 0)])
+    assert av.blocked == (False, False, False)
+    clock.t += 0.6
+    assert av.blocked == (True, True, True)
+    assert av.gate(Setpoint(vx=1.0)).vx == 0.0
+
+
+def test_non_finite_probability_counts_as_obstacle() -> None:
+    clock = FakeTime()
+    av = Avoidance(AvoidanceConfig(window=3, enter_votes=2, exit_votes=0), clock)
+    _feed(av, clock, [(0, math.nan, 0), (0, 2.0, 0)])
+    assert av.blocked[1]
+
+
+def test_policy_forward_then_turn_toward_freer_side() -> None:
+    clock = FakeTime()
+    av = Avoidance(AvoidanceConfig(window=3, enter_votes=2, exit_votes=0,
+                                   turn_rate_deg_s=30), clock)
+    _feed(av, clock, [(0.0, 0.1, 0.0)] * 3)
+    d = av.decide(0.5)
+    assert d.action == "forward" and d.setpoint == Setpoint(vx=0.5)
+    _feed(av, clock, [(0.9, 0.9, 0.1)] * 3)  # left and center blocked
+    d = av.decide(0.5)
+    assert d.action == "stop_turn_right" and d.setpoint.vx == 0.0
+    assert d.setpoint.yaw_rate == math.radians(30) and d.probs == (0.9, 0.9, 0.1)
+    _feed(av, clock, [(0.1, 0.9, 0.9)] * 3)
+    d = av.decide(0.5)
+    assert d.action == "stop_turn_left" and d.setpoint.yaw_rate < 0
+    # the decisions were logged with the probabilities behind them
+    assert [x.action for x in av.log] == ["forward", "stop_turn_right", "stop_turn_left"]
+
+
+@given(st.floats(-2, 2), st.floats(-2, 2), st.floats(-1, 1), st.floats(-1, 1),
+       st.tuples(st.booleans(), st.booleans(), st.booleans()))
+def test_gate_never_moves_into_a_blocked_sector(vx: float, vy: float, vz: float, r: float,
+                                                blocked: tuple[bool, bool, bool]) -> None:
+    clock = FakeTime()
+    av = Avoidance(AvoidanceConfig(window=1, enter_votes=1, exit_votes=0), clock)
+    _feed(av, clock, [tuple(0.9 if b else 0.0 for b in blocked)])  # type: ignore[list-item]
+    out = av.gate(Setpoint(vx, vy, vz, r))
+    if blocked[1]:
+        assert out.vx <= 0
+    if blocked[0]:
+        assert out.vy >= 0
+    if blocked[2]:
+        assert out.vy <= 0
+    assert (out.vz, out.yaw_rate) == (vz, r)
+    if not any(blocked):
+        assert out == Setpoint(vx, vy, vz, r)
