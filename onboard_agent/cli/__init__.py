@@ -32,6 +32,12 @@ def _register() -> None:
     from onboard_agent.cli import profiles as _profiles
 
     _profiles.register(app)
+    from onboard_agent.cli import train as _train
+
+    _train.register(app)
+    from onboard_agent.cli import bench_models as _bench_models
+
+    _bench_models.register(app)
     from onboard_agent.cli import groundstation as _groundstation
 
     _groundstation.register(app)

@@ -1,0 +1,169 @@
+"""``batmobility train`` (flow + collision networks) and ``batmobility evaluate`` (report).
+
+torch is imported only when a command needs it (training, --dry-run), never at CLI start-up.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from onboard_agent.errors import UserError
+from onboard_agent.learn.data import DEFAULT_ROOT, collision_dir, flow_dir
+from onboard_agent.paths import MODELS
+from onboard_agent.radar.profile import available_profiles, load_profile
+
+COLLISION_DATA_PROFILE = "40hz"  # the paper's flight profile; forward radar is the same in all
+
+ProfileOpt = Annotated[
+    list[str] | None, typer.Option("--profile", "-p", help="profile(s) to train (repeatable)")
+]
+DataOpt = Annotated[Path, typer.Option("--data", help="dataset root (flow_<p>/, collision_<p>/)")]
+
+
+def _dry_run(profiles: list[str]) -> None:
+    from onboard_agent.learn.models import (
+        COLLISION_DEFAULT_ARCH,
+        STAGE_BLOCKS,
+        build_collision_model,
+        build_flow_model,
+        flops,
+        parameter_count,
+    )
+
+    print(f"{'model':<22}{'arch':<10}{'input':<14}{'params':>12}{'MFLOPs':>10}{'fp32 MB':>9}")
+
+    def row(label: str, arch: str, shape: tuple[int, int, int], collision: bool) -> None:
+        m = build_collision_model(arch) if collision else build_flow_model(arch)
+        n = parameter_count(m)
+        print(f"{label:<22}{arch:<10}{'x'.join(map(str, shape)):<14}{n:>12,}"
+              f"{flops(m, shape) / 1e6:>10.2f}{n * 4 / 2**20:>9.2f}")
+
+    for name in profiles:
+        p = load_profile(name)
+        row(f"flow_{name}", p.model, p.heatmap_shape, False)
+    front = load_profile(COLLISION_DATA_PROFILE).obstacle
+    crop = (1, round(front.max_range_m / load_profile(COLLISION_DATA_PROFILE)
+                     .front.range_resolution_m), round(30 / front.angle_res_deg) + 1)
+    row("collision", COLLISION_DEFAULT_ARCH, crop, True)
+    print("\nall flow architectures at 2x24x24:")
+    for arch in STAGE_BLOCKS:
+        row(f"  {arch}", arch, (2, 24, 24), False)
+
+
+def train_command(
+    profile: ProfileOpt = None,
+    all_: Annotated[bool, typer.Option("--all", help="all four profiles + collision")] = False,
+    collision: Annotated[bool, typer.Option("--collision", help="train the collision model")]
+    = False,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="print params and FLOPs only")]
+    = False,
+    data: DataOpt = DEFAULT_ROOT,
+    runs: Annotated[Path, typer.Option(help="where run folders go")] = Path("data/runs"),
+    epochs: Annotated[int | None, typer.Option(help="max epochs (flow 60, collision 20)")]
+    = None,
+    batch_size: Annotated[int, typer.Option(help="batch size (paper: 128)")] = 128,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (paper: 1e-4)")] = 1e-4,
+    loss: Annotated[str, typer.Option(help="flow loss: velocity (m/s) or flow (arctan v/h)")]
+    = "velocity",
+    patience: Annotated[int | None, typer.Option(help="early-stop patience, epochs")] = None,
+    seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 900.0,
+    ship: Annotated[bool, typer.Option("--ship", help="copy to --models + write model card")]
+    = False,
+    models: Annotated[Path, typer.Option(help="where --ship puts models")] = MODELS,
+) -> None:
+    """Train flow models (one per profile) and the collision model with the paper's recipe."""
+    names = available_profiles() if all_ else list(profile or [])
+    for n in names:
+        load_profile(n)  # unknown profile -> clear error before any work
+    do_collision = collision or all_
+    if dry_run:
+        _dry_run(names or available_profiles())
+        return
+    if not names and not do_collision:
+        raise UserError("train: name --profile P (repeatable), --collision or --all")
+    from onboard_agent.learn.models import build_collision_model, build_flow_model, parameter_count
+    from onboard_agent.learn.ship import ship as ship_run
+    from onboard_agent.learn.train import TrainConfig, train
+
+    common: dict[str, Any] = {
+        "data_root": data, "runs_root": runs, "batch_size": batch_size, "lr": lr,
+        "seed": seed, "threads": threads, "time_budget_s": time_budget,
+    }
+    for n in names:
+        if not flow_dir(data, n).exists():
+            raise UserError(f"{flow_dir(data, n)}: no flow dataset for profile {n}; "
+                            f"generate it with `batmobility dataset`")
+        kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss)
+        if epochs is not None:
+            kw["epochs"] = epochs
+        if patience is not None:
+            kw["patience"] = patience
+        res = train(TrainConfig(**kw))
+        print(f"flow_{n}: best epoch {res.best_epoch}, val {res.val_metric:.4f}, test "
+              + ", ".join(f"{k} {v:.4f}" for k, v in res.test_metrics.items())
+              + f" -> {res.run_dir}")
+        if ship:
+            params = parameter_count(build_flow_model(load_profile(n).model))
+            print(f"  shipped {ship_run(res.run_dir, f'flow_{n}', params, models)}")
+    if do_collision:
+        if not collision_dir(data, COLLISION_DATA_PROFILE).exists():
+            raise UserError(f"{collision_dir(data, COLLISION_DATA_PROFILE)}: no collision "
+                            f"dataset; generate it with `batmobility dataset`")
+        ckw = dict(common)
+        if epochs is not None:
+            ckw["epochs"] = epochs
+        if patience is not None:
+            ckw["patience"] = patience
+        cfg = TrainConfig.collision_defaults(COLLISION_DATA_PROFILE, **ckw)
+        res = train(cfg)
+        print(f"collision: best epoch {res.best_epoch}, val accuracy {res.val_metric:.4f}, "
+              f"test accuracy {res.test_metrics.get('accuracy', float('nan')):.4f} "
+              f"-> {res.run_dir}")
+        if ship:
+            params = parameter_count(build_collision_model(cfg.arch))
+            print(f"  shipped {ship_run(res.run_dir, 'collision', params, models)}")
+
+
+def evaluate_command(
+    report: Annotated[Path, typer.Option(help="folder for report.md and figures")],
+    profile: ProfileOpt = None,
+    data: DataOpt = DEFAULT_ROOT,
+    models: Annotated[Path, typer.Option(help="folder with flow_<p>.onnx, collision.onnx")]
+    = MODELS,
+    split: Annotated[str, typer.Option(help="dataset split to score")] = "test",
+) -> None:
+    """Score the ONNX models (and the physics baseline) on a dataset split; write a report."""
+    from onboard_agent.inference import collision_model, flow_model
+    from onboard_agent.learn.data import load_collision_split, load_flow_split
+    from onboard_agent.learn.evaluate import evaluate_collision, evaluate_flow, write_report
+
+    names = list(profile or [p for p in available_profiles() if flow_dir(data, p).exists()])
+    flows = []
+    for n in names:
+        p = load_profile(n)
+        ev = evaluate_flow(flow_model(p, models / f"flow_{n}.onnx"), load_flow_split(data, n,
+                                                                                     split))
+        flows.append(ev)
+        t = ev.table()["all"]
+        print(f"flow_{n}: median |err| x {t['model']['median_x']:.4f} y "
+              f"{t['model']['median_y']:.4f} rad/s (baseline {t['baseline']['median_x']:.4f} / "
+              f"{t['baseline']['median_y']:.4f})")
+    coll = None
+    cpath = models / "collision.onnx"
+    if cpath.exists() and collision_dir(data, COLLISION_DATA_PROFILE).exists():
+        coll = evaluate_collision(collision_model(cpath),
+                                  load_collision_split(data, COLLISION_DATA_PROFILE, split))
+        print(f"collision: accuracy {coll.table()['all']['accuracy']:.4f}")
+    if not flows and coll is None:
+        raise UserError(f"evaluate: no dataset under {data} with a model under {models}")
+    print(f"report: {write_report(report, flows, coll)}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(train_command)
+    app.command("evaluate")(evaluate_command)

@@ -1,0 +1,173 @@
+"""Physics baseline velocity from a doppler-angle heatmap, and the flow quality sent to PX4.
+
+Heatmap convention (the DSP's output, ARCHITECTURE 4.1 and radar.md §5.2-§5.3, §6.2): float32
+``(2, M, N)``, channel 0 = X sub-array, 1 = Y; rows are doppler bins from low to high (row
+``M/2`` ~ zero doppler after fftshift), columns are angles ``-theta_max..+theta_max`` with
+positive angles toward +X (or +Y). A ground point at angle theta from nadir in the plane of
+an axis has range rate ``v_r = -v sin(theta) + v_z cos(theta)`` (approaching = negative
+doppler), so a rough floor draws a band along ``v_r = -v sin(theta)``.
+
+The baseline is not learned: it undoes the heatmap's log-power window (pixel = (ln P - lo) /
+(hi - lo)), raises the power to ``sharpness`` so the band's ridge dominates the array's
+sidelobes, subtracts the noise floor (median), takes the power-weighted doppler centroid of
+each angle column (the ridge of the v*sin(theta) envelope) and fits
+``v_r = a sin(theta) + b cos(theta)`` by weighted least squares; ``v = -a`` and ``v_z = b``.
+It is exact on clean diffuse ground and degrades on smooth surfaces (power only near nadir)
+and in clutter, which is why the paper learns the mapping; here it is the sanity monitor and
+one input of :func:`flow_quality`. numpy only: this module is on the flight path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from onboard_agent.radar.profile import Profile
+
+
+@dataclass(frozen=True)
+class HeatmapAxes:
+    """Physical coordinates of heatmap rows and columns.
+
+    ``v_r_m_s[i]``: radial velocity (m/s, receding positive) at the centre of row i;
+    ``theta_rad[j]``: angle (rad, positive toward +X/+Y) at the centre of column j. Rows and
+    columns of a resized map are area-averages of the original bins, so centre ``i`` maps to
+    original bin ``(i + 0.5) * Nd / M - 0.5``.
+    """
+
+    v_r_m_s: np.ndarray
+    theta_rad: np.ndarray
+    log_span: float = 15.0  # hi - lo of the profile's ln-power window
+
+
+    @classmethod
+    def from_profile(cls, profile: Profile) -> HeatmapAxes:
+        nd = profile.fifo_loops
+        rows, cols = profile.flow.heatmap_rows, profile.flow.heatmap_cols
+        n_ang = profile.flow.num_angles
+        bins = (np.arange(rows) + 0.5) * nd / rows - 0.5
+        v_r = (bins - nd / 2) * profile.fifo_v_res_m_s
+        idx = (np.arange(cols) + 0.5) * n_ang / cols - 0.5
+        theta = np.deg2rad(-profile.flow.theta_max_deg + idx * profile.flow.theta_res_deg)
+        lo, hi = profile.flow.log_power_range
+        return cls(v_r_m_s=v_r, theta_rad=theta, log_span=hi - lo)
+
+    @property
+    def v_max_m_s(self) -> float:
+        """Largest radial speed on the doppler axis (m/s)."""
+        return float(np.max(np.abs(self.v_r_m_s)))
+
+
+@dataclass(frozen=True)
+class BaselineEstimate:
+    """Baseline velocity for a batch: arrays of shape (B,) (or scalars for one heatmap).
+
+    ``velocity``: (B, 2) m/s array frame; ``v_z``: (B,) m/s, climbing positive (mean of both
+    axes); ``contrast``: (B,) band peak above the noise floor in heatmap units (0..1);
+    ``residual``: (B, 2) weighted rms misfit of the ridge to the fitted sinusoid, m/s.
+    """
+
+    velocity: np.ndarray
+    v_z: np.ndarray
+    contrast: np.ndarray
+    residual: np.ndarray
+
+
+def baseline_velocity(
+    heatmaps: np.ndarray, axes: HeatmapAxes, sharpness: float = 2.0
+) -> BaselineEstimate:
+    """Non-learned velocity of heatmaps ``(2, M, N)`` or ``(B, 2, M, N)`` (see module doc)."""
+    h = np.asarray(heatmaps, dtype=np.float64)
+    single = h.ndim == 3
+    if single:
+        h = h[None]
+    if h.ndim != 4 or h.shape[1] != 2:
+        raise ValueError(f"heatmaps must be (2, M, N) or (B, 2, M, N), got {h.shape}")
+    m, n = h.shape[2:]
+    if (m, n) != (axes.v_r_m_s.size, axes.theta_rad.size):
+        raise ValueError(
+            f"heatmap {m} x {n} does not match the axes "
+            f"{axes.v_r_m_s.size} x {axes.theta_rad.size}"
+        )
+    flat = h.reshape(*h.shape[:2], -1)
+    peak = np.max(flat, axis=-1)
+    contrast = peak - np.median(flat, axis=-1)
+    # Linear power ** sharpness, relative to each map's peak (no overflow), minus the floor.
+    p = np.exp(sharpness * axes.log_span * (h - peak[..., None, None]))
+    p_floor = np.median(p.reshape(*p.shape[:2], -1), axis=-1)[..., None, None]
+    w = np.clip(p - p_floor, 0.0, None)  # (B, 2, M, N)
+    col_w = w.sum(axis=2)  # (B, 2, N)
+    safe = np.where(col_w > 0, col_w, 1.0)
+    ridge = np.einsum("bcmn,m->bcn", w, axes.v_r_m_s) / safe  # centroid v_r per column
+
+    s, c = np.sin(axes.theta_rad), np.cos(axes.theta_rad)
+    # Weighted normal equations of v_r = a s + b c, per (sample, axis).
+    sw, cw = col_w * s, col_w * c
+    a11, a12, a22 = (sw * s).sum(-1), (sw * c).sum(-1), (cw * c).sum(-1)
+    r1, r2 = (sw * ridge).sum(-1), (cw * ridge).sum(-1)
+    det = a11 * a22 - a12 * a12
+    ok = det > 1e-12 * np.maximum(a11 * a22, 1e-300)
+    det = np.where(ok, det, 1.0)
+    a = np.where(ok, (a22 * r1 - a12 * r2) / det, 0.0)
+    b = np.where(ok, (a11 * r2 - a12 * r1) / det, 0.0)
+    fit = a[..., None] * s + b[..., None] * c
+    total = np.where(col_w.sum(-1) > 0, col_w.sum(-1), 1.0)
+    residual = np.sqrt((col_w * (ridge - fit) ** 2).sum(-1) / total)
+
+    est = BaselineEstimate(
+        velocity=(-a).astype(np.float32),
+        v_z=b.mean(axis=1).astype(np.float32),
+        contrast=contrast.max(axis=1).astype(np.float32),
+        residual=residual.astype(np.float32),
+    )
+    if single:
+        return BaselineEstimate(est.velocity[0], est.v_z[0], est.contrast[0], est.residual[0])
+    return est
+
+
+class QualityConfig(BaseModel):
+    """Parameters of :func:`flow_quality` (PX4 OPTICAL_FLOW_RAD quality, 0 = invalid)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    min_altitude_m: float = Field(default=0.15, ge=0, description="below: quality 0")
+    max_altitude_m: float = Field(default=4.0, gt=0, description="above: quality 0")
+    contrast_low: float = Field(default=0.05, ge=0, le=1, description="band contrast -> 0")
+    contrast_high: float = Field(default=0.30, gt=0, le=1, description="band contrast -> 1")
+    agree_tol_m_s: float = Field(default=0.25, gt=0, description="absolute agreement tol")
+    agree_tol_rel: float = Field(default=0.25, ge=0, description="relative agreement tol")
+    disagree_floor: float = Field(
+        default=0.5, ge=0, le=1,
+        description="quality factor at total disagreement (the baseline is weak on smooth "
+        "ground, so disagreement lowers the quality but does not zero it)",
+    )
+
+
+def flow_quality(
+    model_velocity: tuple[float, float] | np.ndarray,
+    baseline: BaselineEstimate,
+    altitude_m: float,
+    config: QualityConfig | None = None,
+) -> int:
+    """Quality 0..255 of one flow estimate for PX4.
+
+    Product of three factors: altitude validity (0 outside ``[min, max]`` altitude or when
+    not finite), signal strength (heatmap band contrast ramped from ``contrast_low`` to
+    ``contrast_high``) and model/baseline agreement (1 when the velocity difference is well
+    inside ``agree_tol_m_s + agree_tol_rel * |v|``, falling smoothly to ``disagree_floor``).
+    """
+    cfg = config or QualityConfig()
+    v = np.asarray(model_velocity, dtype=np.float64).reshape(2)
+    if not (math.isfinite(altitude_m) and np.all(np.isfinite(v))):
+        return 0
+    if not cfg.min_altitude_m <= altitude_m <= cfg.max_altitude_m:
+        return 0
+    span = max(cfg.contrast_high - cfg.contrast_low, 1e-9)
+    signal = min(max((float(baseline.contrast) - cfg.contrast_low) / span, 0.0), 1.0)
+    diff = float(np.linalg.norm(v - np.asarray(baseline.velocity, dtype=np.float64)))
+    tol = cfg.agree_tol_m_s + cfg.agree_tol_rel * float(np.linalg.norm(v))
+    agree = cfg.disagree_floor + (1.0 - cfg.disagree_floor) * math.exp(-((diff / tol) ** 2))
+    return round(255.0 * signal * agree)

@@ -1,0 +1,67 @@
+"""Shipping a trained run: copy its ONNX file to ``models/`` and write the model card.
+
+``models/flow_<profile>.onnx`` / ``models/collision.onnx`` with ``models/<name>.md`` beside:
+profile, architecture, input, parameter count, data root and seed, split sizes, validation
+and test metrics, the run folder and the command that reproduces it. Needs no torch.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from onboard_agent.errors import UserError
+from onboard_agent.paths import MODELS
+
+
+def _fmt(metrics: dict[str, Any]) -> list[str]:
+    return [f"| {k} | {v:.4f} |" if isinstance(v, float) else f"| {k} | {v} |"
+            for k, v in metrics.items()]
+
+
+def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
+    """Markdown card for the run in ``run_dir`` (reads config.json and metrics.json)."""
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())
+        met = json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"{run_dir}: not a complete training run ({exc})") from None
+    meta = met.get("data_meta", {})
+    flag = f"--profile {cfg['profile']}" if cfg["task"] == "flow" else "--collision"
+    lines = [
+        f"# Model card: {name}",
+        "",
+        f"- task: {cfg['task']}; profile: {cfg['profile']}; architecture: {cfg['arch']}",
+        f"- trained: {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}, run `{run_dir.name}`",
+        f"- parameters: {params if params is not None else 'see `batmobility train --dry-run`'}",
+        f"- data: `{cfg['data_root']}`, generator seed {meta.get('seed', '?')}, "
+        f"generator {meta.get('generator', meta.get('generator_version', '?'))}",
+        f"- split sizes: {met.get('counts')}",
+        f"- recipe: Adam lr {cfg['lr']:g}, batch {cfg['batch_size']}, loss {cfg['loss']}, "
+        f"seed {cfg['seed']}, best epoch {met['best_epoch']} of {met['epochs_run']} "
+        f"({met['stopped']})",
+        "",
+        "## Validation", "", "| metric | value |", "|---|---|", *_fmt(met["val"]), "",
+        "## Test (held-out surfaces)", "", "| metric | value |", "|---|---|",
+        *_fmt(met["test"]), "",
+        "## Reproduce", "",
+        f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} --ship",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def ship(run_dir: Path, name: str, params: int | None = None, models: Path = MODELS) -> Path:
+    """Copy ``run_dir/model.onnx`` to ``models/<name>.onnx`` and write ``<name>.md``."""
+    src = run_dir / "model.onnx"
+    if not src.exists():
+        raise UserError(f"{src}: run has no exported model")
+    models.mkdir(parents=True, exist_ok=True)
+    dst = models / f"{name}.onnx"
+    card = model_card(run_dir, name, params)
+    shutil.copyfile(src, dst)
+    (models / f"{name}.md").write_text(card)
+    return dst

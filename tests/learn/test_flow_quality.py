@@ -1,0 +1,124 @@
+"""Physics baseline (v*sin(theta) ridge) and the PX4 flow quality."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fakedata import area_resize_matrix, render_heatmap
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from onboard_agent.flow_quality import (
+    BaselineEstimate,
+    HeatmapAxes,
+    QualityConfig,
+    baseline_velocity,
+    flow_quality,
+)
+from onboard_agent.radar.profile import available_profiles, load_profile
+
+
+def test_axes_follow_the_fftshift_and_angle_grid_conventions() -> None:
+    p = load_profile("40hz")
+    ax = HeatmapAxes.from_profile(p)
+    nd, v_res = p.fifo_loops, p.fifo_v_res_m_s
+    # Row i of the resized map averages original bins; the bins span (d - Nd/2) * v_res.
+    expect = area_resize_matrix(nd, p.flow.heatmap_rows) @ ((np.arange(nd) - nd / 2) * v_res)
+    np.testing.assert_allclose(ax.v_r_m_s, expect, atol=0.05 * v_res)
+    assert ax.v_r_m_s[0] < 0 < ax.v_r_m_s[-1]
+    assert ax.theta_rad[0] < 0 < ax.theta_rad[-1]
+    np.testing.assert_allclose(ax.theta_rad, -ax.theta_rad[::-1], atol=1e-12)
+    assert ax.v_max_m_s == pytest.approx(p.down.v_max_m_s, rel=0.05)
+    assert ax.log_span == 15.0
+
+
+def _line_heatmap(ax: HeatmapAxes, v: tuple[float, float], v_z: float = 0.0) -> np.ndarray:
+    """Gaussian ridge at v_r = -v sin(theta) + v_z cos(theta) on a 0.1 floor, log window."""
+    h = np.full((2, ax.v_r_m_s.size, ax.theta_rad.size), 0.1)
+    for c in range(2):
+        ridge = -v[c] * np.sin(ax.theta_rad) + v_z * np.cos(ax.theta_rad)
+        h[c] += 0.7 * np.exp(-(((ax.v_r_m_s[:, None] - ridge[None]) / 0.08) ** 2))
+    return h.astype(np.float32)
+
+
+@pytest.mark.parametrize("name", available_profiles())
+def test_clean_ridge_gives_velocity_and_climb(name: str) -> None:
+    ax = HeatmapAxes.from_profile(load_profile(name))
+    est = baseline_velocity(_line_heatmap(ax, (0.8, -0.5), v_z=0.2), ax)
+    np.testing.assert_allclose(est.velocity, [0.8, -0.5], atol=0.05)
+    assert est.v_z == pytest.approx(0.2, abs=0.05)
+    assert est.contrast == pytest.approx(0.7, abs=0.05)
+
+
+def test_recovers_velocity_from_bartlett_heatmaps_of_rough_ground() -> None:
+    """Independent check of the sign conventions: heatmaps made by doppler FFT + Bartlett
+    beams of point scatterers (approaching = negative doppler, exp(-j pi k sin theta))."""
+    p = load_profile("40hz")
+    ax = HeatmapAxes.from_profile(p)
+    rng = np.random.default_rng(5)
+    v = rng.uniform(-1.2, 1.2, (24, 2))
+    h = np.stack([render_heatmap(p, (a, b), "rough", rng) for a, b in v])
+    est = baseline_velocity(h, ax).velocity
+    assert np.median(np.abs(est - v)) < 0.12
+    assert np.mean(np.sign(est) == np.sign(v)) > 0.9
+    slope = np.polyfit(v.ravel(), est.ravel(), 1)[0]
+    assert 0.8 < slope < 1.15
+
+
+heatmaps = arrays(np.float32, (2, 12, 24), elements=st.floats(0, 1, width=32))
+
+
+@settings(max_examples=40, deadline=None)
+@given(h=heatmaps)
+def test_mirroring_angles_negates_that_axis(h: np.ndarray) -> None:
+    ax = HeatmapAxes.from_profile(load_profile("50hz"))
+    est = baseline_velocity(h, ax)
+    flipped = h.copy()
+    flipped[0] = flipped[0, :, ::-1]
+    f = baseline_velocity(flipped, ax)
+    assert f.velocity[0] == pytest.approx(-est.velocity[0], abs=1e-4)
+    assert f.velocity[1] == pytest.approx(est.velocity[1], abs=1e-6)
+    assert np.all(np.isfinite(est.velocity)) and np.all(est.residual >= 0)
+
+
+def test_flat_heatmap_gives_zero_and_batch_matches_single() -> None:
+    ax = HeatmapAxes.from_profile(load_profile("50hz"))
+    flat = baseline_velocity(np.full((2, 12, 24), 0.3, np.float32), ax)
+    np.testing.assert_array_equal(flat.velocity, [0.0, 0.0])
+    assert flat.contrast == 0.0
+    batch = np.stack([_line_heatmap(ax, (0.5, 0.2)), _line_heatmap(ax, (-1.0, 0.9))])
+    b = baseline_velocity(batch, ax)
+    np.testing.assert_allclose(b.velocity[1], baseline_velocity(batch[1], ax).velocity)
+    with pytest.raises(ValueError, match="does not match the axes"):
+        baseline_velocity(np.zeros((2, 24, 24)), ax)
+
+
+def _est(v: tuple[float, float], contrast: float) -> BaselineEstimate:
+    return BaselineEstimate(np.array(v, np.float32), np.array(0, np.float32),
+                            np.array(contrast, np.float32),
+                            np.zeros(2, np.float32))
+
+
+def test_quality_factors() -> None:
+    good = _est((0.5, 0.0), 0.5)
+    assert flow_quality((0.5, 0.0), good, 1.0) == 255
+    assert flow_quality((0.5, 0.0), good, 0.05) == 0  # below min altitude
+    assert flow_quality((0.5, 0.0), good, 9.0) == 0  # above max altitude
+    assert flow_quality((0.5, 0.0), good, float("nan")) == 0
+    assert flow_quality((float("nan"), 0.0), good, 1.0) == 0
+    assert flow_quality((0.5, 0.0), _est((0.5, 0.0), 0.01), 1.0) == 0  # no signal
+    half = QualityConfig().contrast_low + 0.5 * (0.30 - 0.05)
+    assert flow_quality((0.5, 0.0), _est((0.5, 0.0), half), 1.0) in (127, 128)
+    far = flow_quality((0.5, 0.0), _est((-1.5, 1.0), 0.5), 1.0)
+    assert far == round(255 * QualityConfig().disagree_floor)
+
+
+@settings(max_examples=60, deadline=None)
+@given(v=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+       b=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+       c=st.floats(0, 1), alt=st.floats(0, 6))
+def test_quality_is_bounded_and_monotonic_in_agreement(v, b, c, alt) -> None:
+    q = flow_quality(v, _est(b, c), alt)
+    assert 0 <= q <= 255
+    assert flow_quality(v, _est(v, c), alt) >= q  # perfect agreement is never worse

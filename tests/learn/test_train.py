@@ -1,0 +1,84 @@
+"""Training runs on fake contract-format data: run folder, learning, checks on bad data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fakedata import make_flow_split
+
+from onboard_agent.errors import UserError
+from onboard_agent.learn.data import load_collision_split, load_flow_split
+from onboard_agent.learn.train import TrainConfig, train
+
+
+def test_flow_run_folder_and_learning(flow_run, data_root: Path) -> None:
+    run = flow_run.run_dir
+    for f in ("config.json", "metrics.json", "curves.png", "model.pt", "model.onnx"):
+        assert (run / f).stat().st_size > 0, f
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["seed"] == 3 and cfg["arch"] == "nano"
+    met = json.loads((run / "metrics.json").read_text())
+    assert met["counts"] == {"train": 384, "val": 128, "test": 128}
+    assert met["data_meta"]["seed"] == 11
+    assert len(met["history"]) == met["epochs_run"] >= met["best_epoch"] >= 1
+    best = min(h["val_velocity_rmse_m_s"] for h in met["history"])
+    assert met["val"]["velocity_rmse_m_s"] == pytest.approx(best, rel=1e-4)
+    # It must beat the best constant predictor (the mean velocity) by a wide margin.
+    val = load_flow_split(data_root, "50hz", "val")
+    const_rmse = float(np.sqrt(((val.velocity - val.velocity.mean(0)) ** 2).mean()))
+    assert met["val"]["velocity_rmse_m_s"] < 0.6 * const_rmse
+    assert met["test"]["velocity_rmse_m_s"] < 0.7 * const_rmse
+
+
+def test_collision_run_learns(collision_run) -> None:
+    assert collision_run.val_metric >= 0.9
+    assert collision_run.test_metrics["accuracy"] >= 0.9
+    assert len(collision_run.history) <= 20
+
+
+def test_flow_loss_on_angular_flow_and_early_stop(data_root: Path, tmp_path: Path) -> None:
+    cfg = TrainConfig(task="flow", profile="50hz", arch="nano", data_root=data_root,
+                      runs_root=tmp_path, epochs=50, lr=1e-7, patience=2, loss="flow",
+                      batch_size=128, progress=False)
+    res = train(cfg)
+    assert res.stopped.startswith("early stop")
+    assert len(res.history) < 50
+    assert res.val_metric == pytest.approx(
+        json.loads((res.run_dir / "metrics.json").read_text())["val"]["flow_rmse_rad_s"])
+
+
+def _write(path: Path, **arrays: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **arrays)
+
+
+def test_bad_datasets_are_user_errors(tmp_path: Path, profile) -> None:
+    with pytest.raises(UserError, match=r"flow_50hz/train.npz: dataset split not found"):
+        load_flow_split(tmp_path, "50hz", "train")
+    good = make_flow_split(profile, 4, seed=0)
+    _write(tmp_path / "flow_50hz" / "train.npz", **dict(good, surface_class=np.array(["x"] * 4)))
+    with pytest.raises(UserError, match="surface_class 'x' is not one of rough"):
+        load_flow_split(tmp_path, "50hz", "train")
+    _write(tmp_path / "flow_50hz" / "val.npz", **dict(good, heatmaps=good["heatmaps"] * 3))
+    with pytest.raises(UserError, match=r"'heatmaps' maximum .* exceeds 1"):
+        load_flow_split(tmp_path, "50hz", "val")
+    _write(tmp_path / "flow_50hz" / "test.npz", **dict(good, velocity=good["velocity"][:3]))
+    with pytest.raises(UserError, match="'velocity' has 3 rows, the split has 4"):
+        load_flow_split(tmp_path, "50hz", "test")
+    crops = np.zeros((2, 1, 4, 4), np.float32)
+    _write(tmp_path / "collision_40hz" / "train.npz", crops=crops,
+           label=np.array([0, 2]), sector=np.array(["left"] * 2),
+           material=np.array(["wall"] * 2))
+    with pytest.raises(UserError, match="label holds values other than 0 and 1"):
+        load_collision_split(tmp_path, "40hz", "train")
+    with pytest.raises(UserError, match="split 'dev'"):
+        load_flow_split(tmp_path, "50hz", "dev")
+
+
+def test_config_limits_name_the_field() -> None:
+    with pytest.raises(ValueError, match="batch_size"):
+        TrainConfig(task="flow", profile="40hz", arch="micro", batch_size=0)
