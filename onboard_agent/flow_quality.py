@@ -49,7 +49,7 @@ class HeatmapAxes:
         rows, cols = profile.flow.heatmap_rows, profile.flow.heatmap_cols
         n_ang = profile.flow.num_angles
         bins = (np.arange(rows) + 0.5) * nd / rows - 0.5
-        v_r = (bins - nd / 2) * profile.fifo_v_res_m_s
+        v_r = (bins - nd // 2) * profile.fifo_v_res_m_s  # fftshift: bin nd // 2 is DC
         idx = (np.arange(cols) + 0.5) * n_ang / cols - 0.5
         theta = np.deg2rad(-profile.flow.theta_max_deg + idx * profile.flow.theta_res_deg)
         lo, hi = profile.flow.log_power_range

@@ -23,8 +23,9 @@ def test_axes_follow_the_fftshift_and_angle_grid_conventions() -> None:
     p = load_profile("40hz")
     ax = HeatmapAxes.from_profile(p)
     nd, v_res = p.fifo_loops, p.fifo_v_res_m_s
-    # Row i of the resized map averages original bins; the bins span (d - Nd/2) * v_res.
-    expect = area_resize_matrix(nd, p.flow.heatmap_rows) @ ((np.arange(nd) - nd / 2) * v_res)
+    # Row i of the resized map averages original bins; after fftshift bin d is
+    # (d - Nd // 2) * v_res (Nd = 111 is odd here: the centre bin is exactly zero doppler).
+    expect = area_resize_matrix(nd, p.flow.heatmap_rows) @ ((np.arange(nd) - nd // 2) * v_res)
     np.testing.assert_allclose(ax.v_r_m_s, expect, atol=0.05 * v_res)
     assert ax.v_r_m_s[0] < 0 < ax.v_r_m_s[-1]
     assert ax.theta_rad[0] < 0 < ax.theta_rad[-1]
