@@ -1,0 +1,442 @@
+"""Scenes: what each radar sees, as scatterers per frame, plus the forward obstacle labels.
+
+Downward (:class:`DownScene`): a floor of one surface material (facets + glints,
+:mod:`onboard_agent.sim.surfaces`), static clutter on it (small objects: isotropic points a
+few cm above the floor), the airframe and TX->RX leakage fixed to the radar (zero doppler,
+shortest ranges), multipath ghosts of the floor-airframe-floor double bounce (the image of
+each floor point at twice its distance from the radar, moving with twice the radar's range
+rate) and an optional partial occlusion (an azimuth sector of the field of view attenuated
+10-30 dB, e.g. a landing leg or a battery).
+
+Forward (:class:`FrontScene`): obstacles (walls and panels of drywall, glass, metal,
+whiteboard, net; people; furniture) at 0.3-5 m with material- and angle-dependent returns,
+the floor seen at grazing angles, floor-bounce images of the obstacles, leakage, and the
+per-sector labels of ARCHITECTURE 4.2: a sector is "present" when an obstacle surface lies
+within ``obstacle_range_m`` (1.0 m) of the radar at an azimuth inside the sector
+(left [-45, -15), center [-15, 15], right (15, 45] deg) and an elevation within
+``LABEL_ELEVATION_DEG`` (the forward beam's vertical extent).
+
+Frames: world NED (z down, floor z = 0); radar frame (col, row, boresight) as in
+:mod:`onboard_agent.sim.fmcw`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from onboard_agent.sim.fmcw import Pose, Scatterers
+from onboard_agent.sim.materials import OBSTACLE_MATERIALS, SURFACES, Material, jitter
+from onboard_agent.sim.surfaces import Plane, SampledPlane
+
+LABEL_ELEVATION_DEG = 30.0
+SECTORS: tuple[tuple[str, float, float], ...] = (
+    ("left", -45.0, -15.0), ("center", -15.0, 15.0), ("right", 15.0, 45.0),
+)
+FLOOR = Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), SURFACES["concrete"])
+
+
+class Scene(Protocol):
+    """Anything that yields the scatterers of a frame for a radar pose."""
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]: ...
+
+
+def _iso_points(pos: np.ndarray, rcs: np.ndarray, rng: np.random.Generator) -> Scatterers:
+    amp = np.sqrt(rcs) * np.exp(2j * math.pi * rng.uniform(0, 1, len(rcs)))
+    return Scatterers(pos, np.zeros_like(pos), amp)
+
+
+def body_scatterers(rng: np.random.Generator, strength: float = 1.0) -> Scatterers:
+    """TX->RX leakage (2-6 cm, strong) and 2-4 airframe points (8-25 cm, off boresight),
+    fixed in the radar frame."""
+    k = int(rng.integers(2, 5))
+    u = rng.normal(0, 1, (k, 3))
+    u[:, 2] = np.abs(u[:, 2]) * 0.6
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    r = rng.uniform(0.08, 0.25, k)
+    pos = np.vstack([[0.0, 0.0, rng.uniform(0.02, 0.06)], u * r[:, None]])
+    rcs = np.concatenate([[10 ** rng.uniform(-12.5, -11.0)], 10 ** rng.uniform(-6.5, -4.5, k)])
+    rcs = rcs * strength
+    amp = np.sqrt(rcs) * np.exp(2j * math.pi * rng.uniform(0, 1, k + 1))
+    return Scatterers(pos, np.zeros_like(pos), amp, body=True)
+
+
+@dataclass
+class Occlusion:
+    """Attenuate directions with azimuth (atan2(row, col)) in [phi0, phi0 + width) and
+    off-boresight angle above ``theta_min`` (rad) by ``atten_db``."""
+
+    phi0: float
+    width: float
+    theta_min: float
+    atten_db: float
+
+    def gain(self, u: np.ndarray) -> np.ndarray:
+        phi = np.mod(np.arctan2(u[:, 1], u[:, 0]) - self.phi0, 2 * math.pi)
+        theta = np.arccos(np.clip(u[:, 2], -1, 1))
+        hit = (phi < self.width) & (theta > self.theta_min)
+        return np.where(hit, 10 ** (-self.atten_db / 20), 1.0)
+
+
+@dataclass
+class DownScene:
+    """A floor seen by the downward radar (see the module docstring)."""
+
+    surface: Material
+    rng: np.random.Generator
+    n_ground: int = 2000
+    clutter: Scatterers = field(default_factory=Scatterers.empty)
+    body: Scatterers = field(default_factory=lambda: Scatterers.empty(body=True))
+    ghost_gain: float = 0.0
+    occlusion: Occlusion | None = None
+    _patch: SampledPlane | None = None
+
+    @property
+    def plane(self) -> Plane:
+        return Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.surface)
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]:
+        if self._patch is None or self._patch.needs_resample(pose.position):
+            self._patch = SampledPlane.sample(self.plane, pose.position, self.n_ground, self.rng)
+        facets, glints = self._patch.scatterers(pose)
+        world = [facets, glints, self.clutter]
+        if self.occlusion is not None:
+            world = [self._occlude(g, pose) for g in world]
+        out = [*world, self.body]
+        if self.ghost_gain > 0:
+            out += [self._ghost(g, pose) for g in (facets, glints)]
+        return out
+
+    def _occlude(self, g: Scatterers, pose: Pose) -> Scatterers:
+        if len(g) == 0 or self.occlusion is None:
+            return g
+        u = pose.to_radar(g.pos)
+        u /= np.linalg.norm(u, axis=1)[:, None]
+        return Scatterers(g.pos, g.vel, g.amp * self.occlusion.gain(u), g.t_ref, g.body)
+
+    def _ghost(self, g: Scatterers, pose: Pose) -> Scatterers:
+        """Floor -> airframe -> floor double bounce: image at 2x the distance, drifting with
+        -v_radar (so its range rate is twice the point's)."""
+        if len(g) == 0:
+            return g
+        strong = np.abs(g.amp) >= np.quantile(np.abs(g.amp), 0.8)
+        pos = 2 * g.pos[strong] - pose.position
+        vel = 2 * g.vel[strong] - pose.velocity
+        return Scatterers(pos, vel, self.ghost_gain * g.amp[strong], g.t_ref)
+
+
+def make_down_scene(surface: str, rng: np.random.Generator, n_ground: int = 2000,
+                    vary: bool = True, center: tuple[float, float] = (0.0, 0.0)
+                    ) -> DownScene:
+    """A random downward scene on ``surface`` (a name in SURFACES): jittered material, 0-6
+    clutter objects near ``center`` (NED x, y), airframe, ghosts, occlusion (30 %)."""
+    if surface not in SURFACES:
+        from onboard_agent.errors import UserError
+
+        raise UserError(f"surface {surface!r}: unknown; known: {', '.join(SURFACES)}")
+    mat = jitter(SURFACES[surface], rng) if vary else SURFACES[surface]
+    k = int(rng.integers(0, 7)) if vary else 0
+    cpos = np.column_stack([
+        center[0] + rng.uniform(-2.5, 2.5, k), center[1] + rng.uniform(-2.5, 2.5, k),
+        -rng.uniform(0.02, 0.4, k),
+    ])
+    clutter = _iso_points(cpos, 10 ** rng.uniform(-4, -1.5, k), rng)
+    occ = None
+    if vary and rng.uniform() < 0.3:
+        occ = Occlusion(rng.uniform(0, 2 * math.pi), math.radians(rng.uniform(30, 120)),
+                        math.radians(rng.uniform(10, 45)), rng.uniform(10, 30))
+    return DownScene(
+        surface=mat,
+        rng=rng,
+        n_ground=n_ground,
+        clutter=clutter,
+        body=body_scatterers(rng) if vary else Scatterers.empty(body=True),
+        ghost_gain=float(rng.uniform(0.1, 0.5)) if vary else 0.0,
+        occlusion=occ,
+    )
+
+
+# ---- forward scenes -------------------------------------------------------------------------
+class Obstacle(Protocol):
+    material: str
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]: ...
+
+    def label_points(self, center: np.ndarray, radius: float, t: float) -> np.ndarray: ...
+
+
+@dataclass
+class Panel:
+    """A wall or panel (a rectangle of one obstacle material)."""
+
+    plane: Plane
+    material: str
+    rng: np.random.Generator
+    n: int = 400
+    _patch: SampledPlane | None = None
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]:
+        if self._patch is None or self._patch.needs_resample(pose.position):
+            self._patch = SampledPlane.sample(self.plane, pose.position, self.n, self.rng)
+        return list(self._patch.scatterers(pose))
+
+    def label_points(self, center: np.ndarray, radius: float, t: float) -> np.ndarray:
+        return self.plane.grid(center, radius)
+
+
+@dataclass
+class Person:
+    """A standing or walking person: facets on a vertical cylinder (radius m, height m),
+    moving at ``velocity`` (NED m/s) with a small random sway per facet."""
+
+    base: np.ndarray
+    radius: float
+    height: float
+    velocity: np.ndarray
+    rng: np.random.Generator
+    n: int = 150
+    material: str = "person"
+    t_ref: float = 0.0
+    _pts: np.ndarray = field(init=False, repr=False)
+    _nrm: np.ndarray = field(init=False, repr=False)
+    _base_amp: np.ndarray = field(init=False, repr=False)
+    _sway: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        phi = self.rng.uniform(0, 2 * math.pi, self.n)
+        z = -self.rng.uniform(0.0, self.height, self.n)
+        self._nrm = np.column_stack([np.cos(phi), np.sin(phi), np.zeros(self.n)])
+        self._pts = np.column_stack([self.base[0] + self.radius * np.cos(phi),
+                                     self.base[1] + self.radius * np.sin(phi), z])
+        area = 2 * math.pi * self.radius * self.height / self.n
+        m = OBSTACLE_MATERIALS[self.material]
+        tex = 10 ** (m.texture_db * self.rng.normal(0, 1, self.n) / 20)
+        self._base_amp = math.sqrt(area) * tex * np.exp(2j * math.pi * self.rng.uniform(0, 1,
+                                                                                      self.n))
+        self._sway = self.rng.normal(0, 0.05, (self.n, 3))
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]:
+        pts = self._pts + self.velocity * (pose.t - self.t_ref)
+        d = pose.position - pts
+        r = np.linalg.norm(d, axis=1)
+        cos = np.einsum("sk,sk->s", d, self._nrm) / r
+        front = cos > 0
+        m = OBSTACLE_MATERIALS[self.material]
+        amp = self._base_amp[front] * np.sqrt(m.sigma0(cos[front]))
+        vel = self.velocity + self._sway[front]
+        return [Scatterers(pts[front], vel, amp, pose.t)]
+
+    def label_points(self, center: np.ndarray, radius: float, t: float) -> np.ndarray:
+        phi = np.linspace(0, 2 * math.pi, 90, endpoint=False)
+        z = -np.arange(0.0, self.height, 0.03)
+        pp, zz = np.meshgrid(phi, z)
+        x0 = self.base + self.velocity[:2] * (t - self.t_ref)
+        pts = np.column_stack([x0[0] + self.radius * np.cos(pp.ravel()),
+                               x0[1] + self.radius * np.sin(pp.ravel()), zz.ravel()])
+        return pts[np.linalg.norm(pts - center, axis=1) <= radius]
+
+
+@dataclass
+class Furniture:
+    """A box (table, cabinet, chair block): 4 sides and a top as panels, plus corner points."""
+
+    center: np.ndarray  # (x, y) of the footprint centre
+    size: tuple[float, float, float]  # length, width, height m
+    yaw: float
+    rng: np.random.Generator
+    n: int = 300
+    material: str = "furniture"
+    faces: list[Panel] = field(init=False)
+    corners: Scatterers = field(init=False)
+
+    def __post_init__(self) -> None:
+        lx, ly, lz = self.size
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        ex, ey, ez = np.array([c, s, 0.0]), np.array([-s, c, 0.0]), np.array([0, 0, 1.0])
+        mid = np.array([self.center[0], self.center[1], -lz / 2])
+        mat = OBSTACLE_MATERIALS["furniture"]
+        k = max(20, self.n // 5)
+        self.faces = [
+            Panel(Plane(mid + ex * lx / 2, ey, ez, mat, (ly / 2, lz / 2)), "furniture", self.rng,
+                  k),
+            Panel(Plane(mid - ex * lx / 2, ey, ez, mat, (ly / 2, lz / 2)), "furniture", self.rng,
+                  k),
+            Panel(Plane(mid + ey * ly / 2, ex, ez, mat, (lx / 2, lz / 2)), "furniture", self.rng,
+                  k),
+            Panel(Plane(mid - ey * ly / 2, ex, ez, mat, (lx / 2, lz / 2)), "furniture", self.rng,
+                  k),
+            Panel(Plane(mid - ez * lz / 2, ex, ey, mat, (lx / 2, ly / 2)), "furniture", self.rng,
+                  k),
+        ]
+        corners = np.array([mid + sx * ex * lx / 2 + sy * ey * ly / 2 - ez * lz / 2
+                            for sx in (-1, 1) for sy in (-1, 1)])
+        self.corners = _iso_points(corners, 10 ** self.rng.uniform(-3, -1.5, 4), self.rng)
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]:
+        out = [self.corners]
+        for f in self.faces:
+            out += f.scatterers(pose)
+        return out
+
+    def label_points(self, center: np.ndarray, radius: float, t: float) -> np.ndarray:
+        pts = [f.label_points(center, radius, t) for f in self.faces]
+        return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+@dataclass
+class FrontScene:
+    """Obstacles, floor and leakage seen by the forward radar (module docstring)."""
+
+    obstacles: list[Obstacle]
+    floor: Material
+    rng: np.random.Generator
+    body: Scatterers
+    n_floor: int = 400
+    bounce_gain: float = 0.3
+    obstacle_range_m: float = 1.0
+    _floor_patch: SampledPlane | None = None
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]:
+        out: list[Scatterers] = []
+        for ob in self.obstacles:
+            out += ob.scatterers(pose)
+        if self.bounce_gain > 0:
+            out += [self._bounce(g) for g in out if len(g)]
+        fl = Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.floor)
+        if self._floor_patch is None or self._floor_patch.needs_resample(pose.position):
+            heading = pose.rotation[:, 2].copy()
+            heading[2] = 0.0
+            heading /= max(float(np.linalg.norm(heading)), 1e-9)
+            self._floor_patch = SampledPlane.sample(
+                fl, pose.position, self.n_floor, self.rng, n_glint=0,
+                sector=(heading, math.radians(80), 0.2, 6.0))
+        out += list(self._floor_patch.scatterers(pose))
+        out.append(self.body)
+        return out
+
+    def _bounce(self, g: Scatterers) -> Scatterers:
+        """Floor-bounce image of obstacle scatterers (mirrored in z = 0)."""
+        pos = g.pos * np.array([1.0, 1.0, -1.0])
+        vel = g.vel * np.array([1.0, 1.0, -1.0])
+        return Scatterers(pos, vel, g.amp * self.bounce_gain, g.t_ref)
+
+    def labels(self, pose: Pose) -> tuple[np.ndarray, list[str]]:
+        """Per sector (left, center, right): obstacle present (bool (3,)) and the material of
+        the nearest obstacle seen in the sector within 6 m ("none" if there is none)."""
+        present = np.zeros(3, dtype=bool)
+        best = [math.inf] * 3
+        mats = ["none"] * 3
+        for ob in self.obstacles:
+            pts = ob.label_points(pose.position, 6.0, pose.t)
+            if len(pts) == 0:
+                continue
+            x = pose.to_radar(pts)
+            rng = np.linalg.norm(x, axis=1)
+            az = np.degrees(np.arctan2(x[:, 0], x[:, 2]))
+            el = np.degrees(np.arctan2(-x[:, 1], np.hypot(x[:, 0], x[:, 2])))
+            ok = (x[:, 2] > 0) & (np.abs(el) <= LABEL_ELEVATION_DEG)
+            for k, (_, lo, hi) in enumerate(SECTORS):
+                if k == 0:
+                    ins = (az >= lo) & (az < hi)
+                elif k == 1:
+                    ins = (az >= lo) & (az <= hi)
+                else:
+                    ins = (az > lo) & (az <= hi)
+                sel = ok & ins
+                if not sel.any():
+                    continue
+                rmin = float(rng[sel].min())
+                if rmin <= self.obstacle_range_m:
+                    present[k] = True
+                if rmin < best[k]:
+                    best[k] = rmin
+                    mats[k] = ob.material
+        return present, mats
+
+
+def _wall(rng: np.random.Generator, material: str, center: np.ndarray, along: np.ndarray,
+          width: float, height: float, n: int) -> Panel:
+    mat = jitter(OBSTACLE_MATERIALS[material], rng)
+    origin = np.array([center[0], center[1], -height / 2])
+    return Panel(Plane(origin, along, np.array([0, 0, 1.0]), mat, (width / 2, height / 2)),
+                 material, rng, n)
+
+
+PANEL_MATERIALS: tuple[str, ...] = ("drywall", "glass", "metal", "whiteboard", "net")
+FRONT_LAYOUTS: tuple[str, ...] = ("wall", "panel", "people", "furniture", "corridor", "open")
+
+
+def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None = None,
+                     material: str | None = None, n_scale: float = 1.0,
+                     near: bool | None = None) -> FrontScene:
+    """A random forward scene laid out relative to the radar's start pose.
+
+    ``layout`` one of FRONT_LAYOUTS (random by default); ``material`` forces the panel
+    material; ``near`` places the main obstacle within (True) or beyond (False) 1 m.
+    """
+    layout = layout or str(rng.choice(FRONT_LAYOUTS))
+    if layout not in FRONT_LAYOUTS:
+        from onboard_agent.errors import UserError
+
+        raise UserError(f"layout {layout!r}: unknown; known: {', '.join(FRONT_LAYOUTS)}")
+    p0 = start.position
+    fwd = start.rotation[:, 2].copy()
+    fwd[2] = 0
+    fwd /= np.linalg.norm(fwd)
+    right = np.array([-fwd[1], fwd[0], 0.0])
+    near = bool(rng.uniform() < 0.5) if near is None else near
+
+    def dist() -> float:
+        return float(rng.uniform(0.3, 1.0) if near else rng.uniform(1.05, 5.0))
+
+    def at(r: float, az: float) -> np.ndarray:
+        return p0 + r * (math.cos(az) * fwd + math.sin(az) * right)
+
+    def n(k: int) -> int:
+        return max(16, int(k * n_scale))
+
+    obs: list[Obstacle] = []
+    mat = material or str(rng.choice(PANEL_MATERIALS))
+    if layout == "wall":
+        ang = rng.uniform(-0.7, 0.7)
+        c = at(dist(), rng.uniform(-0.3, 0.3))
+        along = math.cos(ang) * right + math.sin(ang) * fwd
+        obs.append(_wall(rng, mat, c, along, rng.uniform(1.0, 6.0), rng.uniform(2.0, 3.0),
+                         n(500)))
+    elif layout == "panel":
+        for _ in range(int(rng.integers(1, 3))):
+            c = at(dist(), rng.uniform(-0.9, 0.9))
+            ang = rng.uniform(-1.0, 1.0)
+            along = math.cos(ang) * right + math.sin(ang) * fwd
+            obs.append(_wall(rng, str(rng.choice(PANEL_MATERIALS)) if material is None else mat,
+                             c, along, rng.uniform(0.4, 1.2), rng.uniform(0.8, 2.0), n(250)))
+    elif layout == "people":
+        for _ in range(int(rng.integers(1, 4))):
+            c = at(dist(), rng.uniform(-0.9, 0.9))
+            v = rng.normal(0, 0.5, 3) * np.array([1, 1, 0])
+            obs.append(Person(c[:2], rng.uniform(0.15, 0.25), rng.uniform(1.5, 1.9), v, rng,
+                              n(150), t_ref=start.t))
+    elif layout == "furniture":
+        for _ in range(int(rng.integers(1, 4))):
+            c = at(dist() + 0.3, rng.uniform(-0.9, 0.9))
+            size = (rng.uniform(0.4, 1.5), rng.uniform(0.4, 1.0), rng.uniform(0.5, 1.9))
+            obs.append(Furniture(c[:2], size, rng.uniform(-math.pi, math.pi), rng, n(300)))
+    elif layout == "corridor":
+        half = rng.uniform(0.5, 1.5) if not near else rng.uniform(0.3, 0.9)
+        for side in (-1, 1):
+            c = p0 + side * half * right + 3.0 * fwd
+            obs.append(_wall(rng, mat, c, fwd, 8.0, 2.5, n(400)))
+        if rng.uniform() < 0.5:
+            obs.append(_wall(rng, mat, at(rng.uniform(2.0, 5.0), 0.0), right, 2 * half, 2.5,
+                             n(200)))
+    # far background (beyond 1 m) in most scenes
+    if layout == "open" or rng.uniform() < 0.6:
+        c = at(rng.uniform(3.5, 6.0), rng.uniform(-0.5, 0.5))
+        obs.append(_wall(rng, "drywall", c, right, 8.0, 3.0, n(300)))
+    floor = jitter(SURFACES[str(rng.choice(list(SURFACES)))], rng)
+    return FrontScene(obs, floor, rng, body_scatterers(rng, 0.3), n(400),
+                      float(rng.uniform(0.1, 0.5)))
