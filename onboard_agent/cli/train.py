@@ -1,4 +1,5 @@
-"""``batmobility train`` (flow + collision networks) and ``batmobility evaluate`` (report).
+"""``batmobility train`` (flow + collision networks), ``evaluate`` (report) and ``sweep``
+(the paper's Table 2 grid).
 
 torch is imported only when a command needs it (training, --dry-run), never at CLI start-up.
 """
@@ -164,6 +165,28 @@ def evaluate_command(
     print(f"report: {write_report(report, flows, coll)}")
 
 
+def sweep_command(
+    data: DataOpt = DEFAULT_ROOT,
+    out: Annotated[Path, typer.Option(help="folder for sweep.md and the runs")]
+    = Path("data/sweep"),
+    epochs: Annotated[int, typer.Option(help="max epochs per run")] = 30,
+    time_budget: Annotated[float, typer.Option(help="wall-clock cap per run, s")] = 300.0,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (paper: 1e-4)")] = 1e-4,
+    seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
+) -> None:
+    """The paper's Table 2 grid: preprocessing variants of 15hz x (ResNet18, Mini)."""
+    from onboard_agent.learn.sweep import run_sweep, write_variants
+
+    tomls = write_variants(data)
+    md, missing = run_sweep(data, out, {"epochs": epochs, "time_budget_s": time_budget,
+                                        "lr": lr, "seed": seed})
+    for name in missing:
+        toml = next(p for p in tomls if p.stem == name)
+        print(f"no dataset for {name}: make it with `batmobility dataset make --profile {toml}`")
+    print(f"table: {md}")
+
+
 def register(app: typer.Typer) -> None:
     app.command("train")(train_command)
     app.command("evaluate")(evaluate_command)
+    app.command("sweep")(sweep_command)
