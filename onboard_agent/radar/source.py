@@ -218,7 +218,7 @@ class Dca1000Source(RadarSource):
         self._sensor: SensorCli | None = None
         self._closed = False
         self.receiver = Dca1000Receiver(radar.bytes_per_frame, bind=(host, data_port))
-        self.control = Dca1000Control(fpga=fpga, bind=(host, config_port))
+        self.control = Dca1000Control(fpga=fpga, bind=(host, config_port), timeout_s=timeout_s)
         try:
             self.control.open()
             self.version = self.control.bring_up(FpgaConfig(adc_bits=radar.adc_bits), delay_us)

@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.dca1000 import (
     DEFAULT_PACKET_SIZE,
     Cmd,
@@ -34,6 +35,7 @@ from onboard_agent.radar.dca1000 import (
     parse_packet_config,
 )
 from onboard_agent.radar.receiver import HEADER_BYTES, MAX_PAYLOAD, encode_data_packet
+from onboard_agent.sim.sensor_emulator import SensorEmulator
 
 FrameBytes = Callable[[int], bytes]
 """Frame index (0-based) -> that frame's raw LVDS bytes."""
@@ -298,3 +300,62 @@ class Dca1000Emulator:
                 time.sleep(0.0001)
             except OSError:
                 return
+
+
+class EmulatedRadar:
+    """A TI sensor-CLI emulator on a pty wired to a DCA1000 emulator: the whole capture rig.
+
+    ``frames_for(radar)`` gives the LVDS frame bytes for the configuration the sensor was
+    sent (e.g. ``SimSource(...).frame_bytes``); on ``sensorStart`` the DCA1000 emulator
+    streams them to ``data_dest`` every ``frame_period / speed`` seconds (``speed`` None: as
+    fast as possible). :meth:`url` is the ``dca1000://`` source string production code opens.
+    """
+
+    def __init__(
+        self,
+        board: str,
+        frames_for: Callable[[RadarConfig], FrameBytes],
+        speed: float | None = 1.0,
+        impairments: Impairments | None = None,
+        data_port: int | None = None,
+    ) -> None:
+        self.data_port = data_port if data_port is not None else free_udp_port()
+        self.frames_for = frames_for
+        self.speed = speed
+        self.dca = Dca1000Emulator(("127.0.0.1", self.data_port), impairments=impairments)
+        self.sensor = SensorEmulator(board, on_start=self._on_start, on_stop=self.dca.lvds_stop)
+
+    def _on_start(self, radar: RadarConfig) -> None:
+        period = None if self.speed is None else radar.frame_period_ms * 1e-3 / self.speed
+        self.dca.lvds_start(self.frames_for(radar), period, radar.num_frames or None)
+
+    def url(self, query: str = "") -> str:
+        """``dca1000://`` string for this rig; ``query`` adds options (cfg=, profile=...)."""
+        host, port = self.dca.config_address
+        base = (
+            f"dca1000://{host}:{port}?host=127.0.0.1&config_port=0&data_port={self.data_port}"
+            f"&cli={self.sensor.port}"
+        )
+        return base + ("&" + query if query else "")
+
+    def start(self) -> EmulatedRadar:
+        self.dca.start()
+        self.sensor.start()
+        return self
+
+    def close(self) -> None:
+        self.sensor.close()
+        self.dca.close()
+
+    def __enter__(self) -> EmulatedRadar:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
