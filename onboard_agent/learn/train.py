@@ -75,7 +75,7 @@ class TrainConfig(BaseModel):
     augment: bool = True
     seed: int = Field(default=1, ge=0)
     threads: int = Field(default=2, ge=1, le=64, description="torch intra-op threads")
-    time_budget_s: float = Field(default=900.0, gt=0, description="wall-clock cap per run")
+    time_budget_s: float = Field(default=420.0, gt=0, description="wall-clock cap per run")
     progress: bool = True
 
     @classmethod
