@@ -1,4 +1,7 @@
-"""Mission checks at the station, before anything is sent to a vehicle."""
+"""Mission checks at the station with the flight schema (:mod:`onboard_agent.flight.mission`),
+before anything is sent to a vehicle. The speed limit depends on the profile's v_max, so a
+check names the profile it used; the vehicle re-validates on upload and its ack has the final
+word (its profile may have changed in between)."""
 
 from __future__ import annotations
 
@@ -6,15 +9,32 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from onboard_agent.errors import ConfigError
+from onboard_agent.flight.mission import mission_from_dict, step_seconds
+from onboard_agent.radar.profile import Profile
+
 
 class MissionCheck(BaseModel):
-    """``checked_by``: ``station`` when the flight schema validated it here, ``vehicle`` when
-    only the vehicle can (its upload ack then carries the verdict)."""
-
     valid: bool
-    checked_by: str
+    profile: str
+    speed_limit_m_s: float | None = None
+    steps: int = 0
+    planned_duration_s: float | None = None
     problems: list[str]
 
 
-def check_mission(doc: dict[str, Any]) -> MissionCheck:
-    return MissionCheck(valid=True, checked_by="vehicle", problems=[])
+def check_mission(doc: dict[str, Any], profile: Profile) -> MissionCheck:
+    """Validate ``doc`` against the flight schema with ``profile``'s v_max."""
+    v_max = profile.down.v_max_m_s
+    try:
+        mission = mission_from_dict(doc, "mission", v_max)
+    except ConfigError as exc:
+        return MissionCheck(valid=False, profile=profile.name, problems=exc.problems)
+    return MissionCheck(
+        valid=True,
+        profile=profile.name,
+        speed_limit_m_s=mission.speed_limit(v_max),
+        steps=len(mission.steps),
+        planned_duration_s=sum(step_seconds(s) for s in mission.steps),
+        problems=[],
+    )

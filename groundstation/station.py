@@ -39,6 +39,7 @@ from onboard_agent.runtime.protocol import (
 )
 
 log = logging.getLogger(__name__)
+DEFAULT_PROFILE = "40hz"
 
 
 class Station:
@@ -152,6 +153,12 @@ class Station:
         out += list(session.heatmaps.values())
         return out
 
+    def vehicle_profile(self, session: VehicleSession) -> str:
+        """The vehicle's active profile: from its latest state, else its hello, else 40hz."""
+        state = session.latest.get("state")
+        name = getattr(state, "profile", None) or session.hello.profile
+        return name or DEFAULT_PROFILE
+
     def vehicle_summary(self, session: VehicleSession) -> dict[str, Any]:
         return {
             "vehicle_id": session.vehicle_id,
@@ -159,18 +166,13 @@ class Station:
             "connected_at": session.connected_at,
             "last_seen_age_s": max(0.0, time.time() - session.last_seen),
             "agent_version": session.hello.agent_version,
-            "profile": _state_profile(session) or session.hello.profile,
+            "profile": self.vehicle_profile(session),
             "profiles": session.hello.profiles,
             "received": session.received,
             "malformed": session.malformed,
             "browsers": self.hub.subscribers(session.vehicle_id),
             "browser_dropped": self.hub.dropped(session.vehicle_id),
         }
-
-
-def _state_profile(session: VehicleSession) -> str | None:
-    state = session.latest.get("state")
-    return getattr(state, "profile", None)
 
 
 def link_message(session: VehicleSession, up: bool) -> str:

@@ -2,26 +2,28 @@
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import Coroutine
 from typing import Any
 
+import anyio
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 
 async def until_first(*coros: Coroutine[Any, Any, Any]) -> None:
-    """Run the coroutines until one finishes (a disconnect, an error), then cancel the rest."""
-    tasks = [asyncio.ensure_future(c) for c in coros]
-    try:
-        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-        for task in done:
-            exc = task.exception()
-            if exc is not None and not isinstance(exc, WebSocketDisconnect | OSError):
-                raise exc
-    finally:
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+    """Run the coroutines until one finishes (a disconnect, a closed socket), then cancel the
+    rest. A peer that went away ends the group quietly; any other error propagates."""
+    async with anyio.create_task_group() as tg:
+
+        async def run(coro: Coroutine[Any, Any, Any]) -> None:
+            try:
+                await coro
+            except (WebSocketDisconnect, OSError):
+                pass
+            finally:
+                tg.cancel_scope.cancel()
+
+        for coro in coros:
+            tg.start_soon(run, coro)
 
 
 async def until_disconnect(ws: WebSocket) -> None:

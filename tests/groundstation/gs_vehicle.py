@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from onboard_agent.errors import ConfigError
-from onboard_agent.radar.profile import available_profiles, profile_from_dict
+from onboard_agent.flight.mission import mission_from_dict
+from onboard_agent.radar.profile import available_profiles, load_profile, profile_from_dict
 from onboard_agent.runtime.gslink import GroundStationLink
 from onboard_agent.runtime.protocol import (
     Ack,
@@ -113,6 +114,11 @@ class SyntheticVehicle:
             if body.kind == "mission_upload":
                 if self.mission_state == "running":
                     return Ack.failure(cmd, "a mission is running; abort it first")
+                try:
+                    v_max = load_profile(self.profile).down.v_max_m_s
+                    mission_from_dict(body.mission, body.mission_id, v_max)
+                except ConfigError as exc:
+                    return Ack.failure(cmd, str(exc))
                 self.mission, self.mission_id = body.mission, body.mission_id
                 self.mission_state = "uploaded"
                 return Ack.success(cmd, steps=self._steps())

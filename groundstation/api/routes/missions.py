@@ -16,7 +16,10 @@ from groundstation.api.deps import (
     relay,
 )
 from groundstation.missions import MissionCheck, check_mission
+from groundstation.profiles import ProfileNotFoundError, check_profile
+from groundstation.station import Station
 from groundstation.vehicles import VehicleUnavailableError
+from onboard_agent.radar.profile import Profile
 from onboard_agent.runtime.protocol import (
     NAME_PATTERN,
     Ack,
@@ -30,12 +33,15 @@ router = APIRouter(tags=["missions"], responses=AUTH_RESPONSES)
 VehicleId = Path(pattern=NAME_PATTERN)
 
 
-class MissionDoc(BaseModel):
+class ValidateRequest(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid")
     mission: dict[str, Any] = Field(description="the mission document (flight schema, as JSON)")
+    profile: str = Field(default="40hz", pattern=NAME_PATTERN, description="for the v_max limit")
 
 
-class UploadRequest(MissionDoc):
+class UploadRequest(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid")
+    mission: dict[str, Any] = Field(description="the mission document (flight schema, as JSON)")
     mission_id: str = Field(default="mission", pattern=NAME_PATTERN)
 
 
@@ -46,10 +52,22 @@ class MissionStatus(BaseModel):
     progress: dict[str, Any] | None
 
 
-@router.post("/api/missions/validate")
-def validate(_: ViewerDep, req: MissionDoc) -> MissionCheck:
-    """Check a mission against the flight schema without sending it anywhere."""
-    return check_mission(req.mission)
+def _profile(station: Station, name: str) -> Profile:
+    try:
+        data = station.profiles.data(name)
+    except ProfileNotFoundError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+    profile, problems = check_profile(data)
+    if profile is None or problems:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, problems)
+    return profile
+
+
+@router.post("/api/missions/validate", responses={422: {"description": "unknown profile"}})
+def validate(_: ViewerDep, station: StationDep, req: ValidateRequest) -> MissionCheck:
+    """Check a mission against the flight schema (speed limit from ``profile``'s v_max)
+    without sending it anywhere."""
+    return check_mission(req.mission, _profile(station, req.profile))
 
 
 @router.post(
@@ -59,15 +77,19 @@ def validate(_: ViewerDep, req: MissionDoc) -> MissionCheck:
 async def upload(
     _: OperatorDep, station: StationDep, req: UploadRequest, vehicle_id: str = VehicleId
 ) -> Ack:
-    """Validate (where the station can) and upload; the vehicle's ack has the final word."""
-    check = check_mission(req.mission)
+    """Validate with the vehicle's current profile, then upload; the vehicle re-validates and
+    its ack has the final word."""
+    try:
+        session = station.vehicles.get(vehicle_id)
+    except VehicleUnavailableError as exc:
+        raise HTTPException(exc.status, str(exc)) from None
+    check = check_mission(req.mission, _profile(station, station.vehicle_profile(session)))
     if not check.valid:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, check.problems)
     ack = await relay(
         station, vehicle_id, MissionUpload(mission_id=req.mission_id, mission=req.mission)
     )
     if ack.ok:
-        session = station.vehicles.get(vehicle_id)
         session.mission, session.mission_id = req.mission, req.mission_id
     return ack
 

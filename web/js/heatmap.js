@@ -1,0 +1,90 @@
+// Heatmaps on canvases: uint8 pixels through a viridis LUT (packed RGBA), one ImageData per
+// size, CSS scales the small canvas. The forward view gets its three sectors (ARCHITECTURE
+// 4.2: left [-45,-15), center [-15,15], right (15,45] deg) and their obstacle probabilities.
+const ANCHORS = [[68,1,84],[72,24,106],[71,45,123],[66,64,134],[59,82,139],[51,99,141],[44,114,142],
+  [38,130,142],[33,145,140],[31,160,136],[40,174,128],[63,188,115],[94,201,98],[132,212,75],
+  [173,220,48],[216,226,25],[253,231,37]];
+export const LUT = new Uint32Array(256);
+for (let i = 0; i < 256; i++) {
+  const x = (i / 255) * (ANCHORS.length - 1), k = Math.min(ANCHORS.length - 2, Math.floor(x)), f = x - k;
+  const c = ANCHORS[k].map((v, j) => Math.round(v + (ANCHORS[k + 1][j] - v) * f));
+  LUT[i] = (255 << 24) | (c[2] << 16) | (c[1] << 8) | c[0];
+}
+
+export class HeatmapView {
+  constructor(canvas, { flipRows = false } = {}) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d");
+    this.flipRows = flipRows;
+    this.image = null;
+    this.pending = null;
+    canvas.dataset.frames = "0";
+  }
+
+  update(hm) {
+    this.pending = hm; // drawn at the next animation frame: newest wins
+  }
+
+  draw() {
+    const hm = this.pending;
+    if (!hm) return;
+    this.pending = null;
+    if (!this.image || this.image.width !== hm.cols || this.image.height !== hm.rows) {
+      this.canvas.width = hm.cols;
+      this.canvas.height = hm.rows;
+      this.image = this.ctx.createImageData(hm.cols, hm.rows);
+    }
+    const px = new Uint32Array(this.image.data.buffer), src = hm.pixels, cols = hm.cols;
+    for (let r = 0; r < hm.rows; r++) {
+      const out = (this.flipRows ? hm.rows - 1 - r : r) * cols, inp = r * cols;
+      for (let c = 0; c < cols; c++) px[out + c] = LUT[src[inp + c]];
+    }
+    this.ctx.putImageData(this.image, 0, 0);
+    this.canvas.dataset.frames = String(Number(this.canvas.dataset.frames) + 1);
+    this.canvas.dataset.frame = String(hm.frame);
+  }
+}
+
+export const SECTORS = { left: [-45, -15], center: [-15, 15], right: [15, 45] };
+
+export class SectorOverlay {
+  constructor(el) {
+    this.el = el;
+    this.labels = {};
+    this.range = null;
+  }
+
+  layout(colRange) {
+    const [lo, hi] = colRange;
+    if (this.range && this.range[0] === lo && this.range[1] === hi) return;
+    this.range = [lo, hi];
+    const pct = (deg) => `${(100 * (deg - lo)) / (hi - lo)}%`;
+    this.el.replaceChildren();
+    for (const deg of [-15, 15]) {
+      const line = document.createElement("div");
+      line.className = "edge";
+      line.style.left = pct(deg);
+      this.el.append(line);
+    }
+    for (const [name, [a, b]] of Object.entries(SECTORS)) {
+      const label = document.createElement("div");
+      label.className = "sector";
+      label.id = `sector-${name}`;
+      label.style.left = pct((a + b) / 2);
+      label.textContent = `${name} –`;
+      this.labels[name] = label;
+      this.el.append(label);
+    }
+  }
+
+  update(msg) {
+    if (!this.range) this.layout([-45, 45]);
+    for (const name of Object.keys(SECTORS)) {
+      const p = msg[`p_${name}`];
+      const label = this.labels[name];
+      label.textContent = `${name} ${p.toFixed(2)}`;
+      label.dataset.p = String(p);
+      label.style.background = `rgb(${Math.round(255 * Math.min(1, 2 * p))},${Math.round(255 * Math.min(1, 2 * (1 - p)))},40)`;
+    }
+  }
+}

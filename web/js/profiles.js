@@ -1,0 +1,181 @@
+// Profile switcher (shipped 15/30/40/50 Hz + custom) with derived quantities and problems
+// inline, and the chirp/preprocessing tuner: edits are validated by the station as you type.
+import { api, showResult } from "./api.js";
+
+const DERIVED = [
+  ["profile", "frame_period_ms", "frame period (ms)"], ["profile", "realised_integration_ms", "T_int realised (ms)"],
+  ["profile", "fifo_v_res_m_s", "FIFO v resolution (m/s)"], ["down", "v_max_m_s", "down v_max (m/s)"],
+  ["down", "range_resolution_m", "down range res (m)"], ["down", "max_range_m", "down max range (m)"],
+  ["down", "loops_per_frame", "down loops / frame"], ["down", "duty_cycle", "down duty cycle"],
+  ["down", "data_rate_mbps", "down data rate (Mb/s)"], ["front", "range_resolution_m", "front range res (m)"],
+  ["front", "max_range_m", "front max range (m)"], ["front", "data_rate_mbps", "front data rate (Mb/s)"],
+];
+const FIELDS = [
+  ["update_rate_hz", "update rate (Hz)"], ["model", "model", ["resnet18", "mini", "micro", "nano"]],
+  ["flow.integration_time_ms", "T_int (ms)"], ["flow.theta_res_deg", "θ res (deg)"],
+  ["flow.theta_max_deg", "θ max (deg)"], ["flow.range_subsample", "K"],
+  ["flow.heatmap_rows", "M (doppler rows)"], ["flow.heatmap_cols", "N (angle cols)"],
+  ["down.idle_us", "down idle (µs)"], ["down.ramp_end_us", "down ramp end (µs)"],
+  ["down.slope_mhz_us", "down slope (MHz/µs)"], ["down.samples", "down samples"],
+  ["down.sample_rate_ksps", "down fs (ksps)"], ["front.loops_per_frame", "front loops"],
+  ["obstacle.angle_res_deg", "Capon angle res (deg)"], ["obstacle.diagonal_loading", "Capon loading"],
+];
+
+const getPath = (obj, path) => path.split(".").reduce((o, k) => (o ? o[k] : undefined), obj);
+function setPath(obj, path, value) {
+  const keys = path.split(".");
+  const last = keys.pop();
+  keys.reduce((o, k) => (o[k] ??= {}), obj)[last] = value;
+}
+
+export function derivedTable(derived) {
+  const table = document.createElement("table");
+  table.className = "derived";
+  for (const [group, key, label] of DERIVED) {
+    const v = derived[group]?.[key];
+    if (v === undefined) continue;
+    const tr = table.insertRow();
+    tr.insertCell().textContent = label;
+    tr.insertCell().textContent = key === "duty_cycle" ? `${(100 * v).toFixed(1)} %` : Number(v.toPrecision(4)).toString();
+  }
+  return table;
+}
+
+function problemList(ul, problems) {
+  ul.replaceChildren(...problems.map((p) => Object.assign(document.createElement("li"), { textContent: p })));
+}
+
+export class ProfilesPanel {
+  constructor(vehicle, onTune) {
+    this.vehicle = vehicle;
+    this.onTune = onTune; // (profile name, data) => void: load into the tuner
+    this.buttons = document.getElementById("profile-buttons");
+    this.detail = document.getElementById("profile-detail");
+    this.active = null;
+    this.selected = null;
+    this.userPicked = false; // until the operator picks one, the detail follows the vehicle
+    this.refresh();
+  }
+
+  async refresh() {
+    const list = await api("GET", "/api/profiles");
+    this.buttons.replaceChildren(...list.map((p) => {
+      const b = document.createElement("button");
+      b.textContent = p.source === "custom" ? `${p.name} (custom)` : p.name;
+      b.dataset.profile = p.name;
+      b.onclick = () => { this.userPicked = true; this.select(p.name); };
+      return b;
+    }));
+    this.mark();
+    if (!this.selected && list.length) this.select(this.active || list[0].name);
+  }
+
+  setActive(name) {
+    if (name === this.active) return;
+    this.active = name;
+    this.mark();
+    if (!this.userPicked && name) this.select(name);
+  }
+
+  mark() {
+    for (const b of this.buttons.children) {
+      b.classList.toggle("active", b.dataset.profile === this.active);
+      b.classList.toggle("selected", b.dataset.profile === this.selected);
+    }
+  }
+
+  async select(name) {
+    this.selected = name;
+    this.mark();
+    const seq = (this.seq = (this.seq || 0) + 1);
+    const p = await api("GET", `/api/profiles/${encodeURIComponent(name)}`);
+    if (seq !== this.seq) return; // a newer selection won
+    const head = document.createElement("p");
+    head.append(`${p.name}: ${p.profile?.description || ""} `);
+    const sw = document.createElement("button");
+    sw.textContent = `Switch vehicle to ${p.name}`;
+    sw.id = "profile-switch";
+    sw.dataset.operator = "";
+    sw.disabled = !p.valid || document.body.dataset.role !== "operator";
+    const result = document.createElement("p");
+    result.id = "profile-result";
+    sw.onclick = () => showResult(result, api("POST", `/api/vehicles/${this.vehicle()}/profile`, { profile: p.name }),
+      (ack) => `switched to ${p.name}${ack.detail?.switch_time_ms ? ` in ${ack.detail.switch_time_ms} ms` : ""}`).catch(() => {});
+    const tune = document.createElement("button");
+    tune.textContent = "Edit in tuner";
+    tune.onclick = () => this.onTune(p.name, p.profile);
+    const problems = document.createElement("ul");
+    problems.className = "problems";
+    problemList(problems, p.problems);
+    this.detail.replaceChildren(head, sw, tune, result, problems, p.derived ? derivedTable(p.derived) : "");
+    this.detail.dataset.profile = p.name;
+    if (p.profile) this.onTune(p.name, p.profile);
+  }
+}
+
+export class Tuner {
+  constructor(vehicle) {
+    this.vehicle = vehicle;
+    this.form = document.getElementById("tuner-form");
+    this.problems = document.getElementById("tuner-problems");
+    this.result = document.getElementById("tuner-result");
+    this.data = null;
+    this.timer = null;
+    this.inputs = {};
+    for (const [path, label, options] of FIELDS) {
+      const lab = document.createElement("label");
+      lab.textContent = label;
+      const input = document.createElement(options ? "select" : "input");
+      if (options) for (const o of options) input.append(new Option(o, o));
+      else input.type = "number", input.step = "any";
+      input.name = path;
+      input.id = `tune-${path.replace(".", "-")}`;
+      lab.htmlFor = input.id;
+      input.oninput = () => this.changed();
+      this.inputs[path] = input;
+      this.form.append(lab, input);
+    }
+    document.getElementById("tuner-save").onclick = () => {
+      const name = document.getElementById("tuner-name").value.trim();
+      const data = { ...this.collect(), name };
+      showResult(this.result, api("PUT", `/api/profiles/${encodeURIComponent(name)}`, data), () => `saved custom profile ${name}`)
+        .then(() => this.onSaved?.(), (e) => problemList(this.problems, e.problems));
+    };
+    document.getElementById("tuner-apply").onclick = () =>
+      showResult(this.result, api("POST", `/api/vehicles/${this.vehicle()}/profile/edit`, this.collect()),
+        (ack) => `applied${ack.detail?.switch_time_ms ? ` in ${ack.detail.switch_time_ms} ms` : ""}`).catch((e) => problemList(this.problems, e.problems));
+  }
+
+  load(name, data) {
+    this.data = structuredClone(data);
+    for (const [path, input] of Object.entries(this.inputs)) input.value = getPath(data, path) ?? "";
+    document.getElementById("tuner-name").value = `${name}-tuned`;
+    this.validate();
+  }
+
+  collect() {
+    const data = structuredClone(this.data);
+    for (const [path, input] of Object.entries(this.inputs)) {
+      if (input.value === "") continue;
+      setPath(data, path, input.tagName === "SELECT" ? input.value : Number(input.value));
+    }
+    return data;
+  }
+
+  changed() {
+    clearTimeout(this.timer);
+    this.timer = setTimeout(() => this.validate(), 250);
+  }
+
+  async validate() {
+    if (!this.data) return;
+    const v = await api("POST", "/api/profiles/validate", this.collect());
+    problemList(this.problems, v.problems);
+    for (const [path, input] of Object.entries(this.inputs)) {
+      input.classList.toggle("invalid", v.problems.some((p) => p.startsWith(path)));
+    }
+    this.form.dataset.valid = String(v.valid);
+    this.result.className = v.valid ? "okmsg" : "badmsg";
+    this.result.textContent = v.valid ? "valid" : `${v.problems.length} problem(s)`;
+  }
+}

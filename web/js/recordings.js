@@ -1,0 +1,47 @@
+// Station recordings (rerun .rrd): start, stop, list, download; and the vehicle's onboard
+// recording switch. Downloads go through fetch so the token stays in a header.
+import { api, showResult } from "./api.js";
+
+export class RecordingsPanel {
+  constructor(vehicle) {
+    this.vehicle = vehicle; // () => current vehicle id
+    this.result = document.getElementById("rec-result");
+    this.tbody = document.querySelector("#rec-list tbody");
+    document.getElementById("rec-start").onclick = () => {
+      const name = document.getElementById("rec-name").value.trim() || null;
+      showResult(this.result, api("POST", "/api/recordings/start", { name }), (r) => `recording ${r.name}`).then(() => this.refresh(), () => {});
+    };
+    document.getElementById("rec-stop").onclick = () =>
+      showResult(this.result, api("POST", "/api/recordings/stop"), (r) => (r.name ? `stopped ${r.name}` : "nothing was recording")).then(() => this.refresh(), () => {});
+    const onboard = document.getElementById("onboard-rec");
+    onboard.onchange = () =>
+      showResult(this.result, api("POST", `/api/vehicles/${this.vehicle()}/recording`, { on: onboard.checked }), () => `onboard recording ${onboard.checked ? "on" : "off"}`).catch(() => {});
+    this.refresh();
+    setInterval(() => this.refresh(), 5000);
+  }
+
+  async refresh() {
+    let list;
+    try { list = await api("GET", "/api/recordings"); } catch { return; }
+    this.tbody.replaceChildren(...list.recordings.map((r) => {
+      const tr = document.createElement("tr");
+      const btn = document.createElement("button");
+      btn.textContent = "download";
+      btn.onclick = () => this.download(r.name);
+      tr.append(cell(r.name + (r.active ? " (recording)" : "")), cell(`${(r.size_bytes / 1024).toFixed(1)} kB`), cellOf(btn));
+      return tr;
+    }));
+  }
+
+  async download(name) {
+    const blob = await api("GET", `/api/recordings/${encodeURIComponent(name)}`);
+    const a = document.createElement("a");
+    a.href = URL.createObjectURL(blob);
+    a.download = `${name}.rrd`;
+    a.click();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+  }
+}
+
+const cell = (text) => { const td = document.createElement("td"); td.textContent = text; return td; };
+const cellOf = (el) => { const td = document.createElement("td"); td.append(el); return td; };
