@@ -41,6 +41,15 @@ def _register() -> None:
     from onboard_agent.cli import groundstation as _groundstation
 
     _groundstation.register(app)
+    from onboard_agent.cli import mission as _mission
+
+    _mission.register(app)
+    from onboard_agent.cli import px4 as _px4
+
+    _px4.register(app)
+    from onboard_agent.cli import sim as _sim
+
+    _sim.register(app)
 
 
 _register()

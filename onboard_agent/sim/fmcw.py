@@ -168,7 +168,7 @@ def _first_order_hpf(f: np.ndarray, corner: float) -> np.ndarray:
 class FmcwSynth:
     """Synthesises the physical (calibrated-domain) cube of one radar, frame by frame.
 
-    The output of :meth:`frame` is complex128 (loops, num_virtual, samples) in ADC counts
+    The output of :meth:`frame` is complex64 (loops, num_virtual, samples) in ADC counts
     before noise: what :class:`onboard_agent.radar.cube.CubeAssembler` returns from the
     hardware's bytes, up to noise and quantisation (see :mod:`onboard_agent.sim.adc`).
     """
@@ -261,14 +261,14 @@ class FmcwSynth:
         groups: list[Scatterers],
         imp: Impairments | None = None,
     ) -> np.ndarray:
-        """Noise-free cube (loops, V, samples) complex128 for the frame starting at ``t0`` s."""
+        """Noise-free cube (loops, V, samples) complex64 for the frame starting at ``t0`` s."""
         r = self.radar
         imp = imp or Impairments()
         L, ntx, nrx, N = r.loops_per_frame, r.num_tx, r.num_rx, r.samples
         Q = L * ntx
         R, rm, u, vr = self._geometry(traj, t0, groups)
         S = R.shape[1]
-        out = np.zeros((Q, nrx, N), dtype=np.complex128)
+        out = np.zeros((Q, nrx, N), dtype=np.complex64)
         if S == 0:
             return out.reshape(L, ntx * nrx, N)
         amp_all = np.concatenate([g.amp for g in groups if len(g)])
@@ -309,10 +309,11 @@ class FmcwSynth:
             acc = cb @ E
             if b1 - b0 > 1:
                 dfb = (fb[b0:b1] - fc_b[None]).astype(np.float32)  # (B,S)
-                cb1 = (coef[b0:b1] * (2j * math.pi * dfb)[:, None, :]).reshape(-1, S)
+                cb1 = (coef[b0:b1] * (np.complex64(2j * math.pi) * dfb)[:, None, :]).reshape(
+                    -1, S)
                 acc = acc + cb1 @ (E * tau[None, :])
             out[b0:b1] = acc.reshape(b1 - b0, nrx, N)
         cube = out.reshape(L, ntx * nrx, N)
         if imp.channel_error is not None:
-            cube = cube * imp.channel_error[None, :, None]
+            cube = cube * imp.channel_error.astype(np.complex64)[None, :, None]
         return cube

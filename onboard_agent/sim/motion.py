@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 G = 9.80665
 ALT_MIN = 0.3
@@ -95,20 +96,15 @@ def _ou(rng: np.random.Generator, n: int, sigma: float, tau: float) -> np.ndarra
     """Ornstein-Uhlenbeck process sampled every DT s (stationary std ``sigma``)."""
     a = math.exp(-DT / tau)
     w = rng.normal(0.0, sigma * math.sqrt(1 - a * a), n)
-    x = np.empty(n)
-    x[0] = rng.normal(0.0, sigma)
-    for i in range(1, n):
-        x[i] = a * x[i - 1] + w[i]
-    return x
+    w[0] = rng.normal(0.0, sigma)
+    return np.asarray(lfilter([1.0], [1.0, -a], w))
 
 
 def _lowpass(x: np.ndarray, tau: float) -> np.ndarray:
     a = math.exp(-DT / tau)
-    y = np.empty_like(x)
-    y[0] = x[0]
-    for i in range(1, len(x)):
-        y[i] = a * y[i - 1] + (1 - a) * x[i]
-    return y
+    zi = a * x[:1]
+    y, _ = lfilter([1 - a], [1.0, -a], x, axis=0, zi=zi)
+    return np.asarray(y)
 
 
 def _limit_speed(v: np.ndarray, v_limit: float) -> np.ndarray:
@@ -146,7 +142,7 @@ def _assemble(
     pitch = _ou(rng, n, tilt_noise_rad, 0.4)
     roll = _ou(rng, n, tilt_noise_rad, 0.4)
     if tilt_from_accel:
-        acc = np.gradient(_lowpass(v_xy, 0.05), DT, axis=0)
+        acc = np.gradient(_lowpass(v_xy, 0.25), DT, axis=0)
         c, s = np.cos(yaw), np.sin(yaw)
         a_fwd = c * acc[:, 0] + s * acc[:, 1]
         a_right = -s * acc[:, 0] + c * acc[:, 1]

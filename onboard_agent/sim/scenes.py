@@ -440,3 +440,8 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
     floor = jitter(SURFACES[str(rng.choice(list(SURFACES)))], rng)
     return FrontScene(obs, floor, rng, body_scatterers(rng, 0.3), n(400),
                       float(rng.uniform(0.1, 0.5)))
+
+
+# ``sim://NAME`` looks scenes up after importing this module (the radar.source plugin);
+# the catalog registers every named scene when it is imported.
+import onboard_agent.sim.catalog  # noqa: E402, F401

@@ -1,0 +1,87 @@
+"""``batmobility sim`` (a simulated capture folder) and ``batmobility dataset make``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from onboard_agent.errors import UserError
+from onboard_agent.radar.profile import load_profile
+
+dataset_app = typer.Typer(help="Training datasets from the radar simulator.",
+                          no_args_is_help=True)
+
+
+def sim(
+    out: Annotated[Path, typer.Option("--out", help="capture folder to create (new or empty)")],
+    profile: Annotated[str, typer.Option(help="profile name or TOML path")] = "40hz",
+    radar: Annotated[str, typer.Option(help="down | front")] = "down",
+    scene: Annotated[str, typer.Option(help="down: a surface (carpet, metal...); front: a "
+                                            "layout (wall, panel, people, furniture, "
+                                            "corridor, open)")] = "carpet",
+    seconds: Annotated[float, typer.Option(help="capture length, s", min=0.05, max=3600)] = 5.0,
+    motion: Annotated[str, typer.Option(help="sweep | hover | steps | turns | still")] = "sweep",
+    seed: Annotated[int, typer.Option(help="random seed", min=0)] = 0,
+    altitude: Annotated[float | None, typer.Option(help="height above the floor, m")] = None,
+    material: Annotated[str | None, typer.Option(help="front panel material")] = None,
+) -> None:
+    """Simulate one radar over a scene and write a capture folder (ARCHITECTURE 4.3) that
+    replays through the radar I/O path (`batmobility replay`)."""
+    from tqdm import tqdm
+
+    from onboard_agent.radar.source import open_source, record
+    from onboard_agent.sim.catalog import DOWN_SCENES, FRONT_SCENES
+
+    if radar not in ("down", "front"):
+        raise UserError(f"--radar {radar!r}: must be 'down' or 'front'")
+    names = DOWN_SCENES if radar == "down" else FRONT_SCENES
+    if scene not in names:
+        raise UserError(f"--scene {scene!r} is not a {radar} scene; choose from "
+                        f"{', '.join(names)}")
+    prof = load_profile(profile)
+    query = f"profile={profile}&role={radar}&motion={motion}&seed={seed}&seconds={seconds + 1}"
+    if altitude is not None:
+        query += f"&altitude={altitude}"
+    if material is not None:
+        query += f"&material={material}"
+    src = open_source(f"sim://{scene}?{query}")
+    n = max(1, int(seconds * prof.update_rate_hz))
+    with tqdm(total=n, desc=f"sim {radar} {scene}", unit="frame") as bar:
+        writer = record(src, out, max_frames=n, notes=f"simulated: scene {scene}, motion "
+                        f"{motion}, seed {seed}", on_frame=lambda _: bar.update())
+    print(f"wrote {writer.frames} frames to {out}")
+
+
+@dataset_app.command("make")
+def make(
+    profile: Annotated[str, typer.Option(help="profile name")] = "40hz",
+    root: Annotated[Path, typer.Option(help="dataset root folder")] = Path("data"),
+    seed: Annotated[int, typer.Option(help="random seed", min=0)] = 0,
+    kind: Annotated[str, typer.Option(help="flow | collision | both")] = "both",
+    flow_train: Annotated[int, typer.Option(min=1, max=200000)] = 4000,
+    flow_val: Annotated[int, typer.Option(min=1, max=200000)] = 2600,
+    flow_test: Annotated[int, typer.Option(min=1, max=200000)] = 1200,
+    collision_frames: Annotated[int, typer.Option(min=1, max=200000,
+                                                  help="train+val frames")] = 1600,
+    collision_test_frames: Annotated[int, typer.Option(min=1, max=200000)] = 400,
+    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
+) -> None:
+    """Write <root>/flow_<profile>/ and/or <root>/collision_<profile>/ (resumable)."""
+    from onboard_agent.sim.dataset import DatasetSizes, make_collision, make_flow
+
+    if kind not in ("flow", "collision", "both"):
+        raise UserError(f"--kind {kind!r}: must be flow, collision or both")
+    prof = load_profile(profile)
+    sizes = DatasetSizes(flow_train, flow_val, flow_test, collision_frames,
+                         collision_test_frames)
+    if kind in ("flow", "both"):
+        make_flow(root, prof, seed, sizes, workers)
+    if kind in ("collision", "both"):
+        make_collision(root, prof, seed, sizes, workers)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("sim")(sim)
+    app.add_typer(dataset_app, name="dataset")

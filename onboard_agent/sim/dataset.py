@@ -1,0 +1,311 @@
+"""Training datasets from the simulator, through the project's own decoder and DSP.
+
+Every sample goes the hardware way: scene -> raw LVDS bytes -> :class:`CubeAssembler` ->
+:class:`FlowProcessor` (downward heatmaps + altitude) or :class:`CaponProcessor` (forward
+sector crops). Layout (the contract :mod:`onboard_agent.learn.data` reads)::
+
+    <root>/flow_<profile>/{train,val,test}.npz + meta.json
+    <root>/collision_<profile>/{train,val,test}.npz + meta.json
+
+Flow: work is cut into jobs; a job is one random scene (surface of the split, clutter,
+occlusion, impairments) and one random trajectory (sweep / hover / steps / turns, height
+0.3-3 m, speed <= 0.95 v_max) long enough for ``SAMPLES_PER_JOB`` heatmaps after the FIFO
+fills. Labels: ``velocity`` = mean radar-frame velocity (col = X, row = Y) over the chirps in
+the FIFO; ``altitude`` = mean true height over the newest frame; ``flow`` = velocity /
+altitude; ``altitude_radar`` = the DSP estimate (-1 when it is invalid). Splits are by
+surface: :data:`FLOW_SPLITS`; train / val sample counts are 60 / 40.
+
+Collision: a job is one forward scene (layout, materials, people, furniture, near or far
+main obstacle) and a short hand-held walk; each frame gives three crops (left, center,
+right) labelled by :meth:`FrontScene.labels`. Crops are the DSP's ln-power sector crops
+mapped to [0, 1] with the fixed window :data:`CROP_LOG_RANGE`; the narrower sectors are padded
+to the widest by repeating their outer column. Train / val are an 80 / 20 split of jobs;
+test uses separate jobs. Each split is balanced (equal obstacle / free crops).
+
+Determinism: job ``j`` of split ``s`` uses ``default_rng([seed, s, j])`` whichever worker runs
+it. Resumable: each job's arrays are saved under ``<dir>/.parts/`` and skipped when present.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from onboard_agent.dsp.capon import CaponProcessor
+from onboard_agent.dsp.flow import FlowProcessor
+from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.profile import Profile, load_profile
+from onboard_agent.sim import motion
+from onboard_agent.sim.adc import sample_impairments
+from onboard_agent.sim.fmcw import Pose
+from onboard_agent.sim.materials import SURFACES
+from onboard_agent.sim.scenes import SECTORS, make_down_scene, make_front_scene
+from onboard_agent.sim.simulator import RadarSim
+
+GENERATOR_VERSION = "batmobility-sim 1.0"
+FLOW_SPLITS: dict[str, tuple[str, ...]] = {
+    "train": ("carpet", "grass", "wood", "tile", "whiteboard"),
+    "val": ("gravel", "concrete", "metal"),
+    "test": ("asphalt", "foam", "polished_floor"),
+}
+SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
+SAMPLES_PER_JOB = 8
+FRAMES_PER_COLLISION_JOB = 4
+CROP_LOG_RANGE = (3.0, 15.0)
+"""Fixed ln-power window of the Capon crops mapped to [0, 1] (noise floor .. strong wall)."""
+
+
+@dataclass(frozen=True)
+class DatasetSizes:
+    """Samples per split. Flow: heatmaps; collision: frames (3 crops each, before
+    balancing)."""
+
+    flow_train: int = 4000
+    flow_val: int = 2600
+    flow_test: int = 1200
+    collision_frames: int = 1600
+    collision_test_frames: int = 400
+
+
+def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int = 2000
+             ) -> dict[str, np.ndarray]:
+    """One flow job's samples (arrays keyed as in the dataset contract)."""
+    prof = load_profile(profile_name)
+    down = prof.down
+    rng = np.random.default_rng([seed, SPLIT_IDS[split], job])
+    surfaces = FLOW_SPLITS[split]
+    surface = surfaces[job % len(surfaces)]
+    fifo_frames = math.ceil(prof.fifo_loops / down.loops_per_frame)
+    n_frames = fifo_frames + SAMPLES_PER_JOB - 1
+    seconds = n_frames * down.frame_period_ms * 1e-3 + 0.05
+    kind = str(rng.choice(list(motion.MOTIONS)))
+    traj = motion.MOTIONS[kind](rng, seconds, 0.95 * down.v_max_m_s)
+    p0 = traj.position(np.array([0.0]))[0]
+    scene = make_down_scene(surface, rng, int(n_ground * rng.uniform(0.75, 1.25)),
+                            center=(p0[0], p0[1]))
+    sim = RadarSim(down, scene, traj, sample_impairments(rng, down), rng)
+    asm = CubeAssembler(down)
+    proc = FlowProcessor(prof)
+    out: dict[str, list[Any]] = {k: [] for k in ("heatmaps", "velocity", "altitude",
+                                                 "altitude_radar")}
+    loop_dt = down.loop_time_us * 1e-6
+    for k in range(n_frames):
+        res = proc.update(asm.frame(sim.raw(k), k).cube)
+        if res.heatmap is None:
+            continue
+        # chirp (loop) times of the loops in the FIFO: the newest fifo_loops loops
+        t = np.concatenate([sim.frame_t0(i) + np.arange(down.loops_per_frame) * loop_dt
+                            for i in range(k - fifo_frames + 1, k + 1)])[-prof.fifo_loops:]
+        vel = traj.array_velocity(t).mean(axis=0)
+        t_new = sim.frame_t0(k) + np.arange(down.loops_per_frame) * loop_dt
+        alt = float(traj.altitude(t_new).mean())
+        est = res.altitude.altitude_m if res.altitude.valid else -1.0
+        out["heatmaps"].append(res.heatmap)
+        out["velocity"].append(vel[:2])
+        out["altitude"].append(alt)
+        out["altitude_radar"].append(est)
+    n = len(out["heatmaps"])
+    vel_a = np.asarray(out["velocity"], np.float32).reshape(n, 2)
+    alt_a = np.asarray(out["altitude"], np.float32)
+    return {
+        "heatmaps": np.asarray(out["heatmaps"], np.float32).reshape(n, *prof.heatmap_shape),
+        "velocity": vel_a,
+        "altitude": alt_a,
+        "altitude_radar": np.asarray(out["altitude_radar"], np.float32),
+        "flow": (vel_a / alt_a[:, None]).astype(np.float32),
+        "surface": np.asarray([surface] * n),
+        "surface_class": np.asarray([SURFACES[surface].klass] * n),
+    }
+
+
+def normalise_crop(crop: np.ndarray) -> np.ndarray:
+    lo, hi = CROP_LOG_RANGE
+    return np.clip((crop - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
+
+
+def _pad_to(crop: np.ndarray, width: int, side: str) -> np.ndarray:
+    missing = width - crop.shape[1]
+    if missing <= 0:
+        return crop
+    pad = ((0, 0), (missing, 0)) if side == "left" else ((0, 0), (0, missing))
+    return np.pad(crop, pad, mode="edge")
+
+
+def collision_job(profile_name: str, seed: int, split: str, job: int
+                  ) -> dict[str, np.ndarray]:
+    """One collision job's crops (3 per frame)."""
+    prof = load_profile(profile_name)
+    front = prof.front
+    rng = np.random.default_rng([seed, SPLIT_IDS[split] + 10, job])
+    n_frames = FRAMES_PER_COLLISION_JOB
+    seconds = n_frames * front.frame_period_ms * 1e-3 + 0.05
+    height = float(rng.uniform(0.5, 1.8))
+    traj = motion.hand_sweep(rng, seconds, float(rng.uniform(0.05, 1.0)), height,
+                             motion.MOUNT_FRONT)
+    scene = make_front_scene(rng, Pose.of(traj, 0.0), n_scale=float(rng.uniform(0.7, 1.3)))
+    sim = RadarSim(front, scene, traj, sample_impairments(rng, front), rng)
+    asm = CubeAssembler(front)
+    proc = CaponProcessor(prof)
+    width = max(s.stop - s.start for s in proc.sectors)
+    crops: list[np.ndarray] = []
+    labels: list[int] = []
+    sectors: list[str] = []
+    mats: list[str] = []
+    for k in range(n_frames):
+        res = proc.update(asm.frame(sim.raw(k), k).cube)
+        if not res.valid:
+            continue
+        truth = sim.truth(k)
+        assert truth.labels is not None and truth.materials is not None
+        for i, (name, _, _) in enumerate(SECTORS):
+            crops.append(_pad_to(normalise_crop(res.crops[i]), width, name)[None])
+            labels.append(int(truth.labels[i]))
+            sectors.append(name)
+            mats.append(truth.materials[i])
+    nr = proc.ranges_m.size
+    return {
+        "crops": np.asarray(crops, np.float32).reshape(len(crops), 1, nr, width),
+        "label": np.asarray(labels, np.int64),
+        "sector": np.asarray(sectors, dtype=str),
+        "material": np.asarray(mats, dtype=str),
+    }
+
+
+def _run_job(args: tuple[str, str, int, str, int]) -> str:
+    kind, profile_name, seed, split, job = args
+    part = Path(os.environ["BATMOBILITY_PARTS"]) / f"{kind}_{split}_{job:06d}.npz"
+    if part.exists():
+        return str(part)
+    fn = flow_job if kind == "flow" else collision_job
+    arrays = fn(profile_name, seed, split, job)
+    tmp = part.with_name(part.name + ".tmp.npz")
+    np.savez(tmp, **arrays)  # type: ignore[arg-type]
+    os.replace(tmp, part)
+    return str(part)
+
+
+def _init_worker(parts: str) -> None:
+    os.environ["BATMOBILITY_PARTS"] = parts
+
+
+def _run_jobs(jobs: list[tuple[str, str, int, str, int]], parts: Path, workers: int,
+              desc: str) -> None:
+    parts.mkdir(parents=True, exist_ok=True)
+    todo = [j for j in jobs if not (parts / f"{j[0]}_{j[3]}_{j[4]:06d}.npz").exists()]
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job")
+    if workers <= 1:
+        _init_worker(str(parts))
+        for j in todo:
+            _run_job(j)
+            bar.update()
+    else:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[var] = "1"
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(str(parts),)) as pool:
+            for _ in pool.imap_unordered(_run_job, todo, chunksize=1):
+                bar.update()
+    bar.close()
+
+
+def _concat(paths: list[Path]) -> dict[str, np.ndarray]:
+    acc: dict[str, list[np.ndarray]] = {}
+    for p in paths:
+        with np.load(p, allow_pickle=False) as z:
+            for k in z.files:
+                acc.setdefault(k, []).append(z[k])
+    return {k: np.concatenate(v) for k, v in acc.items()}
+
+
+def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)  # type: ignore[arg-type]
+    os.replace(tmp, path)
+
+
+def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, workers: int = 2,
+              progress: Callable[[str], None] = print) -> Path:
+    """Write ``<root>/flow_<profile>/`` (resumable); returns the folder."""
+    out = Path(root) / f"flow_{profile.name}"
+    parts = out / ".parts"
+    wanted = {"train": sizes.flow_train, "val": sizes.flow_val, "test": sizes.flow_test}
+    jobs = [("flow", profile.name, seed, split, j) for split, n in wanted.items()
+            for j in range(math.ceil(n / SAMPLES_PER_JOB))]
+    _run_jobs(jobs, parts, workers, f"flow {profile.name}")
+    counts: dict[str, int] = {}
+    for split, n in wanted.items():
+        files = sorted(parts.glob(f"flow_{split}_*.npz"))
+        arrays = _concat(files)
+        arrays = {k: v[:n] for k, v in arrays.items()}
+        _save(out / f"{split}.npz", arrays)
+        counts[split] = int(arrays["heatmaps"].shape[0])
+    meta = {
+        "kind": "flow", "profile": profile.name, "seed": seed, "counts": counts,
+        "surfaces": {k: list(v) for k, v in FLOW_SPLITS.items()},
+        "surface_classes": {k: SURFACES[k].klass for k in SURFACES},
+        "heatmap_shape": list(profile.heatmap_shape), "generator": GENERATOR_VERSION,
+        "labels": "velocity: mean radar-frame (X=col, Y=row) velocity over the FIFO, m/s; "
+                  "altitude: true height over the newest frame, m; altitude_radar: DSP "
+                  "estimate, -1 if invalid",
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    shutil.rmtree(parts)
+    progress(f"flow_{profile.name}: {counts}")
+    return out
+
+
+def _balance(arrays: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
+    lab = arrays["label"]
+    pos, neg = np.flatnonzero(lab == 1), np.flatnonzero(lab == 0)
+    n = min(len(pos), len(neg))
+    keep = np.sort(np.concatenate([rng.permutation(pos)[:n], rng.permutation(neg)[:n]]))
+    return {k: v[keep] for k, v in arrays.items()}
+
+
+def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
+                   workers: int = 2, progress: Callable[[str], None] = print) -> Path:
+    """Write ``<root>/collision_<profile>/`` (resumable); returns the folder."""
+    out = Path(root) / f"collision_{profile.name}"
+    parts = out / ".parts"
+    n_jobs = math.ceil(sizes.collision_frames / FRAMES_PER_COLLISION_JOB)
+    n_test = math.ceil(sizes.collision_test_frames / FRAMES_PER_COLLISION_JOB)
+    jobs = [("collision", profile.name, seed, "train", j) for j in range(n_jobs)]
+    jobs += [("collision", profile.name, seed, "test", j) for j in range(n_test)]
+    _run_jobs(jobs, parts, workers, f"collision {profile.name}")
+    rng = np.random.default_rng([seed, 99])
+    train_files = sorted(parts.glob("collision_train_*.npz"))
+    order = rng.permutation(len(train_files))
+    n_val = len(train_files) // 5
+    groups = {
+        "train": [train_files[i] for i in sorted(order[n_val:])],
+        "val": [train_files[i] for i in sorted(order[:n_val])],
+        "test": sorted(parts.glob("collision_test_*.npz")),
+    }
+    counts: dict[str, int] = {}
+    positives: dict[str, float] = {}
+    for split, files in groups.items():
+        arrays = _balance(_concat(files), rng)
+        _save(out / f"{split}.npz", arrays)
+        counts[split] = int(arrays["label"].shape[0])
+        positives[split] = float(arrays["label"].mean()) if counts[split] else 0.0
+    meta = {
+        "kind": "collision", "profile": profile.name, "seed": seed, "counts": counts,
+        "positive_fraction": positives, "crop_log_range": list(CROP_LOG_RANGE),
+        "sectors": [s[0] for s in SECTORS], "generator": GENERATOR_VERSION,
+        "split": "train/val 80/20 by scene, test = separate scenes; balanced per split",
+        "label": "1 = an obstacle surface within 1 m in the sector (ARCHITECTURE 4.2)",
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    shutil.rmtree(parts)
+    progress(f"collision_{profile.name}: {counts}")
+    return out
