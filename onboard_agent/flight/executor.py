@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from onboard_agent.errors import UserError
+from onboard_agent.flight import px4
 from onboard_agent.flight.avoidance import Avoidance
 from onboard_agent.flight.failsafe import Action, Failsafes
 from onboard_agent.flight.mission import (
@@ -54,6 +55,10 @@ class _Land(Exception):
     pass
 
 
+class _Px4TookOver(Exception):
+    pass
+
+
 class MissionExecutor:
     """Flies a mission with pause/resume/abort, progress events, avoidance and failsafes."""
 
@@ -85,6 +90,7 @@ class MissionExecutor:
         self._thread: threading.Thread | None = None
         self._fs_action = Action.NONE
         self._last_progress = -math.inf
+        self._in_offboard = False  # True from take-off until the land step ends
 
     # ---- control ------------------------------------------------------------------------
     def start(self) -> MissionExecutor:
@@ -139,6 +145,11 @@ class MissionExecutor:
             raise _Stop("; ".join(why))
         if action == Action.LAND:
             raise _Land("; ".join(why))
+        s = self.tel.state
+        flying = self._in_offboard and not s.landed
+        if flying and (s.main_mode != px4.MAIN_OFFBOARD or not s.armed):
+            raise _Px4TookOver(f"PX4 left OFFBOARD (now {s.mode_name}, "
+                               f"{'armed' if s.armed else 'disarmed'})")
         if (action == Action.HOVER or self._paused.is_set()) and allow_hover:
             self.ob.hold()
             return False
@@ -178,6 +189,10 @@ class MissionExecutor:
             self._emit("finished", "landed and disarmed")
         except _Land as exc:
             self._land_now(str(exc))
+        except _Px4TookOver as exc:
+            self.state = "failed"
+            self._emit("failed", f"{exc}: mission stopped, PX4 is in control")
+            self.tel.wait_for(lambda s: (s.landed and not s.armed) or not s.link_up, 120.0)
         except _Stop as exc:
             self.ob.stop_stream()
             self.state = "failed"
@@ -202,6 +217,7 @@ class MissionExecutor:
         if isinstance(step, Takeoff):
             self.ob.enter_offboard()
             self.ob.arm()
+            self._in_offboard = True
             while True:
                 if not self._tick():
                     continue
@@ -237,6 +253,7 @@ class MissionExecutor:
                 s = self.tel.state
                 vz = step.descend_m_s if s.height_m > 0.5 else max(0.2, 0.6 * step.descend_m_s)
                 self.ob.set(Setpoint(vz=vz))
+            self._in_offboard = False
             self.ob.hold()
 
     def _timed(self, duration_s: float, setpoint: Callable[[], Setpoint]) -> None:

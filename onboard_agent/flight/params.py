@@ -23,7 +23,11 @@ PARAM_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
 
 
 def encode_param(value: float, ptype: int) -> float:
-    """The float carried on the wire: an INT32 parameter is its 4 bytes read as a float32."""
+    """The float carried on the wire: an INT32 parameter is its 4 bytes read as a float32.
+
+    Ints whose bit pattern is a signalling NaN (-8388607..-4194305 and 2139095041..2143289343)
+    cannot survive a float conversion; no PX4 parameter uses such values.
+    """
     if ptype == PARAM_INT32:
         return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
     return float(struct.unpack("<f", struct.pack("<f", value))[0])

@@ -74,7 +74,8 @@ class SimRun:
         self.executor: MissionExecutor | None = None
 
     def run(self, on_event: Callable[[MissionEvent], None] | None = None,
-            timeout_s: float = 900.0) -> SimRunResult:
+            timeout_s: float = 900.0, linger_s: float = 0.0) -> SimRunResult:
+        """Fly; ``linger_s`` keeps the simulated PX4 running after the mission ends (s)."""
         result = SimRunResult(state="idle", events=[])
         last_track = [-math.inf]
 
@@ -97,6 +98,7 @@ class SimRun:
             self.executor.start()
             result.state = self.executor.wait(timeout_s)
             result.events = list(self.executor.events)
+            self.clock.sleep(linger_s)
         finally:
             self.obstacles.stop()
             self.feeder.stop()

@@ -8,10 +8,10 @@ import struct
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink2
 
 from onboard_agent.flight import px4
 from onboard_agent.flight.flow import FlowLimits, FlowMount, encode_flow, flow_sample
-from pymavlink.dialects.v20 import common as mavlink2
 
 LIM = FlowLimits()
 DT_US = 25_000  # 40 Hz
@@ -65,7 +65,7 @@ def test_yawing_in_place_sends_zero_flow() -> None:
      (270, False, (0.0, -1.0)), (0, True, (1.0, 0.0))],
 )
 def test_mount_maps_array_x(yaw: int, flip: bool, body: tuple[float, float]) -> None:
-    m = FlowMount(yaw_deg=yaw, flip=flip)
+    m = FlowMount.model_validate({"yaw_deg": yaw, "flip": flip})
     assert m.array_to_body(1.0, 0.0) == pytest.approx(body)
 
 
@@ -87,7 +87,7 @@ def test_mounted_at_90_moving_along_array_x_reads_as_moving_right() -> None:
     st.sampled_from([0, 90, 180, 270]), st.booleans(),
 )
 def test_mount_round_trip_preserves_speed(vx: float, vy: float, yaw: int, flip: bool) -> None:
-    m = FlowMount(yaw_deg=yaw, flip=flip)
+    m = FlowMount.model_validate({"yaw_deg": yaw, "flip": flip})
     b = m.array_to_body(vx, vy)
     assert math.hypot(*b) == pytest.approx(math.hypot(vx, vy), abs=1e-12)
     assert m.body_to_array(*b) == pytest.approx((vx, vy), abs=1e-12)
@@ -118,9 +118,12 @@ BAD = [
 
 
 @pytest.mark.parametrize("args", BAD)
-def test_bad_input_sends_quality_zero_and_finite_fields(args: tuple) -> None:
+def test_bad_input_sends_quality_zero_and_finite_fields(
+    args: tuple[float, float, float, float, float],
+) -> None:
     enc = mavlink2.MAVLink(None)
-    s = flow_sample(1, *args, FlowMount(), LIM)
+    vx, vy, r, q, dt_us = args
+    s = flow_sample(1, vx, vy, r, q, dt_us, FlowMount(), LIM)
     assert s.quality == 0 and s.reason
     flow, dist = encode_flow(enc, s, LIM)
     f, d = mavlink2.MAVLink(None).parse_buffer(flow.pack(enc) + dist.pack(enc))

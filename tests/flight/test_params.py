@@ -1,0 +1,61 @@
+"""PX4 parameters: bytewise int encoding and `batmobility px4 params --apply` over UDP."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from onboard_agent.cli import app
+from onboard_agent.flight.clock import WallClock
+from onboard_agent.flight.params import (
+    PARAM_INT32,
+    PARAM_REAL32,
+    decode_param,
+    encode_param,
+    recommended_params,
+)
+from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig
+
+
+def test_int_params_travel_bytewise() -> None:
+    wire = encode_param(1, PARAM_INT32)
+    assert struct.pack("<f", wire) == struct.pack("<i", 1)  # not 1.0 (= 1065353216 as int)
+    assert wire != 1.0 and decode_param(wire, PARAM_INT32) == 1
+    assert encode_param(0.7, PARAM_REAL32) == struct.unpack("<f", struct.pack("<f", 0.7))[0]
+
+
+@given(st.integers(-(2**22), 2**31 - 2**23 - 1))
+def test_int_round_trip(v: int) -> None:
+    # (ints whose bits form a signalling NaN, e.g. -4194305, cannot survive a float32 field)
+    assert decode_param(encode_param(v, PARAM_INT32), PARAM_INT32) == v
+    assert decode_param(encode_param(-1, PARAM_INT32), PARAM_INT32) == -1
+
+
+def test_recommended_values_follow_the_radar_limits() -> None:
+    p = {x.name: x for x in recommended_params(0.15, 8.0, 6.0, 25.0)}
+    assert p["SENS_FLOW_MINHGT"].value == 0.15 and p["SENS_FLOW_MAXHGT"].value == 8.0
+    assert p["SENS_FLOW_MAXR"].value == 6.0 and p["EKF2_OF_DELAY"].value == 25
+    assert p["EKF2_GPS_CTRL"].value == 0 and p["COM_OBL_RC_ACT"].value == 4
+    assert p["SYS_HAS_GPS"].reboot and not p["EKF2_OF_CTRL"].reboot
+
+
+def test_cli_prints_and_applies_params_to_the_simulated_px4() -> None:
+    runner = CliRunner()
+    out = runner.invoke(app, ["px4", "params"])
+    assert out.exit_code == 0 and "EKF2_OF_CTRL" in out.output and "COM_OBL_RC_ACT" in out.output
+    v = SimVehicle(SimVehicleConfig(listen_port=0), WallClock()).start()
+    try:
+        assert v.param("EKF2_GPS_CTRL") == 7 and v.param("SENS_FLOW_MAXR") == 8.0
+        res = runner.invoke(app, ["px4", "params", "--apply", f"udpout:127.0.0.1:{v.port}"])
+        assert res.exit_code == 0, res.output
+        assert "set EKF2_GPS_CTRL" in res.output and "reboot" in res.output
+        assert v.param("EKF2_GPS_CTRL") == 0 and v.param("COM_OBL_RC_ACT") == 4
+        assert v.param("SENS_FLOW_MAXR") == 8.0
+        assert v.param("SENS_FLOW_MINHGT") == pytest.approx(0.1)  # float32 on the wire
+        assert v.param("EKF2_OF_DELAY") == 25  # one 40 Hz frame
+    finally:
+        v.close()

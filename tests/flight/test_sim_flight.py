@@ -1,0 +1,84 @@
+"""Whole arm -> take-off -> mission -> land sequences against the simulated PX4 over UDP."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import pytest
+
+from onboard_agent.flight.clock import ScaledClock
+from onboard_agent.flight.mission import load_mission, mission_from_dict
+from onboard_agent.paths import CONFIGS
+from onboard_agent.sim.vehicle_ideal import room
+from onboard_agent.sim.vehicle_run import SimRun
+
+SCALE = 5.0  # sim and agent share one clock, 5x real time
+V_MAX = 1.84
+
+
+def test_square_mission_closes_the_square() -> None:
+    m = load_mission(CONFIGS / "missions" / "square.toml", V_MAX)
+    r = SimRun(m, 40.0, ScaledClock(SCALE)).run(timeout_s=120)
+    assert r.state == "finished", r.events[-3:]
+    kinds = [e.kind for e in r.events]
+    assert kinds[0] == "started" and kinds[-1] == "finished"
+    assert [e.message for e in r.events if e.kind == "step"] == [s.type for s in m.steps]
+    assert 0.95 <= r.max_altitude_m <= 1.1
+    # four 1 m legs with three right turns: corners at (1,0), (1,1), (0,1), back near start
+    pts = [(t.position[0], t.position[1]) for t in r.track]
+    for corner in [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]:
+        assert min(math.dist(p, corner) for p in pts) < 0.12, corner
+    end = r.track[-1]
+    assert math.hypot(end.position[0], end.position[1]) < 0.15
+    assert end.altitude_m == 0.0 and not end.armed
+    assert math.degrees(end.yaw) % 360 == pytest.approx(270, abs=5)
+    assert r.flow_sent > 40 * 25 and r.setpoints_sent > 20 * 25
+
+
+def _mission(*steps: dict, **limits: float):
+    return mission_from_dict({"name": "t", "limits": limits, "steps": [
+        {"type": "takeoff", "altitude_m": 1.0}, *steps, {"type": "land"}]}, "test", V_MAX)
+
+
+def test_biased_flow_makes_the_vehicle_drift() -> None:
+    """The estimator fuses the flow it receives: +0.3 m/s forward bias -> true drift back."""
+    m = _mission({"type": "hover", "duration_s": 6})
+    good = SimRun(m, 40.0, ScaledClock(SCALE)).run(timeout_s=120)
+    bad = SimRun(m, 40.0, ScaledClock(SCALE), flow_bias_body_m_s=(0.3, 0.0)).run(timeout_s=120)
+    assert good.state == bad.state == "finished"
+    assert abs(good.track[-1].position[0]) < 0.05
+    # hovering ~9 s (climb + hover + descent) on flow that claims +0.3 m/s
+    assert bad.track[-1].position[0] < -1.5
+    assert abs(bad.track[-1].position[1]) < 0.1
+
+
+def test_explore_in_a_room_never_reaches_a_wall() -> None:
+    m = _mission({"type": "forward_until_blocked", "speed_m_s": 0.5, "timeout_s": 20},
+                 {"type": "explore", "speed_m_s": 0.5, "duration_s": 20})
+    r = SimRun(m, 40.0, ScaledClock(SCALE), walls=room(6.0, 4.0)).run(timeout_s=120)
+    assert r.state == "finished"
+    assert any(e.kind == "blocked" for e in r.events)
+    blocked_at = next(e for e in r.events if e.kind == "blocked")
+    assert blocked_at.step == 1
+    # walls more than 45 deg off the heading are outside every sector: glancing passes happen
+    assert r.min_wall_distance_m > 0.25
+    # it kept moving: explored more than the first leg
+    travelled = sum(math.dist(a.position[:2], b.position[:2])
+                    for a, b in zip(r.track, r.track[1:], strict=False))
+    assert travelled > 4.0
+
+
+def test_cli_mission_run_sim_end_to_end() -> None:
+    code = "from onboard_agent.cli import main; main()"
+    r = subprocess.run(
+        [sys.executable, "-c", code, "mission", "run", str(CONFIGS / "missions" / "square.toml"),
+         "--sim", "--time-scale", "5"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "IDEAL (simulator ground truth, not radar)" in r.stdout
+    assert "finished" in r.stdout and "result: finished" in r.stdout
+    no_sim = subprocess.run([sys.executable, "-c", code, "mission", "run",
+                             str(CONFIGS / "missions" / "square.toml")],
+                            capture_output=True, text=True, timeout=60)
+    assert no_sim.returncode == 2 and "use --sim" in no_sim.stderr
