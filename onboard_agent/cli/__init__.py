@@ -32,6 +32,12 @@ def _register() -> None:
     from onboard_agent.cli import profiles as _profiles
 
     _profiles.register(app)
+    from onboard_agent.cli import record as _record
+
+    _record.register(app)
+    from onboard_agent.cli import bench_radar as _bench_radar
+
+    _bench_radar.register(app)
     from onboard_agent.cli import train as _train
 
     _train.register(app)
