@@ -48,6 +48,7 @@ META_NAME = "capture.toml"
 RAW_NAME = "adc_data_Raw_{}.bin"
 STUDIO_RECORD_HEADER = 14  # seq u32, size u32, byte_count u48
 MAX_FILE_BYTES = 1 << 30
+STUDIO_FIRST_RECORD = struct.pack("<II", 1, 1456) + bytes(6)
 
 
 class CaptureError(UserError):
@@ -199,7 +200,21 @@ class CaptureReader:
         )
         self.files = self._raw_files()
         self.warnings: list[str] = []
+        self._sniff()
         self.stats = ReceiverStats()
+
+    def _sniff(self) -> None:
+        """Warn when a headerless layout starts like a Studio packet dump (name clash)."""
+        if self.meta.iq_layout == "studio-raw":
+            return
+        with self.files[0].open("rb") as fh:
+            head = fh.read(STUDIO_RECORD_HEADER)
+        if head == STUDIO_FIRST_RECORD:
+            self.warnings.append(
+                f"{self.files[0].name} starts like an mmWave Studio packet dump (seq 1, size "
+                f"1456, byte_count 0) but capture.toml says iq_layout {self.meta.iq_layout!r}; "
+                "set iq_layout = \"studio-raw\" if it is one"
+            )
 
     def _raw_files(self) -> list[Path]:
         files = sorted(self.path.glob("*.bin"), key=_natural_key)

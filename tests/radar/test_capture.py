@@ -114,6 +114,8 @@ def test_studio_layouts(tmp_path: Path) -> None:
     files = {"adc_data_Raw_0.bin": studio_records(stream, drop=40), "adc_data.bin": stream}
     post = CaptureReader(folder(tmp_path / "s", "studio", files))
     assert [f.data for f in post.raw_frames()] == raws
+    clash = folder(tmp_path / "clash", "lvds", {"adc_data_Raw_0.bin": files["adc_data_Raw_0.bin"]})
+    assert "starts like an mmWave Studio packet dump" in CaptureReader(clash).warnings[0]
     (tmp_path / "s" / "capture.toml").write_text(
         'board = "xwr6843isk-ods"\nrole = "down"\niq_layout = "studio-raw"\n')
     raw = CaptureReader(tmp_path / "s")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,17 @@ def test_no_data_is_a_clear_error() -> None:
                          f"&data_port={port}&timeout_s=0.2") as src, \
                 pytest.raises(UserError, match=r"no radar data for 0.2 s.*0 packets"):
             next(iter(src.frames()))
+
+
+def test_replay_realtime_paces_frames(tmp_path: Path) -> None:
+    with open_source("sim://point?profile=50hz&role=down&frames=5") as src:
+        record(src, tmp_path / "c")
+    t0 = time.monotonic()
+    with open_source(f"replay://{tmp_path / 'c'}?realtime=1") as rep:
+        ends = [f.t_end_s for f in rep.frames()]
+    took = time.monotonic() - t0
+    assert took >= ends[-1] - 0.005
+    t0 = time.monotonic()
+    with open_source(f"replay://{tmp_path / 'c'}") as rep:
+        assert len(list(rep.frames())) == 5
+    assert time.monotonic() - t0 < ends[-1]
