@@ -1,0 +1,143 @@
+"""Capon (MVDR) range-angle heatmaps of the forward radar and the three sector crops.
+
+Definition (plain version in :mod:`onboard_agent.dsp.reference`): Hann-windowed range DFT of
+each chirp; for each range bin up to ``obstacle.max_range_m`` the 8x8 covariance over the
+frame's loops ``R = X X^H / L``, diagonal loading ``R + kappa tr(R) / 8 I``, and
+``P(theta) = 1 / (a^H R^-1 a)`` on -angle_max..angle_max. The map is ``ln P`` (float32, rows
+= range near -> far, columns = angle left -> right); crops are its columns in the sectors of
+ARCHITECTURE 4.2 (left [-45, -15), center [-15, 15], right (15, 45] deg). The eight channels
+of one loop form one snapshot (full aperture; the small TDM motion phase between the two TX
+groups is not compensated, see docs/dsp.md).
+
+Fast path: the windowed range DFT of the kept bins is one matrix product, the covariances one
+batched product, and the quadratic forms ``a^H R^-1 a`` for all angles one real matrix
+product of the flattened inverses with a precomputed (128 x angles) matrix.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard_agent.dsp.altitude import range_window
+from onboard_agent.dsp.checks import cube_problem, values_problem
+from onboard_agent.dsp.geometry import (
+    FRONT_CHANNELS,
+    angle_grid_deg,
+    front_positions,
+    sector_columns,
+    steering,
+)
+from onboard_agent.radar.cube import RadarFrame
+from onboard_agent.radar.profile import Profile
+
+CAPON_STAGES: tuple[str, ...] = ("check", "range", "covariance", "inverse", "spectrum", "crops")
+
+
+@dataclass(frozen=True)
+class RangeAngleHeatmap:
+    """One forward update: the Capon map (ln power) and its left / center / right crops.
+
+    ``power`` is float32 (ranges, angles) or ``None`` when ``valid`` is False (``reason``
+    says why). ``crops`` are views of ``power``: (ranges, columns of the sector) each.
+    """
+
+    power: np.ndarray | None
+    crops: tuple[np.ndarray, ...]
+    ranges_m: np.ndarray
+    angles_deg: np.ndarray
+    valid: bool
+    reason: str
+
+
+def range_bins(profile: Profile) -> np.ndarray:
+    """Ranges (m) of the kept forward range bins: ``k dr - bias <= obstacle.max_range_m``."""
+    front = profile.front
+    dr, bias = front.range_resolution_m, front.range_bias_m
+    n = min(front.samples, math.floor((profile.obstacle.max_range_m + bias) / dr + 1e-9) + 1)
+    return np.arange(n) * dr - bias
+
+
+def quadratic_form_matrix(a: np.ndarray) -> np.ndarray:
+    """(2 M^2, angles) real matrix: flattened float view of Hermitian ``Q`` -> ``a^H Q a``."""
+    b = np.einsum("ti,tj->ijt", a.conj(), a).reshape(-1, a.shape[0])  # conj(a_i) a_j
+    out = np.empty((2 * b.shape[0], b.shape[1]))
+    out[0::2] = b.real
+    out[1::2] = -b.imag
+    return out
+
+
+class CaponProcessor:
+    """Forward radar: Capon range-angle map and sector crops per frame; buffers reused.
+
+    :meth:`update` never raises on bad input; ``stage_ns`` holds the last update's stage
+    durations (:data:`CAPON_STAGES`, nanoseconds).
+    """
+
+    def __init__(self, profile: Profile) -> None:
+        front, obstacle = profile.front, profile.obstacle
+        self.profile = profile
+        self.loops = front.loops_per_frame
+        self.samples = front.samples
+        self.ranges_m = range_bins(profile)
+        self.angles_deg = angle_grid_deg(obstacle.angle_max_deg, obstacle.angle_res_deg)
+        self.sectors = sector_columns(self.angles_deg)
+        self.loading = obstacle.diagonal_loading / FRONT_CHANNELS
+        nr, m = self.ranges_m.size, FRONT_CHANNELS
+        n = np.arange(self.samples)
+        dft = np.exp(-2j * np.pi * np.outer(np.arange(nr), n) / self.samples)
+        self._dft = (dft * range_window(self.samples)).astype(np.complex64)  # (bins, samples)
+        self._spec = np.empty((nr, self.loops * m), dtype=np.complex64)
+        self._spec_conj = np.empty((nr, self.loops, m), dtype=np.complex64)
+        self._cov = np.empty((nr, m, m), dtype=np.complex64)
+        a = steering(front_positions(front), self.angles_deg)
+        self._quad = quadratic_form_matrix(a).astype(np.float32)
+        self.stage_ns = np.zeros(len(CAPON_STAGES), dtype=np.int64)
+
+    def update_frame(self, frame: RadarFrame) -> RangeAngleHeatmap:
+        """:meth:`update` on an assembled frame; frames with zero-filled bytes are gappy."""
+        return self.update(frame.cube, gappy=frame.has_gaps or not frame.complete)
+
+    def update(self, cube: np.ndarray, gappy: bool = False) -> RangeAngleHeatmap:
+        """Capon map of one frame: complex64 (loops, 8, samples)."""
+        clock = time.perf_counter_ns
+        t0 = clock()
+        loops = (self.loops, self.loops)
+        reason = cube_problem(cube, "front", FRONT_CHANNELS, self.samples, loops, gappy)
+        if not reason:
+            reason = values_problem("front", complex(cube.sum()), bool(cube.any()))
+        t1 = clock()
+        if reason:
+            self.stage_ns[:] = 0
+            self.stage_ns[0] = t1 - t0
+            return RangeAngleHeatmap(None, (), self.ranges_m, self.angles_deg, False, reason)
+        nr, m = self.ranges_m.size, FRONT_CHANNELS
+        np.matmul(self._dft, cube.reshape(-1, self.samples).T, out=self._spec)
+        t2 = clock()
+        snaps = self._spec.reshape(nr, self.loops, m)
+        np.conjugate(snaps, out=self._spec_conj)
+        np.matmul(snaps.transpose(0, 2, 1), self._spec_conj, out=self._cov)
+        diag = self._cov.reshape(nr, m * m)[:, :: m + 1]
+        diag += (self.loading * diag.real.sum(axis=1))[:, None]
+        t3 = clock()
+        try:
+            inverse = np.linalg.inv(self._cov)
+        except np.linalg.LinAlgError:
+            why = "front covariance is singular (set obstacle.diagonal_loading > 0); skipped"
+            return RangeAngleHeatmap(None, (), self.ranges_m, self.angles_deg, False, why)
+        t4 = clock()
+        power = inverse.view(np.float32).reshape(nr, -1) @ self._quad  # a^H R^-1 a
+        np.log(power, out=power)
+        np.negative(power, out=power)
+        power -= math.log(self.loops)  # covariance normalised by the loops: R = X X^H / L
+        t5 = clock()
+        if not np.isfinite(power).all():
+            why = "front Capon spectrum is not finite (ill-conditioned covariance); skipped"
+            return RangeAngleHeatmap(None, (), self.ranges_m, self.angles_deg, False, why)
+        crops = tuple(power[:, cols] for cols in self.sectors)
+        t6 = clock()
+        self.stage_ns[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
+        return RangeAngleHeatmap(power, crops, self.ranges_m, self.angles_deg, True, "")

@@ -1,0 +1,220 @@
+"""Doppler-angle heatmaps of the downward radar (the paper's Algorithm 1), fast path.
+
+What is computed (docs/dsp.md has the full definition, the plain version is
+:mod:`onboard_agent.dsp.reference`): for each sub-array (X, Y) of ARCHITECTURE 4.1, keep
+fast-time samples 0, K, 2K, ...; remove the mean over the FIFO's loops; doppler DFT over the
+loops (centred); Bartlett angle spectrum on -theta_max..theta_max; remove the mean over the
+samples; ``P = mean_n |a^H D|^2``; ``H = clip((ln P - lo) / (hi - lo), 0, 1)``; area-resize
+to M x N. Output float32 (2, M, N): channel 0 = X, 1 = Y; rows = doppler low -> high;
+columns = angle -theta_max -> +theta_max.
+
+How it is made fast (each step is exact, not an approximation):
+
+* the sub-array sums, the subsampling by K and the removal of the mean over samples are
+  linear and per loop, so they happen once, when a batch enters the FIFO, which stores only
+  the reduced (2 x 4 x N_s/K) loops;
+* the doppler DFT runs over the FIFO in storage order (a per-bin phase ramp, invisible to the
+  power), and the mean over loops is removed by zeroing the DC bin afterwards;
+* ``mean_n |a^H D_d|^2 = a^H R_d a`` with the 4x4 covariance ``R_d`` of each doppler bin;
+  for a uniform 4-element array this needs only the lag sums ``rho_m = sum_k R_d[k, k+m]``
+  (m = 0..3), so the angle spectrum is one real matrix product with a (8 x angles) matrix;
+* fftshift is a column permutation of the precomputed row-resize matrix; the area resize is
+  two small matrix products.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+
+from onboard_agent.dsp.altitude import (
+    AltitudeEstimate,
+    AltitudeEstimator,
+    AltitudeLimits,
+    invalid_altitude,
+)
+from onboard_agent.dsp.checks import cube_problem, values_problem
+from onboard_agent.dsp.fifo import ChirpFifo
+from onboard_agent.dsp.geometry import (
+    DOWN_CHANNELS,
+    SUBARRAY_PAIRS,
+    SUBARRAY_SIZE,
+    angle_grid_deg,
+    doppler_axis_hz,
+)
+from onboard_agent.dsp.resize import area_axis, area_weights
+from onboard_agent.radar.cube import RadarFrame
+from onboard_agent.radar.profile import Profile
+
+FLOW_STAGES: tuple[str, ...] = ("check", "fifo", "altitude", "doppler", "angle", "heatmap")
+
+
+@dataclass(frozen=True)
+class FlowHeatmap:
+    """One downward update: the flow model's input and the altitude.
+
+    ``heatmap`` is float32 (2, M, N) in [0, 1] (channel 0 = X, 1 = Y, rows doppler low ->
+    high, columns angle -theta_max -> +theta_max), or ``None`` when the update produced none
+    (``valid`` False, ``reason`` says why: bad cube, gappy frame, FIFO still filling).
+    """
+
+    heatmap: np.ndarray | None
+    altitude: AltitudeEstimate
+    valid: bool
+    reason: str
+    fifo_loops: int  # loops in the FIFO after this update
+
+
+def lag_power_matrix(angles_deg: np.ndarray, samples: int) -> np.ndarray:
+    """(8, angles) real matrix from ``[Re rho_0, Im rho_0, ..., Re rho_3, Im rho_3]`` to P.
+
+    ``P(theta) = (rho_0 + 2 sum_m Re(exp(-j pi m sin theta) rho_m)) / samples``.
+    """
+    s = np.sin(np.deg2rad(angles_deg))
+    t = np.zeros((2 * SUBARRAY_SIZE, s.size))
+    t[0] = 1.0
+    for m in range(1, SUBARRAY_SIZE):
+        t[2 * m] = 2.0 * np.cos(np.pi * m * s)
+        t[2 * m + 1] = 2.0 * np.sin(np.pi * m * s)
+    return t / samples
+
+
+class FlowProcessor:
+    """Chirp FIFO + altitude + doppler-angle heatmaps for one profile; buffers reused.
+
+    Call :meth:`update` with every arriving batch of loops (normally one frame; at most the
+    FIFO's size). It never raises on bad input: the result carries ``valid`` and a
+    ``reason``. ``stage_ns`` holds the duration of each stage of the last update
+    (:data:`FLOW_STAGES`, nanoseconds).
+    """
+
+    def __init__(self, profile: Profile, limits: AltitudeLimits | None = None) -> None:
+        flow, down = profile.flow, profile.down
+        self.profile = profile
+        self.size = profile.fifo_loops
+        self.k = flow.range_subsample
+        self.nsub = profile.subsampled_samples
+        self.samples = down.samples
+        self.angles_deg = angle_grid_deg(flow.theta_max_deg, flow.theta_res_deg)
+        self.doppler_hz = doppler_axis_hz(self.size, down.loop_time_us * 1e-6)
+        rows, cols = flow.heatmap_rows, flow.heatmap_cols
+        self.row_doppler_hz = area_axis(self.doppler_hz, rows)
+        self.col_angles_deg = area_axis(self.angles_deg, cols)
+        self.lo, self.hi = flow.log_power_range
+        n, ns4 = self.size, SUBARRAY_SIZE * self.nsub
+        self.fifo = ChirpFifo(n, (2, ns4), np.complex64)
+        # rows 0..7: X then Y sub-array elements (pair sums); row 8: boresight (all channels)
+        combine = np.zeros((2 * SUBARRAY_SIZE + 1, DOWN_CHANNELS), dtype=np.float32)
+        for axis, pairs in enumerate(SUBARRAY_PAIRS):
+            for k, (a, b) in enumerate(pairs):
+                combine[axis * SUBARRAY_SIZE + k, [a, b]] = 1.0
+        combine[-1] = 1.0
+        self._combine = combine
+        self._combined = np.empty((n, combine.shape[0], 2 * self.samples), dtype=np.float32)
+        kept = np.zeros(self.samples, dtype=np.complex64)
+        kept[:: self.k] = 1.0 / self.nsub
+        self._kept_mean = kept  # mean over the kept samples 0, K, 2K, ...
+        self._means = np.empty((n, 2 * SUBARRAY_SIZE), dtype=np.complex64)
+        self._stage = np.empty((n, 2, SUBARRAY_SIZE, self.nsub), dtype=np.complex64)
+        self._work = np.empty((n, 2, ns4), dtype=np.complex64)
+        self._rho = np.zeros((n, 2, SUBARRAY_SIZE), dtype=np.complex64)
+        self._lag_power = lag_power_matrix(self.angles_deg, self.nsub).astype(np.float32)
+        self._power = np.empty((n * 2, self.angles_deg.size), dtype=np.float32)
+        w_rows = area_weights(n, rows)
+        shifted = np.fft.fftshift(np.arange(n))  # row i of the centred map is bin shifted[i]
+        self._rows = np.empty_like(w_rows)
+        self._rows[:, shifted] = w_rows
+        self._rows = self._rows.astype(np.float32)
+        self._cols_t = area_weights(self.angles_deg.size, cols).T.astype(np.float32)
+        self._clip = (np.float32(math.exp(self.lo)), np.float32(math.exp(self.hi)))
+        self._scale = 1.0 / (self.hi - self.lo)
+        self.altimeter = AltitudeEstimator(down, limits or AltitudeLimits(), n)
+        self.stage_ns = np.zeros(len(FLOW_STAGES), dtype=np.int64)
+
+    def reset(self) -> None:
+        """Empty the FIFO (e.g. after a profile switch or a long gap)."""
+        self.fifo.reset()
+
+    def update_frame(self, frame: RadarFrame) -> FlowHeatmap:
+        """:meth:`update` on an assembled frame; frames with zero-filled bytes are gappy."""
+        return self.update(frame.cube, gappy=frame.has_gaps or not frame.complete)
+
+    def update(self, cube: np.ndarray, gappy: bool = False) -> FlowHeatmap:
+        """Insert a batch of loops (complex64 (loops, 12, samples)) and compute the outputs."""
+        clock = time.perf_counter_ns
+        t0 = clock()
+        reason = cube_problem(cube, "down", DOWN_CHANNELS, self.samples, (1, self.size), gappy)
+        if not reason:
+            combined = self._combined[: cube.shape[0]]
+            np.matmul(self._combine, cube.view(np.float32), out=combined)
+            bore = combined[:, -1].view(np.complex64)  # (loops, samples) boresight beam
+            reason = values_problem("down", complex(bore.sum()), bool(bore.any()))
+        t1 = clock()
+        if reason:
+            self.stage_ns[:] = 0
+            self.stage_ns[0] = t1 - t0
+            return FlowHeatmap(None, invalid_altitude(reason), False, reason, self.fifo.filled)
+        self._insert(combined)
+        t2 = clock()
+        altitude = self.altimeter.estimate(bore)
+        t3 = clock()
+        self.stage_ns[:3] = (t1 - t0, t2 - t1, t3 - t2)
+        if not self.fifo.full:
+            self.stage_ns[3:] = 0
+            why = f"FIFO filling: {self.fifo.filled} of {self.size} loops"
+            return FlowHeatmap(None, altitude, False, why, self.fifo.filled)
+        spectrum = self._doppler()
+        t4 = clock()
+        self._angle(spectrum)
+        t5 = clock()
+        heatmap = self._heatmap()
+        t6 = clock()
+        self.stage_ns[3:] = (t4 - t3, t5 - t4, t6 - t5)
+        return FlowHeatmap(heatmap, altitude, True, "", self.fifo.filled)
+
+    def _insert(self, combined: np.ndarray) -> None:
+        """Subsample the sub-array rows by K, remove their mean over samples, push."""
+        n = combined.shape[0]
+        elements = combined[:, :-1].view(np.complex64)  # (loops, 8, samples)
+        means = self._means[:n]
+        np.matmul(elements, self._kept_mean, out=means)
+        stage = self._stage[:n].reshape(n, 2 * SUBARRAY_SIZE, self.nsub)
+        np.subtract(elements[:, :, :: self.k], means[:, :, None], out=stage)
+        self.fifo.push(stage.reshape(n, 2, -1))
+
+    def _doppler(self) -> np.ndarray:
+        np.copyto(self._work, self.fifo.data)
+        spectrum = scipy.fft.fft(self._work, axis=0, overwrite_x=True)
+        spectrum[0] = 0.0  # = removing the mean over loops
+        return spectrum
+
+    def _angle(self, spectrum: np.ndarray) -> None:
+        ns = self.nsub
+        for m in range(SUBARRAY_SIZE):
+            np.vecdot(
+                spectrum[:, :, m * ns :],
+                spectrum[:, :, : (SUBARRAY_SIZE - m) * ns],
+                out=self._rho[:, :, m],
+            )
+        lags = self._rho.view(np.float32).reshape(self.size * 2, 2 * SUBARRAY_SIZE)
+        np.matmul(lags, self._lag_power, out=self._power)
+
+    def _heatmap(self) -> np.ndarray:
+        """ln P clipped to the window, area-resized; the affine map to [0, 1] commutes with
+        the resize (its rows sum to 1), so it runs on the small output."""
+        p = self._power
+        np.clip(p, self._clip[0], self._clip[1], out=p)
+        np.log(p, out=p)
+        na = self.angles_deg.size
+        by_rows = self._rows @ p.reshape(self.size, 2 * na)  # (M, 2 * angles)
+        resized = by_rows.reshape(-1, na) @ self._cols_t  # (M * 2, N)
+        out = np.empty(self.profile.heatmap_shape, dtype=np.float32)
+        np.copyto(out, resized.reshape(out.shape[1], 2, -1).transpose(1, 0, 2))
+        out -= np.float32(self.lo)
+        out *= np.float32(self._scale)
+        np.clip(out, 0.0, 1.0, out=out)
+        return out
