@@ -35,8 +35,8 @@ import numpy as np
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
-from onboard_agent.errors import UserError
-from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
+from onboard_agent.errors import ConfigError, UserError
+from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg, raw_streaming_problems
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame
 from onboard_agent.radar.receiver import RawFrame, ReceiverStats, StreamReassembler
@@ -195,9 +195,12 @@ class CaptureReader:
             self.cfg_text = cfg_path.read_text()
         except OSError as exc:
             raise CaptureError(f"cannot read {cfg_path}: {exc.strerror or exc}") from None
-        self.radar: RadarConfig = radar_config_from_cfg(
-            parse_cfg(self.cfg_text, str(cfg_path)), board or self.meta.board
-        )
+        cfg = parse_cfg(self.cfg_text, str(cfg_path))
+        if cfg.get("lvdsStreamCfg") is not None:  # Studio folders may carry none
+            problems = raw_streaming_problems(cfg)
+            if problems:
+                raise ConfigError(problems, str(cfg_path))
+        self.radar: RadarConfig = radar_config_from_cfg(cfg, board or self.meta.board)
         self.files = self._raw_files()
         self.warnings: list[str] = []
         self._sniff()

@@ -139,6 +139,10 @@ def test_bad_folders(tmp_path: Path) -> None:
     nocfg = CFG.replace("frameCfg", "%frameCfg")
     with pytest.raises(ConfigError, match=r"missing required command.*frameCfg"):
         CaptureReader(folder(tmp_path / "bad", "lvds", {"a.bin": b"\0" * 8}, cfg=nocfg))
+    header = CFG.replace("lvdsStreamCfg -1 0 1 0", "lvdsStreamCfg -1 1 1 0")
+    assert header != CFG
+    with pytest.raises(ConfigError, match="enableHeader 1"):
+        CaptureReader(folder(tmp_path / "hsi", "lvds", {"a.bin": b"\0" * 8}, cfg=header))
     with pytest.raises(CaptureError, match="no raw"):
         CaptureReader(folder(tmp_path / "nobin", "lvds", {}))
     with pytest.raises(ConfigError, match="iq_layout"):
