@@ -285,7 +285,7 @@ def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
     rng = np.random.default_rng([seed, 99])
     train_files = sorted(parts.glob("collision_train_*.npz"))
     order = rng.permutation(len(train_files))
-    n_val = len(train_files) // 5
+    n_val = min(len(train_files) - 1, max(1, round(len(train_files) / 5)))
     groups = {
         "train": [train_files[i] for i in sorted(order[n_val:])],
         "val": [train_files[i] for i in sorted(order[:n_val])],

@@ -1,0 +1,97 @@
+"""Determinism, datasets in the learning contract, the CLI's capture folders and sim://."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from onboard_agent.cli import app
+from onboard_agent.learn.data import load_collision_split, load_flow_split
+from onboard_agent.radar.profile import load_profile
+from onboard_agent.radar.source import open_source
+from onboard_agent.sim import dataset
+from onboard_agent.sim.dataset import DatasetSizes, flow_job, make_collision, make_flow
+
+PROFILE = load_profile("40hz")
+
+
+@pytest.mark.parametrize("url", [
+    "sim://carpet?profile=40hz&role=down&seed=7&seconds=1",
+    "sim://corridor?profile=40hz&role=front&seed=7&seconds=1",
+])
+def test_same_seed_same_bytes(url: str) -> None:
+    src_a, src_b = open_source(url), open_source(url)
+    a = [src_a.frame_bytes(k) for k in range(3)]  # type: ignore[attr-defined]
+    b = [src_b.frame_bytes(k) for k in range(3)]  # type: ignore[attr-defined]
+    assert a == b
+    other = open_source(url.replace("seed=7", "seed=8"))
+    assert other.frame_bytes(0) != a[0]  # type: ignore[attr-defined]
+
+
+def test_flow_job_deterministic_and_labelled() -> None:
+    a = flow_job("40hz", 3, "train", 1, n_ground=600)
+    b = flow_job("40hz", 3, "train", 1, n_ground=600)
+    for k in a:
+        assert np.array_equal(a[k], b[k])
+    assert a["heatmaps"].shape == (dataset.SAMPLES_PER_JOB, *PROFILE.heatmap_shape)
+    assert np.allclose(a["flow"], a["velocity"] / a["altitude"][:, None])
+    assert np.all((a["altitude"] >= 0.3) & (a["altitude"] <= 3.0))
+    speed = np.hypot(a["velocity"][:, 0], a["velocity"][:, 1])
+    assert np.all(speed <= PROFILE.down.v_max_m_s)
+    assert set(a["surface"]) <= set(dataset.FLOW_SPLITS["train"])
+
+
+def test_datasets_follow_the_contract(tmp_path: Path) -> None:
+    sizes = DatasetSizes(flow_train=8, flow_val=8, flow_test=8, collision_frames=8,
+                         collision_test_frames=4)
+    make_flow(tmp_path, PROFILE, 0, sizes, workers=1, progress=lambda _: None)
+    make_collision(tmp_path, PROFILE, 0, sizes, workers=1, progress=lambda _: None)
+    seen: dict[str, set[str]] = {}
+    for split in ("train", "val", "test"):
+        f = load_flow_split(tmp_path, "40hz", split)
+        assert len(f) == 8 and f.heatmap_shape == PROFILE.heatmap_shape
+        seen[split] = set(f.surface.tolist())
+        assert seen[split] <= set(dataset.FLOW_SPLITS[split])
+        c = load_collision_split(tmp_path, "40hz", split)
+        assert c.crops.shape[1] == 1 and set(c.sector.tolist()) <= {"left", "center", "right"}
+        assert c.label.sum() * 2 == len(c)  # balanced
+    assert not seen["train"] & seen["val"] and not seen["test"] & (seen["train"] | seen["val"])
+    meta = json.loads((tmp_path / "flow_40hz" / "meta.json").read_text())
+    assert meta["counts"] == {"train": 8, "val": 8, "test": 8} and meta["seed"] == 0
+
+
+def test_resume_skips_finished_jobs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    jobs = [("flow", "40hz", 0, "train", 0)]
+    parts = tmp_path / "parts"
+    dataset._run_jobs(jobs, parts, 1, "t")
+    calls: list[tuple[object, ...]] = []
+
+    def fake(*args: object, **kwargs: object) -> dict[str, np.ndarray]:
+        calls.append(args)
+        return {}
+
+    monkeypatch.setattr(dataset, "flow_job", fake)
+    dataset._run_jobs(jobs, parts, 1, "t")
+    assert calls == []
+
+
+def test_cli_sim_writes_a_replayable_capture(tmp_path: Path) -> None:
+    out = tmp_path / "cap"
+    res = CliRunner().invoke(app, ["sim", "--profile", "40hz", "--radar", "front", "--scene",
+                                   "wall", "--seconds", "0.1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    frames = list(open_source(f"replay://{out}").frames())
+    assert len(frames) == 4
+    assert frames[0].cube.shape == (PROFILE.front.loops_per_frame, 8, PROFILE.front.samples)
+    assert np.abs(frames[0].cube).max() > 20
+
+
+def test_cli_rejects_unknown_scene(tmp_path: Path) -> None:
+    res = CliRunner().invoke(app, ["sim", "--radar", "down", "--scene", "wall", "--out",
+                                   str(tmp_path / "x")])
+    assert res.exit_code != 0
+    assert "not a down scene" in str(res.exception) + res.output
