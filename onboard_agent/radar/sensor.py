@@ -165,3 +165,12 @@ class SensorCli:
     def start(self, reconfigure: bool = True) -> None:
         """``sensorStart`` (full), or ``sensorStart 0`` to restart without reconfiguring."""
         self.check("sensorStart" if reconfigure else "sensorStart 0")
+
+    def reconfigure(self, cfg_text: str, source: str = "cfg") -> None:
+        """Stop the sensor, send a new .cfg (its own sensorStop / flushCfg included) and start.
+
+        channelCfg, adcCfg and lowPower must stay as they were at the first start (the
+        firmware applies them once); the radar refuses a change with an Error.
+        """
+        self.stop()
+        self.configure(cfg_text, source)

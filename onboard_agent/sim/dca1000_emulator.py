@@ -99,6 +99,8 @@ class Dca1000Emulator:
         self.packet_size = DEFAULT_PACKET_SIZE
         self.packet_delay_us = 25.0
         self.recording = False
+        self._seq = 1
+        self._pos = 0
         self._lvds: _Lvds | None = None
         if frames is not None:
             self._lvds = _Lvds(frames, frame_period_s, num_frames)
@@ -204,6 +206,7 @@ class Dca1000Emulator:
                 return 1
             with self._lock:
                 self.recording = True
+                self._seq, self._pos = 1, 0  # both count from RECORD_START
                 if self._lvds is not None:
                     self._start_stream()
             return 0
@@ -239,8 +242,7 @@ class Dca1000Emulator:
         imp = self.impairments
         rng = random.Random(imp.seed)
         size = self._payload_size()
-        seq = 1
-        pos = 0
+        seq, pos = self._seq, self._pos  # a radar restart continues the recording's counts
         pending = bytearray()
         held: bytes | None = None
         t0 = time.monotonic()
@@ -285,8 +287,10 @@ class Dca1000Emulator:
         if pending:  # the FPGA flushes what it holds when the LVDS goes quiet
             send(encode_data_packet(seq, pos, bytes(pending)))
             pos += len(pending)
+            seq += 1
         if held is not None:
             self._send(held)
+        self._seq, self._pos = seq, pos
         c.bytes_streamed = pos
         self.streaming_done.set()
 

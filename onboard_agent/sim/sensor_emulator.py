@@ -29,6 +29,7 @@ from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.sensor import PROMPT
 
 NL = "\n\r"
+FIRST_START_ONLY = ("channelCfg", "adcCfg", "lowPower")  # applied once; changing them asserts
 
 
 class SensorEmulator:
@@ -51,6 +52,7 @@ class SensorEmulator:
         self.configured = False
         self.radar: RadarConfig | None = None
         self._lvds = False
+        self._applied: dict[str, str] = {}
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
@@ -138,8 +140,13 @@ class SensorEmulator:
             ln.split()[0] == "profileCfg" and ln.split()[1] == args[2] for ln in self.lines
         ):
             return ["Error -1"]
-        if self.running and cmd in ("channelCfg", "adcCfg", "lowPower"):
-            return ["Error -1"]
+        if cmd in FIRST_START_ONLY:
+            if self.running:
+                return ["Error -1"]
+            applied = self._applied.get(cmd)
+            if applied is not None and applied.split() != line.split():
+                return [f"Error: {cmd} differs from the one applied at the first sensorStart "
+                        "(the device needs a reboot)", "Error -1"]
         self.lines.append(line)
         return ["Done"]
 
@@ -164,6 +171,10 @@ class SensorEmulator:
                 return [f"Error: {p}" for p in problems] + ["Error -1"]
             self.radar = radar
             self.configured = True
+            if not self._applied:
+                self._applied = {
+                    ln.split()[0]: ln for ln in self.lines if ln.split()[0] in FIRST_START_ONLY
+                }
             self._lvds = not raw_streaming_problems(cfg)
         self.running = True
         if self.on_start is not None and self._lvds:

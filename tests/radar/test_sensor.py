@@ -82,3 +82,18 @@ def test_silent_radar_times_out_after_retries() -> None:
 def test_absent_port_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(SensorError, match="cannot be opened"):
         SensorCli(str(tmp_path / "ttyACM9"))
+
+
+def test_reconfigure_changes_frames_but_not_channels() -> None:
+    started: list[RadarConfig] = []
+    faster = ODS_CFG.replace("frameCfg 0 2 20 0 33 1 0", "frameCfg 0 2 16 0 25 1 0")
+    two_rx = ODS_CFG.replace("channelCfg 15 7 0", "channelCfg 3 7 0")
+    with SensorEmulator("xwr6843isk-ods", on_start=started.append) as emu, \
+            SensorCli(emu.port, timeout_s=1.0) as cli:
+        cli.configure(ODS_CFG)
+        cli.reconfigure(faster, "faster.cfg")
+        assert [r.frame_period_ms for r in started] == [33, 25]
+        assert started[1].loops_per_frame == 16 and emu.running
+        with pytest.raises(SensorError, match=r"two_rx\.cfg line 6: .*channelCfg.*reboot"):
+            cli.reconfigure(two_rx, "two_rx.cfg")
+        assert not emu.running
