@@ -9,10 +9,11 @@ frame boundaries come from byte counts alone and never drift after a loss.
 copied straight into the current frame; packets from the future wait in a small heap (the
 reorder window, in packets); when the window overflows or the stream goes idle, the gap
 before the oldest waiting packet is zero-filled and the frames it touches are flagged.
-Duplicates (a seq already taken) and packets older than what was already emitted are dropped
-and counted. A jump beyond ``max_gap_bytes`` (a corrupt byte count, or a very long outage)
-resynchronises at the frame boundary of the new position instead of emitting thousands of
-empty frames.
+A packet that brings no new bytes is dropped and counted: ``late`` when its bytes had been
+given up and zero-filled, a duplicate otherwise (or when the same byte count already waits in
+the heap). Lost packets are counted from seq gaps, lost bytes from byte counts. A jump
+beyond ``max_gap_bytes`` (a corrupt byte count, or a very long outage) resynchronises at the
+frame boundary of the new position instead of emitting thousands of empty frames.
 
 :class:`Dca1000Receiver` runs the reassembler on a UDP socket with a large receive buffer in
 a background thread and hands assembled frames to a bounded queue.
@@ -23,6 +24,7 @@ from __future__ import annotations
 import heapq
 import queue
 import socket
+import struct
 import threading
 from collections import deque
 from dataclasses import asdict, dataclass
@@ -32,6 +34,7 @@ from onboard_agent.errors import UserError
 HEADER_BYTES = 10
 MAX_PAYLOAD = 1456  # raw-mode payload the FPGA sends; larger payloads are impossible
 MAX_BYTE_COUNT = (1 << 48) - 1
+_HEADER = struct.Struct("<IIH")  # seq, byte_count low 32 bits, byte_count high 16 bits
 
 
 class PacketError(ValueError):
@@ -116,13 +119,13 @@ class StreamReassembler:
         self._pos = 0  # stream bytes committed so far
         self._frame = bytearray(frame_bytes)
         self._frame_index = 0
+        self._frame_start = 0  # stream position of the open frame's first byte
         self._frame_zero = 0
         self._last_seq: int | None = None
         self._max_seq = -1
         self._pending: list[tuple[int, int, bytes]] = []  # (byte_count, seq, payload)
-        self._pending_seqs: set[int] = set()
-        self._recent: deque[int] = deque(maxlen=4 * max(window_packets, 16))
-        self._recent_set: set[int] = set()
+        self._pending_at: set[int] = set()  # byte counts waiting in the heap
+        self._holes: deque[tuple[int, int]] = deque(maxlen=256)  # recent [start, end) not received
         self._out: list[RawFrame] = []
 
     @property
@@ -130,24 +133,31 @@ class StreamReassembler:
         """Stream bytes committed (received or zero-filled) so far."""
         return self._pos
 
-    def push_datagram(self, data: bytes | memoryview) -> list[RawFrame]:
+    def push_datagram(self, data: bytes | bytearray | memoryview) -> list[RawFrame]:
         """Parse one datagram and take it; invalid ones are counted and skipped."""
-        try:
-            seq, byte_count, payload = parse_data_packet(data)
-        except PacketError:
+        n = len(data) - HEADER_BYTES
+        if n <= 0 or n > MAX_PAYLOAD or n & 1:
             self.stats.invalid += 1
             return []
-        return self.push(seq, byte_count, payload)
+        seq, lo, hi = _HEADER.unpack_from(data)
+        byte_count = lo | hi << 32
+        if byte_count & 1:
+            self.stats.invalid += 1
+            return []
+        return self.push(seq, byte_count, memoryview(data)[HEADER_BYTES:])
 
     def push(self, seq: int, byte_count: int, payload: bytes | memoryview) -> list[RawFrame]:
         """Take one packet; returns the frames it completed (oldest first)."""
         st = self.stats
         n = len(payload)
-        if seq in self._recent_set or seq in self._pending_seqs:
-            st.duplicates += 1
+        if byte_count + n <= self._pos:  # nothing new: a late arrival or a duplicate
+            if self._in_hole(byte_count, byte_count + n):
+                st.late += 1
+            else:
+                st.duplicates += 1
             return []
-        if byte_count + n <= self._pos:
-            st.late += 1
+        if byte_count in self._pending_at:
+            st.duplicates += 1
             return []
         st.packets += 1
         st.bytes += n
@@ -159,8 +169,10 @@ class StreamReassembler:
             self._commit(seq, byte_count, payload)
         else:
             heapq.heappush(self._pending, (byte_count, seq, bytes(payload)))
-            self._pending_seqs.add(seq)
+            self._pending_at.add(byte_count)
             self._drain(force=False)
+        if not self._out:
+            return []
         out, self._out = self._out, []
         return out
 
@@ -174,40 +186,45 @@ class StreamReassembler:
         """End of stream: commit what waits; a partly filled last frame is zero-padded and
         returned with ``complete=False``."""
         self._drain(force=True)
-        used = self._pos - self._frame_index * self.frame_bytes
+        used = self._pos - self._frame_start
         if used > 0:
             missing = self.frame_bytes - used
             self._frame[used:] = bytes(missing)
             self._frame_zero += missing
             self._emit(complete=False)
-            self._pos = self._frame_index * self.frame_bytes
+            self._pos = self._frame_start
         out, self._out = self._out, []
         return out
 
     # ---- internals -----------------------------------------------------------------------
+    def _in_hole(self, start: int, end: int) -> bool:
+        return any(a < end and start < b for a, b in self._holes)
+
     def _drain(self, force: bool) -> None:
         pend = self._pending
         while pend:
             byte_count, seq, payload = pend[0]
             if byte_count + len(payload) <= self._pos:  # covered meanwhile: an overlap
                 heapq.heappop(pend)
-                self._pending_seqs.discard(seq)
+                self._pending_at.discard(byte_count)
                 self.stats.late += 1
                 continue
             if byte_count > self._pos and not force and len(pend) <= self.window_packets:
                 return
             heapq.heappop(pend)
-            self._pending_seqs.discard(seq)
+            self._pending_at.discard(byte_count)
             self._commit(seq, byte_count, payload)
 
     def _commit(self, seq: int, byte_count: int, payload: bytes | memoryview) -> None:
-        st = self.stats
-        if self._last_seq is not None and seq > self._last_seq + 1:
-            st.lost_packets += seq - self._last_seq - 1
-        elif self._last_seq is None and byte_count > 0 and seq > 1:
-            st.lost_packets += seq - 1
-        self._last_seq = seq if self._last_seq is None else max(seq, self._last_seq)
-        self._remember(seq)
+        last = self._last_seq
+        if last is None:
+            if byte_count > 0 and seq > 1:
+                self.stats.lost_packets += seq - 1
+            self._last_seq = seq
+        elif seq > last:
+            if seq > last + 1:
+                self.stats.lost_packets += seq - last - 1
+            self._last_seq = seq
         gap = byte_count - self._pos
         if gap > self.max_gap_bytes:
             self._resync(byte_count)
@@ -217,31 +234,27 @@ class StreamReassembler:
             payload = memoryview(payload)[-gap:]
         self._write(payload)
 
-    def _remember(self, seq: int) -> None:
-        if len(self._recent) == self._recent.maxlen:
-            self._recent_set.discard(self._recent[0])
-        self._recent.append(seq)
-        self._recent_set.add(seq)
-
     def _resync(self, byte_count: int) -> None:
         st = self.stats
         st.resyncs += 1
-        used = self._pos - self._frame_index * self.frame_bytes
+        used = self._pos - self._frame_start
         if used > 0:  # close the open frame: zero-fill its tail
             self._zero_fill(self.frame_bytes - used)
         new_index = byte_count // self.frame_bytes
         st.frames_skipped += new_index - self._frame_index
+        self._holes.append((self._pos, new_index * self.frame_bytes))
         self._frame_index = new_index
+        self._frame_start = self._pos = new_index * self.frame_bytes
         self._frame_zero = 0
-        self._pos = new_index * self.frame_bytes
         head = byte_count - self._pos
         if head:
             self._zero_fill(head)
 
     def _zero_fill(self, n: int) -> None:
         self.stats.lost_bytes += n
+        self._holes.append((self._pos, self._pos + n))
         while n > 0:
-            off = self._pos - self._frame_index * self.frame_bytes
+            off = self._pos - self._frame_start
             k = min(n, self.frame_bytes - off)
             self._frame[off : off + k] = bytes(k)
             self._frame_zero += k
@@ -251,9 +264,15 @@ class StreamReassembler:
                 self._emit(complete=True)
 
     def _write(self, payload: bytes | memoryview) -> None:
+        n = len(payload)
+        off = self._pos - self._frame_start
+        if off + n < self.frame_bytes:  # the common case: inside the open frame
+            self._frame[off : off + n] = payload
+            self._pos += n
+            return
         mv = memoryview(payload)
         while len(mv):
-            off = self._pos - self._frame_index * self.frame_bytes
+            off = self._pos - self._frame_start
             k = min(len(mv), self.frame_bytes - off)
             self._frame[off : off + k] = mv[:k]
             self._pos += k
@@ -269,6 +288,7 @@ class StreamReassembler:
             self.stats.frames_complete += 1
         self._out.append(frame)
         self._frame_index += 1
+        self._frame_start += self.frame_bytes
         self._frame_zero = 0
 
 
