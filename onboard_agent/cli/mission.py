@@ -61,9 +61,9 @@ def run(
     p = load_profile(profile)
     m = load_mission(file, p.down.v_max_m_s)
     walls = make_room(*_parse_room(room)) if room else []
-    clock = ScaledClock(time_scale) if time_scale != 1.0 else WallClock()
     if not 1.0 <= time_scale <= 20.0:
         raise UserError(f"--time-scale {time_scale:g}: must be within [1, 20]")
+    clock = ScaledClock(time_scale) if time_scale != 1.0 else WallClock()
     typer.echo(f"mission {m.name!r}: {len(m.steps)} steps, simulated PX4 on 127.0.0.1, "
                f"flow at {p.update_rate_hz:g} Hz from {LABEL}; obstacles {LABEL}"
                f"{f' in a {room} m room' if room else ' (open space)'}")

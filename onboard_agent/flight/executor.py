@@ -218,14 +218,8 @@ class MissionExecutor:
             self.ob.enter_offboard()
             self.ob.arm()
             self._in_offboard = True
-            while True:
-                if not self._tick():
-                    continue
-                err = step.altitude_m - self.tel.state.height_m
-                if err <= 0.05:
-                    break
-                self._fly(Setpoint(vz=-min(step.climb_m_s, max(0.15, err))))
-            self.ob.hold()
+            self.ob.takeoff(step.altitude_m, step.climb_m_s, tick=self._tick,
+                            timeout_s=30.0 + 3.0 * step.altitude_m / step.climb_m_s)
         elif isinstance(step, Hover | Velocity | Explore):
             sp = Setpoint()
             if isinstance(step, Velocity):
@@ -245,16 +239,9 @@ class MissionExecutor:
                     self._fly(Setpoint(vx=step.speed_m_s))
             self.ob.hold()
         elif isinstance(step, Land):
-            end = self.clock.now() + 30.0 + 3.0 * self.tel.state.height_m / step.descend_m_s
-            while not (self.tel.state.landed and not self.tel.state.armed):
-                if self.clock.now() > end:
-                    raise UserError(f"landing not confirmed by PX4 ({self.tel.state.mode_name})")
-                self._tick(allow_hover=False)
-                s = self.tel.state
-                vz = step.descend_m_s if s.height_m > 0.5 else max(0.2, 0.6 * step.descend_m_s)
-                self.ob.set(Setpoint(vz=vz))
+            self.ob.land(step.descend_m_s, tick=lambda: self._tick(allow_hover=False),
+                         timeout_s=30.0 + 3.0 * self.tel.state.height_m / step.descend_m_s)
             self._in_offboard = False
-            self.ob.hold()
 
     def _timed(self, duration_s: float, setpoint: Callable[[], Setpoint]) -> None:
         done = 0.0

@@ -207,7 +207,7 @@ class FlowSender:
         self.mount = mount or FlowMount()
         self.limits = limits or FlowLimits()
         self.clock = clock or link.clock
-        self.stale_s = stale_periods / rate_hz
+        self.stale_periods = stale_periods
         self.last: FlowSample | None = None
         self.last_update_at = -math.inf  # clock time of the last runtime call
         self.last_good_at = -math.inf  # clock time of the last quality > 0 sample
@@ -237,6 +237,11 @@ class FlowSender:
         return s
 
     @property
+    def stale_s(self) -> float:
+        """Silence (s) after which the radar stream counts as lost (follows ``rate_hz``)."""
+        return self.stale_periods / self.rate_hz
+
+    @property
     def stream_stale(self) -> bool:
         """True when the runtime has not called :meth:`send` for ``stale_periods`` periods."""
         return self.clock.now() - self.last_update_at > self.stale_s
@@ -264,11 +269,11 @@ class FlowSender:
         self.sent += 1
 
     def _keepalive(self) -> None:
-        period = 1.0 / self.rate_hz
-        while not self.clock.wait(self._stop, period):
+        while not self.clock.wait(self._stop, 1.0 / self.rate_hz):
             with self._lock:
                 if not self.stream_stale:
                     continue
+                period = 1.0 / self.rate_hz
                 t_us = int(self.clock.now() * 1e6)
                 s = FlowSample(t_us, 0.0, 0.0, int(1e6 * period), 0, -1.0, False,
                                "radar stream lost")

@@ -182,39 +182,45 @@ class Offboard:
     def hold(self) -> None:
         self.set(HOVER)
 
-    def takeoff(
-        self, height_m: float, climb_m_s: float = 0.5, timeout_s: float = 30.0,
-        tolerance_m: float = 0.05, should_stop: Callable[[], bool] = lambda: False,
-    ) -> bool:
-        """Climb (vz < 0) until -z reaches ``height_m``, easing in; then hover. True if reached."""
+    def _period_tick(self) -> bool:
+        self.clock.sleep(1.0 / self.rate_hz)
+        return True
+
+    def takeoff(self, height_m: float, climb_m_s: float = 0.5, timeout_s: float = 60.0,
+                tick: Callable[[], bool] | None = None, tolerance_m: float = 0.05) -> None:
+        """Climb (vz < 0, easing in over the last metre) until -z reaches ``height_m``; hover.
+
+        ``tick()`` waits one control period and returns False while the climb should hold
+        (the executor's pause/failsafe hook); by default it only sleeps.
+        """
+        tick = tick or self._period_tick
         end = self.clock.now() + timeout_s
-        period = 1.0 / self.rate_hz
-        while self.clock.now() < end and not should_stop():
+        while True:
+            if self.clock.now() > end:
+                self.hold()
+                raise UserError(f"takeoff: {height_m:g} m not reached within {timeout_s:g} s "
+                                f"(at {self.tel.state.height_m:.2f} m)")
+            if not tick():
+                continue
             err = height_m - self.tel.state.height_m
             if err <= tolerance_m:
-                self.hold()
-                return True
-            self.set(Setpoint(vz=-min(climb_m_s, max(0.15, 1.0 * err))))
-            self.clock.sleep(period)
+                break
+            self.set(Setpoint(vz=-min(climb_m_s, max(0.15, err))))
         self.hold()
-        return False
 
-    def land(self, descend_m_s: float = 0.5, timeout_s: float = 60.0) -> bool:
-        """Descend (vz > 0) until PX4 reports ON_GROUND and disarms (auto-disarm 2 s)."""
+    def land(self, descend_m_s: float = 0.5, timeout_s: float = 60.0,
+             tick: Callable[[], object] | None = None) -> None:
+        """Descend (vz > 0, slower below 0.5 m) until PX4 reports on ground and disarmed."""
+        tick = tick or self._period_tick
         end = self.clock.now() + timeout_s
-        period = 1.0 / self.rate_hz
-        while self.clock.now() < end:
-            s = self.tel.state
-            if s.landed and not s.armed:
-                self.hold()
-                return True
-            if s.landed:
-                self.set(Setpoint(vz=min(descend_m_s, 0.3)))
-            else:
-                h = s.height_m
-                self.set(Setpoint(vz=descend_m_s if h > 0.5 else max(0.2, descend_m_s * 0.6)))
-            self.clock.sleep(period)
-        return False
+        while not (self.tel.state.landed and not self.tel.state.armed):
+            if self.clock.now() > end:
+                raise UserError(f"land: not confirmed by PX4 within {timeout_s:g} s "
+                                f"({self.tel.state.mode_name}, {self.tel.state.height_m:.2f} m)")
+            tick()
+            slow = self.tel.state.height_m <= 0.5
+            self.set(Setpoint(vz=max(0.2, 0.6 * descend_m_s) if slow else descend_m_s))
+        self.hold()
 
     def land_px4(self) -> CommandResult:
         """Hand landing to PX4 (MAV_CMD_NAV_LAND -> AUTO.LAND); used by aborts and failsafes."""

@@ -10,6 +10,7 @@ is ``LinkConfig.connection`` (``udpin:0.0.0.0:14540`` for SITL, ``/dev/ttyTHS1``
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 from onboard_agent.flight.avoidance import Avoidance, AvoidanceConfig
@@ -56,15 +57,31 @@ class FlightStack:
         self.avoidance = Avoidance(avoidance, self.clock)
         self.failsafes = Failsafes(self.link, self.telemetry, self.flow, gs_last_seen, failsafe)
         self.rate_results: dict[int, CommandResult] = {}
+        self._rates_done = threading.Event()
+        self.link.on_link_change(self._on_link)
 
     def start(self, wait_link_s: float = 10.0) -> FlightStack:
-        """Open the link, start the flow keep-alive, wait for PX4 and request telemetry rates."""
+        """Open the link, start the flow keep-alive and wait up to ``wait_link_s`` for PX4.
+
+        Telemetry rates are requested every time the PX4 link comes up (also after a PX4
+        reboot); :attr:`rate_results` holds the last answers.
+        """
         self.link.start()
         self.flow.start_keepalive()
         if self.link.wait_up(wait_link_s):
-            for msg_id, hz in TELEMETRY_RATES_HZ.items():
-                self.rate_results[msg_id] = self.link.set_message_interval(msg_id, hz)
+            self.clock.wait(self._rates_done, 5.0)
         return self
+
+    def _on_link(self, up: bool) -> None:
+        # called on the link's I/O thread, which must keep reading for the ACKs to arrive
+        if up:
+            self._rates_done.clear()
+            threading.Thread(target=self._request_rates, name="px4-rates", daemon=True).start()
+
+    def _request_rates(self) -> None:
+        for msg_id, hz in TELEMETRY_RATES_HZ.items():
+            self.rate_results[msg_id] = self.link.set_message_interval(msg_id, hz)
+        self._rates_done.set()
 
     def executor(
         self, mission: Mission, on_event: Callable[[MissionEvent], None] | None = None

@@ -85,7 +85,7 @@ class SimVehicleConfig(BaseModel):
     max_accel_z: float = Field(default=4.0, gt=0, le=20, description="m/s^2")
     yaw_tau_s: float = Field(default=0.15, gt=0, le=2, description="yaw-rate time constant")
     accel_bias_xy: tuple[float, float] = Field(
-        default=(0.0, 0.0), description="IMU bias (N, E), m/s^2: drift when flow is absent"
+        default=(0.02, -0.015), description="IMU bias (N, E), m/s^2: drift when flow is absent"
     )
     velocity_process_noise: float = Field(default=0.05, gt=0, description="m^2/s^3")
     battery_drain_pct_s: float = Field(default=0.05, ge=0, le=10)
@@ -163,7 +163,6 @@ class SimVehicle:
         self._thread: threading.Thread | None = None
         self._step_handlers: list[Callable[[TrueState], None]] = []
         self.statustexts: list[str] = []
-        self.received: dict[str, int] = {}
         self.flow_quality_counts = [0, 0]  # OPTICAL_FLOW_RAD received with quality 0 / > 0
         self.mute = False  # True: send nothing (a one-way radio loss, for tests)
         # true state
@@ -286,7 +285,6 @@ class SimVehicle:
     # ---- messages -----------------------------------------------------------------------
     def _handle(self, m: Any) -> None:
         t = m.get_type()
-        self.received[t] = self.received.get(t, 0) + 1
         if m.get_srcSystem() == self.config.sysid and m.get_srcComponent() == 1:
             return  # PX4 ignores commands from its own sys/comp id
         if t == "COMMAND_LONG":
