@@ -9,7 +9,7 @@ import typer
 from onboard_agent.radar.bench import fastest_profile_mbps, reassembly_timings, sustained
 from onboard_agent.radar.profile import load_profile
 
-RATE_MULTIPLES = (1.0, 4.0, 10.0, 20.0)
+RATE_MULTIPLES = (1.0, 4.0, 10.0, 20.0, 40.0)
 
 
 def radar_command(
