@@ -130,3 +130,17 @@ def test_impaired_stream_exact_accounting() -> None:
     assert sum(f.zero_filled_bytes for f in frames) == s.lost_bytes
     assert s.lost_bytes == payload * c.packets_dropped
     assert s.frames_flagged == sum(f.zero_filled_bytes > 0 for f in frames) > 0
+
+
+@pytest.mark.slow
+def test_soak_impaired_stream_exact_accounting() -> None:
+    imp = Impairments(loss=0.005, duplicate=0.005, reorder=0.01, jitter_s=0.0005, seed=11)
+    frames, emu, rx, raws, _ = _stream(150, imp, period=0.004)
+    c, s = emu.counters, rx.stats
+    assert [f.index for f in frames] == list(range(150))
+    assert (s.lost_packets, s.duplicates, s.reordered, s.late) == (
+        c.packets_dropped, c.packets_duplicated, c.packets_reordered, 0)
+    assert s.lost_bytes == 1456 * c.packets_dropped == sum(f.zero_filled_bytes for f in frames)
+    for f, raw in zip(frames, raws, strict=True):
+        if not f.zero_filled_bytes:
+            assert f.data == raw
