@@ -135,3 +135,22 @@ def test_replay_realtime_paces_frames(tmp_path: Path) -> None:
     with open_source(f"replay://{tmp_path / 'c'}") as rep:
         assert len(list(rep.frames())) == 5
     assert time.monotonic() - t0 < ends[-1]
+
+
+def test_replayed_capture_streams_through_the_emulator(tmp_path: Path) -> None:
+    with open_source("sim://point?profile=15hz&role=front&frames=4&range_m=3") as src:
+        record(src, tmp_path / "c")
+    with open_source(f"replay://{tmp_path / 'c'}") as rep:
+        raws = [f.data for f in rep.raw_frames()]
+        expect = [f.cube for f in rep.frames()]
+
+    def from_capture(radar: RadarConfig):
+        assert radar.bytes_per_frame == len(raws[0])
+        return lambda k: raws[k % len(raws)]
+
+    with EmulatedRadar("iwr1843boost", from_capture, speed=30.0) as rig, \
+            open_source(rig.url(f"cfg={tmp_path / 'c' / 'radar.cfg'}&role=front&frames=8")) as live:
+        got = [f.cube for f in live.frames()]
+    assert len(got) == 8
+    for k, g in enumerate(got):
+        assert np.array_equal(g, expect[k % 4])
