@@ -94,12 +94,45 @@ class MissionExecutor:
 
     # ---- control ------------------------------------------------------------------------
     def start(self) -> MissionExecutor:
+        """Check the steps against the vehicle's setpoint limits, then fly on a new thread."""
         if self._thread is not None:
             raise UserError(f"mission {self.mission.name!r} already {self.state}")
+        problems = self.limit_problems()
+        if problems:
+            raise UserError(f"mission {self.mission.name!r} exceeds the vehicle's setpoint "
+                            f"limits: " + "; ".join(problems))
         self.state = "running"
         self._thread = threading.Thread(target=self._run, name="mission", daemon=True)
         self._thread.start()
         return self
+
+    def limit_problems(self) -> list[str]:
+        """Steps whose speeds or rates the vehicle's :class:`SetpointLimits` would refuse."""
+        lim = self.ob.limits
+        turn = self.avoid.config.turn_rate_deg_s
+        out = []
+        for i, s in enumerate(self.mission.steps):
+            h = v = r = 0.0
+            if isinstance(s, Velocity):
+                h, v, r = math.hypot(s.vx, s.vy), abs(s.vz), abs(s.yaw_rate_deg_s)
+            elif isinstance(s, ForwardUntilBlocked):
+                h = s.speed_m_s
+            elif isinstance(s, Explore):
+                h, r = s.speed_m_s, turn
+            elif isinstance(s, Turn):
+                r = s.rate_deg_s
+            elif isinstance(s, Takeoff):
+                v = s.climb_m_s
+            elif isinstance(s, Land):
+                v = s.descend_m_s
+            at = f"steps[{i}] ({s.type})"
+            if h > lim.max_horizontal_m_s:
+                out.append(f"{at}: {h:g} m/s > max_horizontal_m_s {lim.max_horizontal_m_s:g}")
+            if v > lim.max_vertical_m_s:
+                out.append(f"{at}: {v:g} m/s > max_vertical_m_s {lim.max_vertical_m_s:g}")
+            if r > lim.max_yaw_rate_deg_s:
+                out.append(f"{at}: {r:g} deg/s > max_yaw_rate_deg_s {lim.max_yaw_rate_deg_s:g}")
+        return out
 
     def pause(self) -> None:
         if self.state == "running":

@@ -198,6 +198,16 @@ class SimVehicle:
     def param(self, name: str) -> float:
         return self.params[name][0]
 
+    @property
+    def stream_rates(self) -> dict[int, float]:
+        """Current stream rate (Hz) per message id, as set by SET_MESSAGE_INTERVAL."""
+        return dict(self._streams)
+
+    def reset_streams(self) -> None:
+        """Back to the default rates, as after a PX4 reboot."""
+        self._streams = dict(DEFAULT_STREAMS)
+        self._next_stream.clear()
+
     def truth(self) -> TrueState:
         """The latest ground truth (immutable snapshot, safe from any thread)."""
         return self._truth

@@ -6,9 +6,11 @@ import threading
 
 import pytest
 
+from onboard_agent.errors import UserError
 from onboard_agent.flight.clock import ScaledClock
 from onboard_agent.flight.executor import MissionEvent
 from onboard_agent.flight.mission import mission_from_dict
+from onboard_agent.flight.offboard import SetpointLimits
 from onboard_agent.sim.vehicle_run import SimRun
 
 SCALE = 5.0
@@ -62,3 +64,16 @@ def test_abort_hands_landing_to_px4() -> None:
     assert r.track[-1].altitude_m == 0.0 and not r.track[-1].armed
     # well before the 30 s hover would have ended (take-off ~5 s + landing ~2 s + disarm 2 s)
     assert r.track[-1].t < 25.0
+
+
+def test_mission_beyond_the_vehicle_limits_is_refused_before_flying() -> None:
+    m = mission_from_dict({"name": "fast", "limits": {"max_speed_m_s": 1.5}, "steps": [
+        {"type": "takeoff", "altitude_m": 1.0},
+        {"type": "velocity", "vx": 1.4, "duration_s": 1},
+        {"type": "land"}]}, "test", 1.84)
+    run = SimRun(m, 40.0, ScaledClock(SCALE))
+    run.stack.offboard.limits = SetpointLimits(max_horizontal_m_s=1.0)
+    with pytest.raises(UserError, match=r"steps\[1\] \(velocity\): 1.4 m/s > "
+                                        r"max_horizontal_m_s 1"):
+        run.run(timeout_s=30)
+    assert not run.vehicle.armed and run.stack.offboard.sent == 0

@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from onboard_agent.flight import px4
-from onboard_agent.flight.clock import ScaledClock
+from onboard_agent.flight.clock import ScaledClock, WallClock
 from onboard_agent.flight.flow import FlowSender
 from onboard_agent.flight.link import CommandFailed, LinkConfig, MavLink
 from onboard_agent.flight.offboard import Offboard, Setpoint
@@ -157,3 +157,58 @@ def test_link_goes_down_when_px4_stops(clock: ScaledClock, vehicle: SimVehicle) 
         assert changes == [True, False] and not lk.up
     finally:
         lk.close()
+
+
+def test_serial_connection_over_a_pty() -> None:
+    """A serial link (pyserial on a pseudo-terminal) carries the same MAVLink 2 bytes."""
+    import os
+    import select
+
+    master, slave = os.openpty()
+    lk = MavLink(LinkConfig(connection=os.ttyname(slave), baud=921600), WallClock())
+    tel = Telemetry(lk)
+    lk.start()
+    px4_side = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    got = b""
+    try:
+        for _ in range(30):
+            hb = px4_side.heartbeat_encode(2, 12, 129, px4.OFFBOARD.custom_mode, 4)
+            os.write(master, hb.pack(px4_side))
+            if select.select([master], [], [], 0.1)[0]:
+                got += os.read(master, 4096)
+            if lk.up and got:
+                break
+        assert tel.wait_for(lambda s: s.armed and s.mode_name == "OFFBOARD", 1.0)
+    finally:
+        lk.close()
+        os.close(master)
+        os.close(slave)
+    msgs = mavlink2.MAVLink(None).parse_buffer(got) or []
+    assert got[0] == 0xFD and msgs[0].get_type() == "HEARTBEAT" and msgs[0].type == 18
+
+
+def test_rates_are_requested_again_after_px4_comes_back(
+    clock: ScaledClock, vehicle: SimVehicle
+) -> None:
+    from onboard_agent.flight.stack import TELEMETRY_RATES_HZ, FlightStack
+
+    stack = FlightStack(LinkConfig(connection=f"udpout:127.0.0.1:{vehicle.port}",
+                                   px4_timeout_s=1.0), 40.0, clock)
+    stack.start(5.0)
+    try:
+        assert set(stack.rate_results) == set(TELEMETRY_RATES_HZ)
+        assert all(r.accepted for r in stack.rate_results.values())
+        assert vehicle.stream_rates[230] == 5.0  # ESTIMATOR_STATUS raised from PX4's 1 Hz
+        vehicle.mute = True
+        assert stack.telemetry.wait_for(lambda s: not s.link_up, 3.0)
+        vehicle.reset_streams()  # as after a PX4 reboot
+        assert vehicle.stream_rates[230] == 1.0
+        vehicle.mute = False
+        assert stack.telemetry.wait_for(lambda s: s.link_up, 3.0)
+        clock.sleep(1.0)
+        assert vehicle.stream_rates[230] == 5.0
+        s = stack.telemetry.state
+        assert 14.0 < s.battery_voltage_v <= 16.8 and 0 <= s.battery_remaining_pct <= 100
+        assert s.estimator_flags & px4.EST_ATTITUDE
+    finally:
+        stack.close()
