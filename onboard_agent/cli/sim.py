@@ -82,6 +82,45 @@ def make(
         make_collision(root, prof, seed, sizes, workers)
 
 
+def bench_sim(
+    profile: Annotated[str, typer.Option(help="profile name")] = "40hz",
+    frames: Annotated[int, typer.Option(min=10, help="timed frames per path")] = 50,
+    ref_frames: Annotated[int, typer.Option(min=1, help="timed reference frames")] = 3,
+    jobs: Annotated[int, typer.Option(min=1, help="dataset jobs timed per kind")] = 3,
+    core: Annotated[int | None, typer.Option(help="CPU core to pin to (default: last)")] = None,
+) -> None:
+    """Simulator speed on one core: frames/s per board (dataset fidelity and adaptive closed
+    loop), p50 / p99, ratio to the direct sample-by-sample reference, dataset samples/s."""
+    import json
+
+    from onboard_agent.cli.bench import default_core, run_pinned
+
+    load_profile(profile)
+    out = run_pinned("onboard_agent.sim.benchmark",
+                     ["--profile", profile, "--frames", str(frames), "--ref-frames",
+                      str(ref_frames), "--jobs", str(jobs)],
+                     default_core() if core is None else core)
+    r = json.loads(out)
+    print(f"simulator benchmark, profile {r['profile']}, one core (#{r['core']}), numpy "
+          f"{r['numpy']}, single-threaded BLAS")
+    for role in ("down", "front"):
+        x = r[role]
+        print(f" {role:<5} {x['scatterers']:>5} scatterers: fast p50 {x['fast']['p50_ms']:.1f} ms "
+              f"p99 {x['fast']['p99_ms']:.1f} ms ({x['fast']['frames_per_s']:.0f} frames/s); "
+              f"direct reference p50 {x['reference']['p50_ms']:.0f} ms; ratio "
+              f"{x['ratio_p50']:.0f}x")
+    c = r["closed_loop"]
+    print(f" closed loop (both radars, adaptive, {c['points']} floor points): p50 "
+          f"{c['p50_ms']:.1f} ms p99 {c['p99_ms']:.1f} ms per {c['period_ms']:g} ms frame")
+    for kind in ("flow", "collision"):
+        d = r[f"dataset_{kind}"]
+        print(f" dataset {kind}: {d['samples']} samples in {d['seconds']:.1f} s = "
+              f"{d['samples_per_s']:.1f} samples/s per core")
+
+
 def register(app: typer.Typer) -> None:
+    from onboard_agent.cli.bench import bench_group
+
     app.command("sim")(sim)
     app.add_typer(dataset_app, name="dataset")
+    bench_group(app).command("sim")(bench_sim)

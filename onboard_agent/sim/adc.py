@@ -47,11 +47,11 @@ class AdcStage:
     def codes(self, cube: np.ndarray, noise_counts: float, rng: np.random.Generator
               ) -> np.ndarray:
         """Physical cube -> un-rounded ADC values (complex, ``adc_bits`` scale) with noise."""
-        adc = self.assembler.to_adc(cube, saturate=False).astype(np.complex128)
+        adc = self.assembler.to_adc(cube, saturate=False)
         if noise_counts > 0:
-            noise = rng.standard_normal((*adc.shape, 2)) * noise_counts
-            adc = adc + (noise[..., 0] + 1j * noise[..., 1])
-        return adc * self._scale
+            noise = rng.standard_normal((*adc.shape, 2), dtype=np.float32)
+            adc = adc + noise.view(np.complex64)[..., 0] * np.float32(noise_counts)
+        return adc * np.float32(self._scale)
 
     def encode(self, cube: np.ndarray, noise_counts: float, rng: np.random.Generator) -> bytes:
         """Physical cube -> the frame's raw bytes (rounded, saturated, hardware layout)."""

@@ -126,6 +126,19 @@ class Scatterers:
 
 
 @dataclass(frozen=True)
+class FrameTerms:
+    """Per-scatterer terms of one frame: ``amp`` (S,) complex counts (pattern, range, IF
+    filters included), ``carrier_rad`` (Q,S) 4 pi f_c R / c mod 2 pi, ``beat_hz`` (Q,S),
+    ``steer_rad`` (V,S) array phase, ``radial_m_s`` (S,)."""
+
+    amp: np.ndarray
+    carrier_rad: np.ndarray
+    beat_hz: np.ndarray
+    steer_rad: np.ndarray
+    radial_m_s: np.ndarray
+
+
+@dataclass(frozen=True)
 class Impairments:
     """Hardware non-idealities of one radar unit (ADC counts at the 16-bit scale).
 
@@ -254,6 +267,30 @@ class FmcwSynth:
             np.concatenate(vrs),
         )
 
+    def terms(self, traj: Trajectory, t0: float, groups: list[Scatterers],
+              imp: Impairments) -> FrameTerms:
+        """Per-scatterer terms of the frame starting at ``t0`` (shared by the fast path and
+        the direct reference)."""
+        R, rm, u, vr = self._geometry(traj, t0, groups)
+        if R.shape[1] == 0:
+            z = np.zeros(0)
+            return FrameTerms(np.zeros(0, np.complex64), R, R, np.zeros((self.radar.num_virtual,
+                                                                          0)), z)
+        amp_all = np.concatenate([g.amp for g in groups if len(g)])
+        fb = 2.0 * (self._slope * (R + imp.range_bias_m) + self._fc * vr[None, :]) / C  # (Q,S)
+        amp = (
+            amp_all
+            * (self._gain * 10 ** (imp.gain_db / 20))
+            * self.element_gain(u)
+            / np.maximum(rm, 1e-3) ** 2
+            * self.if_response(fb[len(fb) // 2])
+        ).astype(np.complex64)
+        carrier = np.mod(4.0 * math.pi * self._fc / C * R, 2.0 * math.pi)
+        steer = -math.pi * self._pitch * (
+            np.outer(self._rowcol[:, 1], u[:, 0]) + np.outer(self._rowcol[:, 0], u[:, 1])
+        )
+        return FrameTerms(amp, carrier, fb, steer, vr)
+
     def frame(
         self,
         traj: Trajectory,
@@ -266,30 +303,18 @@ class FmcwSynth:
         imp = imp or Impairments()
         L, ntx, nrx, N = r.loops_per_frame, r.num_tx, r.num_rx, r.samples
         Q = L * ntx
-        R, rm, u, vr = self._geometry(traj, t0, groups)
-        S = R.shape[1]
+        tm = self.terms(traj, t0, groups, imp)
+        fb = tm.beat_hz
+        S = len(tm.amp)
         out = np.zeros((Q, nrx, N), dtype=np.complex64)
         if S == 0:
             return out.reshape(L, ntx * nrx, N)
-        amp_all = np.concatenate([g.amp for g in groups if len(g)])
-        fb = 2.0 * (self._slope * (R + imp.range_bias_m) + self._fc * vr[None, :]) / C  # (Q,S)
-        fb_mid = fb[Q // 2]
-        amp = (
-            amp_all
-            * (self._gain * 10 ** (imp.gain_db / 20))
-            * self.element_gain(u)
-            / np.maximum(rm, 1e-3) ** 2
-            * self.if_response(fb_mid)
-        ).astype(np.complex64)
-        phase = np.mod(4.0 * math.pi * self._fc / C * R, 2.0 * math.pi).astype(np.float32)
+        phase = tm.carrier_rad.astype(np.float32)
         carrier = np.empty((Q, S), dtype=np.complex64)
         carrier.real = np.cos(phase)
         carrier.imag = np.sin(phase)
-        ang = -math.pi * self._pitch * (
-            np.outer(self._rowcol[:, 1], u[:, 0]) + np.outer(self._rowcol[:, 0], u[:, 1])
-        )
-        steer = np.exp(1j * ang).astype(np.complex64).reshape(ntx, nrx, S)  # (ntx,nrx,S)
-        coef = (carrier * amp).reshape(L, ntx, 1, S) * steer[None]  # (L,ntx,nrx,S)
+        steer = np.exp(1j * tm.steer_rad).astype(np.complex64).reshape(ntx, nrx, S)
+        coef = (carrier * tm.amp).reshape(L, ntx, 1, S) * steer[None]  # (L,ntx,nrx,S)
         coef = coef.reshape(Q, nrx, S)
         # blocks of chirps with a first-order beat-frequency expansion around each centre
         rate = float(np.max(np.abs(fb[-1] - fb[0]))) / max(Q - 1, 1)  # Hz per chirp
@@ -317,3 +342,28 @@ class FmcwSynth:
         if imp.channel_error is not None:
             cube = cube * imp.channel_error.astype(np.complex64)[None, :, None]
         return cube
+
+
+def direct_frame(synth: FmcwSynth, traj: Trajectory, t0: float, groups: list[Scatterers],
+                 imp: Impairments | None = None, chunk: int = 64) -> np.ndarray:
+    """Plain reference: the signal model evaluated sample by sample (every chirp, channel,
+    sample and scatterer, exact beat frequency per chirp), complex128. Slow; for tests and
+    the benchmark ratio."""
+    r = synth.radar
+    imp = imp or Impairments()
+    tm = synth.terms(traj, t0, groups, imp)
+    L, ntx, nrx, N = r.loops_per_frame, r.num_tx, r.num_rx, r.samples
+    Q = L * ntx
+    slot = np.arange(Q) % ntx
+    out = np.zeros((Q, nrx, N), dtype=np.complex128)
+    tau = synth._tau
+    for s0 in range(0, len(tm.amp), chunk):
+        sl = slice(s0, s0 + chunk)
+        steer = tm.steer_rad[:, sl].reshape(ntx, nrx, -1)[slot]  # (Q,nrx,s)
+        ph = (tm.carrier_rad[:, None, None, sl] + steer[:, :, None, :]
+              + 2 * math.pi * tm.beat_hz[:, None, None, sl] * tau[None, None, :, None])
+        out += (tm.amp[sl].astype(np.complex128) * np.exp(1j * ph)).sum(axis=-1)
+    cube = out.reshape(L, ntx * nrx, N)
+    if imp.channel_error is not None:
+        cube = cube * imp.channel_error[None, :, None]
+    return cube

@@ -99,6 +99,10 @@ class DownScene:
     def plane(self) -> Plane:
         return Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.surface)
 
+    def resample(self) -> None:
+        """Draw a new floor sample at the next frame (e.g. after changing ``n_ground``)."""
+        self._patch = None
+
     def scatterers(self, pose: Pose) -> list[Scatterers]:
         if self._patch is None or self._patch.needs_resample(pose.position):
             self._patch = SampledPlane.sample(self.plane, pose.position, self.n_ground, self.rng)

@@ -15,7 +15,7 @@ from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import decode_frame
 from onboard_agent.sim import motion
 from onboard_agent.sim.adc import AdcStage
-from onboard_agent.sim.fmcw import ANTENNAS, FmcwSynth, Impairments, Scatterers
+from onboard_agent.sim.fmcw import ANTENNAS, FmcwSynth, Impairments, Pose, Scatterers
 
 PROFILE = load_profile("40hz")
 
@@ -127,3 +127,24 @@ def test_range_and_doppler_property(rng_m: float, vr: float) -> None:
     dop = np.abs(np.fft.fftshift(np.fft.fft(cube[:, :, k], axis=0), axes=0)).sum(axis=1)
     f = 2 * vr / radar.wavelength_m * loops * radar.loop_time_us * 1e-6
     assert abs(int(np.argmax(dop)) - (loops // 2 + f)) <= 0.75
+
+
+@pytest.mark.parametrize("role", ["down", "front"])
+def test_fast_synthesis_matches_direct_reference(role: str) -> None:
+    """Blocked first-order beat expansion vs the sample-by-sample model on a moving floor
+    patch (relative error of the whole cube below 0.2 %)."""
+    from onboard_agent.sim.fmcw import direct_frame
+    from onboard_agent.sim.scenes import make_down_scene
+
+    radar = PROFILE.radar(role)
+    mount = motion.MOUNT_DOWN if role == "down" else motion.MOUNT_FRONT
+    traj = motion.constant((1.5, -0.6, 0.2), 1.2, 0.2, mount=mount)
+    rng = np.random.default_rng(4)
+    scene = make_down_scene("carpet", rng, 120)
+    synth = FmcwSynth(radar)
+    pose = Pose.of(traj, 0.01)
+    groups = scene.scatterers(pose)
+    fast = synth.frame(traj, 0.0, groups)
+    ref = direct_frame(synth, traj, 0.0, groups)
+    err = np.linalg.norm(fast - ref) / np.linalg.norm(ref)
+    assert err < 0.002
