@@ -77,6 +77,15 @@ def scene_names() -> list[str]:
     return sorted(_SCENES)
 
 
+def scene_factory(name: str) -> SceneFactory:
+    """The factory registered as ``name`` (plugins loaded on demand); ConfigError if none."""
+    if name not in _SCENES:
+        _load_plugins()
+    if name not in _SCENES:
+        raise ConfigError(f"unknown scene {name!r}; known: {', '.join(sorted(_SCENES))}")
+    return _SCENES[name]
+
+
 def _load_plugins() -> None:
     try:
         importlib.import_module(SCENE_PLUGIN)
@@ -384,13 +393,11 @@ def open_source(url: str) -> RadarSource:
         name = parts.netloc or parts.path.strip("/")
         frames = _int_opt(opts, "frames", url, None)
         radar, _, role, profile = _radar_from_options(opts, url)
-        if name not in _SCENES:
-            _load_plugins()
-        if name not in _SCENES:
-            raise ConfigError(
-                f"source {url!r}: unknown scene {name!r}; known: {', '.join(sorted(_SCENES))}"
-            )
-        gen = _SCENES[name](radar, role, opts)
+        try:
+            factory = scene_factory(name)
+        except ConfigError as exc:
+            raise ConfigError(exc.problems, f"source {url!r}") from None
+        gen = factory(radar, role, opts)
         src = SimSource(gen, radar, role, frames, realtime, profile, url)
     else:
         fpga = _host_port(parts.netloc, FPGA_IP, CONFIG_PORT, url)

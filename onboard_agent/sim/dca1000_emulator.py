@@ -17,6 +17,7 @@ Production code never knows it talks to this class.
 
 from __future__ import annotations
 
+import contextlib
 import random
 import socket
 import threading
@@ -363,3 +364,37 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the emulated capture rig for a simulator scene until Ctrl-C.
+
+    ``python -m onboard_agent.sim.dca1000_emulator --board xwr6843isk-ods --scene point``
+    prints the ``dca1000://`` source string to open (for example with ``batmobility record``).
+    """
+    import argparse
+
+    from onboard_agent.radar.source import SimSource, scene_factory
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--board", default="xwr6843isk-ods")
+    ap.add_argument("--scene", default="point", help="registered sim scene")
+    ap.add_argument("--role", default="down", choices=["down", "front"])
+    ap.add_argument("--speed", type=float, default=1.0, help="frame rate x this (0: max)")
+    ap.add_argument("--loss", type=float, default=0.0, help="packet loss probability")
+    args = ap.parse_args(argv)
+    factory = scene_factory(args.scene)
+
+    def frames_for(radar: RadarConfig) -> FrameBytes:
+        return SimSource(factory(radar, args.role, {}), radar, args.role).frame_bytes
+
+    speed = args.speed if args.speed > 0 else None
+    with EmulatedRadar(args.board, frames_for, speed, Impairments(loss=args.loss)) as rig:
+        print(rig.url(f"profile=30hz&role={args.role}"), flush=True)
+        print("(change profile=/cfg= as needed; Ctrl-C stops)", flush=True)
+        with contextlib.suppress(KeyboardInterrupt):
+            threading.Event().wait()
+
+
+if __name__ == "__main__":
+    main()
