@@ -1,4 +1,5 @@
-"""``batmobility px4 params [--apply CONNECTION]``: the PX4 parameters radar flow needs."""
+"""``batmobility px4 params [--apply CONNECTION]`` (the PX4 parameters radar flow needs) and
+``batmobility px4 sim`` (run the simulated PX4 on loopback UDP for an agent to connect to)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from onboard_agent.flight.flow import FlowLimits
 from onboard_agent.flight.link import LinkConfig, MavLink
 from onboard_agent.flight.params import ParamClient, recommended_params
 from onboard_agent.radar.profile import load_profile
+from onboard_agent.tomlio import load_model
 
 px4_app = typer.Typer(help="PX4 setup for radar flow + range (no GPS).", no_args_is_help=True)
 
@@ -47,6 +49,42 @@ def params(
             typer.echo("some parameters take effect after a PX4 reboot")
     finally:
         link.close()
+
+
+@px4_app.command("sim")
+def sim(
+    port: Annotated[int, typer.Option(help="UDP port the simulated PX4 listens on")] = 14580,
+    peer_port: Annotated[int, typer.Option(help="port it sends to until a peer writes")] = 14540,
+    duration_s: Annotated[float, typer.Option(help="stop after this many s (0 = Ctrl-C)")] = 0.0,
+) -> None:
+    """Run the simulated PX4 on 127.0.0.1 (like SITL's onboard link); print its state 1 Hz."""
+    import time
+
+    from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig
+
+    cfg = load_model(SimVehicleConfig, {"listen_port": port, "peer_port": peer_port}, "px4 sim")
+    try:
+        vehicle = SimVehicle(cfg).start()
+    except OSError as exc:
+        raise UserError(f"px4 sim --port {port}: cannot bind 127.0.0.1:{port} ({exc})") from None
+    typer.echo(f"simulated PX4 on udp 127.0.0.1:{vehicle.port}, sending to 127.0.0.1:{peer_port}"
+               f" until a peer writes; agent connection: udpin:127.0.0.1:{peer_port}")
+    end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
+    t0 = vehicle.clock.now()
+    try:
+        while time.monotonic() < end:
+            time.sleep(min(1.0, max(0.0, end - time.monotonic())))
+            t = vehicle.truth()
+            armed = "ARMED" if t.armed else "disarmed"
+            est = "valid" if vehicle.est.valid else "invalid"
+            typer.echo(f"t {t.t - t0:7.1f} s  {vehicle.mode.name:10s} {armed:8s} "
+                       f"N {t.position[0]:6.2f} E {t.position[1]:6.2f} alt "
+                       f"{abs(t.altitude_m):5.2f} m  yaw {t.yaw * 57.29578:6.1f} deg  "
+                       f"velocity estimate {est}")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        vehicle.close()
 
 
 def register(app: typer.Typer) -> None:

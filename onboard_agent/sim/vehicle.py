@@ -176,7 +176,7 @@ class SimVehicle:
         self.landed = True
         self.est = _Estimate()
         self.battery_pct = 100.0
-        self._t = 0.0
+        self._t = self.clock.now()
         self._t_armed = -math.inf
         self._t_landed = -math.inf
         self._took_off = False

@@ -59,3 +59,14 @@ def test_cli_prints_and_applies_params_to_the_simulated_px4() -> None:
         assert v.param("EKF2_OF_DELAY") == 25  # one 40 Hz frame
     finally:
         v.close()
+
+
+def test_cli_px4_sim_runs_and_rejects_bad_ports() -> None:
+    runner = CliRunner()
+    res = runner.invoke(app, ["px4", "sim", "--port", "0", "--duration-s", "1.2"])
+    assert res.exit_code == 0, res.output
+    assert "simulated PX4 on udp 127.0.0.1:" in res.output
+    assert "POSCTL" in res.output and "disarmed" in res.output
+    bad = runner.invoke(app, ["px4", "sim", "--port", "70000"])
+    assert bad.exit_code != 0
+    assert "listen_port" in str(bad.exception) and "70000" in str(bad.exception)
