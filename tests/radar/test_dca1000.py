@@ -16,7 +16,7 @@ from onboard_agent.radar.dca1000 import (
 )
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import cube_shape, encode_frame
-from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
+from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame, encode_data_packet
 from onboard_agent.sim.dca1000_emulator import Dca1000Emulator, Impairments
 
 LOOP = ("127.0.0.1", 0)
@@ -144,3 +144,23 @@ def test_soak_impaired_stream_exact_accounting() -> None:
     for f, raw in zip(frames, raws, strict=True):
         if not f.zero_filled_bytes:
             assert f.data == raw
+
+
+def test_slow_consumer_drops_oldest_frames_not_packets() -> None:
+    import socket
+    import time
+
+    frame_bytes = 2912
+    rx = Dca1000Receiver(frame_bytes, bind=LOOP, queue_frames=3).start()
+    stream = bytes(range(256)) * (6 * frame_bytes // 256 + 1)
+    stream = stream[: 6 * frame_bytes]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        for i, off in enumerate(range(0, len(stream), 1456)):
+            tx.sendto(encode_data_packet(i + 1, off, stream[off : off + 1456]), rx.address)
+    time.sleep(0.2)
+    rx.stop()
+    frames = _collect(rx)
+    assert rx.stats.packets == 12 and rx.stats.frames_complete == 6
+    # 3 slots: the newest two frames plus the end marker survive
+    assert [f.index for f in frames] == [4, 5]
+    assert rx.stats.frames_dropped == 4

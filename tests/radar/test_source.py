@@ -154,3 +154,23 @@ def test_replayed_capture_streams_through_the_emulator(tmp_path: Path) -> None:
     assert len(got) == 8
     for k, g in enumerate(got):
         assert np.array_equal(g, expect[k % 4])
+
+
+def test_emulated_rig_runs_as_its_own_process() -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "onboard_agent.sim.dca1000_emulator", "--speed", "10",
+         "--board", "iwr1843boost", "--role", "front"],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        url = proc.stdout.readline().strip()
+        assert url.startswith("dca1000://127.0.0.1:") and "role=front" in url
+        with open_source(url + "&frames=3") as src:
+            frames = list(src.frames())
+        assert [f.index for f in frames] == [0, 1, 2] and src.radar.board == "iwr1843boost"
+    finally:
+        proc.terminate()
+        proc.wait(10)
