@@ -234,12 +234,6 @@ class CaptureReader:
     def total_bytes(self) -> int:
         return sum(f.stat().st_size for f in self.files)
 
-    @property
-    def num_frames(self) -> int:
-        """Frames in the folder, counting a trailing partial frame (headerless layouts)."""
-        f = self.radar.bytes_per_frame
-        return -(-self.total_bytes // f)
-
     def _chunks(self) -> Iterator[bytes]:
         for path in self.files:
             try:

@@ -41,22 +41,21 @@ class PacketError(ValueError):
     """A datagram that cannot be a DCA1000 data packet."""
 
 
-def parse_data_packet(data: bytes | memoryview) -> tuple[int, int, memoryview]:
+def parse_data_packet(data: bytes | bytearray | memoryview) -> tuple[int, int, memoryview]:
     """-> (seq, byte_count, payload view). Raises PacketError for impossible packets."""
-    n = len(data)
-    if n <= HEADER_BYTES:
-        raise PacketError(f"data packet of {n} bytes has no payload (header is 10 bytes)")
-    payload_len = n - HEADER_BYTES
-    if payload_len > MAX_PAYLOAD:
-        raise PacketError(f"payload of {payload_len} bytes exceeds the {MAX_PAYLOAD}-byte maximum")
-    if payload_len % 2:
-        raise PacketError(f"payload of {payload_len} bytes is not whole int16 samples")
-    mv = memoryview(data)
-    seq = int.from_bytes(mv[0:4], "little")
-    byte_count = int.from_bytes(mv[4:10], "little")
-    if byte_count % 2:
+    n = len(data) - HEADER_BYTES
+    if n <= 0 or n > MAX_PAYLOAD or n & 1:
+        if n <= 0:
+            raise PacketError(f"data packet of {n + HEADER_BYTES} bytes has no payload "
+                              "(header is 10 bytes)")
+        if n > MAX_PAYLOAD:
+            raise PacketError(f"payload of {n} bytes exceeds the {MAX_PAYLOAD}-byte maximum")
+        raise PacketError(f"payload of {n} bytes is not whole int16 samples")
+    seq, lo, hi = _HEADER.unpack_from(data)
+    byte_count = lo | hi << 32
+    if byte_count & 1:
         raise PacketError(f"byte_count {byte_count} is odd (the stream is int16 samples)")
-    return seq, byte_count, mv[HEADER_BYTES:]
+    return seq, byte_count, memoryview(data)[HEADER_BYTES:]
 
 
 def encode_data_packet(seq: int, byte_count: int, payload: bytes | memoryview) -> bytes:
@@ -135,16 +134,12 @@ class StreamReassembler:
 
     def push_datagram(self, data: bytes | bytearray | memoryview) -> list[RawFrame]:
         """Parse one datagram and take it; invalid ones are counted and skipped."""
-        n = len(data) - HEADER_BYTES
-        if n <= 0 or n > MAX_PAYLOAD or n & 1:
+        try:
+            seq, byte_count, payload = parse_data_packet(data)
+        except PacketError:
             self.stats.invalid += 1
             return []
-        seq, lo, hi = _HEADER.unpack_from(data)
-        byte_count = lo | hi << 32
-        if byte_count & 1:
-            self.stats.invalid += 1
-            return []
-        return self.push(seq, byte_count, memoryview(data)[HEADER_BYTES:])
+        return self.push(seq, byte_count, payload)
 
     def push(self, seq: int, byte_count: int, payload: bytes | memoryview) -> list[RawFrame]:
         """Take one packet; returns the frames it completed (oldest first)."""
