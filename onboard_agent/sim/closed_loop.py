@@ -34,13 +34,20 @@ class VehicleState(Protocol):
     """What the hook reads of the vehicle's truth (``sim.vehicle.TrueState`` has it): NED
     position m, velocity m/s, attitude rad, yaw rate rad/s, time s."""
 
-    t: float
-    position: tuple[float, float, float]
-    velocity: tuple[float, float, float]
-    roll: float
-    pitch: float
-    yaw: float
-    yaw_rate: float
+    @property
+    def t(self) -> float: ...
+    @property
+    def position(self) -> tuple[float, float, float]: ...
+    @property
+    def velocity(self) -> tuple[float, float, float]: ...
+    @property
+    def roll(self) -> float: ...
+    @property
+    def pitch(self) -> float: ...
+    @property
+    def yaw(self) -> float: ...
+    @property
+    def yaw_rate(self) -> float: ...
 
 
 @dataclass(frozen=True)

@@ -9,16 +9,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from onboard_agent.dsp.flow import FlowProcessor  # noqa: E402
-from onboard_agent.radar.cube import CubeAssembler  # noqa: E402
-from onboard_agent.radar.profile import load_profile  # noqa: E402
-from onboard_agent.sim import motion  # noqa: E402
-from onboard_agent.sim.fmcw import Impairments  # noqa: E402
-from onboard_agent.sim.scenes import make_down_scene  # noqa: E402
-from onboard_agent.sim.simulator import RadarSim  # noqa: E402
+from onboard_agent.dsp.flow import FlowProcessor
+from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.profile import load_profile
+from onboard_agent.sim import motion
+from onboard_agent.sim.fmcw import Impairments
+from onboard_agent.sim.scenes import make_down_scene
+from onboard_agent.sim.simulator import RadarSim
 
 MOTIONS = {"+X 0.8 m/s": (0.8, 0.0, 0.0), "+Y 0.8 m/s": (0.0, 0.8, 0.0),
            "-X+Y 0.6 m/s": (-0.42, 0.42, 0.0), "hover (still)": (0.0, 0.0, 0.0)}
