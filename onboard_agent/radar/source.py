@@ -25,6 +25,7 @@ built-in ``point`` scene is one far-field point target at boresight (options ``r
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import queue
@@ -226,6 +227,7 @@ class Dca1000Source(RadarSource):
         self.timeout_s = timeout_s
         self._sensor: SensorCli | None = None
         self._closed = False
+        self._recording = False
         self.receiver = Dca1000Receiver(radar.bytes_per_frame, bind=(host, data_port))
         self.control = Dca1000Control(fpga=fpga, bind=(host, config_port), timeout_s=timeout_s)
         try:
@@ -233,6 +235,7 @@ class Dca1000Source(RadarSource):
             self.version = self.control.bring_up(FpgaConfig(adc_bits=radar.adc_bits), delay_us)
             self.receiver.start()
             self.control.record_start()
+            self._recording = True
             if cli_port is not None:
                 self._sensor = SensorCli(cli_port)
                 self._sensor.configure(cfg, "cfg")
@@ -263,16 +266,15 @@ class Dca1000Source(RadarSource):
         if self._closed:
             return
         self._closed = True
-        try:
-            if self._sensor is not None:
+        if self._sensor is not None:
+            with contextlib.suppress(UserError):  # a radar that is gone needs no stop
                 self._sensor.stop()
-                self._sensor.close()
-            self.control.record_stop()
-        except UserError:
-            pass  # the card or radar is gone; nothing more to stop
-        finally:
-            self.control.close()
-            self.receiver.stop()
+            self._sensor.close()
+        if self._recording:
+            with contextlib.suppress(UserError):
+                self.control.record_stop()
+        self.control.close()
+        self.receiver.stop()
 
 
 # ---- the built-in point-target scene ---------------------------------------------------------
