@@ -199,6 +199,34 @@ class Dca1000Control:
         addr = self._sock.getsockname()
         return str(addr[0]), int(addr[1])
 
+    def poll_async(self) -> list[int]:
+        """Take the unsolicited status packets (SYSTEM_ERROR, cmd 0x0A) waiting on the socket.
+
+        Returns the new status values (also appended to ``async_status``); the meaning of the
+        bits is listed in ``shared/reference/radar.md`` 1.4 (DDR full, LVDS buffer full...).
+        """
+        sock = self._sock
+        new: list[int] = []
+        if sock is None:
+            return new
+        sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data = sock.recv(2048)
+                except (BlockingIOError, InterruptedError):
+                    break
+                try:
+                    rcmd, status = decode_reply(data)
+                except ProtocolError:
+                    continue
+                if rcmd == Cmd.SYSTEM_ERROR:
+                    new.append(status)
+        finally:
+            sock.setblocking(True)
+        self.async_status.extend(new)
+        return new
+
     def command(self, cmd: Cmd, payload: bytes = b"") -> int:
         """Send one command and return the status of its reply (raises on timeout)."""
         sock = self.open()._sock

@@ -256,11 +256,14 @@ class Dca1000Source(RadarSource):
                 ) from None
             if frame is None:
                 return
+            self.control.poll_async()
             yield frame
             k += 1
 
     def stats(self) -> dict[str, int]:
-        return self.receiver.stats.as_dict()
+        """Receiver counters plus ``fpga_async_status`` (unsolicited status packets seen)."""
+        seen = len(self.control.async_status)
+        return {**self.receiver.stats.as_dict(), "fpga_async_status": seen}
 
     def close(self) -> None:
         if self._closed:

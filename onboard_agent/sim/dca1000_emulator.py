@@ -102,6 +102,7 @@ class Dca1000Emulator:
         self.recording = False
         self._seq = 1
         self._pos = 0
+        self._host: tuple[str, int] | None = None  # where the last command came from
         self._lvds: _Lvds | None = None
         if frames is not None:
             self._lvds = _Lvds(frames, frame_period_s, num_frames)
@@ -157,6 +158,12 @@ class Dca1000Emulator:
         with self._lock:
             self._lvds = None
 
+    def send_async(self, status: int) -> None:
+        """Send an unsolicited status packet (cmd 0x0A) to the host, as the FPGA does on
+        errors such as DDR full (bit 7) or LVDS buffer full (bit 9)."""
+        if self._host is not None:
+            self._ctrl.sendto(encode_reply(Cmd.SYSTEM_ERROR, status), self._host)
+
     # ---- control port --------------------------------------------------------------------
     def _serve(self) -> None:
         while not self._stop.is_set():
@@ -173,6 +180,7 @@ class Dca1000Emulator:
             except ProtocolError:
                 continue
             self.counters.commands += 1
+            self._host = addr
             status = self._handle(cmd, payload)
             self._ctrl.sendto(encode_reply(cmd, status), addr)
 

@@ -12,6 +12,7 @@ from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.radar.chirp import C, RadarConfig
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.source import (
+    Dca1000Source,
     SimSource,
     open_source,
     point_scene,
@@ -174,3 +175,16 @@ def test_emulated_rig_runs_as_its_own_process() -> None:
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_fpga_async_status_is_collected() -> None:
+    with EmulatedRadar("xwr6843isk-ods", sim_bytes, speed=20.0) as rig, \
+            open_source(rig.url("profile=30hz&role=down&frames=6")) as src:
+        it = iter(src.frames())
+        next(it)
+        rig.dca.send_async(0x0080)  # DDR full
+        time.sleep(0.05)
+        rest = list(it)
+        assert len(rest) == 5
+        assert src.stats()["fpga_async_status"] == 1
+        assert isinstance(src, Dca1000Source) and src.control.async_status == [0x0080]
