@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.flight.mission import load_mission, mission_from_dict
@@ -119,3 +122,16 @@ def test_cli_validate_reports_without_traceback(tmp_path: Path) -> None:
                          str(CONFIGS / "missions" / "square.toml")],
                         capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0 and "valid mission 'square'" in ok.stdout
+
+
+@given(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5), st.floats(0.3, 2.0), st.floats(0.5, 3.0))
+def test_speed_rule_matches_the_effective_limit(vx: float, vy: float, v_max: float,
+                                                configured: float) -> None:
+    data = _mission({"type": "velocity", "vx": vx, "vy": vy, "duration_s": 1},
+                    max_speed_m_s=configured)
+    limit = min(v_max, configured)
+    speed = math.hypot(vx, vy)
+    if speed <= limit:
+        assert mission_from_dict(data, "m", v_max).speed_limit(v_max) == limit
+    else:
+        assert "horizontal speed" in _problems(data, v_max)
