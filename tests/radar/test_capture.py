@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.capture import CaptureError, CaptureMeta, CaptureReader, CaptureWriter
@@ -188,3 +190,20 @@ def test_killed_recorder_leaves_a_replayable_folder(tmp_path: Path) -> None:
     asm = CubeAssembler(rd.radar)
     assert all(f.complete for f in frames[:-1])
     assert frames[0].cube.shape == asm.shape
+
+
+@settings(max_examples=25, deadline=None)
+@given(cut=st.integers(1, 3 * DOWN.bytes_per_frame - 1))
+def test_any_truncation_keeps_whole_frames(tmp_path_factory: pytest.TempPathFactory,
+                                           cut: int) -> None:
+    raws = [encode_frame(c, DOWN) for c in adc_frames(3, seed=5)]
+    data = b"".join(raws)[:cut]
+    path = folder(tmp_path_factory.mktemp("cut") / "c", "lvds", {"adc_data_Raw_0.bin": data})
+    frames = list(CaptureReader(path).raw_frames())
+    whole, rest = divmod(cut, DOWN.bytes_per_frame)
+    assert [f.data for f in frames[:whole]] == raws[:whole]
+    assert len(frames) == whole + (rest > 0)
+    if rest:
+        assert not frames[-1].complete
+        assert frames[-1].zero_filled_bytes == DOWN.bytes_per_frame - rest
+        assert frames[-1].data[:rest] == raws[whole][:rest]
