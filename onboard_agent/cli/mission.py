@@ -68,9 +68,13 @@ def run(
                f"flow at {p.update_rate_hz:g} Hz from {LABEL}; obstacles {LABEL}"
                f"{f' in a {room} m room' if room else ' (open space)'}")
 
+    t0: list[float] = []
+
     def show(e: MissionEvent) -> None:
+        if not t0:
+            t0.append(e.t)
         step = f"step {e.step}" if e.step >= 0 else "      "
-        typer.echo(f"[{e.t:7.2f} s] {step:8s} {e.kind:9s} {e.message}")
+        typer.echo(f"[{e.t - t0[0]:7.2f} s] {step:8s} {e.kind:9s} {e.message}")
 
     r = run_sim_mission(m, p.update_rate_hz, clock, walls, show)
     last = r.track[-1] if r.track else None
