@@ -44,6 +44,9 @@ def _register() -> None:
     from onboard_agent.cli import bench_models as _bench_models
 
     _bench_models.register(app)
+    from onboard_agent.cli import bench as _bench
+
+    _bench.register(app)
     from onboard_agent.cli import groundstation as _groundstation
 
     _groundstation.register(app)

@@ -120,12 +120,17 @@ class AltitudeEstimator:
         self.search = AltitudeSearch(radar, limits)
         self._window = range_window(radar.samples).astype(np.float32)
         self._beam = np.empty((max_loops, radar.samples), dtype=np.complex64)
+        self._ones = np.ones(max_loops, dtype=np.complex64)
+        self._mean = np.empty(radar.samples, dtype=np.complex64)
 
     def estimate(self, boresight: np.ndarray) -> AltitudeEstimate:
         """Altitude from the boresight beam, complex (loops, samples)."""
-        beam = self._beam[: boresight.shape[0]]
+        n = boresight.shape[0]
+        beam = self._beam[:n]
         np.multiply(boresight, self._window, out=beam)
-        beam -= beam.mean(axis=0)  # static clutter (mean over loops), windowed
+        np.matmul(self._ones[:n], beam, out=self._mean)
+        self._mean *= np.float32(1.0 / n)
+        beam -= self._mean  # static clutter (mean over loops), windowed
         spectrum = scipy.fft.fft(beam, axis=1, overwrite_x=True)
         bins = spectrum.T[: self.search.bins_needed]
         return self.search.estimate(np.vecdot(bins, bins).real)

@@ -35,6 +35,9 @@ from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
 
 CAPON_STAGES: tuple[str, ...] = ("check", "range", "covariance", "inverse", "spectrum", "crops")
+CROP_LOG_RANGE: tuple[float, float] = (3.0, 15.0)
+"""Fixed ln-power window of the crops mapped to [0, 1] for the collision model (noise floor
+of the simulated front radar .. a strong wall); the window the simulated datasets use."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,27 @@ class CaponProcessor:
         a = steering(front_positions(front), self.angles_deg)
         self._quad = quadratic_form_matrix(a).astype(np.float32)
         self.stage_ns = np.zeros(len(CAPON_STAGES), dtype=np.int64)
+
+    @staticmethod
+    def normalise(crop: np.ndarray) -> np.ndarray:
+        """ln-power crop -> float32 in [0, 1] through the fixed :data:`CROP_LOG_RANGE`."""
+        lo, hi = CROP_LOG_RANGE
+        return np.clip((crop - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
+
+    def model_input(self, result: RangeAngleHeatmap) -> np.ndarray:
+        """The collision model's batch: float32 (3, ranges, W) in [0, 1], left / center /
+        right, each crop normalised and edge-padded on its outer side (left crop at its left,
+        right crop at its right) to the widest sector W (31 columns at 1 deg)."""
+        width = max(s.stop - s.start for s in self.sectors)
+        out = np.empty((len(result.crops), self.ranges_m.size, width), dtype=np.float32)
+        for i, crop in enumerate(result.crops):
+            missing = width - crop.shape[1]
+            before = missing if i == 0 else 0
+            out[i, :, before : before + crop.shape[1]] = self.normalise(crop)
+            out[i, :, :before] = out[i, :, before : before + 1]
+            after = before + crop.shape[1]
+            out[i, :, after:] = out[i, :, after - 1 : after]
+        return out
 
     def update_frame(self, frame: RadarFrame) -> RangeAngleHeatmap:
         """:meth:`update` on an assembled frame; frames with zero-filled bytes are gappy."""

@@ -118,7 +118,7 @@ class FlowProcessor:
         kept = np.zeros(self.samples, dtype=np.complex64)
         kept[:: self.k] = 1.0 / self.nsub
         self._kept_mean = kept  # mean over the kept samples 0, K, 2K, ...
-        self._means = np.empty((n, 2 * SUBARRAY_SIZE), dtype=np.complex64)
+        self._means = np.empty(n * combine.shape[0], dtype=np.complex64)
         self._stage = np.empty((n, 2, SUBARRAY_SIZE, self.nsub), dtype=np.complex64)
         self._work = np.empty((n, 2, ns4), dtype=np.complex64)
         self._rho = np.zeros((n, 2, SUBARRAY_SIZE), dtype=np.complex64)
@@ -152,7 +152,8 @@ class FlowProcessor:
             combined = self._combined[: cube.shape[0]]
             np.matmul(self._combine, cube.view(np.float32), out=combined)
             bore = combined[:, -1].view(np.complex64)  # (loops, samples) boresight beam
-            reason = values_problem("down", complex(bore.sum()), bool(bore.any()))
+            total = complex(bore.sum())
+            reason = values_problem("down", total, total != 0 or bool(bore.any()))
         t1 = clock()
         if reason:
             self.stage_ns[:] = 0
@@ -178,12 +179,14 @@ class FlowProcessor:
 
     def _insert(self, combined: np.ndarray) -> None:
         """Subsample the sub-array rows by K, remove their mean over samples, push."""
-        n = combined.shape[0]
-        elements = combined[:, :-1].view(np.complex64)  # (loops, 8, samples)
-        means = self._means[:n]
-        np.matmul(elements, self._kept_mean, out=means)
+        n, rows = combined.shape[:2]
+        rows_c = combined.view(np.complex64)  # (loops, 9, samples), contiguous
+        means = self._means[: n * rows]
+        np.matmul(rows_c.reshape(n * rows, self.samples), self._kept_mean, out=means)
         stage = self._stage[:n].reshape(n, 2 * SUBARRAY_SIZE, self.nsub)
-        np.subtract(elements[:, :, :: self.k], means[:, :, None], out=stage)
+        np.subtract(
+            rows_c[:, :-1, :: self.k], means.reshape(n, rows, 1)[:, :-1], out=stage
+        )
         self.fifo.push(stage.reshape(n, 2, -1))
 
     def _doppler(self) -> np.ndarray:

@@ -25,7 +25,8 @@ def area_weights(n_in: int, n_out: int) -> np.ndarray:
 
 
 def area_axis(values: np.ndarray, n_out: int) -> np.ndarray:
-    """Axis coordinate at the centre of each resized pixel (linear in the input index)."""
+    """Coordinate at the centre of each resized pixel of a uniformly spaced axis."""
     v = np.asarray(values, dtype=np.float64)
-    centres = (np.arange(n_out) + 0.5) * (v.size / n_out) - 0.5
-    return np.interp(centres, np.arange(v.size), v)
+    step = v[1] - v[0] if v.size > 1 else 0.0
+    centres = (np.arange(n_out) + 0.5) * (v.size / n_out) - 0.5  # in input-pixel units
+    return v[0] + centres * step

@@ -1,0 +1,157 @@
+"""DSP benchmark, run pinned to one core by ``batmobility bench dsp``.
+
+``python -m onboard_agent.dsp.benchmark --profile 40hz ...`` pins itself to ``--core``
+(the parent sets single-threaded BLAS through the environment before numpy loads), with
+``--realtime`` also to SCHED_FIFO (so that other processes on a shared machine cannot
+preempt it; the kernel still keeps 5 % of the core for them), then
+times, per profile, the fast downward update (per stage and total), the plain reference
+downward update on the same cubes, and the same pair for the forward Capon update. It
+prints one JSON object on stdout: times in microseconds, p50 and p99.
+
+Cubes: seeded complex Gaussian noise at ADC-code scale (sigma 20 counts per I/Q) plus a
+strong static near-range return (TX-RX leakage) and a moving point reflector. The kernels
+have no data-dependent branches, so timing does not depend on the scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from onboard_agent.dsp.capon import CAPON_STAGES, CaponProcessor
+from onboard_agent.dsp.flow import FLOW_STAGES, FlowProcessor
+from onboard_agent.dsp.reference import ReferenceFlow, reference_range_angle
+from onboard_agent.radar.chirp import RadarConfig
+from onboard_agent.radar.profile import Profile, load_profile
+
+POOL = 8  # distinct frames cycled through
+REALTIME_PRIORITY = 10
+
+
+def bench_cubes(radar: RadarConfig, seed: int) -> list[np.ndarray]:
+    """``POOL`` frames (loops, channels, samples) complex64 of noise, leakage and a mover."""
+    rng = np.random.default_rng(seed)
+    loops, ch, ns = radar.loops_per_frame, radar.num_virtual, radar.samples
+    n = np.arange(ns)
+    leak = 3000.0 * np.exp(2j * np.pi * 0.5 * n / ns)  # half a range bin from zero
+    out = []
+    for f in range(POOL):
+        noise = rng.standard_normal((loops, ch, ns)) + 1j * rng.standard_normal((loops, ch, ns))
+        slow = np.exp(2j * np.pi * 0.07 * (np.arange(loops) + f * loops))[:, None, None]
+        mover = 200.0 * slow * np.exp(-1j * np.pi * 0.4 * np.arange(ch))[None, :, None]
+        cube = 20.0 * noise + leak + mover * np.exp(2j * np.pi * 9 * n / ns)
+        out.append(cube.astype(np.complex64))
+    return out
+
+
+def _stats(us: np.ndarray) -> list[float]:
+    return [float(np.percentile(us, 50)), float(np.percentile(us, 99))]
+
+
+def _time(fn: Callable[[np.ndarray], Any], cubes: list[np.ndarray], runs: int,
+          stage_ns: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    total = np.empty(runs)
+    stages = None if stage_ns is None else np.empty((runs, stage_ns.size))
+    clock = time.perf_counter_ns
+    for i in range(runs):
+        cube = cubes[i % len(cubes)]
+        t0 = clock()
+        fn(cube)
+        total[i] = (clock() - t0) / 1e3
+        if stages is not None and stage_ns is not None:
+            stages[i] = stage_ns / 1e3
+    return total, stages
+
+
+def bench_profile(profile: Profile, updates: int, ref_updates: int, seed: int) -> dict[str, Any]:
+    """Timings of one profile: {"down": {...}, "front": {...}}, microseconds."""
+    result: dict[str, Any] = {}
+    down = bench_cubes(profile.down, seed)
+    fast, ref = FlowProcessor(profile), ReferenceFlow(profile)
+    for i in range(POOL + 2):  # fill both FIFOs, warm caches
+        fast.update(down[i % POOL])
+        ref.update(down[i % POOL])
+    if not fast.update(down[0]).valid:
+        raise RuntimeError(f"{profile.name}: fast downward update not valid on bench cubes")
+    gc.collect()
+    total, stages = _time(fast.update, down, updates, fast.stage_ns)
+    ref_total, _ = _time(ref.update, down, ref_updates, None)
+    assert stages is not None
+    result["down"] = {
+        "stages": {n: _stats(stages[:, i]) for i, n in enumerate(FLOW_STAGES)},
+        "total": _stats(total),
+        "reference": _stats(ref_total),
+    }
+    front = bench_cubes(profile.front, seed + 1)
+    capon = CaponProcessor(profile)
+    for i in range(POOL):
+        capon.update(front[i])
+        reference_range_angle(front[i], profile)
+    gc.collect()
+    total, stages = _time(capon.update, front, updates, capon.stage_ns)
+    ref_total, _ = _time(lambda c: reference_range_angle(c, profile), front, ref_updates, None)
+    assert stages is not None
+    result["front"] = {
+        "stages": {n: _stats(stages[:, i]) for i, n in enumerate(CAPON_STAGES)},
+        "total": _stats(total),
+        "reference": _stats(ref_total),
+    }
+    for path in ("down", "front"):
+        r = result[path]
+        r["ratio_p50"] = r["reference"][0] / r["total"][0]
+        r["ratio_p99"] = r["reference"][1] / r["total"][1]
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--profile", action="append", required=True)
+    parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--ref-updates", type=int, default=200)
+    parser.add_argument("--core", type=int, required=True)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--realtime", action="store_true")
+    args = parser.parse_args(argv)
+    os.sched_setaffinity(0, {args.core})
+    scheduler = "SCHED_OTHER"
+    if args.realtime:  # not preempted by ordinary processes sharing the core
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+            scheduler = f"SCHED_FIFO {REALTIME_PRIORITY}"
+        except PermissionError:
+            scheduler = "SCHED_OTHER (SCHED_FIFO not permitted)"
+    out: dict[str, Any] = {
+        "core": args.core,
+        "scheduler": scheduler,
+        "cpu": _cpu_name(),
+        "numpy": np.__version__,
+        "profiles": {},
+    }
+    for name in args.profile:
+        out["profiles"][name] = bench_profile(
+            load_profile(name), args.updates, args.ref_updates, args.seed
+        )
+    json.dump(out, sys.stdout)
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""Altitude: within one range bin over 0.3-4 m, clutter removal, validity, fast == reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import profile
+from dsp_synth import Scatterer, frame_cube
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from onboard_agent.dsp import AltitudeLimits, FlowProcessor
+from onboard_agent.dsp.altitude import AltitudeSearch
+from onboard_agent.dsp.reference import altitude_power_profile
+
+
+def floor_patch(h: float, v: float, seed: int = 0) -> list[Scatterer]:
+    """A small patch of floor under the radar (within ~8 deg of nadir), moving at v."""
+    rng = np.random.default_rng(seed)
+    out = [Scatterer((0.0, 0.0, h), (v, 0.3 * v, 0.0), 60.0, 0.0)]
+    for _ in range(6):
+        x, y = rng.uniform(-0.14, 0.14, 2) * h
+        out.append(Scatterer((x, y, h), (v, 0.3 * v, 0.0), 20.0, float(rng.uniform(0, 6.3))))
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(h=st.floats(0.3, 4.0), seed=st.integers(0, 1000))
+def test_altitude_within_one_range_bin(h: float, seed: int) -> None:
+    p = profile("40hz")
+    proc = FlowProcessor(p)
+    rng = np.random.default_rng(seed)
+    cube = frame_cube(p.down, floor_patch(h, 0.5, seed), 0, noise_std=3.0, rng=rng)
+    alt = proc.update(cube).altitude
+    assert alt.valid, alt.reason
+    assert abs(alt.altitude_m - h) <= p.down.range_resolution_m
+    assert 0.0 < alt.confidence <= 1.0 and alt.snr_db > 8.0
+    search = AltitudeSearch(p.down, AltitudeLimits())
+    ref = search.estimate(altitude_power_profile(cube, search.bins_needed))
+    assert ref.altitude_m == pytest.approx(alt.altitude_m, abs=1e-4)
+
+
+def test_static_floor_is_removed_as_clutter() -> None:
+    """Mean-over-loops removal: a perfectly still radar over a still floor sees no ground."""
+    p = profile("40hz")
+    cube = frame_cube(p.down, floor_patch(1.5, 0.0), 0, noise_std=3.0)
+    alt = FlowProcessor(p).update(cube).altitude
+    assert not alt.valid and "SNR" in alt.reason and alt.confidence == 0.0
+
+
+def test_limits_and_range_bias() -> None:
+    p = profile("30hz")
+    cube = frame_cube(p.down, floor_patch(2.0, 0.5), 0, noise_std=3.0)
+    low_max = FlowProcessor(p, AltitudeLimits(max_altitude_m=1.0)).update(cube).altitude
+    assert not low_max.valid  # the floor at 2 m is outside the search window
+    biased = p.model_copy(update={"down": p.down.model_copy(update={"range_bias_m": 0.1})})
+    alt = FlowProcessor(biased).update(cube).altitude
+    base = FlowProcessor(p).update(cube).altitude
+    assert alt.valid and base.valid
+    assert alt.altitude_m == pytest.approx(base.altitude_m - 0.1, abs=1e-6)  # SDK: minus bias
+    high_min = FlowProcessor(p, AltitudeLimits(min_altitude_m=2.5)).update(cube).altitude
+    assert not high_min.valid
+
+
+def test_limits_without_any_bin_are_an_error() -> None:
+    with pytest.raises(ValueError, match="contain no range bin"):
+        AltitudeSearch(
+            profile("40hz").down, AltitudeLimits(min_altitude_m=3.0, max_altitude_m=3.01)
+        )
