@@ -70,9 +70,9 @@ class DatasetSizes:
     """Samples per split. Flow: heatmaps; collision: frames (3 crops each, before
     balancing)."""
 
-    flow_train: int = 4000
-    flow_val: int = 2600
-    flow_test: int = 1200
+    flow_train: int = 2400
+    flow_val: int = 1600
+    flow_test: int = 800
     collision_frames: int = 1600
     collision_test_frames: int = 400
 
