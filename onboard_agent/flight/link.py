@@ -205,6 +205,11 @@ class MavLink:
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         if len(p) != 7 or not all(math.isfinite(x) for x in p):
             raise UserError(f"command {command}: params {params!r} must be up to 7 finite numbers")
+        if self.target_system == 0:  # PX4 not heard yet: it would answer FAILED
+            res = CommandResult(command, -1, 0)
+            if check:
+                raise CommandFailed(what or f"command {command}", res, "no PX4 heartbeat yet")
+            return res
         timeout = self.config.command_timeout_s if timeout_s is None else timeout_s
         tries = self.config.command_retries if retries is None else retries
         result = -1

@@ -297,7 +297,7 @@ class SimVehicle:
         t = m.get_type()
         if m.get_srcSystem() == self.config.sysid and m.get_srcComponent() == 1:
             return  # PX4 ignores commands from its own sys/comp id
-        if t == "COMMAND_LONG":
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(m)
         elif t == "SET_MODE":
             mode = px4.Px4Mode.from_custom_mode(int(m.custom_mode))
@@ -339,7 +339,8 @@ class SimVehicle:
 
     def _interval(self, m: Any) -> int:
         msg_id, interval = int(m.param1), float(m.param2)
-        if msg_id == 0 or m.param3 or m.param4 or m.param7 or msg_id not in DEFAULT_STREAMS:
+        p7 = m.param7 if m.get_type() == "COMMAND_LONG" else m.z  # COMMAND_INT: z
+        if msg_id == 0 or m.param3 or m.param4 or p7 or msg_id not in DEFAULT_STREAMS:
             return px4.RESULT_FAILED
         if interval < 0:
             self._streams[msg_id] = 0.0

@@ -60,9 +60,15 @@ def test_command_results_are_surfaced(link: tuple[MavLink, Telemetry]) -> None:
 def test_no_ack_is_retried_then_reported(clock: ScaledClock) -> None:
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(("127.0.0.1", 0))
+    silent.settimeout(2.0)
     lk = MavLink(LinkConfig(connection=f"udpout:127.0.0.1:{silent.getsockname()[1]}",
                             command_timeout_s=0.2, command_retries=3), clock).start()
     try:
+        assert lk.command(px4.CMD_COMPONENT_ARM_DISARM, (1, 0)).attempts == 0  # PX4 not heard
+        _, addr = silent.recvfrom(4096)  # our heartbeat tells the fake PX4 where we are
+        fake = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        silent.sendto(fake.heartbeat_encode(2, 12, 1, 0, 3).pack(fake), addr)
+        assert lk.wait_up(2.0)
         res = lk.command(px4.CMD_COMPONENT_ARM_DISARM, (1, 0))
     finally:
         lk.close()
