@@ -4,7 +4,8 @@ Layout under a root folder (default ``data/``)::
 
     flow_<profile>/{train,val,test}.npz   heatmaps (n,2,M,N) float32 in [0, 1], velocity (n,2)
                                           m/s array frame, altitude (n,) true height m,
-                                          altitude_radar (n,) DSP estimate m, flow (n,2) rad/s,
+                                          altitude_radar (n,) DSP estimate m (<= 0: invalid),
+                                          flow (n,2) rad/s,
                                           surface (n,) str, surface_class (n,) str
     flow_<profile>/meta.json              profile, seed, counts, surfaces per split, generator
     collision_<profile>/{train,val,test}.npz  crops (n,1,R,A) float32 in [0, 1], label (n,)
@@ -19,7 +20,7 @@ array, what was found and what was expected.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,15 @@ class FlowSplit:
     def heatmap_shape(self) -> tuple[int, int, int]:
         c, m, n = self.heatmaps.shape[1:]
         return (int(c), int(m), int(n))
+
+    @property
+    def altitude_valid(self) -> np.ndarray:
+        """(n,) bool: the DSP altitude is valid (the generator writes -1 when it is not)."""
+        return self.altitude_radar > 0
+
+    def subset(self, mask: np.ndarray) -> FlowSplit:
+        """The samples where ``mask`` (n,) is true."""
+        return FlowSplit(*(getattr(self, f.name)[mask] for f in fields(self)))
 
 
 @dataclass(frozen=True)

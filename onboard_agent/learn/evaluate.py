@@ -4,7 +4,9 @@ Flow errors are in angular flow (rad/s, array frame): prediction ``v / h_radar``
 from the model or the physics baseline of :mod:`onboard_agent.flow_quality`, h = the DSP's
 altitude clamped to >= 0.1 m, exactly what the agent sends) against the true ``flow``. Per
 axis: mean absolute error, RMSE and median absolute error, overall, per surface class and
-per surface. Collision: accuracy at p >= 0.5 per material and per sector.
+per surface. Samples whose DSP altitude is invalid are left out of the flow errors (the agent
+sends quality 0 and no flow for them) and counted. Collision: accuracy at p >= 0.5 per
+material and per sector.
 
 Models run through :mod:`onboard_agent.inference` (the shipped ONNX files), never torch.
 """
@@ -48,7 +50,8 @@ class FlowEvaluation:
     profile: str
     model_err: np.ndarray  # (n, 2) rad/s
     baseline_err: np.ndarray  # (n, 2) rad/s
-    split: FlowSplit
+    split: FlowSplit  # the samples with a valid DSP altitude
+    invalid_altitude: int = 0  # samples left out
     latency_ms: dict[str, float] = field(default_factory=dict)
 
     def groups(self) -> dict[str, np.ndarray]:
@@ -75,6 +78,8 @@ def evaluate_flow(model: FlowModel, split: FlowSplit, batch: int = 256) -> FlowE
     """Run ``model`` and the physics baseline over ``split``; also time single-sample runs."""
     if split.heatmap_shape != model.input_shape:
         raise ValueError(f"split heatmaps {split.heatmap_shape} vs model {model.input_shape}")
+    invalid = int((~split.altitude_valid).sum())
+    split = split.subset(split.altitude_valid)
     pred = np.concatenate(
         [model.predict(split.heatmaps[i : i + batch]) for i in range(0, len(split), batch)]
     ) if len(split) else np.zeros((0, 2), np.float32)
@@ -86,6 +91,7 @@ def evaluate_flow(model: FlowModel, split: FlowSplit, batch: int = 256) -> FlowE
         model_err=angular_flow(pred, h) - split.flow,
         baseline_err=angular_flow(base, h) - split.flow,
         split=split,
+        invalid_altitude=invalid,
     )
     if len(split):
         ev.latency_ms = single_latency_ms(lambda x: model.predict(x), split.heatmaps[0])
@@ -152,7 +158,7 @@ def _flow_md(ev: FlowEvaluation) -> list[str]:
             f"| {b['median_x']:.3f} / {b['median_y']:.3f} | {'yes' if beats else 'NO'} |"
         )
     paper = PAPER_MEDIAN_RAD_S.get(ev.profile)
-    lines.append("")
+    lines += ["", f"{ev.invalid_altitude} samples with an invalid DSP altitude left out."]
     if paper is not None:
         lines.append(f"Paper (real flights): median flow error {paper} rad/s; PMW3901 optical "
                      f"flow {PAPER_PMW3901_MEDIAN_RAD_S} rad/s.")

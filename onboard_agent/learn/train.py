@@ -3,7 +3,8 @@
 Defaults: Adam, lr 1e-4, batch 128, the checkpoint with the best validation metric kept.
 Flow: RMSE loss on velocity (m/s, array frame) or, with ``loss = "flow"``, on the angular
 flow ``arctan(v / h)`` (rad/s, h = the DSP's radar altitude clamped to >= 0.1 m, against
-``arctan(flow)`` of the ground truth); validation metric = RMSE of the same quantity.
+``arctan(flow)`` of the ground truth; the true altitude stands in where the DSP's is invalid);
+validation metric = RMSE of the same quantity.
 Collision: cross-entropy, at most 20 epochs, validation metric = accuracy. Both stop early
 after ``patience`` epochs without improvement or when ``time_budget_s`` is spent.
 
@@ -125,8 +126,9 @@ class _Flow:
 
     def tensors(self, split: str) -> tuple[torch.Tensor, ...]:
         sp = self.splits[split]
+        h = np.where(sp.altitude_valid, sp.altitude_radar, sp.altitude).astype(np.float32)
         return (torch.from_numpy(sp.heatmaps), torch.from_numpy(sp.velocity),
-                torch.from_numpy(sp.altitude_radar), torch.from_numpy(sp.flow))
+                torch.from_numpy(h), torch.from_numpy(sp.flow))
 
     def loss(self, out: torch.Tensor, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
         _, vel, h, flow = batch

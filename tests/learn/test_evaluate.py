@@ -58,3 +58,14 @@ def test_evaluation_tables_and_report(flow_run, collision_run, data_root: Path, 
     text = md.read_text()
     assert "### Flow 50hz" in text and "| smooth |" in text and "material:glass" in text
     assert (tmp_path / "report" / "flow_50hz.png").stat().st_size > 1000
+
+
+def test_invalid_radar_altitude_is_left_out(flow_run, data_root: Path, profile) -> None:
+    split = load_flow_split(data_root, "50hz", "test")
+    alt = split.altitude_radar.copy()
+    alt[:10] = -1.0
+    broken = type(split)(**{**split.__dict__, "altitude_radar": alt})
+    ev = evaluate_flow(flow_model(profile, flow_run.onnx_path), broken)
+    assert ev.invalid_altitude == 10
+    assert ev.table()["all"]["model"]["n"] == len(split) - 10
+    assert np.all(np.isfinite(ev.model_err)) and np.abs(ev.model_err).max() < 10
