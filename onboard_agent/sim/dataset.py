@@ -17,9 +17,9 @@ surface: :data:`FLOW_SPLITS`; train / val sample counts are 60 / 40.
 
 Collision: a job is one forward scene (layout, materials, people, furniture, near or far
 main obstacle) and a short hand-held walk; each frame gives three crops (left, center,
-right) labelled by :meth:`FrontScene.labels`. Crops are the DSP's ln-power sector crops
-mapped to [0, 1] with the fixed window :data:`CROP_LOG_RANGE`; the narrower sectors are padded
-to the widest by repeating their outer column. Train / val are an 80 / 20 split of jobs;
+right) labelled by :meth:`FrontScene.labels`. Crops are exactly the collision model's input
+(:meth:`CaponProcessor.model_input`: the ln-power sector crops mapped to [0, 1] by the DSP's
+fixed window, edge-padded to the widest sector). Train / val are an 80 / 20 split of jobs;
 test uses separate jobs. Each split is balanced (equal obstacle / free crops).
 
 Determinism: job ``j`` of split ``s`` uses ``default_rng([seed, s, j])`` whichever worker runs
@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from onboard_agent.dsp.capon import CaponProcessor
+from onboard_agent.dsp.capon import CROP_LOG_RANGE, CaponProcessor
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
@@ -61,8 +61,6 @@ FLOW_SPLITS: dict[str, tuple[str, ...]] = {
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
 SAMPLES_PER_JOB = 8
 FRAMES_PER_COLLISION_JOB = 4
-CROP_LOG_RANGE = (3.0, 15.0)
-"""Fixed ln-power window of the Capon crops mapped to [0, 1] (noise floor .. strong wall)."""
 
 
 @dataclass(frozen=True)
@@ -128,19 +126,6 @@ def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int =
     }
 
 
-def normalise_crop(crop: np.ndarray) -> np.ndarray:
-    lo, hi = CROP_LOG_RANGE
-    return np.clip((crop - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
-
-
-def _pad_to(crop: np.ndarray, width: int, side: str) -> np.ndarray:
-    missing = width - crop.shape[1]
-    if missing <= 0:
-        return crop
-    pad = ((0, 0), (missing, 0)) if side == "left" else ((0, 0), (0, missing))
-    return np.pad(crop, pad, mode="edge")
-
-
 def collision_job(profile_name: str, seed: int, split: str, job: int
                   ) -> dict[str, np.ndarray]:
     """One collision job's crops (3 per frame)."""
@@ -156,7 +141,6 @@ def collision_job(profile_name: str, seed: int, split: str, job: int
     sim = RadarSim(front, scene, traj, sample_impairments(rng, front), rng)
     asm = CubeAssembler(front)
     proc = CaponProcessor(prof)
-    width = max(s.stop - s.start for s in proc.sectors)
     crops: list[np.ndarray] = []
     labels: list[int] = []
     sectors: list[str] = []
@@ -167,12 +151,13 @@ def collision_job(profile_name: str, seed: int, split: str, job: int
             continue
         truth = sim.truth(k)
         assert truth.labels is not None and truth.materials is not None
+        batch = proc.model_input(res)  # (3, ranges, width): left, center, right
         for i, (name, _, _) in enumerate(SECTORS):
-            crops.append(_pad_to(normalise_crop(res.crops[i]), width, name)[None])
+            crops.append(batch[i][None])
             labels.append(int(truth.labels[i]))
             sectors.append(name)
             mats.append(truth.materials[i])
-    nr = proc.ranges_m.size
+    nr, width = proc.ranges_m.size, max(s.stop - s.start for s in proc.sectors)
     return {
         "crops": np.asarray(crops, np.float32).reshape(len(crops), 1, nr, width),
         "label": np.asarray(labels, np.int64),
