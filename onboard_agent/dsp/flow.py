@@ -10,16 +10,18 @@ columns = angle -theta_max -> +theta_max.
 
 How it is made fast (each step is exact, not an approximation):
 
-* the sub-array sums, the subsampling by K and the removal of the mean over samples are
-  linear and per loop, so they happen once, when a batch enters the FIFO, which stores only
-  the reduced (2 x 4 x N_s/K) loops;
-* the doppler DFT runs over the FIFO in storage order (a per-bin phase ramp, invisible to the
-  power), and the mean over loops is removed by zeroing the DC bin afterwards;
+* the sub-array sums (one real matrix product), the subsampling by K and the removal of the
+  mean over samples are linear and per loop, so they happen once, when a batch enters the
+  FIFO, which stores only the reduced (2 x 4 x N_s/K) loops;
+* the doppler DFT runs over the FIFO in ring order (a per-bin phase ramp, invisible to the
+  power), as two small matrix products for lengths with a large prime factor
+  (:mod:`onboard_agent.dsp.dft`) or an FFT; the mean over loops is removed by zeroing the DC
+  bin afterwards;
 * ``mean_n |a^H D_d|^2 = a^H R_d a`` with the 4x4 covariance ``R_d`` of each doppler bin;
   for a uniform 4-element array this needs only the lag sums ``rho_m = sum_k R_d[k, k+m]``
   (m = 0..3), so the angle spectrum is one real matrix product with a (8 x angles) matrix;
-* fftshift is a column permutation of the precomputed row-resize matrix; the area resize is
-  two small matrix products.
+* fftshift (and the DFT's output order) is a column permutation of the precomputed
+  row-resize matrix; the area resize is two small matrix products.
 """
 
 from __future__ import annotations
@@ -29,7 +31,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
 
 from onboard_agent.dsp.altitude import (
     AltitudeEstimate,
@@ -38,6 +39,7 @@ from onboard_agent.dsp.altitude import (
     invalid_altitude,
 )
 from onboard_agent.dsp.checks import cube_problem, values_problem
+from onboard_agent.dsp.dft import DopplerDft
 from onboard_agent.dsp.fifo import ChirpFifo
 from onboard_agent.dsp.geometry import (
     DOWN_CHANNELS,
@@ -106,32 +108,30 @@ class FlowProcessor:
         self.col_angles_deg = area_axis(self.angles_deg, cols)
         self.lo, self.hi = flow.log_power_range
         n, ns4 = self.size, SUBARRAY_SIZE * self.nsub
-        self.fifo = ChirpFifo(n, (2, ns4), np.complex64)
-        # rows 0..7: X then Y sub-array elements (pair sums); row 8: boresight (all channels)
-        combine = np.zeros((2 * SUBARRAY_SIZE + 1, DOWN_CHANNELS), dtype=np.float32)
-        for axis, pairs in enumerate(SUBARRAY_PAIRS):
-            for k, (a, b) in enumerate(pairs):
-                combine[axis * SUBARRAY_SIZE + k, [a, b]] = 1.0
-        combine[-1] = 1.0
-        self._combine = combine
-        self._combined = np.empty((n, combine.shape[0], 2 * self.samples), dtype=np.float32)
-        kept = np.zeros(self.samples, dtype=np.complex64)
-        kept[:: self.k] = 1.0 / self.nsub
-        self._kept_mean = kept  # mean over the kept samples 0, K, 2K, ...
-        self._means = np.empty(n * combine.shape[0], dtype=np.complex64)
-        self._stage = np.empty((n, 2, SUBARRAY_SIZE, self.nsub), dtype=np.complex64)
-        self._work = np.empty((n, 2, ns4), dtype=np.complex64)
+        self.dft = DopplerDft(n, (2, ns4))
+        self.fifo = ChirpFifo(n, (2, ns4), np.complex64, order=self.dft.order)
+        # pair sums: rows 0..3 = X elements, 4..7 = Y elements, as sums of two channels
+        pairs = np.zeros((2 * SUBARRAY_SIZE, DOWN_CHANNELS), dtype=np.float32)
+        for axis, axis_pairs in enumerate(SUBARRAY_PAIRS):
+            for k, (a, b) in enumerate(axis_pairs):
+                pairs[axis * SUBARRAY_SIZE + k, [a, b]] = 1.0
+        self._pair_matrix = pairs
+        self._all_channels = np.ones((1, DOWN_CHANNELS), dtype=np.float32)
+        self._bore = np.empty((n, 1, 2 * self.samples), dtype=np.float32)
+        self._kept = np.empty((n, DOWN_CHANNELS, self.nsub), dtype=np.complex64)
+        self._stage = np.empty((n, 2 * SUBARRAY_SIZE, self.nsub), dtype=np.complex64)
+        self._sample_mean = np.full(self.nsub, 1.0 / self.nsub, dtype=np.complex64)
+        self._means = np.empty(n * 2 * SUBARRAY_SIZE, dtype=np.complex64)
         self._rho = np.zeros((n, 2, SUBARRAY_SIZE), dtype=np.complex64)
         self._lag_power = lag_power_matrix(self.angles_deg, self.nsub).astype(np.float32)
         self._power = np.empty((n * 2, self.angles_deg.size), dtype=np.float32)
         w_rows = area_weights(n, rows)
-        shifted = np.fft.fftshift(np.arange(n))  # row i of the centred map is bin shifted[i]
-        self._rows = np.empty_like(w_rows)
-        self._rows[:, shifted] = w_rows
-        self._rows = self._rows.astype(np.float32)
+        centred = np.argsort(np.fft.fftshift(np.arange(n)))  # centred row of each frequency
+        self._rows = w_rows[:, centred[self.dft.bins]].astype(np.float32)  # per spectrum row
         self._cols_t = area_weights(self.angles_deg.size, cols).T.astype(np.float32)
         self._clip = (np.float32(math.exp(self.lo)), np.float32(math.exp(self.hi)))
         self._scale = 1.0 / (self.hi - self.lo)
+        self._dc_row = int(np.flatnonzero(self.dft.bins == 0)[0])
         self.altimeter = AltitudeEstimator(down, limits or AltitudeLimits(), n)
         self.stage_ns = np.zeros(len(FLOW_STAGES), dtype=np.int64)
 
@@ -149,9 +149,9 @@ class FlowProcessor:
         t0 = clock()
         reason = cube_problem(cube, "down", DOWN_CHANNELS, self.samples, (1, self.size), gappy)
         if not reason:
-            combined = self._combined[: cube.shape[0]]
-            np.matmul(self._combine, cube.view(np.float32), out=combined)
-            bore = combined[:, -1].view(np.complex64)  # (loops, samples) boresight beam
+            bore_f = self._bore[: cube.shape[0]]
+            np.matmul(self._all_channels, cube.view(np.float32), out=bore_f)
+            bore = bore_f.view(np.complex64)[:, 0]  # (loops, samples) boresight beam
             total = complex(bore.sum())
             reason = values_problem("down", total, total != 0 or bool(bore.any()))
         t1 = clock()
@@ -159,7 +159,7 @@ class FlowProcessor:
             self.stage_ns[:] = 0
             self.stage_ns[0] = t1 - t0
             return FlowHeatmap(None, invalid_altitude(reason), False, reason, self.fifo.filled)
-        self._insert(combined)
+        self._insert(cube)
         t2 = clock()
         altitude = self.altimeter.estimate(bore)
         t3 = clock()
@@ -177,22 +177,21 @@ class FlowProcessor:
         self.stage_ns[3:] = (t4 - t3, t5 - t4, t6 - t5)
         return FlowHeatmap(heatmap, altitude, True, "", self.fifo.filled)
 
-    def _insert(self, combined: np.ndarray) -> None:
-        """Subsample the sub-array rows by K, remove their mean over samples, push."""
-        n, rows = combined.shape[:2]
-        rows_c = combined.view(np.complex64)  # (loops, 9, samples), contiguous
-        means = self._means[: n * rows]
-        np.matmul(rows_c.reshape(n * rows, self.samples), self._kept_mean, out=means)
-        stage = self._stage[:n].reshape(n, 2 * SUBARRAY_SIZE, self.nsub)
-        np.subtract(
-            rows_c[:, :-1, :: self.k], means.reshape(n, rows, 1)[:, :-1], out=stage
-        )
+    def _insert(self, cube: np.ndarray) -> None:
+        """Keep samples 0, K, 2K, ..., form the sub-array elements, remove their mean over
+        samples, push into the FIFO."""
+        n = cube.shape[0]
+        kept, stage = self._kept[:n], self._stage[:n]
+        np.copyto(kept, cube[:, :, :: self.k])
+        np.matmul(self._pair_matrix, kept.view(np.float32), out=stage.view(np.float32))
+        means = self._means[: stage.size // self.nsub]
+        np.matmul(stage.reshape(-1, self.nsub), self._sample_mean, out=means)
+        np.subtract(stage, means.reshape(n, -1, 1), out=stage)
         self.fifo.push(stage.reshape(n, 2, -1))
 
     def _doppler(self) -> np.ndarray:
-        np.copyto(self._work, self.fifo.data)
-        spectrum = scipy.fft.fft(self._work, axis=0, overwrite_x=True)
-        spectrum[0] = 0.0  # = removing the mean over loops
+        spectrum = self.dft(self.fifo.data)
+        spectrum[self._dc_row] = 0.0  # = removing the mean over loops
         return spectrum
 
     def _angle(self, spectrum: np.ndarray) -> None:
