@@ -106,6 +106,7 @@ class SimRun:
             result.setpoints_sent = self.stack.offboard.sent
             self.stack.close()
             self.vehicle.close()
+            result.track.append(self.vehicle.truth())  # the final state, after the last event
         if self.walls:
             result.min_wall_distance_m = min(
                 (min(ray_distance((t.position[0], t.position[1]), math.radians(a), self.walls)
