@@ -3,9 +3,9 @@
 Rows are loops; each row has a fixed shape (whatever the caller stores per loop). Pushing a
 batch overwrites the oldest rows; the storage is allocated once. Rows are kept in *ring*
 order (optionally permuted by a fixed ``order``), not time order: ring position ``head``
-holds the oldest loop once the buffer is full. A DFT over the storage order equals the time-ordered DFT times a phase ramp
+holds the oldest loop once the buffer is full; with ``order`` the row of ring position ``p``
+is ``data[order[p]]``. A DFT over ring order equals the time-ordered DFT times a phase ramp
 ``exp(2 pi j d head / N)`` per bin ``d``, which power spectra do not see.
-With ``order`` the row of ring position ``p`` is ``data[order[p]]``.
 """
 
 from __future__ import annotations

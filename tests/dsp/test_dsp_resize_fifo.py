@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard_agent.dsp import ChirpFifo
+from onboard_agent.dsp.dft import DopplerDft, coprime_split, largest_prime_factor
 from onboard_agent.dsp.geometry import angle_grid_deg, doppler_axis_hz, sector_columns
 from onboard_agent.dsp.reference import area_resize
 from onboard_agent.dsp.resize import area_axis, area_weights
@@ -68,3 +70,32 @@ def test_grids_and_axes() -> None:
     f = doppler_axis_hz(5, 1e-3)
     np.testing.assert_allclose(f, [-400, -200, 0, 200, 400])
     assert doppler_axis_hz(4, 1e-3)[2] == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 240), cols=st.integers(1, 6), seed=st.integers(0, 99))
+def test_doppler_dft_equals_fft_in_ring_order(n: int, cols: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = (rng.standard_normal((n, cols)) + 1j * rng.standard_normal((n, cols))).astype(np.complex64)
+    dft = DopplerDft(n, (cols,))
+    stored = np.empty_like(x)
+    stored[dft.order] = x  # how the FIFO stores ring position p
+    got = dft(stored)
+    want = np.fft.fft(x.astype(np.complex128), axis=0)[dft.bins]
+    np.testing.assert_allclose(got, want, atol=2e-5 * np.abs(want).max())
+    assert dft.split is None or largest_prime_factor(n) >= 23
+    np.testing.assert_array_equal(np.sort(dft.bins), np.arange(n))
+
+
+def test_dft_splits_and_permuted_fifo() -> None:
+    assert coprime_split(185) == (5, 37) and coprime_split(128) is None
+    assert DopplerDft(185, (1,)).split == (5, 37) and DopplerDft(132, (1,)).split is None
+    order = DopplerDft(111, (1,)).order
+    fifo = ChirpFifo(111, (1,), np.int64, order=order)
+    for start in range(0, 300, 37):
+        fifo.push(np.arange(start, start + 37)[:, None])
+    ring = np.empty_like(fifo.data)
+    ring[:] = fifo.data[order]  # ring position p lives at data[order[p]]
+    np.testing.assert_array_equal(np.roll(ring[:, 0], -fifo.head), np.arange(333 - 111, 333))
+    with pytest.raises(ValueError, match="permutation"):
+        ChirpFifo(3, (1,), np.int64, order=np.array([0, 0, 1]))
