@@ -159,7 +159,8 @@ class Telemetry:
         elif t == "SYS_STATUS":
             self._set(
                 prearm_ok=bool(m.onboard_control_sensors_health & 0x10000000),
-                battery_voltage_v=m.voltage_battery / 1000.0,
+                battery_voltage_v=(m.voltage_battery / 1000.0 if m.voltage_battery != 65535
+                                   else float("nan")),  # UINT16_MAX = unknown
                 battery_remaining_pct=int(m.battery_remaining),
             )
         elif t == "BATTERY_STATUS":
