@@ -14,6 +14,7 @@ commanding), and vertical motion is held inside the mission's altitude limits.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections.abc import Callable
@@ -35,6 +36,8 @@ from onboard_agent.flight.mission import (
 )
 from onboard_agent.flight.offboard import Offboard, Setpoint
 from onboard_agent.flight.telemetry import Telemetry
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -235,6 +238,10 @@ class MissionExecutor:
             self._emit("failed", str(exc))
             if self.tel.state.in_air and self.fs.link.up:
                 self._land_now(f"error: {exc}", final="failed")
+        except Exception as exc:  # a bug: report it as a failed mission, never a silent thread
+            log.exception("mission %s crashed", self.mission.name)
+            self.state = "failed"
+            self._emit("failed", f"internal error: {exc!r}")
         finally:
             self._done.set()
 
