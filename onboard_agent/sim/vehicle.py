@@ -93,7 +93,10 @@ class SimVehicleConfig(BaseModel):
 
 @dataclass(frozen=True)
 class TrueState:
-    """Ground truth at sim time ``t`` (s). NED world, z down, floor at z = 0."""
+    """Ground truth at sim time ``t`` (s). NED world, z down, floor at z = 0.
+
+    The field order is part of the interface: the radar simulator builds these positionally.
+    """
 
     t: float
     position: tuple[float, float, float]
