@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from onboard_agent.dsp.geometry import angle_grid_deg, doppler_axis_hz
+from onboard_agent.dsp.resize import area_axis
 from onboard_agent.radar.profile import Profile
 
 
@@ -35,7 +37,9 @@ class HeatmapAxes:
     ``v_r_m_s[i]``: radial velocity (m/s, receding positive) at the centre of row i;
     ``theta_rad[j]``: angle (rad, positive toward +X/+Y) at the centre of column j. Rows and
     columns of a resized map are area-averages of the original bins, so centre ``i`` maps to
-    original bin ``(i + 0.5) * Nd / M - 0.5``.
+    original bin ``(i + 0.5) * Nd / M - 0.5`` (:func:`onboard_agent.dsp.resize.area_axis`);
+    after fftshift bin ``d`` has doppler ``(d - Nd // 2) / (Nd T_loop)`` and
+    ``v_r = f_d lambda / 2``.
     """
 
     v_r_m_s: np.ndarray
@@ -45,14 +49,13 @@ class HeatmapAxes:
 
     @classmethod
     def from_profile(cls, profile: Profile) -> HeatmapAxes:
-        nd = profile.fifo_loops
-        rows, cols = profile.flow.heatmap_rows, profile.flow.heatmap_cols
-        n_ang = profile.flow.num_angles
-        bins = (np.arange(rows) + 0.5) * nd / rows - 0.5
-        v_r = (bins - nd // 2) * profile.fifo_v_res_m_s  # fftshift: bin nd // 2 is DC
-        idx = (np.arange(cols) + 0.5) * n_ang / cols - 0.5
-        theta = np.deg2rad(-profile.flow.theta_max_deg + idx * profile.flow.theta_res_deg)
-        lo, hi = profile.flow.log_power_range
+        """The axes of the DSP's heatmaps for ``profile`` (same grids as dsp.flow)."""
+        flow, down = profile.flow, profile.down
+        doppler = doppler_axis_hz(profile.fifo_loops, down.loop_time_us * 1e-6)
+        v_r = area_axis(doppler, flow.heatmap_rows) * down.wavelength_m / 2.0
+        angles = angle_grid_deg(flow.theta_max_deg, flow.theta_res_deg)
+        theta = np.deg2rad(area_axis(angles, flow.heatmap_cols))
+        lo, hi = flow.log_power_range
         return cls(v_r_m_s=v_r, theta_rad=theta, log_span=hi - lo)
 
     @property

@@ -17,21 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from onboard_agent.dsp.geometry import angle_grid_deg
+from onboard_agent.dsp.resize import area_weights
 from onboard_agent.radar.profile import Profile
 
 SURFACES = {"carpet": "rough", "concrete": "rough", "wood": "moderate", "whiteboard": "smooth"}
 RMS_SLOPE = {"rough": None, "moderate": 0.35, "smooth": 0.12}
-
-
-def area_resize_matrix(n_in: int, n_out: int) -> np.ndarray:
-    """(n_out, n_in) matrix averaging input bins by overlap (INTER_AREA-like)."""
-    edges_out = np.linspace(0, n_in, n_out + 1)
-    w = np.zeros((n_out, n_in))
-    for i in range(n_out):
-        lo, hi = edges_out[i], edges_out[i + 1]
-        for j in range(int(np.floor(lo)), min(int(np.ceil(hi)), n_in)):
-            w[i, j] = max(0.0, min(hi, j + 1) - max(lo, j))
-    return w / w.sum(axis=1, keepdims=True)
 
 
 def render_heatmap(
@@ -62,14 +53,13 @@ def render_heatmap(
     v_r = -(velocity[0] * ux + velocity[1] * uy) + v_z * cos_t
     loops = np.arange(nd)
     slow = np.exp(1j * (4 * np.pi / lam * t_loop * np.outer(loops, v_r)))  # (nd, S)
-    pf = profile.flow
-    grid = np.deg2rad(-pf.theta_max_deg + pf.theta_res_deg * np.arange(pf.num_angles))
+    grid = np.deg2rad(angle_grid_deg(profile.flow.theta_max_deg, profile.flow.theta_res_deg))
     steer = np.exp(-1j * np.pi * np.outer(np.arange(4), np.sin(grid)))  # (4, n_ang)
     noise_sigma = 10 ** (-snr_db / 20)
     lo, hi = profile.flow.log_power_range
     span = hi - lo
     rows, cols = profile.flow.heatmap_rows, profile.flow.heatmap_cols
-    resize_r, resize_c = area_resize_matrix(nd, rows), area_resize_matrix(grid.size, cols)
+    resize_r, resize_c = area_weights(nd, rows), area_weights(grid.size, cols)
     out = np.empty((2, rows, cols), dtype=np.float32)
     for ch, u in enumerate((ux, uy)):
         element = np.exp(-1j * np.pi * np.outer(np.arange(4), u))  # (4, S)

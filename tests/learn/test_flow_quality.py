@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fakedata import area_resize_matrix, render_heatmap
+from fakedata import render_heatmap
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from onboard_agent.dsp.resize import area_weights
 from onboard_agent.flow_quality import (
     BaselineEstimate,
     HeatmapAxes,
@@ -25,7 +26,7 @@ def test_axes_follow_the_fftshift_and_angle_grid_conventions() -> None:
     nd, v_res = p.fifo_loops, p.fifo_v_res_m_s
     # Row i of the resized map averages original bins; after fftshift bin d is
     # (d - Nd // 2) * v_res (Nd = 111 is odd here: the centre bin is exactly zero doppler).
-    expect = area_resize_matrix(nd, p.flow.heatmap_rows) @ ((np.arange(nd) - nd // 2) * v_res)
+    expect = area_weights(nd, p.flow.heatmap_rows) @ ((np.arange(nd) - nd // 2) * v_res)
     np.testing.assert_allclose(ax.v_r_m_s, expect, atol=0.05 * v_res)
     assert ax.v_r_m_s[0] < 0 < ax.v_r_m_s[-1]
     assert ax.theta_rad[0] < 0 < ax.theta_rad[-1]
