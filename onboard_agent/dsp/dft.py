@@ -46,14 +46,15 @@ class DopplerDft:
     """Unnormalised DFT over axis 0 of an (n, ...) complex64 array, result buffer reused.
 
     ``order[p]`` is the storage row of ring position ``p`` the input must use (the FIFO
-    stores rows that way); ``bins[r]`` is the frequency index of output row ``r``.
+    stores rows that way); ``bins[r]`` is the frequency index of output row ``r`` of
+    ``spectrum``, the result buffer every call overwrites and returns.
     """
 
     def __init__(self, n: int, row_shape: tuple[int, ...]) -> None:
         self.n = n
         split = coprime_split(n) if largest_prime_factor(n) >= LARGE_PRIME else None
         self.split = split
-        self._out = np.empty((n, *row_shape), dtype=np.complex64)
+        self.spectrum = np.empty((n, *row_shape), dtype=np.complex64)
         if split is None:
             self.order = np.arange(n)
             self.bins = np.arange(n)
@@ -65,14 +66,17 @@ class DopplerDft:
         crt = (k1 * n2 * pow(n2, -1, n1) + k2 * n1 * pow(n1, -1, n2)) % n
         self.bins = crt
         self._f1, self._f2 = _dft_matrix(n1), _dft_matrix(n2)
-        self._mid = np.empty_like(self._out)
+        self._mid = np.empty_like(self.spectrum)
 
     def __call__(self, data: np.ndarray) -> np.ndarray:
         """Spectrum rows (in ``bins`` order) of ``data`` (rows in ``order``); data is kept."""
         if self.split is None:
-            np.copyto(self._out, data)
-            return scipy.fft.fft(self._out, axis=0, overwrite_x=True)
+            np.copyto(self.spectrum, data)
+            result = scipy.fft.fft(self.spectrum, axis=0, overwrite_x=True)
+            if result is not self.spectrum:  # scipy may decline to work in place
+                np.copyto(self.spectrum, result)
+            return self.spectrum
         n1, n2 = self.split
         np.matmul(self._f1, data.reshape(n1, -1), out=self._mid.reshape(n1, -1))
-        np.matmul(self._f2, self._mid.reshape(n1, n2, -1), out=self._out.reshape(n1, n2, -1))
-        return self._out
+        np.matmul(self._f2, self._mid.reshape(n1, n2, -1), out=self.spectrum.reshape(n1, n2, -1))
+        return self.spectrum

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -53,6 +54,19 @@ from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
 
 FLOW_STAGES: tuple[str, ...] = ("check", "fifo", "altitude", "doppler", "angle", "heatmap")
+
+
+class _BatchViews(NamedTuple):
+    """Views of the insertion buffers for one batch size (made once, reused)."""
+
+    kept: np.ndarray  # (loops, 12, samples/K) complex
+    kept_f: np.ndarray  # same, float view
+    stage: np.ndarray  # (loops, 8, samples/K) complex sub-array elements
+    stage_f: np.ndarray
+    stage_rows: np.ndarray  # (loops * 8, samples/K)
+    means: np.ndarray  # (loops * 8,)
+    means_col: np.ndarray  # (loops, 8, 1)
+    fifo_rows: np.ndarray  # (loops, 2, 4 * samples/K)
 
 
 @dataclass(frozen=True)
@@ -124,13 +138,23 @@ class FlowProcessor:
         self._means = np.empty(n * 2 * SUBARRAY_SIZE, dtype=np.complex64)
         self._rho = np.zeros((n, 2, SUBARRAY_SIZE), dtype=np.complex64)
         self._lag_power = lag_power_matrix(self.angles_deg, self.nsub).astype(np.float32)
-        self._power = np.empty((n * 2, self.angles_deg.size), dtype=np.float32)
+        na, ns = self.angles_deg.size, self.nsub
+        self._power = np.empty((n * 2, na), dtype=np.float32)
+        spec = self.dft.spectrum
+        self._lag_views = [  # rho_m = sum_k <D_k, D_k+m>: row-wise dots of shifted blocks
+            (spec[:, :, m * ns :], spec[:, :, : (SUBARRAY_SIZE - m) * ns], self._rho[:, :, m])
+            for m in range(SUBARRAY_SIZE)
+        ]
+        self._lags = self._rho.view(np.float32).reshape(n * 2, 2 * SUBARRAY_SIZE)
+        self._by_rows = np.empty((rows, 2 * na), dtype=np.float32)
+        self._resized = np.empty((rows * 2, cols), dtype=np.float32)
+        self._views: dict[int, _BatchViews] = {}
         w_rows = area_weights(n, rows)
         centred = np.argsort(np.fft.fftshift(np.arange(n)))  # centred row of each frequency
         self._rows = w_rows[:, centred[self.dft.bins]].astype(np.float32)  # per spectrum row
         self._cols_t = area_weights(self.angles_deg.size, cols).T.astype(np.float32)
         self._clip = (np.float32(math.exp(self.lo)), np.float32(math.exp(self.hi)))
-        self._scale = 1.0 / (self.hi - self.lo)
+        self._lo, self._scale = np.float32(self.lo), np.float32(1.0 / (self.hi - self.lo))
         self._dc_row = int(np.flatnonzero(self.dft.bins == 0)[0])
         self.altimeter = AltitudeEstimator(down, limits or AltitudeLimits(), n)
         self.stage_ns = np.zeros(len(FLOW_STAGES), dtype=np.int64)
@@ -168,42 +192,46 @@ class FlowProcessor:
             self.stage_ns[3:] = 0
             why = f"FIFO filling: {self.fifo.filled} of {self.size} loops"
             return FlowHeatmap(None, altitude, False, why, self.fifo.filled)
-        spectrum = self._doppler()
+        self._doppler()
         t4 = clock()
-        self._angle(spectrum)
+        self._angle()
         t5 = clock()
         heatmap = self._heatmap()
         t6 = clock()
         self.stage_ns[3:] = (t4 - t3, t5 - t4, t6 - t5)
         return FlowHeatmap(heatmap, altitude, True, "", self.fifo.filled)
 
+    def _batch_views(self, n: int) -> _BatchViews:
+        views = self._views.get(n)
+        if views is None:
+            kept, stage = self._kept[:n], self._stage[:n]
+            means = self._means[: n * 2 * SUBARRAY_SIZE]
+            views = _BatchViews(
+                kept, kept.view(np.float32), stage, stage.view(np.float32),
+                stage.reshape(-1, self.nsub), means, means.reshape(n, -1, 1),
+                stage.reshape(n, 2, -1),
+            )
+            self._views[n] = views
+        return views
+
     def _insert(self, cube: np.ndarray) -> None:
         """Keep samples 0, K, 2K, ..., form the sub-array elements, remove their mean over
         samples, push into the FIFO."""
-        n = cube.shape[0]
-        kept, stage = self._kept[:n], self._stage[:n]
-        np.copyto(kept, cube[:, :, :: self.k])
-        np.matmul(self._pair_matrix, kept.view(np.float32), out=stage.view(np.float32))
-        means = self._means[: stage.size // self.nsub]
-        np.matmul(stage.reshape(-1, self.nsub), self._sample_mean, out=means)
-        np.subtract(stage, means.reshape(n, -1, 1), out=stage)
-        self.fifo.push(stage.reshape(n, 2, -1))
+        v = self._batch_views(cube.shape[0])
+        np.copyto(v.kept, cube[:, :, :: self.k])
+        np.matmul(self._pair_matrix, v.kept_f, out=v.stage_f)
+        np.matmul(v.stage_rows, self._sample_mean, out=v.means)
+        np.subtract(v.stage, v.means_col, out=v.stage)
+        self.fifo.push(v.fifo_rows)
 
-    def _doppler(self) -> np.ndarray:
-        spectrum = self.dft(self.fifo.data)
+    def _doppler(self) -> None:
+        spectrum = self.dft(self.fifo.data)  # always self.dft.spectrum
         spectrum[self._dc_row] = 0.0  # = removing the mean over loops
-        return spectrum
 
-    def _angle(self, spectrum: np.ndarray) -> None:
-        ns = self.nsub
-        for m in range(SUBARRAY_SIZE):
-            np.vecdot(
-                spectrum[:, :, m * ns :],
-                spectrum[:, :, : (SUBARRAY_SIZE - m) * ns],
-                out=self._rho[:, :, m],
-            )
-        lags = self._rho.view(np.float32).reshape(self.size * 2, 2 * SUBARRAY_SIZE)
-        np.matmul(lags, self._lag_power, out=self._power)
+    def _angle(self) -> None:
+        for shifted, base, rho in self._lag_views:
+            np.vecdot(shifted, base, out=rho)
+        np.matmul(self._lags, self._lag_power, out=self._power)
 
     def _heatmap(self) -> np.ndarray:
         """ln P clipped to the window, area-resized; the affine map to [0, 1] commutes with
@@ -211,12 +239,12 @@ class FlowProcessor:
         p = self._power
         np.clip(p, self._clip[0], self._clip[1], out=p)
         np.log(p, out=p)
+        np.matmul(self._rows, p.reshape(self.size, -1), out=self._by_rows)  # (M, 2 * angles)
         na = self.angles_deg.size
-        by_rows = self._rows @ p.reshape(self.size, 2 * na)  # (M, 2 * angles)
-        resized = by_rows.reshape(-1, na) @ self._cols_t  # (M * 2, N)
+        np.matmul(self._by_rows.reshape(-1, na), self._cols_t, out=self._resized)  # (M * 2, N)
         out = np.empty(self.profile.heatmap_shape, dtype=np.float32)
-        np.copyto(out, resized.reshape(out.shape[1], 2, -1).transpose(1, 0, 2))
-        out -= np.float32(self.lo)
-        out *= np.float32(self._scale)
+        m, n = out.shape[1:]
+        np.subtract(self._resized.reshape(m, 2, n).transpose(1, 0, 2), self._lo, out=out)
+        out *= self._scale
         np.clip(out, 0.0, 1.0, out=out)
         return out
