@@ -32,6 +32,9 @@ def _register() -> None:
     from onboard_agent.cli import profiles as _profiles
 
     _profiles.register(app)
+    from onboard_agent.cli import agent as _agent
+
+    _agent.register(app)
     from onboard_agent.cli import record as _record
 
     _record.register(app)

@@ -1,0 +1,79 @@
+"""``batmobility agent`` (the program that runs on the drone) and ``batmobility replay``."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from onboard_agent.paths import CONFIGS
+
+
+def agent_command(
+    config: Annotated[Path, typer.Option(help="agent settings TOML")] = CONFIGS / "agent.toml",
+    duration: Annotated[
+        float | None, typer.Option(help="stop after this many seconds (default: until Ctrl-C)")
+    ] = None,
+    wait_px4: Annotated[float, typer.Option(help="seconds to wait for PX4's heartbeat")] = 10.0,
+) -> None:
+    """Run the onboard agent: radars -> flow/altitude to PX4, obstacles -> avoidance.
+
+    Everything comes from one validated TOML (sources, profile, MAVLink connection, limits,
+    failsafes, ground station URL; the station token from the environment variable named by
+    groundstation.token_env). Prints a status line every 5 s; Ctrl-C stops cleanly.
+    """
+    from onboard_agent.runtime.agent import Agent
+    from onboard_agent.runtime.config import load_agent_config
+
+    cfg = load_agent_config(config)
+    logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(name)s %(message)s")
+    agent = Agent(cfg).start(wait_px4)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    t0 = time.monotonic()
+    try:
+        while not stop.wait(5.0):
+            c = agent.counters.values
+            lat = agent.latency_summary()
+            typer.echo(
+                f"[{time.monotonic() - t0:6.0f} s] {agent.profile.name} "
+                f"frames {c['down_frames']} valid {c['down_valid']} late {c['down_late']} "
+                f"p99 {lat.get('p99_ms', float('nan')):.2f} ms "
+                f"px4 {'up' if agent.stack.link.up else 'DOWN'} "
+                f"gs {'up' if agent.gs and agent.gs.connected else 'down'}"
+            )
+            if duration is not None and time.monotonic() - t0 >= duration:
+                break
+    finally:
+        agent.stop()
+
+
+def replay_command(
+    capture: Annotated[Path, typer.Argument(help="capture folder (ARCHITECTURE 4.3)")],
+    out: Annotated[Path, typer.Option(help="CSV to write (one row per update)")],
+    profile: Annotated[
+        str | None, typer.Option(help="profile name or .toml; default from capture.toml")
+    ] = None,
+    models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
+) -> None:
+    """Run the agent's perception pipeline over a capture folder and write predictions.
+
+    Role down: frame,t,vx,vy,flow_x,flow_y,altitude,quality; role front:
+    frame,t,p_left,p_center,p_right. The code is exactly what the agent runs in flight.
+    """
+    from onboard_agent.runtime.replay import replay_capture
+
+    s = replay_capture(capture, out, profile, models)
+    typer.echo(f"wrote {out}: {s.frames} {s.role} frames with profile {s.profile}, "
+               f"{s.valid} valid updates, {s.gappy} gappy frames")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("agent")(agent_command)
+    app.command("replay")(replay_command)

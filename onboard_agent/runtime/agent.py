@@ -1,0 +1,597 @@
+"""The onboard agent: radar -> perception -> PX4, with missions, failsafes and the station link.
+
+Threads (``docs/runtime.md``):
+
+- ``down`` (flight-critical): frames of the downward source -> :class:`DownwardPipeline` ->
+  ``FlowSender.send`` (OPTICAL_FLOW_RAD + DISTANCE_SENSOR). It never waits on anything but
+  its own radar: telemetry goes to the non-blocking :class:`GroundStationLink` queue, rate
+  limited per stream, and recordings to a bounded queue drained by its own thread.
+- ``front``: frames of the forward source -> :class:`ForwardPipeline` -> ``Avoidance.update``.
+- ``housekeeping``: vehicle state, counters and the ground-station heartbeat for failsafes.
+- the mission executor (when a mission runs), the MAVLink link and the station link threads.
+
+Profile switches (:meth:`Agent.switch_profile`) run on the caller's thread: the new pipeline
+is built first (validated, model preloaded), the radar is stopped and restarted with the new
+configuration, the FIFO starts empty, and PX4 sees quality 0 (FlowSender keep-alive) until
+the first update of the new profile. If the new source cannot be opened the old profile is
+restored.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+
+import numpy as np
+
+from onboard_agent import __version__
+from onboard_agent.errors import ConfigError, UserError
+from onboard_agent.flight.avoidance import ObstacleReading
+from onboard_agent.flight.executor import MissionEvent, MissionExecutor
+from onboard_agent.flight.mission import Mission, mission_from_dict
+from onboard_agent.flight.px4 import (
+    EST_POS_HORIZ_REL,
+    EST_POS_VERT_ABS,
+    EST_POS_VERT_AGL,
+)
+from onboard_agent.flight.stack import FlightStack
+from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
+from onboard_agent.radar.capture import CaptureError
+from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.profile import Profile, load_profile, profile_from_dict
+from onboard_agent.radar.source import RadarSource, open_source
+from onboard_agent.runtime import protocol as proto
+from onboard_agent.runtime.config import AgentConfig
+from onboard_agent.runtime.gslink import GroundStationLink
+from onboard_agent.runtime.pipeline import (
+    DownUpdate,
+    DownwardPipeline,
+    ForwardPipeline,
+    stream_mismatch,
+)
+from onboard_agent.runtime.recorder import Recorder
+
+log = logging.getLogger("batmobility.agent")
+EST_POS_HORIZ_ABS = 16  # ESTIMATOR_STATUS_FLAGS: absolute horizontal position (GPS)
+
+SourceFactory = Callable[[str, Profile], RadarSource]
+"""(role "down" | "front", profile) -> an opened radar source following that profile."""
+
+
+def url_for_profile(url: str, profile: Profile, role: str, profile_ref: str) -> str:
+    """Set ``profile`` and ``role`` on a ``sim://`` or ``dca1000://`` URL."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("sim", "dca1000"):
+        return url
+    query = dict(parse_qsl(parts.query, keep_blank_values=True))
+    query.pop("cfg", None)
+    query.update(profile=profile_ref, role=role)
+    return urlunsplit(parts._replace(query=urlencode(query)))
+
+
+@dataclass
+class Counters:
+    """Monotonic counters of the pipelines (reported to the station)."""
+
+    values: dict[str, int] = field(default_factory=lambda: dict.fromkeys(
+        ("down_frames", "down_updates", "down_valid", "down_late", "down_gappy",
+         "front_frames", "front_updates", "front_late", "flow_sent", "switches",
+         "switch_failures", "commands", "commands_refused"), 0))
+
+    def inc(self, key: str, n: int = 1) -> None:
+        self.values[key] = self.values.get(key, 0) + n
+
+
+class RateGate:
+    """Lets one item per ``1 / rate_hz`` seconds through (per stream)."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period = 1.0 / rate_hz
+        self.next = 0.0
+
+    def ready(self, now: float) -> bool:
+        if now < self.next:
+            return False
+        self.next = max(self.next + self.period, now)
+        return True
+
+
+class Agent:
+    """The onboard agent (see module docstring). ``start()``, then ``stop()``."""
+
+    def __init__(self, config: AgentConfig, source_factory: SourceFactory | None = None,
+                 stack: FlightStack | None = None) -> None:
+        self.config = config
+        self.models_dir = config.models_dir
+        self._source_factory = source_factory or self._open_configured
+        self.counters = Counters()
+        self.latencies_ms: list[float] = []  # frame complete -> MAVLink sent, down pipeline
+        self.switch_times_ms: list[float] = []
+        self.events: list[proto.Event] = []
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._profiles: dict[str, Profile] = {}
+        self._down_pipes: dict[str, DownwardPipeline] = {}
+        self.profile = self._load_profile(config.profile)
+        self.profile_ref = config.profile
+        for name in config.preload_profiles:
+            self._pipeline(self._load_profile(name))
+        self.down_pipe = self._pipeline(self.profile)
+        self.front_pipe: ForwardPipeline | None = None
+        if config.sources.front:
+            self.front_pipe = ForwardPipeline(self.profile, collision_model(self._collision_path))
+        self.gs: GroundStationLink | None = None
+        self._gs_seen_at = time.monotonic()
+        gs_seen = self._gs_last_seen if config.groundstation.url else None
+        self.stack = stack or FlightStack(
+            config.mavlink, self.profile.update_rate_hz, mount=config.mount,
+            setpoint_limits=config.limits, avoidance=config.avoidance,
+            failsafe=config.failsafe, gs_last_seen=gs_seen,
+        )
+        self.recorder = Recorder(config.recording.dir, config.recording.queue_frames)
+        self.mission: Mission | None = None
+        self.mission_id: str | None = None
+        self.executor: MissionExecutor | None = None
+        self._down_src: RadarSource | None = None
+        self._front_src: RadarSource | None = None
+        self._threads: dict[str, threading.Thread] = {}
+        self._gates = {
+            "flow": RateGate(config.telemetry.flow_hz),
+            "heatmap": RateGate(config.telemetry.heatmap_hz),
+            "obstacles": RateGate(config.telemetry.obstacles_hz),
+            "front_heatmap": RateGate(config.telemetry.heatmap_hz),
+            "timings": RateGate(config.telemetry.timings_hz),
+        }
+        self.last_down: DownUpdate | None = None
+        self.last_front_t = -math.inf
+        self.last_down_t = -math.inf
+        self._switch_started: float | None = None
+
+    # ---- setup ---------------------------------------------------------------------------
+    @property
+    def _collision_path(self) -> Path:
+        return self.models_dir / "collision.onnx" if self.models_dir else COLLISION_MODEL
+
+    def _load_profile(self, ref: str) -> Profile:
+        if ref not in self._profiles:
+            self._profiles[ref] = load_profile(ref)
+        return self._profiles[ref]
+
+    def _pipeline(self, profile: Profile) -> DownwardPipeline:
+        key = profile.name
+        if key not in self._down_pipes:
+            path = self.models_dir / f"flow_{profile.name}.onnx" if self.models_dir else None
+            self._down_pipes[key] = DownwardPipeline(
+                profile, flow_model(profile, path), self.config.quality
+            )
+        return self._down_pipes[key]
+
+    def _open_configured(self, role: str, profile: Profile) -> RadarSource:
+        url = self.config.sources.down if role == "down" else self.config.sources.front
+        assert url is not None
+        return open_source(url_for_profile(url, profile, role, self.profile_ref))
+
+    # ---- lifecycle -----------------------------------------------------------------------
+    def start(self, wait_px4_s: float = 10.0) -> Agent:
+        """Connect to PX4 and the station, open the radars and start the pipelines."""
+        self.stack.start(wait_px4_s)
+        gs = self.config.groundstation
+        if gs.url:
+            self.gs = GroundStationLink(
+                gs.url, self.config.vehicle_id, gs.resolved_token(), self.handle_command,
+                profile=self.profile.name, profiles=sorted(self._down_pipes),
+                agent_version=__version__,
+            )
+            self.gs.start()
+        self._start_down()
+        if self.front_pipe is not None:
+            self._start_front()
+        if self.config.recording.on_start:
+            self.start_recording()
+        self._spawn("housekeeping", self._housekeeping, nice=10)
+        self.event("info", "agent", f"agent {__version__} up, profile {self.profile.name}")
+        return self
+
+    def stop(self) -> None:
+        """Stop everything: the mission (vehicle left to PX4), radars, links, recording."""
+        self._stop.set()
+        if self.executor is not None and self.executor.state in ("running", "paused"):
+            self.executor.abort("agent shutting down")
+        for src in (self._down_src, self._front_src):
+            if src is not None:
+                src.close()
+        for t in self._threads.values():
+            t.join(5.0)
+        self.recorder.stop()
+        if self.gs is not None:
+            self.gs.stop()
+        self.stack.close()
+
+    def __enter__(self) -> Agent:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _spawn(self, name: str, target: Callable[[], None], nice: int = 0) -> None:
+        def run() -> None:
+            if nice:
+                # lower the priority of everything that is not flight-critical
+                with contextlib.suppress(OSError, AttributeError):
+                    os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+            try:
+                target()
+            except Exception as exc:  # a thread must not die silently
+                log.exception("%s thread failed", name)
+                self.event("error", "agent", f"{name} thread failed: {exc}")
+
+        t = threading.Thread(target=run, name=name, daemon=True)
+        self._threads[name] = t
+        t.start()
+
+    def _start_down(self) -> None:
+        self._down_src = self._source_factory("down", self.profile)
+        self._check_source(self._down_src, self.profile, "down")
+        self._spawn("down", self._run_down)
+
+    def _start_front(self) -> None:
+        self._front_src = self._source_factory("front", self.profile)
+        self._check_source(self._front_src, self.profile, "front")
+        self._spawn("front", self._run_front, nice=5)
+
+    @staticmethod
+    def _check_source(src: RadarSource, profile: Profile, role: str) -> None:
+        problems = stream_mismatch(profile, role, src.radar)
+        if problems:
+            src.close()
+            raise ConfigError([f"{role} source {src.url!r}: {p}" for p in problems])
+
+    # ---- the downward (flight-critical) pipeline -----------------------------------------
+    def _run_down(self) -> None:
+        src = self._down_src
+        assert src is not None
+        pipe = self.down_pipe
+        period = 1.0 / pipe.profile.update_rate_hz
+        integration_us = round(period * 1e6)
+        asm = CubeAssembler(src.radar)
+        flow = self.stack.flow
+        c = self.counters
+        for raw in src.raw_frames():
+            t_frame = time.perf_counter()
+            if self._stop.is_set() or src is not self._down_src:
+                break
+            frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            c.inc("down_frames")
+            if frame.has_gaps:
+                c.inc("down_gappy")
+            self.recorder.offer("down", raw.data, frame.has_gaps)
+            up = pipe.process(frame, t_frame)
+            flow.send(int(time.time() * 1e6), up.vx, up.vy, up.altitude, up.quality,
+                      integration_us)
+            t_sent = time.perf_counter()
+            c.inc("flow_sent")
+            c.inc("down_updates")
+            if up.valid:
+                c.inc("down_valid")
+            latency = t_sent - t_frame
+            if latency > period:
+                c.inc("down_late")
+            self.latencies_ms.append(latency * 1e3)
+            self.last_down = up
+            self.last_down_t = time.monotonic()
+            if self._switch_started is not None and up.valid:
+                ms = (time.monotonic() - self._switch_started) * 1e3
+                self.switch_times_ms.append(ms)
+                self._switch_started = None
+                self.event("info", "profile",
+                           f"profile {pipe.profile.name} delivering after {ms:.0f} ms")
+            self._down_telemetry(up, t_sent)
+
+    def _down_telemetry(self, up: DownUpdate, t_sent: float) -> None:
+        gs = self.gs
+        if gs is None or not gs.connected:
+            return
+        now = time.monotonic()
+        t = time.time()
+        if self._gates["flow"].ready(now):
+            alt = up.altitude if math.isfinite(up.altitude) else 0.0
+            gs.send(proto.Flow(t=t, frame=up.frame, vx=_clip(up.vx, 50), vy=_clip(up.vy, 50),
+                           flow_x=_clip(up.flow_x, 100), flow_y=_clip(up.flow_y, 100),
+                           altitude=min(max(alt, 0.0), 100.0), quality=up.quality))
+        if up.heatmap is not None and self._gates["heatmap"].ready(now):
+            axes = self.down_pipe.axes
+            rows = (float(axes.v_r_m_s[0]), float(axes.v_r_m_s[-1]))
+            cols = (float(np.rad2deg(axes.theta_rad[0])), float(np.rad2deg(axes.theta_rad[-1])))
+            for kind, ch in ((proto.HeatmapKind.DOWN_X, 0), (proto.HeatmapKind.DOWN_Y, 1)):
+                px = proto.quantize(up.heatmap[ch], 0.0, 1.0)
+                gs.send(proto.Heatmap(kind, up.frame, t, px, (0.0, 1.0), rows, cols))
+        if self._gates["timings"].ready(now):
+            s = up.stages
+            stages = {k: (s[k] - s["frame"]) * 1e3 for k in s if k != "frame"}
+            stages["total"] = (t_sent - s["frame"]) * 1e3
+            gs.send(proto.Timings(t=t, pipeline="down", frame=up.frame,
+                              stages_ms={k: min(max(v, 0.0), 10_000) for k, v in stages.items()}))
+
+    # ---- the forward pipeline ------------------------------------------------------------
+    def _run_front(self) -> None:
+        src = self._front_src
+        assert src is not None and self.front_pipe is not None
+        pipe = self.front_pipe
+        asm = CubeAssembler(src.radar)
+        period = 1.0 / pipe.profile.update_rate_hz
+        for raw in src.raw_frames():
+            t_frame = time.perf_counter()
+            if self._stop.is_set() or src is not self._front_src:
+                break
+            frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            self.counters.inc("front_frames")
+            self.recorder.offer("front", raw.data, frame.has_gaps)
+            up = pipe.process(frame, t_frame)
+            self.stack.avoidance.update(ObstacleReading(self.stack.clock.now(), *up.probabilities))
+            self.counters.inc("front_updates")
+            if time.perf_counter() - t_frame > period:
+                self.counters.inc("front_late")
+            self.last_front_t = time.monotonic()
+            gs = self.gs
+            if gs is None or not gs.connected:
+                continue
+            now, t = time.monotonic(), time.time()
+            if self._gates["obstacles"].ready(now):
+                gs.send(proto.Obstacles(t=t, frame=up.frame, p_left=up.p_left,
+                                    p_center=up.p_center, p_right=up.p_right))
+            if up.power is not None and self._gates["front_heatmap"].ready(now):
+                d = pipe.dsp
+                lo = float(np.percentile(up.power, 5))
+                hi = max(float(up.power.max()), lo + 1e-3)
+                px = proto.quantize(up.power, lo, hi)
+                gs.send(proto.Heatmap(proto.HeatmapKind.FRONT, up.frame, t, px, (lo, hi),
+                                      (float(d.ranges_m[0]), float(d.ranges_m[-1])),
+                                      (float(d.angles_deg[0]), float(d.angles_deg[-1]))))
+
+    # ---- housekeeping --------------------------------------------------------------------
+    def _gs_last_seen(self) -> float:
+        """Clock time the station was last connected (failsafe input)."""
+        if self.gs is not None and self.gs.connected:
+            self._gs_seen_at = self.stack.clock.now()
+        return self._gs_seen_at
+
+    def _housekeeping(self) -> None:
+        period = 1.0 / self.config.telemetry.state_hz
+        while not self._stop.wait(period):
+            self._gs_last_seen()
+            gs = self.gs
+            if gs is None or not gs.connected:
+                continue
+            gs.send(self.vehicle_state())
+            values = dict(self.counters.values)
+            values.update({f"gs_{k}": v for k, v in gs.stats().items()})
+            values.update(self.recorder.stats())
+            gs.send(proto.Counters(t=time.time(), values=values))
+
+    def vehicle_state(self) -> proto.VehicleState:
+        s = self.stack.telemetry.state
+        now = time.monotonic()
+        f = s.estimator_flags
+        aiding = proto.Aiding(flow=bool(f & EST_POS_HORIZ_REL) and not f & EST_POS_HORIZ_ABS,
+                          range=bool(f & EST_POS_VERT_AGL), baro=bool(f & EST_POS_VERT_ABS),
+                          gps=bool(f & EST_POS_HORIZ_ABS))
+        link = proto.Link(
+            px4_age_s=_age(self.stack.link.heartbeat_age_s),
+            down_radar_age_s=_age(now - self.last_down_t),
+            front_radar_age_s=_age(now - self.last_front_t),
+        )
+        battery = None
+        v = s.battery_voltage_v
+        if math.isfinite(v) and v >= 0:
+            pct = s.battery_remaining_pct
+            battery = proto.Battery(voltage_v=min(v, 100.0),
+                                remaining=pct / 100 if 0 <= pct <= 100 else None)
+        return proto.VehicleState(t=time.time(), mode=s.mode_name[:40], armed=bool(s.armed),
+                              aiding=aiding, battery=battery, link=link,
+                              profile=self.profile.name, recording=self.recorder.active)
+
+    def event(self, level: str, source: str, text: str) -> None:
+        e = proto.Event(t=time.time(), level=level, source=source, text=text[:500])  # type: ignore[arg-type]
+        self.events.append(e)
+        log.log(logging.getLevelName(level.upper()), "%s: %s", source, text)
+        if self.gs is not None:
+            self.gs.send(e)
+
+    # ---- commands ------------------------------------------------------------------------
+    def handle_command(self, cmd: proto.Command) -> proto.Ack:
+        """Apply one station command; every outcome is an ack (never an exception)."""
+        self.counters.inc("commands")
+        body = cmd.body
+        try:
+            detail = self._apply(body)
+        except UserError as exc:
+            self.counters.inc("commands_refused")
+            self.event("warning", "agent", f"{body.kind} refused: {exc}")
+            return proto.Ack.failure(cmd, str(exc))
+        return proto.Ack.success(cmd, **detail)
+
+    def _apply(self, body: Any) -> dict[str, Any]:
+        if isinstance(body, proto.ProfileSwitch):
+            return {"switch_time_ms": self.switch_profile(body.profile)}
+        if isinstance(body, proto.ProfileEdit):
+            prof = profile_from_dict(body.profile, "profile_edit")
+            return {"switch_time_ms": self.switch_to(prof, ref=None)}
+        if isinstance(body, proto.MissionUpload):
+            return self.upload_mission(body.mission_id, body.mission)
+        if isinstance(body, proto.MissionStart):
+            return self.start_mission()
+        if isinstance(body, proto.MissionPause):
+            ex = self._running_executor()
+            if ex.state == "paused":
+                ex.resume()
+                return {"state": "running"}
+            ex.pause()
+            return {"state": ex.state}
+        if isinstance(body, proto.MissionAbort):
+            self._running_executor().abort("operator abort")
+            return {"state": "aborting"}
+        if isinstance(body, proto.Land):
+            return self.land()
+        if isinstance(body, proto.RecordingSwitch):
+            if body.on:
+                return {"path": str(self.start_recording())}
+            self.recorder.stop()
+            return {}
+        raise UserError(f"command {getattr(body, 'kind', body)!r} is not supported")
+
+    def start_recording(self) -> Path:
+        try:
+            return self.recorder.start(
+                self.profile.name, {"down": self._down_src, "front": self._front_src}
+            )
+        except CaptureError as exc:
+            raise UserError(f"recording: {exc}") from None
+
+    # ---- profiles ------------------------------------------------------------------------
+    def switch_profile(self, ref: str) -> float:
+        """Switch to a shipped profile (or a .toml path); returns the stop/start time in ms."""
+        try:
+            prof = self._load_profile(ref)
+        except ConfigError as exc:
+            raise UserError(f"profile_switch: {exc}") from None
+        return self.switch_to(prof, ref)
+
+    def switch_to(self, prof: Profile, ref: str | None) -> float:
+        """Switch the radars and pipelines to ``prof`` live; rolls back on failure."""
+        with self._lock:
+            t0 = time.monotonic()
+            try:
+                pipe = self._pipeline(prof)
+            except (ConfigError, ValueError) as exc:
+                raise UserError(f"profile {prof.name}: no usable flow model: {exc}") from None
+            old = (self.profile, self.profile_ref, self.down_pipe, self.front_pipe)
+            front_pipe = None
+            if self.front_pipe is not None:
+                front_pipe = ForwardPipeline(prof, self.front_pipe.model)
+            ref = ref or self._write_custom(prof)
+            self._stop_sources()
+            self.profile, self.profile_ref, self.down_pipe = prof, ref, pipe
+            self.front_pipe = front_pipe
+            pipe.reset()
+            self.stack.flow.rate_hz = prof.update_rate_hz
+            try:
+                self._start_down()
+                if front_pipe is not None:
+                    self._start_front()
+            except UserError as exc:
+                self.counters.inc("switch_failures")
+                self._stop_sources()
+                self.profile, self.profile_ref, self.down_pipe, self.front_pipe = old
+                self.stack.flow.rate_hz = self.profile.update_rate_hz
+                self.down_pipe.reset()
+                self._start_down()
+                if self.front_pipe is not None:
+                    self._start_front()
+                raise UserError(f"switch to {prof.name} failed, kept {self.profile.name}: "
+                                f"{exc}") from None
+            if self.recorder.active:  # the cfg changed: a new capture folder per profile
+                self.start_recording()
+            ms = (time.monotonic() - t0) * 1e3
+            self._switch_started = t0
+            self.counters.inc("switches")
+            self.event("info", "profile", f"switched to {prof.name} in {ms:.0f} ms "
+                                          f"(radar restarted, FIFO flushed)")
+            return ms
+
+    def _write_custom(self, prof: Profile) -> str:
+        """Custom profiles are written to the recording dir so sources can load them."""
+        import tomli_w
+
+        folder = self.config.recording.dir / "profiles"
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{prof.name}.toml"
+        path.write_text(tomli_w.dumps(prof.to_toml_dict()))
+        self._profiles[str(path)] = prof
+        return str(path)
+
+    def _stop_sources(self) -> None:
+        for name, attr in (("down", "_down_src"), ("front", "_front_src")):
+            src = getattr(self, attr)
+            setattr(self, attr, None)
+            if src is not None:
+                src.close()
+            t = self._threads.pop(name, None)
+            if t is not None:
+                t.join(5.0)
+
+    # ---- missions ------------------------------------------------------------------------
+    def upload_mission(self, mission_id: str, data: dict[str, Any]) -> dict[str, Any]:
+        if self.executor is not None and self.executor.state in ("running", "paused"):
+            raise UserError("mission_upload: a mission is running; abort it first")
+        mission = mission_from_dict(data, f"mission {mission_id}", self._speed_cap())
+        self.mission, self.mission_id = mission, mission_id
+        self._progress("uploaded", 0)
+        return {"steps": len(mission.steps)}
+
+    def _speed_cap(self) -> float:
+        return min(self.profile.down.v_max_m_s, self.config.limits.max_horizontal_m_s)
+
+    def start_mission(self) -> dict[str, Any]:
+        if self.mission is None:
+            raise UserError("mission_start: no mission uploaded")
+        if self.executor is not None and self.executor.state in ("running", "paused"):
+            raise UserError("mission_start: a mission is already running")
+        self.executor = self.stack.executor(self.mission, self._on_mission_event)
+        self.executor.start()
+        return {"state": "running"}
+
+    def _running_executor(self) -> MissionExecutor:
+        ex = self.executor
+        if ex is None or ex.state not in ("running", "paused"):
+            raise UserError("no mission is running")
+        return ex
+
+    def land(self) -> dict[str, Any]:
+        ex = self.executor
+        if ex is not None and ex.state in ("running", "paused"):
+            ex.abort("operator land")
+        res = self.stack.offboard.land_px4()
+        if not res.accepted:
+            raise UserError(f"land: PX4 answered {res.result_name}")
+        return {"result": res.result_name}
+
+    def _on_mission_event(self, ev: MissionEvent) -> None:
+        level = "warning" if ev.kind in ("failsafe", "aborted", "failed") else "info"
+        self.event(level, "mission", f"{ev.kind}: {ev.message}" if ev.message else ev.kind)
+        ex = self.executor
+        if ex is not None:
+            self._progress(ex.state, max(ex.step, 0))
+
+    def _progress(self, state: str, step: int) -> None:
+        if self.gs is None or self.mission is None:
+            return
+        names = ("idle", "uploaded", "running", "paused", "done", "aborted", "failed")
+        st = state if state in names else "running"
+        self.gs.send(proto.MissionProgress(t=time.time(), state=st,  # type: ignore[arg-type]
+                                       mission_id=self.mission_id, step=step,
+                                       steps=len(self.mission.steps)))
+
+    # ---- reporting -----------------------------------------------------------------------
+    def latency_summary(self) -> dict[str, float]:
+        lat = np.asarray(self.latencies_ms[-100_000:])
+        if lat.size == 0:
+            return {}
+        return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
+                "max_ms": float(lat.max()), "updates": float(lat.size)}
+
+
+def _clip(v: float, limit: float) -> float:
+    return 0.0 if not math.isfinite(v) else min(max(v, -limit), limit)
+
+
+def _age(seconds: float) -> float | None:
+    return None if not math.isfinite(seconds) or seconds < 0 else min(seconds, 1e6)

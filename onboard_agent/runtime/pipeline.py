@@ -1,0 +1,187 @@
+"""The per-frame perception pipelines: exactly the code the agent runs in flight.
+
+:class:`DownwardPipeline`: RadarFrame -> chirp FIFO + DSP (heatmaps, altitude) -> flow model
+(onnxruntime) -> physics baseline -> flow quality -> :class:`DownUpdate` (velocity in the
+array frame of ARCHITECTURE 4.1, angular flow = v / altitude, quality 0..255 as sent to
+PX4). :class:`ForwardPipeline`: RadarFrame -> Capon range-angle map -> sector crops ->
+collision model -> :class:`FrontUpdate` (p_left, p_center, p_right). ``batmobility replay``
+and the agent runtime both use these classes; neither raises on bad frames: an update that
+cannot be trusted has ``valid`` False, quality 0 and a ``reason``.
+
+Stage times are ``time.perf_counter()`` seconds, so ``t_sent - t_frame`` is the end-to-end
+latency from frame complete to MAVLink sent.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from onboard_agent.dsp.capon import CaponProcessor
+from onboard_agent.dsp.flow import FlowProcessor
+from onboard_agent.errors import ConfigError
+from onboard_agent.flow_quality import HeatmapAxes, QualityConfig, baseline_velocity, flow_quality
+from onboard_agent.inference import CollisionModel, FlowModel
+from onboard_agent.radar.chirp import RadarConfig
+from onboard_agent.radar.cube import RadarFrame
+from onboard_agent.radar.profile import Profile
+
+SECTORS: tuple[str, ...] = ("left", "center", "right")
+
+
+@dataclass(frozen=True)
+class DownUpdate:
+    """One downward update. Velocities m/s (array frame), flow rad/s, altitude m.
+
+    ``vx, vy`` are NaN when the update has no estimate (FIFO filling, bad frame); the flow is
+    NaN as well when the altitude is not valid. NaN reaches PX4 as quality 0 and zero flow.
+    """
+
+    frame: int
+    t: float  # end of the newest frame's last chirp, s from the start of frame 0
+    vx: float
+    vy: float
+    flow_x: float
+    flow_y: float
+    altitude: float
+    quality: int
+    valid: bool
+    reason: str
+    heatmap: np.ndarray | None  # (2, M, N) in [0, 1], owned by this update
+    baseline: tuple[float, float] | None = None  # physics-baseline velocity, m/s
+    stages: dict[str, float] = field(default_factory=dict)  # perf_counter seconds
+
+
+@dataclass(frozen=True)
+class FrontUpdate:
+    """One forward update: obstacle probability per sector (ARCHITECTURE 4.2)."""
+
+    frame: int
+    t: float
+    p_left: float
+    p_center: float
+    p_right: float
+    valid: bool
+    reason: str
+    power: np.ndarray | None  # Capon ln-power map (ranges, angles), owned by this update
+    stages: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def probabilities(self) -> tuple[float, float, float]:
+        return (self.p_left, self.p_center, self.p_right)
+
+
+NAN = math.nan
+# RadarConfig fields that change the samples' meaning for the DSP; a stream must match the
+# profile in these. Calibration, gains and frame counts may differ (the stream's own apply).
+DSP_FIELDS: tuple[str, ...] = (
+    "board", "start_freq_ghz", "idle_us", "adc_start_us", "ramp_end_us", "slope_mhz_us",
+    "samples", "sample_rate_ksps", "tx_order", "rx_mask", "adc_format", "loops_per_frame",
+    "frame_period_ms",
+)
+
+
+def stream_mismatch(profile: Profile, role: str, stream: RadarConfig) -> list[str]:
+    """Fields in which a radar stream differs from the profile's radar (empty = usable)."""
+    want = profile.radar(role)
+    out = []
+    for name in DSP_FIELDS:
+        a, b = getattr(want, name), getattr(stream, name)
+        same = math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) else a == b
+        if not same:
+            out.append(f"{name} {b!r} (stream) != {a!r} (profile {profile.name})")
+    return out
+
+
+def adopt_stream(profile: Profile, role: str, stream: RadarConfig) -> Profile:
+    """The profile with the stream's radar (its calibration and range bias) for ``role``.
+
+    Raises :class:`ConfigError` naming every field in which the stream does not match.
+    """
+    problems = stream_mismatch(profile, role, stream)
+    if problems:
+        raise ConfigError(
+            [f"{role} radar does not follow profile {profile.name}: {p}" for p in problems]
+        )
+    radar = stream.model_copy(update={"required_range_m": profile.radar(role).required_range_m})
+    return profile.model_copy(update={role: radar})
+
+
+def _invalid_down(frame: RadarFrame, reason: str, altitude: float,
+                  stages: dict[str, float], v: tuple[float, float] = (NAN, NAN)) -> DownUpdate:
+    return DownUpdate(frame.index, frame.t_end_s, v[0], v[1], NAN, NAN, altitude, 0, False,
+                      reason, None, None, stages)
+
+
+class DownwardPipeline:
+    """Downward radar frames -> velocity, flow, altitude and quality for one profile."""
+
+    def __init__(self, profile: Profile, model: FlowModel,
+                 quality: QualityConfig | None = None) -> None:
+        if model.input_shape != profile.heatmap_shape:
+            raise ValueError(
+                f"flow model input {model.input_shape} does not match profile "
+                f"{profile.name} heatmaps {profile.heatmap_shape}"
+            )
+        self.profile = profile
+        self.model = model
+        self.dsp = FlowProcessor(profile)
+        self.axes = HeatmapAxes.from_profile(profile)
+        self.quality = quality or QualityConfig()
+
+    def reset(self) -> None:
+        """Flush the FIFO: the next update uses only frames that arrive after this call."""
+        self.dsp.reset()
+
+    def process(self, frame: RadarFrame, t_frame: float | None = None) -> DownUpdate:
+        """Run one frame through the pipeline. ``t_frame``: perf_counter when it completed."""
+        stages = {"frame": time.perf_counter() if t_frame is None else t_frame}
+        hm = self.dsp.update_frame(frame)
+        stages["dsp"] = time.perf_counter()
+        alt = hm.altitude
+        altitude = alt.altitude_m if alt.valid else math.nan
+        if not hm.valid or hm.heatmap is None:
+            return _invalid_down(frame, hm.reason, altitude, stages)
+        heatmap = hm.heatmap.copy()
+        v = self.model.predict(heatmap)
+        stages["inference"] = time.perf_counter()
+        vx, vy = float(v[0]), float(v[1])
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            return _invalid_down(frame, "flow model output is not finite", altitude, stages)
+        base = baseline_velocity(heatmap, self.axes)
+        if not alt.valid:
+            q, reason = 0, f"altitude: {alt.reason}"
+            fx = fy = NAN
+        else:
+            q = flow_quality((vx, vy), base, altitude, self.quality)
+            reason = "" if q > 0 else "flow quality 0"
+            fx, fy = vx / altitude, vy / altitude
+        stages["quality"] = time.perf_counter()
+        bvel = (float(base.velocity[0]), float(base.velocity[1]))
+        return DownUpdate(frame.index, frame.t_end_s, vx, vy, fx, fy, altitude, q, q > 0,
+                          reason, heatmap, bvel, stages)
+
+
+class ForwardPipeline:
+    """Forward radar frames -> obstacle probabilities per sector."""
+
+    def __init__(self, profile: Profile, model: CollisionModel) -> None:
+        self.profile = profile
+        self.model = model
+        self.dsp = CaponProcessor(profile)
+
+    def process(self, frame: RadarFrame, t_frame: float | None = None) -> FrontUpdate:
+        stages = {"frame": time.perf_counter() if t_frame is None else t_frame}
+        ra = self.dsp.update_frame(frame)
+        stages["dsp"] = time.perf_counter()
+        if not ra.valid or ra.power is None:
+            # Unknown (NaN) counts as a blocked vote in avoidance.
+            return FrontUpdate(frame.index, frame.t_end_s, NAN, NAN, NAN, False, ra.reason,
+                               None, stages)
+        p = self.model.probabilities(self.dsp.model_input(ra))
+        stages["inference"] = time.perf_counter()
+        return FrontUpdate(frame.index, frame.t_end_s, float(p[0]), float(p[1]), float(p[2]),
+                           True, "", ra.power.copy(), stages)

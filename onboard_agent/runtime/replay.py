@@ -1,0 +1,108 @@
+"""``batmobility replay``: the agent's perception pipeline over a capture folder.
+
+The capture is decoded and assembled exactly as in flight (:mod:`onboard_agent.radar`), and
+each frame goes through :class:`~onboard_agent.runtime.pipeline.DownwardPipeline` or
+:class:`~onboard_agent.runtime.pipeline.ForwardPipeline` -- the same objects the agent runs.
+Output: the CSV of ARCHITECTURE 4.4, one row per pipeline update (every frame), header first.
+Rows without an estimate (FIFO still filling, gappy or bad frames) carry ``nan`` velocities
+and quality 0, which is what PX4 receives as "no valid flow".
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from onboard_agent.errors import ConfigError, UserError
+from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
+from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.profile import Profile, available_profiles, load_profile
+from onboard_agent.radar.source import ReplaySource
+from onboard_agent.runtime.pipeline import (
+    DownwardPipeline,
+    ForwardPipeline,
+    adopt_stream,
+    stream_mismatch,
+)
+
+DOWN_COLUMNS = ("frame", "t", "vx", "vy", "flow_x", "flow_y", "altitude", "quality")
+FRONT_COLUMNS = ("frame", "t", "p_left", "p_center", "p_right")
+
+
+@dataclass(frozen=True)
+class ReplaySummary:
+    role: str
+    profile: str
+    frames: int
+    valid: int
+    gappy: int
+
+
+def capture_profile(src: ReplaySource, name: str | None) -> Profile:
+    """The profile to run: ``name``, else capture.toml's, else the one the cfg matches.
+
+    The profile's radar for the capture's role is replaced by the capture's own (its
+    calibration and range bias); chirp or frame fields that differ are an error.
+    """
+    role = src.role
+    ref = name or src.profile
+    if ref is None:
+        matches = [p for p in available_profiles()
+                   if not stream_mismatch(load_profile(p), role, src.radar)]
+        if not matches:
+            raise ConfigError(
+                f"capture {src.url}: its radar.cfg matches no shipped profile "
+                f"({', '.join(available_profiles())}); pass --profile with a matching .toml"
+            )
+        ref = matches[0]
+    return adopt_stream(load_profile(ref), role, src.radar)
+
+
+def _fmt(v: float, digits: int = 6) -> str:
+    return "nan" if not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def replay_capture(path: Path, out: Path, profile: str | None = None,
+                   models_dir: Path | None = None, progress: bool = True) -> ReplaySummary:
+    """Run the pipeline over ``path`` and write the CSV to ``out``."""
+    src = ReplaySource(Path(path))
+    prof = capture_profile(src, profile)
+    role = src.role
+    asm = CubeAssembler(src.radar)
+    total = -(-src.reader.total_bytes // src.radar.bytes_per_frame)  # for the progress bar
+    frames = valid = gappy = 0
+    try:
+        fh = out.open("w", newline="")
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot write: {exc.strerror or exc}") from None
+    with fh:
+        w = csv.writer(fh)
+        if role == "down":
+            mpath = models_dir / f"flow_{prof.name}.onnx" if models_dir else None
+            down = DownwardPipeline(prof, flow_model(prof, mpath))
+            w.writerow(DOWN_COLUMNS)
+        else:
+            cpath = models_dir / "collision.onnx" if models_dir else COLLISION_MODEL
+            front = ForwardPipeline(prof, collision_model(cpath))
+            w.writerow(FRONT_COLUMNS)
+        bar = tqdm(src.raw_frames(), total=total, unit="frame", disable=not progress,
+                   desc=f"replay {role} {prof.name}")
+        for raw in bar:
+            frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            frames += 1
+            gappy += frame.has_gaps
+            if role == "down":
+                u = down.process(frame)
+                valid += u.valid
+                w.writerow([u.frame, _fmt(u.t), _fmt(u.vx), _fmt(u.vy), _fmt(u.flow_x),
+                            _fmt(u.flow_y), _fmt(u.altitude, 4), u.quality])
+            else:
+                f = front.process(frame)
+                valid += f.valid
+                w.writerow([f.frame, _fmt(f.t), _fmt(f.p_left, 4), _fmt(f.p_center, 4),
+                            _fmt(f.p_right, 4)])
+    return ReplaySummary(role, prof.name, frames, valid, gappy)
