@@ -64,8 +64,8 @@ def make(
     flow_val: Annotated[int, typer.Option(min=1, max=200000)] = 1600,
     flow_test: Annotated[int, typer.Option(min=1, max=200000)] = 800,
     collision_frames: Annotated[int, typer.Option(min=1, max=200000,
-                                                  help="train+val frames")] = 1600,
-    collision_test_frames: Annotated[int, typer.Option(min=1, max=200000)] = 400,
+                                                  help="train+val frames")] = 2000,
+    collision_test_frames: Annotated[int, typer.Option(min=1, max=200000)] = 500,
     workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
 ) -> None:
     """Write <root>/flow_<profile>/ and/or <root>/collision_<profile>/ (resumable)."""

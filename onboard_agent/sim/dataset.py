@@ -71,8 +71,8 @@ class DatasetSizes:
     flow_train: int = 2400
     flow_val: int = 1600
     flow_test: int = 800
-    collision_frames: int = 1600
-    collision_test_frames: int = 400
+    collision_frames: int = 2000
+    collision_test_frames: int = 500
 
 
 def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int = 2000

@@ -380,7 +380,8 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
     """A random forward scene laid out relative to the radar's start pose.
 
     ``layout`` one of FRONT_LAYOUTS (random by default); ``material`` forces the panel
-    material; ``near`` places the main obstacle within (True) or beyond (False) 1 m.
+    material; ``near`` places the main obstacle within (True) or beyond (False) 1 m (random, 65 %
+    near, by default: about half of the crops are then obstacle crops).
     """
     layout = layout or str(rng.choice(FRONT_LAYOUTS))
     if layout not in FRONT_LAYOUTS:
@@ -392,7 +393,7 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
     fwd[2] = 0
     fwd /= np.linalg.norm(fwd)
     right = np.array([-fwd[1], fwd[0], 0.0])
-    near = bool(rng.uniform() < 0.5) if near is None else near
+    near = bool(rng.uniform() < 0.65) if near is None else near
 
     def dist() -> float:
         return float(rng.uniform(0.3, 1.0) if near else rng.uniform(1.05, 5.0))
