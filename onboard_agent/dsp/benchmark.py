@@ -4,9 +4,10 @@
 (the parent sets single-threaded BLAS through the environment before numpy loads), with
 ``--realtime`` also to SCHED_FIFO (so that other processes on a shared machine cannot
 preempt it; the kernel still keeps 5 % of the core for them), then
-times, per profile, the fast downward update (per stage and total), the plain reference
-downward update on the same cubes, and the same pair for the forward Capon update. It
-prints one JSON object on stdout: times in microseconds, p50 and p99.
+times, per profile, the fast downward update (per stage and total) and the plain reference
+downward update on the same cubes, interleaved so that both see the same machine
+conditions, and the same pair for the forward Capon update. It prints one JSON object on
+stdout: times in microseconds, p50 and p99.
 
 Cubes: seeded complex Gaussian noise at ADC-code scale (sigma 20 counts per I/Q) plus a
 strong static near-range return (TX-RX leakage) and a moving point reflector. The kernels
@@ -56,19 +57,49 @@ def _stats(us: np.ndarray) -> list[float]:
     return [float(np.percentile(us, 50)), float(np.percentile(us, 99))]
 
 
-def _time(fn: Callable[[np.ndarray], Any], cubes: list[np.ndarray], runs: int,
-          stage_ns: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+def _time_pair(
+    fast: Callable[[np.ndarray], Any],
+    ref: Callable[[np.ndarray], Any],
+    cubes: list[np.ndarray],
+    runs: int,
+    ref_runs: int,
+    stage_ns: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Interleaved timing (us): after every ``runs // ref_runs`` fast updates one reference
+    update, so that both see the same machine conditions, then one untimed fast update (the
+    reference's allocations flush the caches, which the flight path never suffers).
+    Returns (fast total, fast stages, reference total)."""
     total = np.empty(runs)
-    stages = None if stage_ns is None else np.empty((runs, stage_ns.size))
+    stages = np.empty((runs, stage_ns.size))
+    ref_total = np.empty(ref_runs)
+    every = max(1, runs // ref_runs)
     clock = time.perf_counter_ns
+    r = 0
     for i in range(runs):
         cube = cubes[i % len(cubes)]
         t0 = clock()
-        fn(cube)
+        fast(cube)
         total[i] = (clock() - t0) / 1e3
-        if stages is not None and stage_ns is not None:
-            stages[i] = stage_ns / 1e3
-    return total, stages
+        stages[i] = stage_ns / 1e3
+        if i % every == every - 1 and r < ref_runs:
+            t0 = clock()
+            ref(cube)
+            ref_total[r] = (clock() - t0) / 1e3
+            r += 1
+            fast(cube)
+    return total, stages, ref_total[:r]
+
+
+def _summary(total: np.ndarray, stages: np.ndarray, ref_total: np.ndarray,
+             names: tuple[str, ...]) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "stages": {n: _stats(stages[:, i]) for i, n in enumerate(names)},
+        "total": _stats(total),
+        "reference": _stats(ref_total),
+    }
+    out["ratio_p50"] = out["reference"][0] / out["total"][0]
+    out["ratio_p99"] = out["reference"][1] / out["total"][1]
+    return out
 
 
 def bench_profile(profile: Profile, updates: int, ref_updates: int, seed: int) -> dict[str, Any]:
@@ -82,32 +113,17 @@ def bench_profile(profile: Profile, updates: int, ref_updates: int, seed: int) -
     if not fast.update(down[0]).valid:
         raise RuntimeError(f"{profile.name}: fast downward update not valid on bench cubes")
     gc.collect()
-    total, stages = _time(fast.update, down, updates, fast.stage_ns)
-    ref_total, _ = _time(ref.update, down, ref_updates, None)
-    assert stages is not None
-    result["down"] = {
-        "stages": {n: _stats(stages[:, i]) for i, n in enumerate(FLOW_STAGES)},
-        "total": _stats(total),
-        "reference": _stats(ref_total),
-    }
+    timed = _time_pair(fast.update, ref.update, down, updates, ref_updates, fast.stage_ns)
+    result["down"] = _summary(*timed, FLOW_STAGES)
     front = bench_cubes(profile.front, seed + 1)
     capon = CaponProcessor(profile)
     for i in range(POOL):
         capon.update(front[i])
         reference_range_angle(front[i], profile)
     gc.collect()
-    total, stages = _time(capon.update, front, updates, capon.stage_ns)
-    ref_total, _ = _time(lambda c: reference_range_angle(c, profile), front, ref_updates, None)
-    assert stages is not None
-    result["front"] = {
-        "stages": {n: _stats(stages[:, i]) for i, n in enumerate(CAPON_STAGES)},
-        "total": _stats(total),
-        "reference": _stats(ref_total),
-    }
-    for path in ("down", "front"):
-        r = result[path]
-        r["ratio_p50"] = r["reference"][0] / r["total"][0]
-        r["ratio_p99"] = r["reference"][1] / r["total"][1]
+    timed = _time_pair(capon.update, lambda c: reference_range_angle(c, profile), front,
+                       updates, ref_updates, capon.stage_ns)
+    result["front"] = _summary(*timed, CAPON_STAGES)
     return result
 
 
