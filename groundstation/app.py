@@ -9,11 +9,13 @@ origins only, for GET/POST/PUT/DELETE with the Authorization and Content-Type he
 from __future__ import annotations
 
 import contextlib
+import re
 import sys
 from collections.abc import AsyncIterator
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request, Response
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
 
 from groundstation.api.routes import agent, auth, missions, profiles, recordings, vehicles, viz
 from groundstation.limits import BodyLimit
@@ -58,7 +60,21 @@ def create_app(settings: Settings) -> FastAPI:
     for module in (auth, vehicles, agent, profiles, missions, recordings, viz):
         app.include_router(module.router)
     app.frontend("/", directory=settings.web_dir)
+    app.add_exception_handler(405, _method_not_allowed)
     return app
+
+
+async def _method_not_allowed(request: Request, exc: Exception) -> Response:
+    """405 with ``Allow`` listing every method of the path (not just the first route's)."""
+    path = request.url.path
+    allowed = sorted(
+        method.upper()
+        for template, ops in request.app.openapi()["paths"].items()
+        if re.fullmatch(re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)), path)
+        for method in ops
+    )
+    headers = {"Allow": ", ".join(allowed)} if allowed else None
+    return JSONResponse({"detail": "Method Not Allowed"}, 405, headers=headers)
 
 
 def _announce(settings: Settings, operator: str, viewer: str, agent: str, new: list[str]) -> None:

@@ -21,6 +21,8 @@ from onboard_agent.runtime.protocol import Ack, CommandBody
 _bearer = HTTPBearer(auto_error=False, description="operator or viewer token")
 
 AUTH_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"description": "malformed request body"},
+    413: {"description": "request body too large"},
     401: {"description": "missing or invalid token"},
     403: {"description": "token lacks the role this route needs"},
 }

@@ -59,13 +59,13 @@ class LiveStation:
         return self.app.state.station
 
 
-def serve(app: FastAPI, port: int = 0) -> Iterator[LiveStation]:
+def serve(app: FastAPI, port: int = 0, log_level: str = "warning") -> Iterator[LiveStation]:
     """Run ``app`` in a real uvicorn on 127.0.0.1 (``port`` 0: a free one) until closed."""
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", port))
     port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", ws_max_size=1 << 20))
+    server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, ws_max_size=1 << 20))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     deadline = time.monotonic() + 10

@@ -58,7 +58,7 @@ def test_every_route_needs_a_token(client: TestClient):
 
 
 def test_viewer_may_read_but_not_command(client: TestClient):
-    readable = ("/api/profiles/validate", "/api/missions/validate")
+    readable = ("/api/validate/profile", "/api/validate/mission")
     for method, path in api_routes(client):
         r = client.request(method, concrete(path), headers=VIEW_HEADERS, json={})
         if method == "GET" or path in readable:
@@ -138,12 +138,12 @@ def test_profiles_list_show_validate(client: TestClient):
     assert client.get("/api/profiles/nope", headers=VIEW_HEADERS).status_code == 404
 
     bad = shown["profile"] | {"flow": shown["profile"]["flow"] | {"heatmap_rows": 999}}
-    v = client.post("/api/profiles/validate", headers=VIEW_HEADERS, json=bad).json()
+    v = client.post("/api/validate/profile", headers=VIEW_HEADERS, json=bad).json()
     assert not v["valid"] and any("flow.heatmap_rows" in p and "999" in p for p in v["problems"])
     fast = shown["profile"] | {"down": shown["profile"]["down"] | {"slope_mhz_us": 400.0}}
-    v = client.post("/api/profiles/validate", headers=VIEW_HEADERS, json=fast).json()
+    v = client.post("/api/validate/profile", headers=VIEW_HEADERS, json=fast).json()
     assert not v["valid"] and any("freqSlopeConst" in p for p in v["problems"])
-    ok = client.post("/api/profiles/validate", headers=VIEW_HEADERS, json=shown["profile"]).json()
+    ok = client.post("/api/validate/profile", headers=VIEW_HEADERS, json=shown["profile"]).json()
     assert ok["valid"] and ok["problems"] == []
 
 
@@ -166,7 +166,7 @@ def test_custom_profile_create_edit_delete(client: TestClient):
 
 def test_mission_validation_uses_the_flight_schema(client: TestClient):
     r = client.post(
-        "/api/missions/validate", headers=VIEW_HEADERS, json={"mission": SQUARE, "profile": "40hz"}
+        "/api/validate/mission", headers=VIEW_HEADERS, json={"mission": SQUARE, "profile": "40hz"}
     )
     check = r.json()
     ref = load_mission(CONFIGS / "missions" / "square.toml", load_profile("40hz").down.v_max_m_s)
@@ -177,13 +177,13 @@ def test_mission_validation_uses_the_flight_schema(client: TestClient):
     fast = json.loads(json.dumps(SQUARE))
     fast["steps"][2]["vx"] = 5.0
     check = client.post(
-        "/api/missions/validate", headers=VIEW_HEADERS, json={"mission": fast}
+        "/api/validate/mission", headers=VIEW_HEADERS, json={"mission": fast}
     ).json()
     assert not check["valid"] and any("steps[2]" in p and "exceeds" in p for p in check["problems"])
     r = client.post(
-        "/api/missions/validate", headers=VIEW_HEADERS, json={"mission": SQUARE, "profile": "nope"}
+        "/api/validate/mission", headers=VIEW_HEADERS, json={"mission": SQUARE, "profile": "nope"}
     )
-    assert r.status_code == 422
+    assert r.status_code == 404
 
 
 def test_commands_to_absent_vehicles_fail_cleanly(client: TestClient):
@@ -198,7 +198,7 @@ def test_commands_to_absent_vehicles_fail_cleanly(client: TestClient):
 def test_request_size_limit(tmp_path: Path):
     with TestClient(create_app(make_settings(tmp_path, max_request_bytes=4096))) as c:
         r = c.post(
-            "/api/profiles/validate",
+            "/api/validate/profile",
             headers=VIEW_HEADERS,
             content=b"{" + b" " * 5000 + b"}",
         )

@@ -86,7 +86,7 @@ export class MissionEditor {
   }
 
   async validate() {
-    const check = await showResult(this.result, api("POST", "/api/missions/validate", { mission: this.doc(), profile: this.profile() || "40hz" }),
+    const check = await showResult(this.result, api("POST", "/api/validate/mission", { mission: this.doc(), profile: this.profile() || "40hz" }),
       (c) => (c.valid ? `valid: ${c.steps} steps, ${c.planned_duration_s.toFixed(0)} s, speed limit ${c.speed_limit_m_s.toFixed(2)} m/s (${c.profile})` : `${c.problems.length} problem(s)`));
     if (!check.valid) this.result.className = "badmsg";
     this.showProblems(check.problems);

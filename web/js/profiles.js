@@ -169,7 +169,7 @@ export class Tuner {
 
   async validate() {
     if (!this.data) return;
-    const v = await api("POST", "/api/profiles/validate", this.collect());
+    const v = await api("POST", "/api/validate/profile", this.collect());
     problemList(this.problems, v.problems);
     for (const [path, input] of Object.entries(this.inputs)) {
       input.classList.toggle("invalid", v.problems.some((p) => p.startsWith(path)));

@@ -34,7 +34,7 @@ export class RecordingsPanel {
   }
 
   async download(name) {
-    const blob = await api("GET", `/api/recordings/${encodeURIComponent(name)}`);
+    const blob = await api("GET", `/api/recordings/${encodeURIComponent(name)}/file`);
     const a = document.createElement("a");
     a.href = URL.createObjectURL(blob);
     a.download = `${name}.rrd`;

@@ -56,14 +56,14 @@ def _profile(station: Station, name: str) -> Profile:
     try:
         data = station.profiles.data(name)
     except ProfileNotFoundError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
     profile, problems = check_profile(data)
     if profile is None or problems:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, problems)
     return profile
 
 
-@router.post("/api/missions/validate", responses={422: {"description": "unknown profile"}})
+@router.post("/api/validate/mission", responses={404: {"description": "unknown profile"}})
 def validate(_: ViewerDep, station: StationDep, req: ValidateRequest) -> MissionCheck:
     """Check a mission against the flight schema (speed limit from ``profile``'s v_max)
     without sending it anywhere."""

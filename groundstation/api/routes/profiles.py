@@ -16,6 +16,7 @@ from groundstation.api.deps import (
     relay,
 )
 from groundstation.profiles import ProfileNotFoundError, check_profile, describe
+from groundstation.vehicles import VehicleUnavailableError
 from onboard_agent.errors import ConfigError
 from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, ProfileEdit, ProfileSwitch
 
@@ -73,7 +74,7 @@ def show_profile(_: ViewerDep, station: StationDep, name: str = ProfileName) -> 
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
 
 
-@router.post("/api/profiles/validate")
+@router.post("/api/validate/profile")
 def validate_profile(_: ViewerDep, data: ProfileData) -> Validation:
     """Check profile data against field and board limits; never stores or sends anything."""
     profile, problems = check_profile(data)
@@ -123,7 +124,7 @@ async def switch_profile(
     try:
         source = station.profiles.source(req.profile)
     except ProfileNotFoundError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
     if source == "shipped":
         return await relay(station, vehicle_id, ProfileSwitch(profile=req.profile))
     return await _send_edit(station, vehicle_id, station.profiles.data(req.profile))
@@ -141,6 +142,10 @@ async def edit_profile(
 
 
 async def _send_edit(station: StationDep, vehicle_id: str, data: dict[str, Any]) -> Ack:
+    try:
+        station.vehicles.get(vehicle_id)  # an unknown vehicle is 404 before any validation
+    except VehicleUnavailableError as exc:
+        raise HTTPException(exc.status, str(exc)) from None
     profile, problems = check_profile(data)
     if profile is None or problems:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, problems)

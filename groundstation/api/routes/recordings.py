@@ -72,7 +72,7 @@ def stop_recording(_: OperatorDep, station: StationDep) -> RecordingName:
 
 
 @router.get(
-    "/api/recordings/{name}",
+    "/api/recordings/{name}/file",
     response_class=FileResponse,
     responses={
         404: {"description": "no such recording"},

@@ -1,0 +1,41 @@
+"""Schemathesis fuzzing of the OpenAPI (operator token): no 5xx, every response documented
+and matching its schema. Kept short: a few examples per operation."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import pytest
+from conftest import OPERATOR, make_settings
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, settings
+
+from groundstation.app import create_app
+
+schemathesis = pytest.importorskip("schemathesis")
+from schemathesis.checks import positive_data_acceptance  # noqa: E402
+
+APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="batmobility-gs-fuzz-"))))
+_lifespan = TestClient(APP)
+_lifespan.__enter__()  # the station lives for the module; closed at interpreter exit
+schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
+
+
+@schema.auth()
+class OperatorAuth:
+    def get(self, case, ctx):  # type: ignore[no-untyped-def]
+        return OPERATOR
+
+    def set(self, case, data, ctx):  # type: ignore[no-untyped-def]
+        case.headers = {**(case.headers or {}), "Authorization": f"Bearer {data}"}
+
+
+@schema.parametrize()
+@settings(max_examples=8, deadline=None, suppress_health_check=list(HealthCheck))
+def test_api_conforms_to_its_schema(case):  # type: ignore[no-untyped-def]
+    # Free-form profile and mission bodies are schema-valid JSON objects that the station
+    # validates physically (422 with the problems), so "schema-valid data is accepted" does
+    # not hold by design; every other check (no 5xx, documented status codes, response
+    # schemas, Allow headers, auth) does.
+    case.call_and_validate(excluded_checks=[positive_data_acceptance])

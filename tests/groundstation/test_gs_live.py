@@ -1,0 +1,202 @@
+"""Against a real uvicorn on 127.0.0.1: a frozen browser loses frames without slowing the
+agent or other browsers; tokens never reach the access log; recordings are written to .rrd
+and survive a restart; the viser scene follows the telemetry."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+import rerun as rr
+from conftest import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, make_settings, serve
+from gs_vehicle import SyntheticVehicle
+from websockets.sync.client import connect
+
+from groundstation.app import create_app
+from groundstation.scene import WEDGE_MAX_M, WEDGE_MIN_M
+from onboard_agent.runtime.gslink import GroundStationLink
+from onboard_agent.runtime.protocol import Ack, Heatmap, HeatmapKind, Obstacles, Pose
+
+
+def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not met in time")
+        time.sleep(0.02)
+
+
+def frozen_browser(port: int, vehicle: str) -> socket.socket:
+    """A browser tab that completed the WebSocket handshake and then never reads."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect(("127.0.0.1", port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(
+        f"GET /api/vehicles/{vehicle}/stream HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+        f"Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+        f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: bearer, {VIEWER}\r\n\r\n".encode()
+    )
+    assert b" 101 " in sock.recv(1024).split(b"\r\n", 1)[0]
+    return sock
+
+
+def test_frozen_browser_loses_frames_others_get_all(tmp_path: Path):
+    gen = serve(create_app(make_settings(tmp_path, browser_queue=16)))
+    live = next(gen)
+    link = GroundStationLink(
+        live.agent_url, "fast", AGENT, lambda c: Ack.success(c), queue_size=4096
+    )
+    link.start()
+    assert link.wait_connected(5)
+    stuck = frozen_browser(live.port, "fast")
+    healthy = connect(
+        f"ws://127.0.0.1:{live.port}/api/vehicles/fast/stream",
+        subprotocols=["bearer", VIEWER],
+        max_size=None,
+    )
+    try:
+        assert json.loads(healthy.recv(timeout=5))["type"] == "link"
+        wait_for(lambda: live.station.hub.subscribers("fast") == 2)
+        n = 400
+        px = np.random.default_rng(1).integers(0, 256, (128, 256), dtype=np.uint8)  # 32 kB
+        frames: list[int] = []
+
+        def read() -> None:
+            deadline = time.monotonic() + 15
+            while len(frames) < n and time.monotonic() < deadline:
+                msg = healthy.recv(timeout=15)
+                if isinstance(msg, bytes):
+                    frames.append(int.from_bytes(msg[4:8], "little"))
+
+        reader = threading.Thread(target=read)
+        reader.start()
+        for k in range(n):
+            link.send(Heatmap(HeatmapKind.FRONT, k, 1.0 + k, px))
+            time.sleep(0.002)
+        reader.join(20)
+        assert frames == list(range(n))  # the healthy browser got every frame, in order
+        assert link.stats()["dropped"] == 0  # the agent was never slowed into dropping
+        # the frozen tab's queue is full and it lost frames once the socket buffers filled
+        subs = live.station.hub._subs["fast"]
+        assert any(s.queue.full() and s.dropped > 0 for s in subs)
+        assert live.station.hub.dropped("fast") == sum(s.dropped for s in subs)
+    finally:
+        healthy.close()
+        stuck.close()
+        link.stop()
+        gen.close()
+
+
+def test_tokens_never_reach_the_access_log(tmp_path: Path, capfd):
+    gen = serve(create_app(make_settings(tmp_path)), log_level="info")
+    live = next(gen)
+    try:
+        httpx.get(f"{live.http}/api/vehicles", headers=VIEW_HEADERS)
+        httpx.post(f"{live.http}/api/recordings/stop", headers=OP_HEADERS)
+        url = f"ws://127.0.0.1:{live.port}/api/vehicles/x/stream"
+        with connect(url, subprotocols=["bearer", VIEWER]) as ws:
+            ws.recv(timeout=5)
+        link = GroundStationLink(live.agent_url, "v", AGENT, lambda c: Ack.success(c))
+        link.start()
+        assert link.wait_connected(5)
+        link.stop()
+    finally:
+        gen.close()
+    out, err = capfd.readouterr()
+    text = out + err
+    assert "GET /api/vehicles" in text and "/api/agent" in text  # requests were logged...
+    for tok in (VIEWER, OP_HEADERS["Authorization"].split()[1], AGENT):
+        assert tok not in text  # ...without any token
+
+
+def read_rrd(path: Path) -> dict[str, list]:
+    """Entity path -> list of logged values (first component column) from an .rrd file."""
+    out: dict[str, list] = {}
+    for chunk in rr.chunk.RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        cols = [c for c in batch.schema.names if ":" in c and not c.startswith("rerun")]
+        if cols:
+            out.setdefault(chunk.entity_path, []).extend(batch.column(cols[-1]).to_pylist())
+    return out
+
+
+def test_recording_round_trip_and_restart(tmp_path: Path):
+    app = create_app(make_settings(tmp_path))
+    gen = serve(app)
+    live = next(gen)
+    vehicle = SyntheticVehicle(live.agent_url, AGENT).start()
+    try:
+        assert vehicle.link.wait_connected(5)
+        r = httpx.post(
+            f"{live.http}/api/recordings/start", headers=OP_HEADERS, json={"name": "flight-1"}
+        )
+        assert r.json() == {"name": "flight-1"}
+        assert (
+            httpx.post(f"{live.http}/api/recordings/start", headers=OP_HEADERS, json={}).status_code
+            == 409
+        )
+        time.sleep(0.8)
+        httpx.post(
+            f"{live.http}/api/vehicles/sim1/profile", headers=OP_HEADERS, json={"profile": "30hz"}
+        )
+        time.sleep(0.3)
+        assert httpx.post(f"{live.http}/api/recordings/stop", headers=OP_HEADERS).json() == {
+            "name": "flight-1"
+        }
+        listed = httpx.get(f"{live.http}/api/recordings", headers=VIEW_HEADERS).json()
+        assert [x["name"] for x in listed["recordings"]] == ["flight-1"]
+        download = httpx.get(f"{live.http}/api/recordings/flight-1/file", headers=VIEW_HEADERS)
+        path = tmp_path / "recordings" / "flight-1.rrd"
+        assert download.content == path.read_bytes()
+        assert httpx.get(
+            f"{live.http}/api/recordings/..%2Ftokens/file", headers=VIEW_HEADERS
+        ).status_code in (404, 422)
+    finally:
+        vehicle.stop()
+        gen.close()
+    data = read_rrd(path)
+    vx = np.array([v[0] for v in data["/vehicles/sim1/flow/vx"]])
+    vy = np.array([v[0] for v in data["/vehicles/sim1/flow/vy"]])
+    assert len(vx) > 10
+    assert np.allclose(np.hypot(vx, vy), 0.8, atol=1e-6)  # the circle's speed, unchanged
+    commands = [t[0] for t in data["/vehicles/sim1/commands"]]
+    assert any(t.startswith("profile_switch") and t.endswith(": ok") for t in commands)
+    assert len(data["/vehicles/sim1/heatmaps/down_x"]) > 10
+    assert "/world/sim1/estimate" in data
+    # a new station on the same data dir still lists and serves the recording
+    gen = serve(create_app(make_settings(tmp_path)))
+    live = next(gen)
+    try:
+        listed = httpx.get(f"{live.http}/api/recordings", headers=VIEW_HEADERS).json()
+        assert listed["recordings"][0]["name"] == "flight-1" and not listed["active"]
+    finally:
+        gen.close()
+
+
+def test_viser_scene_follows_telemetry(tmp_path: Path):
+    gen = serve(create_app(make_settings(tmp_path, viser=True, viser_port=0)))
+    live = next(gen)
+    try:
+        port = httpx.get(f"{live.http}/api/viz", headers=VIEW_HEADERS).json()["viser_port"]
+        assert httpx.get(f"http://127.0.0.1:{port}/").status_code == 200
+        scene = live.station.scene
+        scene.offer("v", Obstacles(t=1.0, frame=1, p_left=0.0, p_center=0.5, p_right=1.0))
+        scene.offer("v", Pose(t=1.0, position=(1.0, 2.0, -1.5), q_wxyz=(1.0, 0.0, 0.0, 0.0)))
+        scene.offer("v", Heatmap(HeatmapKind.DOWN_X, 1, 1.0, np.zeros((8, 8), np.uint8)))
+        assert scene.drain()
+        assert scene.wedge_scale("v", "left") == pytest.approx(WEDGE_MIN_M)
+        assert scene.wedge_scale("v", "center") == pytest.approx((WEDGE_MIN_M + WEDGE_MAX_M) / 2)
+        assert scene.wedge_scale("v", "right") == pytest.approx(WEDGE_MAX_M)
+        assert np.allclose(scene._nodes["v"].body.position, (1.0, 2.0, -1.5))
+        assert HeatmapKind.DOWN_X in scene._nodes["v"].images
+    finally:
+        gen.close()
