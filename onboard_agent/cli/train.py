@@ -24,6 +24,17 @@ ProfileOpt = Annotated[
 DataOpt = Annotated[Path, typer.Option("--data", help="dataset root (flow_<p>/, collision_<p>/)")]
 
 
+def _need_torch() -> None:
+    """torch is an optional extra (training only); say how to get it instead of a traceback."""
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise UserError(
+            "training needs torch, which is not installed: "
+            "`.venv/bin/pip install torch==2.13.0 onnx` (the `train` extra)"
+        ) from None
+
+
 def _dry_run(profiles: list[str]) -> None:
     from onboard_agent.learn.models import (
         COLLISION_DEFAULT_ARCH,
@@ -83,10 +94,20 @@ def train_command(
         load_profile(n)  # unknown profile -> clear error before any work
     do_collision = collision or all_
     if dry_run:
+        _need_torch()
         _dry_run(names or available_profiles())
         return
     if not names and not do_collision:
         raise UserError("train: name --profile P (repeatable), --collision or --all")
+    for n in names:
+        if not flow_dir(data, n).exists():
+            raise UserError(f"{flow_dir(data, n)}: no flow dataset for profile {n}; "
+                            f"generate it with `batmobility dataset make --profile {n}`")
+    if do_collision and not collision_dir(data, COLLISION_DATA_PROFILE).exists():
+        raise UserError(f"{collision_dir(data, COLLISION_DATA_PROFILE)}: no collision dataset; "
+                        f"generate it with `batmobility dataset make --profile "
+                        f"{COLLISION_DATA_PROFILE}`")
+    _need_torch()
     from onboard_agent.learn.models import build_collision_model, build_flow_model, parameter_count
     from onboard_agent.learn.ship import ship as ship_run
     from onboard_agent.learn.train import TrainConfig, train
@@ -96,9 +117,6 @@ def train_command(
         "seed": seed, "threads": threads, "time_budget_s": time_budget,
     }
     for n in names:
-        if not flow_dir(data, n).exists():
-            raise UserError(f"{flow_dir(data, n)}: no flow dataset for profile {n}; "
-                            f"generate it with `batmobility dataset`")
         kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss)
         if epochs is not None:
             kw["epochs"] = epochs
@@ -112,9 +130,6 @@ def train_command(
             params = parameter_count(build_flow_model(load_profile(n).model))
             print(f"  shipped {ship_run(res.run_dir, f'flow_{n}', params, models)}")
     if do_collision:
-        if not collision_dir(data, COLLISION_DATA_PROFILE).exists():
-            raise UserError(f"{collision_dir(data, COLLISION_DATA_PROFILE)}: no collision "
-                            f"dataset; generate it with `batmobility dataset`")
         ckw = dict(common)
         if epochs is not None:
             ckw["epochs"] = epochs
@@ -175,6 +190,7 @@ def sweep_command(
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
 ) -> None:
     """The paper's Table 2 grid: preprocessing variants of 15hz x (ResNet18, Mini)."""
+    _need_torch()
     from onboard_agent.learn.sweep import run_sweep, write_variants
 
     tomls = write_variants(data)

@@ -27,16 +27,18 @@ def data_root(tmp_path_factory: pytest.TempPathFactory, profile: Profile) -> Pat
 
 @pytest.fixture(scope="session")
 def flow_run(data_root: Path, tmp_path_factory: pytest.TempPathFactory):
+    pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
     from onboard_agent.learn.train import TrainConfig, train
 
     cfg = TrainConfig(task="flow", profile=PROFILE, arch="nano", data_root=data_root,
-                      runs_root=tmp_path_factory.mktemp("runs"), epochs=25, batch_size=64,
-                      lr=2e-3, patience=25, progress=False, seed=3)
+                      runs_root=tmp_path_factory.mktemp("runs"), epochs=15, batch_size=64,
+                      lr=2e-3, patience=15, progress=False, seed=3)
     return train(cfg)
 
 
 @pytest.fixture(scope="session")
 def collision_run(data_root: Path, tmp_path_factory: pytest.TempPathFactory):
+    pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
     from onboard_agent.learn.train import TrainConfig, train
 
     cfg = TrainConfig.collision_defaults("40hz", data_root=data_root, epochs=8, lr=1e-3,

@@ -17,6 +17,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_dry_run_prints_params_and_flops() -> None:
+    pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
     out = _cli("train", "--dry-run")
     assert out.returncode == 0, out.stderr
     assert "flow_50hz" in out.stdout and "nano" in out.stdout and "80,514" in out.stdout
@@ -34,6 +35,7 @@ def test_user_errors_are_one_line(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_train_ship_evaluate_bench(data_root: Path, tmp_path: Path) -> None:
+    pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
     models = tmp_path / "models"
     out = _cli("train", "--profile", "50hz", "--collision", "--data", str(data_root),
                "--runs", str(tmp_path / "runs"), "--epochs", "3", "--lr", "1e-3",

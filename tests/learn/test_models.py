@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import pytest
+
+pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
+
 import torch
 
 from onboard_agent.errors import UserError

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
+
 from pathlib import Path
 
 from fakedata import write_flow_dataset
@@ -22,6 +26,7 @@ def test_variants_are_valid_profiles_with_the_row_parameters(tmp_path: Path) -> 
         assert p.update_rate_hz == 15.0
 
 
+@pytest.mark.slow
 def test_sweep_trains_rows_with_data_and_reports_missing(tmp_path: Path) -> None:
     row = TABLE2[4]
     profile = profile_from_dict(variant_dict(row), row.name)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("torch", reason="torch (the `train` extra) is not installed")
+
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from fakedata import make_flow_split
 
 from onboard_agent.errors import UserError
