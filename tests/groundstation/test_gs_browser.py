@@ -1,0 +1,227 @@
+"""The dashboard in Debian's headless Chromium (Playwright), against a real uvicorn station
+and the synthetic vehicle speaking the real protocol through GroundStationLink.
+
+Skipped with the reason when /usr/bin/chromium or the playwright package is missing (the
+Makefile's test target installs chromium). Screenshots go to tests/artifacts/.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from conftest import AGENT, OPERATOR, VIEWER, LiveStation, make_settings, serve
+from gs_vehicle import SyntheticVehicle
+
+from groundstation.app import create_app
+
+CHROMIUM = "/usr/bin/chromium"
+ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-dev-shm-usage",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+    "--disable-sync",
+    "--disable-quic",
+]
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        shutil.which(CHROMIUM) is None,
+        reason=f"{CHROMIUM} not installed (apt-get install -y chromium)",
+    ),
+]
+sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveStation]:
+    settings = make_settings(tmp_path_factory.mktemp("gs"), viser=True, viser_port=0)
+    yield from serve(create_app(settings))
+
+
+@pytest.fixture(scope="module")
+def vehicle(live: LiveStation) -> Iterator[SyntheticVehicle]:
+    v = SyntheticVehicle(live.agent_url, AGENT).start()
+    assert v.link.wait_connected(5), v.link.last_error
+    yield v
+    v.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+class Page:
+    """A dashboard tab that records page errors, console errors and failed responses."""
+
+    def __init__(self, browser, live: LiveStation, token: str) -> None:  # type: ignore[no-untyped-def]
+        self.problems: list[str] = []
+        self.page = browser.new_page(viewport={"width": 1500, "height": 1300})
+        self.page.on("pageerror", lambda e: self.problems.append(f"pageerror: {e}"))
+        self.page.on("console", lambda m: m.type == "error" and self.problems.append(m.text))
+        self.page.on(
+            "response", lambda r: r.status >= 400 and self.problems.append(f"{r.status} {r.url}")
+        )
+        self.page.goto(f"{live.http}/#token={token}")
+        self.page.wait_for_function("document.body.dataset.ready === '1'", timeout=10_000)
+
+    def frames(self, selector: str) -> int:
+        return int(self.page.eval_on_selector(selector, "e => Number(e.dataset.frames || 0)"))
+
+    def close(self) -> None:
+        self.page.close()
+
+
+@pytest.fixture
+def page(browser, live, vehicle) -> Iterator[Page]:  # type: ignore[no-untyped-def]
+    p = Page(browser, live, OPERATOR)
+    yield p
+    p.close()
+    assert p.problems == []
+
+
+def test_dashboard_shows_live_telemetry(page: Page, live: LiveStation):
+    pg = page.page
+    for canvas in ("#hm-down_x", "#hm-down_y", "#hm-front"):
+        pg.wait_for_function(
+            f"Number(document.querySelector('{canvas}').dataset.frames) > 10", timeout=10_000
+        )
+    # the token left the URL and the heatmaps really hold pixels (not a blank canvas)
+    assert "token" not in pg.url
+    spread = pg.evaluate("""() => {
+        const c = document.querySelector('#hm-down_x');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let lo = 255, hi = 0;
+        for (let i = 1; i < d.length; i += 4) { lo = Math.min(lo, d[i]); hi = Math.max(hi, d[i]); }
+        return [c.width, c.height, hi - lo];
+    }""")
+    assert spread[:2] == [24, 24] and spread[2] > 100
+    for plot in ("flow", "velocity", "altitude", "obstacles", "latency"):
+        pg.wait_for_function(
+            f"Number(document.querySelector('#plot-{plot}').dataset.points) > 5", timeout=5000
+        )
+    sync_api.expect(pg.locator("#st-mode")).to_have_text("POSCTL")
+    sync_api.expect(pg.locator("#st-aiding")).to_have_text("flow, range, baro")
+    sync_api.expect(pg.locator("#st-link")).to_have_text("connected")
+    p_right = float(pg.locator("#sector-right").get_attribute("data-p"))
+    assert p_right in (0.0, 0.9)  # the synthetic vehicle's right sector toggles 0 / 0.9
+    sync_api.expect(pg.locator("#viz-link")).to_be_visible()
+    ARTIFACTS.mkdir(exist_ok=True)
+    pg.screenshot(path=str(ARTIFACTS / "dashboard.png"), full_page=True)
+
+
+def test_profile_switch_round_trip(page: Page, vehicle: SyntheticVehicle):
+    pg = page.page
+    pg.locator("#profile-buttons button[data-profile='50hz']").click()
+    sync_api.expect(pg.locator("#profile-detail")).to_have_attribute("data-profile", "50hz")
+    sync_api.expect(pg.locator("#profile-detail table")).to_contain_text("down v_max")
+    pg.locator("#profile-switch").click()
+    sync_api.expect(pg.locator("#profile-result")).to_have_text("switched to 50hz in 12.5 ms")
+    assert vehicle.profile == "50hz"
+    sync_api.expect(pg.locator("#st-profile")).to_have_text("50hz", timeout=5000)
+    sync_api.expect(pg.locator("#profile-buttons button.active")).to_have_text("50hz")
+    sync_api.expect(pg.locator("#event-log")).to_contain_text("profile_switch ok")
+
+
+def test_tuner_validates_inline(page: Page):
+    pg = page.page
+    pg.locator("#tune-flow-heatmap_rows").fill("999")
+    sync_api.expect(pg.locator("#tuner-problems")).to_contain_text("flow.heatmap_rows")
+    sync_api.expect(pg.locator("#tune-flow-heatmap_rows")).to_have_class("invalid")
+    pg.locator("#tune-flow-heatmap_rows").fill("24")
+    sync_api.expect(pg.locator("#tuner-result")).to_have_text("valid")
+
+
+def test_mission_upload_start_abort(page: Page, vehicle: SyntheticVehicle):
+    pg = page.page
+    pg.locator("#mission-validate").click()
+    sync_api.expect(pg.locator("#mission-result")).to_contain_text("valid: 5 steps")
+    pg.locator("#mission-upload").click()
+    sync_api.expect(pg.locator("#mission-result")).to_have_text("uploaded dashboard (5 steps)")
+    pg.locator("#mission-start").click()
+    sync_api.expect(pg.locator("#mission-state")).to_have_attribute("data-state", "running")
+    assert vehicle.mission_state == "running"
+    pg.locator("#abort-btn").click()  # the big header button
+    sync_api.expect(pg.locator("#mission-result")).to_have_text("mission aborted")
+    sync_api.expect(pg.locator("#mission-state")).to_have_attribute("data-state", "aborted")
+    assert vehicle.mission_state == "aborted"
+    assert [c.body.kind for c in vehicle.commands[-3:]] == [
+        "mission_upload",
+        "mission_start",
+        "mission_abort",
+    ]
+
+
+def test_viewer_sees_but_cannot_command(browser, live, vehicle):  # type: ignore[no-untyped-def]
+    p = Page(browser, live, VIEWER)
+    try:
+        sync_api.expect(p.page.locator("#role-badge")).to_have_text("viewer")
+        for sel in ("#abort-btn", "#land-btn", "#mission-upload", "#rec-start"):
+            assert p.page.locator(sel).is_disabled(), sel
+        p.page.wait_for_function(
+            "Number(document.querySelector('#hm-down_y').dataset.frames) > 5", timeout=10_000
+        )
+    finally:
+        p.close()
+    assert p.problems == []
+
+
+def test_reconnects_after_agent_restart_and_reload(browser, live):  # type: ignore[no-untyped-def]
+    first = SyntheticVehicle(live.agent_url, AGENT, vehicle_id="sim2").start()
+    assert first.link.wait_connected(5)
+    p = Page(browser, live, OPERATOR)
+    pg = p.page
+    try:
+        pg.locator("#vehicle-select").select_option("sim2")
+        sync_api.expect(pg.locator("#link-badge")).to_have_text("sim2 connected")
+        first.stop()
+        sync_api.expect(pg.locator("#link-badge")).to_have_text("sim2 LOST", timeout=5000)
+        second = SyntheticVehicle(live.agent_url, AGENT, vehicle_id="sim2").start()
+        try:
+            sync_api.expect(pg.locator("#link-badge")).to_have_text(
+                "sim2 connected", timeout=10_000
+            )
+            before = p.frames("#hm-down_x")
+            pg.wait_for_function(
+                f"Number(document.querySelector('#hm-down_x').dataset.frames) > {before + 10}",
+                timeout=10_000,
+            )
+            pg.reload()
+            pg.wait_for_function("document.body.dataset.ready === '1'", timeout=10_000)
+            sync_api.expect(pg.locator("#link-badge")).to_have_text("sim2 connected")
+            pg.wait_for_function(
+                "Number(document.querySelector('#hm-front').dataset.frames) > 3", timeout=10_000
+            )
+        finally:
+            second.stop()
+    finally:
+        p.close()
+    assert [x for x in p.problems if "1006" not in x] == []
+
+
+def test_recording_from_the_dashboard(page: Page, live: LiveStation):
+    pg = page.page
+    pg.locator("#rec-name").fill("from-browser")
+    pg.locator("#rec-start").click()
+    sync_api.expect(pg.locator("#rec-result")).to_have_text("recording from-browser")
+    time.sleep(0.5)
+    pg.locator("#rec-stop").click()
+    sync_api.expect(pg.locator("#rec-result")).to_have_text("stopped from-browser")
+    row = pg.locator("#rec-list tbody tr", has_text="from-browser")
+    sync_api.expect(row).to_be_visible(timeout=6000)
+    with pg.expect_download() as dl:
+        row.locator("button").click()
+    path = dl.value.path()
+    assert Path(path).read_bytes() == (live.station.recorder.path("from-browser")).read_bytes()
