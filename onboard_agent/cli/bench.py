@@ -94,7 +94,8 @@ def format_dsp(result: dict[str, Any]) -> str:
 
 
 def dsp_command(
-    profile: Annotated[list[str] | None, typer.Option("--profile", "-p")] = None,
+    profile: Annotated[list[str] | None, typer.Option(
+        "--profile", "-p", help="profile name, repeatable (default: all shipped profiles)")] = None,
     updates: Annotated[int, typer.Option(min=50, help="timed fast updates per path")] = 2000,
     ref_updates: Annotated[int, typer.Option(min=10, help="timed reference updates")] = 200,
     core: Annotated[int | None, typer.Option(help="CPU core to pin to (default: last)")] = None,
