@@ -23,7 +23,9 @@ fixed window, edge-padded to the widest sector). Train / val are an 80 / 20 spli
 test uses separate jobs. Each split is balanced (equal obstacle / free crops).
 
 Determinism: job ``j`` of split ``s`` uses ``default_rng([seed, s, j])`` whichever worker runs
-it. Resumable: each job's arrays are saved under ``<dir>/.parts/`` and skipped when present.
+it; jobs always run in spawned single-threaded-BLAS workers, so the bytes do not depend on
+the number of workers. Resumable: each job's arrays are saved under ``<dir>/.parts/`` and
+skipped when present.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ FLOW_SPLITS: dict[str, tuple[str, ...]] = {
 }
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
 SAMPLES_PER_JOB = 8
+SINGLE_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 FRAMES_PER_COLLISION_JOB = 4
 
 
@@ -188,19 +191,25 @@ def _run_jobs(jobs: list[tuple[str, str, int, str, int]], parts: Path, workers: 
     parts.mkdir(parents=True, exist_ok=True)
     todo = [j for j in jobs if not (parts / f"{j[0]}_{j[3]}_{j[4]:06d}.npz").exists()]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job")
-    if workers <= 1:
-        _init_worker(str(parts))
-        for j in todo:
-            _run_job(j)
-            bar.update()
-    else:
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ[var] = "1"
+    # Always in spawned workers with single-threaded BLAS: results then do not depend on the
+    # number of workers (threaded BLAS sums in a different order).
+    saved = {v: os.environ.get(v) for v in SINGLE_THREAD_VARS}
+    os.environ.update({v: "1" for v in SINGLE_THREAD_VARS})
+    try:
+        if not todo:
+            return
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(str(parts),)) as pool:
+        n = max(1, min(workers, len(todo)))
+        with ctx.Pool(n, initializer=_init_worker, initargs=(str(parts),)) as pool:
             for _ in pool.imap_unordered(_run_job, todo, chunksize=1):
                 bar.update()
-    bar.close()
+    finally:
+        for v, val in saved.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+        bar.close()
 
 
 def _concat(paths: list[Path]) -> dict[str, np.ndarray]:

@@ -64,19 +64,15 @@ def test_datasets_follow_the_contract(tmp_path: Path) -> None:
     assert meta["counts"] == {"train": 8, "val": 8, "test": 8} and meta["seed"] == 0
 
 
-def test_resume_skips_finished_jobs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    jobs = [("flow", "40hz", 0, "train", 0)]
+def test_resume_skips_finished_jobs(tmp_path: Path) -> None:
+    jobs = [("flow", "40hz", 0, "train", 0), ("flow", "40hz", 0, "train", 1)]
     parts = tmp_path / "parts"
+    dataset._run_jobs(jobs[:1], parts, 1, "t")
+    first = parts / "flow_train_000000.npz"
+    stamp = first.stat().st_mtime_ns
     dataset._run_jobs(jobs, parts, 1, "t")
-    calls: list[tuple[object, ...]] = []
-
-    def fake(*args: object, **kwargs: object) -> dict[str, np.ndarray]:
-        calls.append(args)
-        return {}
-
-    monkeypatch.setattr(dataset, "flow_job", fake)
-    dataset._run_jobs(jobs, parts, 1, "t")
-    assert calls == []
+    assert first.stat().st_mtime_ns == stamp  # kept, not recomputed
+    assert (parts / "flow_train_000001.npz").exists()
 
 
 def test_cli_sim_writes_a_replayable_capture(tmp_path: Path) -> None:
@@ -95,3 +91,20 @@ def test_cli_rejects_unknown_scene(tmp_path: Path) -> None:
                                    str(tmp_path / "x")])
     assert res.exit_code != 0
     assert "not a down scene" in str(res.exception) + res.output
+
+
+def test_cli_dataset_make_parallel_equals_serial(tmp_path: Path) -> None:
+    """Two spawned workers give byte-identical splits to one worker (seeded per job)."""
+    args = ["dataset", "make", "--profile", "40hz", "--kind", "collision",
+            "--collision-frames", "12", "--collision-test-frames", "4", "--seed", "0"]
+    for workers, root in (("2", tmp_path / "par"), ("1", tmp_path / "ser")):
+        res = CliRunner().invoke(app, [*args, "--workers", workers, "--root", str(root)])
+        assert res.exit_code == 0, res.output
+    rows = 0
+    for split in ("train", "val", "test"):
+        a = np.load(tmp_path / "par" / "collision_40hz" / f"{split}.npz")
+        b = np.load(tmp_path / "ser" / "collision_40hz" / f"{split}.npz")
+        rows += len(a["label"])
+        for k in a.files:
+            assert np.array_equal(a[k], b[k])
+    assert rows > 0
