@@ -5,8 +5,9 @@ frame time the demo passes its :class:`TrueState` here and gets the downward and
 frames the radars would stream (same bytes as hardware). Within a frame the motion is
 extrapolated from that state (constant velocity and yaw rate, fixed roll and pitch: a 25 ms
 frame is short against the vehicle's dynamics). The world is fixed for the whole run: one
-floor surface (re-sampled around the vehicle as it travels) and one forward layout placed
-relative to the first pose.
+floor surface (re-sampled around the vehicle as it travels) and one forward scene: a random
+``layout`` placed relative to the first pose, or the ``front_scene`` given (e.g. the
+obstacles of a mission course, built from :mod:`onboard_agent.sim.scenes` parts).
 
 Live use picks scatterer counts adaptively: after every frame the render time is compared
 with ``budget_ms`` and the density of the next surface sample is scaled (within
@@ -86,7 +87,7 @@ class ClosedLoopRadars:
 
     def __init__(self, profile: Profile, surface: str = "carpet", layout: str = "open",
                  seed: int = 0, budget_ms: float = 6.0, min_points: int = 150,
-                 max_points: int = 2000) -> None:
+                 max_points: int = 2000, front_scene: FrontScene | None = None) -> None:
         self.profile = profile
         self.rng = np.random.default_rng(seed)
         self.budget_ms = budget_ms
@@ -97,7 +98,7 @@ class ClosedLoopRadars:
         self.front = _Radar(FmcwSynth(profile.front), AdcStage(profile.front),
                             sample_impairments(self.rng, profile.front), motion.MOUNT_FRONT)
         self.down_scene: DownScene | None = None
-        self.front_scene: FrontScene | None = None
+        self.front_scene: FrontScene | None = front_scene
         self.points = max(min_points, min(max_points, 400))
 
     def _render(self, radar: _Radar, scene: DownScene | FrontScene, state: VehicleState
@@ -129,9 +130,9 @@ class ClosedLoopRadars:
             p = state.position
             self.down_scene = make_down_scene(self.surface, self.rng, self.points,
                                               center=(p[0], p[1]))
+        if self.front_scene is None:
             start = Pose.of(Extrapolated(state, motion.MOUNT_FRONT), state.t)
             self.front_scene = make_front_scene(self.rng, start, self.layout, n_scale=0.3)
-        assert self.front_scene is not None
         down = self._render(self.down, self.down_scene, state)
         front = self._render(self.front, self.front_scene, state)
         self._adapt()
