@@ -160,6 +160,9 @@ def test_fifo_fill_and_batch_limits() -> None:
     assert over.valid and over.fifo_loops == p.fifo_loops
     too_big = proc.update(np.concatenate([big, big]))
     assert not too_big.valid and f"allows 1..{p.fifo_loops}" in too_big.reason
+    proc.reset()
+    again = proc.update(cube)
+    assert not again.valid and again.fifo_loops == p.down.loops_per_frame
 
 
 def bad_cases(p) -> list[tuple[object, bool, str]]:
