@@ -48,5 +48,26 @@ def groundstation(
     uvicorn.run(app, host=settings.host, port=settings.port, log_level="info", ws_max_size=1 << 20)
 
 
+def bench_groundstation(
+    browsers: Annotated[int, typer.Option(min=1, max=200, help="browser clients")] = 20,
+    seconds: Annotated[float, typer.Option(min=1, max=600, help="per phase")] = 10.0,
+    rate: Annotated[float, typer.Option(min=1, max=200, help="agent update rate, Hz")] = 50.0,
+) -> None:
+    """Agent send() cost and end-to-end latency with 0, 1 and N browsers (real sockets)."""
+    from groundstation.bench import report, run_bench
+
+    typer.echo(f"ground station fan-out: {rate:g} Hz telemetry, {seconds:g} s per phase")
+    typer.echo(report(run_bench(browsers, seconds, rate)))
+
+
 def register(app: typer.Typer) -> None:
     app.command("groundstation")(groundstation)
+    group = next((g.typer_instance for g in app.registered_groups if g.name == "bench"), None)
+    if group is None:
+        group = typer.Typer(
+            help="Benchmarks: median and p99 with the ratio to a plain "
+            "reference in the same process.",
+            no_args_is_help=True,
+        )
+        app.add_typer(group, name="bench")
+    group.command("groundstation")(bench_groundstation)
