@@ -199,7 +199,6 @@ class FmcwSynth:
         keep = [m * board.num_rx + rx for m in range(r.num_tx) for rx in r.rx_indices]
         self._rowcol = pos[keep]  # (V, 2): row, col
         fs = r.sample_rate_ksps * 1e3
-        self._fs = fs
         self._tau = (np.arange(r.samples) - r.samples / 2.0) / fs
         self._fc = r.center_freq_ghz * 1e9
         self._slope = r.slope_mhz_us * 1e12

@@ -75,14 +75,6 @@ class SampledTrajectory:
             self.mount
         )
 
-    def with_mount(self, mount: np.ndarray) -> SampledTrajectory:
-        return SampledTrajectory(self.t, self.pos, self.vel, self.yaw, self.pitch, self.roll,
-                                 mount)
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t[-1] - self.t[0])
-
     def altitude(self, t: np.ndarray) -> np.ndarray:
         """Height above the floor, m."""
         return -self._interp(t, self.pos[:, 2])

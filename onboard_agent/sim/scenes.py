@@ -28,6 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
+from onboard_agent.errors import UserError
 from onboard_agent.sim.fmcw import Pose, Scatterers
 from onboard_agent.sim.materials import OBSTACLE_MATERIALS, SURFACES, Material, jitter
 from onboard_agent.sim.surfaces import Plane, SampledPlane
@@ -36,7 +37,6 @@ LABEL_ELEVATION_DEG = 30.0
 SECTORS: tuple[tuple[str, float, float], ...] = (
     ("left", -45.0, -15.0), ("center", -15.0, 15.0), ("right", 15.0, 45.0),
 )
-FLOOR = Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), SURFACES["concrete"])
 
 
 class Scene(Protocol):
@@ -139,8 +139,6 @@ def make_down_scene(surface: str, rng: np.random.Generator, n_ground: int = 2000
     """A random downward scene on ``surface`` (a name in SURFACES): jittered material, 0-6
     clutter objects near ``center`` (NED x, y), airframe, ghosts, occlusion (30 %)."""
     if surface not in SURFACES:
-        from onboard_agent.errors import UserError
-
         raise UserError(f"surface {surface!r}: unknown; known: {', '.join(SURFACES)}")
     mat = jitter(SURFACES[surface], rng) if vary else SURFACES[surface]
     k = int(rng.integers(0, 7)) if vary else 0
@@ -385,8 +383,6 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
     """
     layout = layout or str(rng.choice(FRONT_LAYOUTS))
     if layout not in FRONT_LAYOUTS:
-        from onboard_agent.errors import UserError
-
         raise UserError(f"layout {layout!r}: unknown; known: {', '.join(FRONT_LAYOUTS)}")
     p0 = start.position
     fwd = start.rotation[:, 2].copy()
