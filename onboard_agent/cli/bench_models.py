@@ -22,8 +22,6 @@ import typer
 from onboard_agent.paths import MODELS
 from onboard_agent.radar.profile import available_profiles, load_profile
 
-COLLISION_CROP = (1, 38, 31)  # 3 m of 7.8 cm range bins x a 30-degree sector at 1 degree
-
 
 def _percentiles(fn: Callable[[], object], runs: int) -> tuple[float, float]:
     for _ in range(max(10, runs // 20)):
@@ -56,7 +54,7 @@ def models_command(
     """p50 / p99 single-sample latency per model and the speed-up over a plain session."""
     import onnxruntime as ort
 
-    from onboard_agent.inference import load_model
+    from onboard_agent.inference import collision_input_shape, load_model
 
     names = list(profile or available_profiles())
     rng = np.random.default_rng(0)
@@ -69,7 +67,8 @@ def models_command(
             (f"flow_{n}", "flow", load_profile(n).model, load_profile(n).heatmap_shape, n)
             for n in names
         ]
-        jobs.append(("collision", "collision", "micro", COLLISION_CROP, "40hz"))
+        crop = collision_input_shape(load_profile("40hz"))
+        jobs.append(("collision", "collision", "micro", crop, "40hz"))
         for name, task, arch, shape, prof in jobs:
             path = models / f"{name}.onnx"
             weights = "trained"

@@ -22,6 +22,9 @@ ProfileOpt = Annotated[
     list[str] | None, typer.Option("--profile", "-p", help="profile(s) to train (repeatable)")
 ]
 DataOpt = Annotated[Path, typer.Option("--data", help="dataset root (flow_<p>/, collision_<p>/)")]
+CollisionDataOpt = Annotated[
+    str, typer.Option(help="profile whose collision_<p>/ dataset trains / scores the model")
+]
 
 
 def _need_torch() -> None:
@@ -56,9 +59,9 @@ def _dry_run(profiles: list[str]) -> None:
     for name in profiles:
         p = load_profile(name)
         row(f"flow_{name}", p.model, p.heatmap_shape, False)
-    front = load_profile(COLLISION_DATA_PROFILE).obstacle
-    crop = (1, round(front.max_range_m / load_profile(COLLISION_DATA_PROFILE)
-                     .front.range_resolution_m), round(30 / front.angle_res_deg) + 1)
+    from onboard_agent.inference import collision_input_shape
+
+    crop = collision_input_shape(load_profile(COLLISION_DATA_PROFILE))
     row("collision", COLLISION_DEFAULT_ARCH, crop, True)
     print("\nall flow architectures at 2x24x24:")
     for arch in STAGE_BLOCKS:
@@ -70,6 +73,7 @@ def train_command(
     all_: Annotated[bool, typer.Option("--all", help="all four profiles + collision")] = False,
     collision: Annotated[bool, typer.Option("--collision", help="train the collision model")]
     = False,
+    collision_data: CollisionDataOpt = COLLISION_DATA_PROFILE,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="print params and FLOPs only")]
     = False,
     data: DataOpt = DEFAULT_ROOT,
@@ -103,10 +107,10 @@ def train_command(
         if not flow_dir(data, n).exists():
             raise UserError(f"{flow_dir(data, n)}: no flow dataset for profile {n}; "
                             f"generate it with `batmobility dataset make --profile {n}`")
-    if do_collision and not collision_dir(data, COLLISION_DATA_PROFILE).exists():
-        raise UserError(f"{collision_dir(data, COLLISION_DATA_PROFILE)}: no collision dataset; "
+    if do_collision and not collision_dir(data, collision_data).exists():
+        raise UserError(f"{collision_dir(data, collision_data)}: no collision dataset; "
                         f"generate it with `batmobility dataset make --profile "
-                        f"{COLLISION_DATA_PROFILE}`")
+                        f"{collision_data}`")
     _need_torch()
     from onboard_agent.learn.models import build_collision_model, build_flow_model, parameter_count
     from onboard_agent.learn.ship import ship as ship_run
@@ -123,7 +127,8 @@ def train_command(
         if patience is not None:
             kw["patience"] = patience
         res = train(TrainConfig(**kw))
-        print(f"flow_{n}: best epoch {res.best_epoch}, val {res.val_metric:.4f}, test "
+        print(f"flow_{n}: best epoch {res.best_epoch}, val flow RMSE {res.val_metric:.4f} "
+              f"rad/s, test "
               + ", ".join(f"{k} {v:.4f}" for k, v in res.test_metrics.items())
               + f" -> {res.run_dir}")
         if ship:
@@ -135,7 +140,7 @@ def train_command(
             ckw["epochs"] = epochs
         if patience is not None:
             ckw["patience"] = patience
-        cfg = TrainConfig.collision_defaults(COLLISION_DATA_PROFILE, **ckw)
+        cfg = TrainConfig.collision_defaults(collision_data, **ckw)
         res = train(cfg)
         print(f"collision: best epoch {res.best_epoch}, val accuracy {res.val_metric:.4f}, "
               f"test accuracy {res.test_metrics.get('accuracy', float('nan')):.4f} "
@@ -152,6 +157,7 @@ def evaluate_command(
     models: Annotated[Path, typer.Option(help="folder with flow_<p>.onnx, collision.onnx")]
     = MODELS,
     split: Annotated[str, typer.Option(help="dataset split to score")] = "test",
+    collision_data: CollisionDataOpt = COLLISION_DATA_PROFILE,
 ) -> None:
     """Score the ONNX models (and the physics baseline) on a dataset split; write a report."""
     from onboard_agent.inference import collision_model, flow_model
@@ -171,9 +177,9 @@ def evaluate_command(
               f"{t['baseline']['median_y']:.4f})")
     coll = None
     cpath = models / "collision.onnx"
-    if cpath.exists() and collision_dir(data, COLLISION_DATA_PROFILE).exists():
+    if cpath.exists() and collision_dir(data, collision_data).exists():
         coll = evaluate_collision(collision_model(cpath),
-                                  load_collision_split(data, COLLISION_DATA_PROFILE, split))
+                                  load_collision_split(data, collision_data, split))
         print(f"collision: accuracy {coll.table()['all']['accuracy']:.4f}")
     if not flows and coll is None:
         raise UserError(f"evaluate: no dataset under {data} with a model under {models}")

@@ -30,7 +30,8 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
     except (OSError, json.JSONDecodeError) as exc:
         raise UserError(f"{run_dir}: not a complete training run ({exc})") from None
     meta = met.get("data_meta", {})
-    flag = f"--profile {cfg['profile']}" if cfg["task"] == "flow" else "--collision"
+    flag = (f"--profile {cfg['profile']} --loss {cfg['loss']}" if cfg["task"] == "flow"
+            else f"--collision --collision-data {cfg['profile']}")
     lines = [
         f"# Model card: {name}",
         "",
@@ -48,7 +49,9 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
         "## Test (held-out surfaces)", "", "| metric | value |", "|---|---|",
         *_fmt(met["test"]), "",
         "## Reproduce", "",
-        f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} --ship",
+        f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} "
+        f"--lr {cfg['lr']:g} --batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "
+        f"--patience {cfg['patience']} --time-budget {cfg['time_budget_s']:g} --ship",
         "",
     ]
     return "\n".join(lines)
