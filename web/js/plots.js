@@ -7,7 +7,7 @@ const REDRAW_MS = 100;
 const COLORS = ["#58a6ff", "#f0883e", "#3fb950", "#d2a8ff", "#f85149", "#e3b341"];
 
 class Series {
-  constructor(el, title, names, { yRange, width = 560, height = 150 } = {}) {
+  constructor(el, title, names, { yRange, width = 430, height = 120 } = {}) {
     this.el = el;
     this.names = names;
     this.data = [[], ...names.map(() => [])];
