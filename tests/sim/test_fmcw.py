@@ -58,18 +58,19 @@ def test_point_lands_in_expected_bins(role: str, rng_m: float, vr: float, az: fl
     cube = _point(role, rng_m, vr, u)
     loops = cube.shape[0]
     # range: FFT over fast time, peak at 2 S R / c * N / fs
-    prof = np.abs(np.fft.fft(cube, axis=-1)).sum(axis=(0, 1))
-    k = int(np.argmax(prof))
+    rspec = np.fft.fft(cube, axis=-1)  # range bins
+    k = int(np.argmax(np.abs(rspec).sum(axis=(0, 1))))
     assert abs(k - rng_m / radar.range_resolution_m) <= 0.6
     # doppler: FFT over loops (fftshifted); approaching -> below the centre
-    dop = np.abs(np.fft.fftshift(np.fft.fft(cube[:, :, k], axis=0), axes=0)).sum(axis=1)
+    dop = np.abs(np.fft.fftshift(np.fft.fft(rspec[:, :, k], axis=0), axes=0)).sum(axis=1)
     expected = loops // 2 + 2 * vr / radar.wavelength_m * loops * radar.loop_time_us * 1e-6
     assert abs(int(np.argmax(dop)) - expected) <= 0.6
     if vr < 0:
         assert int(np.argmax(dop)) < loops // 2
     # angle along the array columns, after removing the TDM motion phase
     pos = radar.board_spec.virtual_positions(radar.tx_order)
-    spec = np.fft.fftshift(np.fft.fft(_tdm_compensated(cube, role, vr)[:, :, k], axis=0), axes=0)
+    comp_r = np.fft.fft(_tdm_compensated(cube, role, vr), axis=-1)[:, :, k]
+    spec = np.fft.fftshift(np.fft.fft(comp_r, axis=0), axes=0)
     comp = spec[int(np.argmax(dop))]
     row0 = pos[:, 0] == pos[:, 0].min() if role == "down" else np.ones(len(pos), bool)
     pitch = radar.center_freq_ghz / ANTENNAS[radar.board].design_freq_ghz
@@ -83,7 +84,7 @@ def test_downward_row_axis_angle() -> None:
     cube = _point("down", 1.5, 0.0, u)
     radar = PROFILE.down
     k = round(1.5 / radar.range_resolution_m)
-    snap = cube[:, :, k].sum(axis=0)
+    snap = np.fft.fft(cube, axis=-1)[:, :, k].sum(axis=0)
     pos = radar.board_spec.virtual_positions(radar.tx_order)
     col2 = pos[:, 1] == 2
     pitch = radar.center_freq_ghz / ANTENNAS[radar.board].design_freq_ghz
@@ -121,10 +122,12 @@ def test_adc_saturates_and_quantises() -> None:
 def test_range_and_doppler_property(rng_m: float, vr: float) -> None:
     radar = PROFILE.down
     cube = _point("down", rng_m, vr, np.array([0.0, 0.0, 1.0]), noise=0.0)
-    k = int(np.argmax(np.abs(np.fft.fft(cube, axis=-1)).sum(axis=(0, 1))))
-    assert abs(k - rng_m / radar.range_resolution_m) <= 0.75
+    rspec = np.fft.fft(cube, axis=-1)
+    k = int(np.argmax(np.abs(rspec).sum(axis=(0, 1))))
+    r_mid = rng_m + vr * radar.active_time_ms * 1e-3 / 2  # the target moves during the frame
+    assert abs(k - r_mid / radar.range_resolution_m) <= 0.75
     loops = cube.shape[0]
-    dop = np.abs(np.fft.fftshift(np.fft.fft(cube[:, :, k], axis=0), axes=0)).sum(axis=1)
+    dop = np.abs(np.fft.fftshift(np.fft.fft(rspec[:, :, k], axis=0), axes=0)).sum(axis=1)
     f = 2 * vr / radar.wavelength_m * loops * radar.loop_time_us * 1e-6
     assert abs(int(np.argmax(dop)) - (loops // 2 + f)) <= 0.75
 

@@ -136,3 +136,32 @@ def test_wide_wall_fills_all_sectors_and_person_moves() -> None:
     assert scene.labels(pose)[0].tolist() == [False, True, False]
     later = Pose(1.0, pose.position, pose.rotation, pose.velocity)
     assert scene.labels(later)[0].tolist() == [False, False, False]
+
+
+def test_double_bounce_ghost_at_twice_range_and_doppler() -> None:
+    """Over a mirror-like floor the floor-airframe-floor ghost sits at twice the altitude
+    with twice the (descent) doppler."""
+    from dataclasses import replace
+
+    from onboard_agent.sim.fmcw import FmcwSynth
+
+    radar = PROFILE.down
+    rng = np.random.default_rng(0)
+    scene = replace(make_down_scene("metal", rng, 300, vary=False), ghost_gain=0.5)
+    traj = motion.constant((0.0, 0.0, 0.4), 1.2, 0.2)  # descending at 0.4 m/s
+    pose = Pose.of(traj, 0.01)
+    cube = FmcwSynth(radar).frame(traj, 0.0, scene.scatterers(pose))
+    spec = np.fft.fft(cube * np.hanning(cube.shape[-1]), axis=-1)  # range bins
+    rp = np.abs(spec).sum(axis=(0, 1))
+    dr = radar.range_resolution_m
+    k1, k2, k_between = round(1.2 / dr), round(2.4 / dr), round(1.8 / dr)
+    assert rp[k2] > 3 * rp[k_between]
+    loops = cube.shape[0]
+
+    def dop_bin(k: int) -> int:
+        d = np.abs(np.fft.fftshift(np.fft.fft(spec[:, :, k], axis=0), axes=0)).sum(axis=1)
+        return int(np.argmax(d)) - loops // 2
+
+    f1 = -2 * 0.4 / radar.wavelength_m * loops * radar.loop_time_us * 1e-6  # approaching
+    assert abs(dop_bin(k1) - f1) <= 1
+    assert abs(dop_bin(k2) - 2 * f1) <= 1
