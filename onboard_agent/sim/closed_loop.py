@@ -24,10 +24,11 @@ from typing import Protocol
 
 import numpy as np
 
+from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile
 from onboard_agent.sim import motion
 from onboard_agent.sim.adc import AdcStage, sample_impairments
-from onboard_agent.sim.fmcw import FmcwSynth, Impairments, Pose
+from onboard_agent.sim.fmcw import FmcwSynth, Pose
 from onboard_agent.sim.scenes import DownScene, FrontScene, make_down_scene, make_front_scene
 
 
@@ -73,17 +74,50 @@ class Extrapolated:
         return motion.ypr_matrix(yaw, np.full(n, s.pitch), np.full(n, s.roll)) @ self.mount
 
 
-@dataclass
-class _Radar:
-    synth: FmcwSynth
-    adc: AdcStage
-    imp: Impairments
-    mount: np.ndarray
-    last_ms: float = 0.0
+class RadarRenderer:
+    """One radar over one scene, rendered on demand from the vehicle's state.
+
+    Thread-confined (one caller). :meth:`adapt` scales the density of a downward surface
+    sample so that rendering meets ``budget_ms`` per frame (within [min_points, max_points]);
+    forward scenes keep their scatterers.
+    """
+
+    def __init__(self, radar: RadarConfig, role: str, scene: DownScene | FrontScene,
+                 rng: np.random.Generator, min_points: int = 150,
+                 max_points: int = 2000) -> None:
+        self.radar, self.role, self.scene, self.rng = radar, role, scene, rng
+        self.synth = FmcwSynth(radar)
+        self.adc = AdcStage(radar)
+        self.imp = sample_impairments(rng, radar)
+        self.mount = motion.MOUNT_DOWN if role == "down" else motion.MOUNT_FRONT
+        self.min_points, self.max_points = min_points, max_points
+        self.last_ms = 0.0
+        self._t_mid = float(self.synth.chirp_times_s[len(self.synth.chirp_times_s) // 2])
+
+    def render(self, state: VehicleState) -> bytes:
+        """Raw LVDS bytes of the frame that starts at ``state.t``."""
+        t0 = time.perf_counter()
+        traj = Extrapolated(state, self.mount)
+        groups = self.scene.scatterers(Pose.of(traj, state.t + self._t_mid))
+        cube = self.synth.frame(traj, state.t, groups, self.imp)
+        raw = self.adc.encode(cube, self.imp.noise_counts, self.rng)
+        self.last_ms = (time.perf_counter() - t0) * 1e3
+        return raw
+
+    def adapt(self, budget_ms: float) -> None:
+        """Resample a downward surface denser or sparser so the next frame meets the budget."""
+        scene = self.scene
+        if not isinstance(scene, DownScene) or self.last_ms <= 0 or budget_ms <= 0:
+            return
+        factor = min(1.5, max(0.6, math.sqrt(budget_ms / self.last_ms)))
+        new = int(min(self.max_points, max(self.min_points, scene.n_ground * factor)))
+        if abs(new - scene.n_ground) > 0.25 * scene.n_ground:
+            scene.n_ground = new
+            scene.resample()
 
 
 class ClosedLoopRadars:
-    """Both radars driven by the vehicle's true state (see the module docstring)."""
+    """Both radars of a profile driven by the vehicle's true state (module docstring)."""
 
     def __init__(self, profile: Profile, surface: str = "carpet", layout: str = "open",
                  seed: int = 0, budget_ms: float = 6.0, min_points: int = 150,
@@ -93,52 +127,39 @@ class ClosedLoopRadars:
         self.budget_ms = budget_ms
         self.min_points, self.max_points = min_points, max_points
         self.surface, self.layout = surface, layout
-        self.down = _Radar(FmcwSynth(profile.down), AdcStage(profile.down),
-                           sample_impairments(self.rng, profile.down), motion.MOUNT_DOWN)
-        self.front = _Radar(FmcwSynth(profile.front), AdcStage(profile.front),
-                            sample_impairments(self.rng, profile.front), motion.MOUNT_FRONT)
-        self.down_scene: DownScene | None = None
-        self.front_scene: FrontScene | None = front_scene
-        self.points = max(min_points, min(max_points, 400))
+        self.front_scene = front_scene
+        self.down: RadarRenderer | None = None
+        self.front: RadarRenderer | None = None
+        self._start_points = max(min_points, min(max_points, 400))
 
-    def _render(self, radar: _Radar, scene: DownScene | FrontScene, state: VehicleState
-                ) -> bytes:
-        t0 = time.perf_counter()
-        traj = Extrapolated(state, radar.mount)
-        t_mid = state.t + float(radar.synth.chirp_times_s[len(radar.synth.chirp_times_s) // 2])
-        groups = scene.scatterers(Pose.of(traj, t_mid))
-        cube = radar.synth.frame(traj, state.t, groups, radar.imp)
-        raw = radar.adc.encode(cube, radar.imp.noise_counts, self.rng)
-        radar.last_ms = (time.perf_counter() - t0) * 1e3
-        return raw
-
-    def _adapt(self) -> None:
-        """Scale the surface density so that both radars together meet the budget."""
-        spent = self.down.last_ms + self.front.last_ms
-        if spent <= 0:
-            return
-        factor = min(1.5, max(0.6, math.sqrt(self.budget_ms / spent)))
-        new = int(min(self.max_points, max(self.min_points, self.points * factor)))
-        if abs(new - self.points) > 0.25 * self.points and self.down_scene is not None:
-            self.points = new
-            self.down_scene.n_ground = new
-            self.down_scene.resample()
+    @property
+    def points(self) -> int:
+        """Floor scatterers of the downward scene now."""
+        return self._start_points if self.down is None else self.down.scene.n_ground  # type: ignore[union-attr]
 
     def step(self, state: VehicleState) -> tuple[bytes, bytes]:
         """Raw bytes of the downward and forward frames that start at ``state.t``."""
-        if self.down_scene is None:
+        if self.down is None:
             p = state.position
-            self.down_scene = make_down_scene(self.surface, self.rng, self.points,
-                                              center=(p[0], p[1]))
-        if self.front_scene is None:
-            start = Pose.of(Extrapolated(state, motion.MOUNT_FRONT), state.t)
-            self.front_scene = make_front_scene(self.rng, start, self.layout, n_scale=0.3)
-        down = self._render(self.down, self.down_scene, state)
-        front = self._render(self.front, self.front_scene, state)
-        self._adapt()
+            scene = make_down_scene(self.surface, self.rng, self._start_points,
+                                    center=(p[0], p[1]))
+            self.down = RadarRenderer(self.profile.down, "down", scene, self.rng,
+                                      self.min_points, self.max_points)
+        if self.front is None:
+            if self.front_scene is None:
+                start = Pose.of(Extrapolated(state, motion.MOUNT_FRONT), state.t)
+                self.front_scene = make_front_scene(self.rng, start, self.layout, n_scale=0.3)
+            self.front = RadarRenderer(self.profile.front, "front", self.front_scene, self.rng)
+        down = self.down.render(state)
+        front = self.front.render(state)
+        # the down share of the budget, so that both radars together scale to meet it
+        spent = self.down.last_ms + self.front.last_ms
+        if spent > 0:
+            self.down.adapt(self.budget_ms * self.down.last_ms / spent)
         return down, front
 
     @property
     def render_ms(self) -> tuple[float, float]:
         """Time the last frame of each radar took to synthesise (ms)."""
-        return self.down.last_ms, self.front.last_ms
+        return (self.down.last_ms if self.down else 0.0,
+                self.front.last_ms if self.front else 0.0)

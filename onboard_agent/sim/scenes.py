@@ -360,8 +360,10 @@ class FrontScene:
         return present, mats
 
 
-def _wall(rng: np.random.Generator, material: str, center: np.ndarray, along: np.ndarray,
-          width: float, height: float, n: int) -> Panel:
+def wall(rng: np.random.Generator, material: str, center: np.ndarray, along: np.ndarray,
+         width: float, height: float, n: int) -> Panel:
+    """A vertical panel standing on the floor: ``center`` (NE m), ``along`` its horizontal
+    unit direction, ``width`` x ``height`` m, ``n`` scatterers, material jittered by ``rng``."""
     mat = jitter(OBSTACLE_MATERIALS[material], rng)
     origin = np.array([center[0], center[1], -height / 2])
     return Panel(Plane(origin, along, np.array([0, 0, 1.0]), mat, (width / 2, height / 2)),
@@ -406,14 +408,14 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
         ang = rng.uniform(-0.7, 0.7)
         c = at(dist(), rng.uniform(-0.3, 0.3))
         along = math.cos(ang) * right + math.sin(ang) * fwd
-        obs.append(_wall(rng, mat, c, along, rng.uniform(1.0, 6.0), rng.uniform(2.0, 3.0),
+        obs.append(wall(rng, mat, c, along, rng.uniform(1.0, 6.0), rng.uniform(2.0, 3.0),
                          n(500)))
     elif layout == "panel":
         for _ in range(int(rng.integers(1, 3))):
             c = at(dist(), rng.uniform(-0.9, 0.9))
             ang = rng.uniform(-1.0, 1.0)
             along = math.cos(ang) * right + math.sin(ang) * fwd
-            obs.append(_wall(rng, str(rng.choice(PANEL_MATERIALS)) if material is None else mat,
+            obs.append(wall(rng, str(rng.choice(PANEL_MATERIALS)) if material is None else mat,
                              c, along, rng.uniform(0.4, 1.2), rng.uniform(0.8, 2.0), n(250)))
     elif layout == "people":
         for _ in range(int(rng.integers(1, 4))):
@@ -430,14 +432,14 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
         half = rng.uniform(0.5, 1.5) if not near else rng.uniform(0.3, 0.9)
         for side in (-1, 1):
             c = p0 + side * half * right + 3.0 * fwd
-            obs.append(_wall(rng, mat, c, fwd, 8.0, 2.5, n(400)))
+            obs.append(wall(rng, mat, c, fwd, 8.0, 2.5, n(400)))
         if rng.uniform() < 0.5:
-            obs.append(_wall(rng, mat, at(rng.uniform(2.0, 5.0), 0.0), right, 2 * half, 2.5,
+            obs.append(wall(rng, mat, at(rng.uniform(2.0, 5.0), 0.0), right, 2 * half, 2.5,
                              n(200)))
     # far background (beyond 1 m) in most scenes
     if layout == "open" or rng.uniform() < 0.6:
         c = at(rng.uniform(3.5, 6.0), rng.uniform(-0.5, 0.5))
-        obs.append(_wall(rng, "drywall", c, right, 8.0, 3.0, n(300)))
+        obs.append(wall(rng, "drywall", c, right, 8.0, 3.0, n(300)))
     floor = jitter(SURFACES[str(rng.choice(list(SURFACES)))], rng)
     return FrontScene(obs, floor, rng, body_scatterers(rng, 0.3), n(400),
                       float(rng.uniform(0.1, 0.5)))
@@ -446,3 +448,19 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
 # ``sim://NAME`` looks scenes up after importing this module (the radar.source plugin);
 # the catalog registers every named scene when it is imported.
 import onboard_agent.sim.catalog  # noqa: E402, F401
+
+
+def walls_scene(walls: list[tuple[str, tuple[float, float], tuple[float, float]]],
+                rng: np.random.Generator, floor: str = "carpet", height_m: float = 2.5,
+                points_per_m: float = 40.0) -> FrontScene:
+    """A fixed forward scene of vertical walls ``(material, NE start, NE end)`` on ``floor``
+    (e.g. the demo arena); ``points_per_m`` scatterers per metre of wall."""
+    obstacles: list[Obstacle] = []
+    for material, a, b in walls:
+        pa, pb = np.array([a[0], a[1], 0.0]), np.array([b[0], b[1], 0.0])
+        length = float(np.linalg.norm(pb - pa))
+        along = (pb - pa) / max(length, 1e-9)
+        n = max(24, int(points_per_m * length))
+        obstacles.append(wall(rng, material, (pa + pb) / 2, along, length, height_m, n))
+    return FrontScene(obstacles, jitter(SURFACES[floor], rng), rng, body_scatterers(rng, 0.3),
+                      200, 0.3)
