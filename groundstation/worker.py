@@ -23,13 +23,16 @@ class Worker(Generic[T]):
         self.name = name
         self.dropped = 0
         self._handle = handle
-        self._items: deque[T] = deque(maxlen=maxlen)
+        self._items: deque[T | _Barrier] = deque(maxlen=maxlen)
         self._cond = threading.Condition()
         self._closing = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def offer(self, item: T) -> None:
+        self._put(item)
+
+    def _put(self, item: T | _Barrier) -> None:
         with self._cond:
             if len(self._items) == self._items.maxlen:
                 self.dropped += 1
@@ -45,9 +48,9 @@ class Worker(Generic[T]):
 
     def drain(self, timeout_s: float = 5.0) -> bool:
         """Wait until every offered item has been handled (for shutdown and tests)."""
-        done = threading.Event()
-        self.offer(done)  # type: ignore[arg-type]
-        return done.wait(timeout_s)
+        barrier = _Barrier()
+        self._put(barrier)
+        return barrier.done.wait(timeout_s)
 
     def _run(self) -> None:
         while True:
@@ -57,10 +60,17 @@ class Worker(Generic[T]):
                 if not self._items:
                     return
                 item = self._items.popleft()
-            if isinstance(item, threading.Event):
-                item.set()
+            if isinstance(item, _Barrier):
+                item.done.set()
                 continue
             try:
                 self._handle(item)
             except Exception:
                 log.exception("%s: handling %s failed", self.name, type(item).__name__)
+
+
+class _Barrier:
+    """Marks a point in the queue; set once everything before it was handled."""
+
+    def __init__(self) -> None:
+        self.done = threading.Event()

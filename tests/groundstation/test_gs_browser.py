@@ -137,6 +137,7 @@ def test_profile_switch_round_trip(page: Page, vehicle: SyntheticVehicle):
 
 def test_tuner_validates_inline(page: Page):
     pg = page.page
+    sync_api.expect(pg.locator("#tuner-result")).to_have_text("valid")  # a profile is loaded
     pg.locator("#tune-flow-heatmap_rows").fill("999")
     sync_api.expect(pg.locator("#tuner-problems")).to_contain_text("flow.heatmap_rows")
     sync_api.expect(pg.locator("#tune-flow-heatmap_rows")).to_have_class("invalid")

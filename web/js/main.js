@@ -49,7 +49,8 @@ function main(role) {
   const status = new StatusPanel($("status-list"));
   const events = new EventLog($("event-log"));
   const tuner = new Tuner(vid);
-  const profiles = new ProfilesPanel(vid, (name, data) => tuner.load(name, data));
+  // the tuner follows the selected profile, but never overwrites an edit in progress
+  const profiles = new ProfilesPanel(vid, (name, data, auto) => (!auto || !tuner.data) && tuner.load(name, data));
   tuner.onSaved = () => profiles.refresh();
   const mission = new MissionEditor(vid, () => state.profile);
   new RecordingsPanel(vid);

@@ -48,7 +48,7 @@ function problemList(ul, problems) {
 export class ProfilesPanel {
   constructor(vehicle, onTune) {
     this.vehicle = vehicle;
-    this.onTune = onTune; // (profile name, data) => void: load into the tuner
+    this.onTune = onTune; // (name, data, automatic) => void: offer the profile to the tuner
     this.buttons = document.getElementById("profile-buttons");
     this.detail = document.getElementById("profile-detail");
     this.active = null;
@@ -103,13 +103,13 @@ export class ProfilesPanel {
       (ack) => `switched to ${p.name}${ack.detail?.switch_time_ms ? ` in ${ack.detail.switch_time_ms} ms` : ""}`).catch(() => {});
     const tune = document.createElement("button");
     tune.textContent = "Edit in tuner";
-    tune.onclick = () => this.onTune(p.name, p.profile);
+    tune.onclick = () => this.onTune(p.name, p.profile, false);
     const problems = document.createElement("ul");
     problems.className = "problems";
     problemList(problems, p.problems);
     this.detail.replaceChildren(head, sw, tune, result, problems, p.derived ? derivedTable(p.derived) : "");
     this.detail.dataset.profile = p.name;
-    if (p.profile) this.onTune(p.name, p.profile);
+    if (p.profile) this.onTune(p.name, p.profile, !this.userPicked);
   }
 }
 

@@ -1,0 +1,102 @@
+"""``batmobility groundstation`` as a real process: tokens printed once at first start and
+usable, and a recording survives the station being killed mid-flight."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+import rerun as rr
+from gs_vehicle import SyntheticVehicle
+
+from onboard_agent.tomlio import read_toml
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start(data_dir: Path, port: int) -> subprocess.Popen[str]:
+    cmd = [
+        sys.executable,
+        "-c",
+        "from onboard_agent.cli import main; main()",
+        "groundstation",
+        "--port",
+        str(port),
+        "--data-dir",
+        str(data_dir),
+        "--no-viser",
+    ]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("BATMOBILITY_GS_")}
+    return subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
+
+
+def wait_up(port: int, token: str) -> None:
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            r = httpx.get(
+                f"http://127.0.0.1:{port}/api/auth", headers={"Authorization": f"Bearer {token}"}
+            )
+            if r.status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise AssertionError("station did not come up")
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # expected after a SIGKILL
+def test_first_start_prints_tokens_and_a_kill_keeps_the_recording(tmp_path: Path):
+    port = free_port()
+    proc = start(tmp_path, port)
+    try:
+        assert proc.stdout is not None
+        banner = "".join(proc.stdout.readline() for _ in range(5))
+        tokens = read_toml(tmp_path / "tokens.toml")
+        for name in ("operator", "viewer", "agent"):
+            assert re.search(rf"{name}\s+{re.escape(tokens[name])}", banner)
+        assert f"http://127.0.0.1:{port}/#token={tokens['operator']}" in banner
+        wait_up(port, tokens["viewer"])
+        op = {"Authorization": f"Bearer {tokens['operator']}"}
+        vehicle = SyntheticVehicle(f"ws://127.0.0.1:{port}/api/agent", tokens["agent"]).start()
+        try:
+            assert vehicle.link.wait_connected(10)
+            r = httpx.post(
+                f"http://127.0.0.1:{port}/api/recordings/start", headers=op, json={"name": "crash"}
+            )
+            assert r.status_code == 200
+            time.sleep(1.5)
+            proc.send_signal(signal.SIGKILL)  # no shutdown, no flush
+            proc.wait(10)
+        finally:
+            vehicle.stop()
+        chunks = [
+            c
+            for c in rr.chunk.RrdReader(tmp_path / "recordings" / "crash.rrd").stream()
+            if c.entity_path == "/vehicles/sim1/flow/vx"
+        ]
+        assert sum(c.num_rows for c in chunks) > 5  # what was written before the kill is there
+        # second start: same tokens, nothing printed about tokens
+        proc = start(tmp_path, port)
+        wait_up(port, tokens["viewer"])
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        assert tokens["operator"] not in out and "Generated" not in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
