@@ -35,6 +35,9 @@ def _register() -> None:
     from onboard_agent.cli import agent as _agent
 
     _agent.register(app)
+    from onboard_agent.cli import demo as _demo
+
+    _demo.register(app)
     from onboard_agent.cli import record as _record
 
     _record.register(app)

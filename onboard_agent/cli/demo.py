@@ -1,0 +1,109 @@
+"""``batmobility demo``: fly the whole system in simulation (see :mod:`onboard_agent.demo`)."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+import webbrowser
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from onboard_agent.errors import UserError
+
+
+def demo_command(
+    profile: Annotated[str, typer.Option(help="15hz, 30hz, 40hz or 50hz")] = "40hz",
+    floor: Annotated[str, typer.Option(help="floor surface (carpet, polished_floor, ...)")] = (
+        "carpet"
+    ),
+    mission: Annotated[
+        Path | None, typer.Option(help="mission TOML/JSON (default: loiter + explore + land)")
+    ] = None,
+    duration: Annotated[
+        float | None,
+        typer.Option(help="fly this many seconds, land, print the summary and exit"),
+    ] = None,
+    headless: Annotated[bool, typer.Option(help="do not open a browser")] = False,
+    port: Annotated[int, typer.Option(help="ground-station HTTP port")] = 8000,
+    seed: Annotated[int, typer.Option(help="world seed")] = 0,
+    no_viser: Annotated[bool, typer.Option("--no-viser", help="no 3D view")] = False,
+) -> None:
+    """Start the simulated arena, radars (through DCA1000 emulators), PX4, the onboard agent
+    and the ground station; fly a mission with avoidance; print the dashboard URL.
+
+    Ctrl-C stops everything cleanly. With --duration the run ends by itself with a summary
+    (distance flown, collisions, minimum clearance, dropped updates, loiter deviation).
+    """
+    from onboard_agent.demo import arena_walls, default_mission, start_demo
+    from onboard_agent.flight.mission import load_mission
+
+    total = duration if duration is not None else 120.0
+    demo = start_demo(profile, floor, port, seed, viser=not no_viser)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    agent = demo.agent
+    try:
+        typer.echo(f"dashboard: {demo.url}")
+        typer.echo("tokens: " + ", ".join(f"{k}={v}" for k, v in demo.tokens.items()))
+        if not headless:
+            webbrowser.open(demo.url)
+        if mission is None:
+            data = default_mission(total)
+        else:
+            data = load_mission(mission, agent.profile.down.v_max_m_s).model_dump(mode="json")
+        agent.upload_mission("demo", data)
+        agent.start_mission()
+        t0 = time.monotonic()
+        last_print = 0.0
+        hover_started: float | None = None
+        while not stop.wait(0.1):
+            ex = agent.executor
+            tr = demo.vehicle.truth()
+            if ex is not None and ex.step == 1 and hover_started is None:
+                hover_started = tr.t + 2.0  # let the take-off transient settle
+            if ex is not None and ex.step >= 2 and hover_started is not None and \
+                    demo.log.hover_window is None:
+                demo.log.hover_window = (hover_started, tr.t)
+            now = time.monotonic() - t0
+            if now - last_print >= 5.0:
+                last_print = now
+                c = agent.counters.values
+                typer.echo(f"[{now:5.0f} s] step {ex.step if ex else -1} {ex.state if ex else ''}"
+                           f" pos ({tr.position[0]:+.2f}, {tr.position[1]:+.2f}) alt "
+                           f"{tr.altitude_m:.2f} m  flow updates {c['down_updates']} late "
+                           f"{c['down_late']}")
+            if ex is not None and ex.state not in ("running", "paused"):
+                break
+            if duration is not None and now > duration + 30:
+                agent.land()
+                break
+    except UserError:
+        raise
+    finally:
+        walls = [w for _, w in arena_walls()]
+        summary = demo.log.summary(walls)
+        c = dict(agent.counters.values)
+        lat = agent.latency_summary()
+        demo.close()
+    typer.echo("\n=== demo summary ===")
+    typer.echo(f"profile           {demo.profile.name}, floor {floor}")
+    typer.echo(f"mission           {agent.executor.state if agent.executor else 'not started'}")
+    typer.echo(f"distance flown    {summary['distance_m']:.2f} m")
+    typer.echo(f"collisions        {summary['collisions']:.0f}")
+    typer.echo(f"min clearance     {summary['min_clearance_m']:.2f} m")
+    typer.echo(f"flow updates      {c['down_updates']} ({c['down_valid']} valid), late "
+               f"{c['down_late']}, gappy frames {c['down_gappy']}")
+    if lat:
+        typer.echo(f"latency           p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms "
+                   "(frame complete -> MAVLink sent)")
+    if "loiter_median_m" in summary:
+        typer.echo(f"loiter deviation  median {summary['loiter_median_m']:.3f} m, p95 "
+                   f"{summary['loiter_p95_m']:.3f} m")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("demo")(demo_command)

@@ -1,0 +1,236 @@
+"""``batmobility demo``: the whole system flying in simulation, in real time.
+
+Composition (every arrow is the production interface; only the radars and PX4 are simulated):
+
+    SimVehicle (PX4-like, MAVLink over UDP) --true state--> closed-loop radar simulator
+      --raw LVDS bytes--> two EmulatedRadar rigs (TI CLI on a pty + DCA1000 on UDP)
+      --dca1000:// sources--> Agent (DSP, ONNX models, flow to PX4, avoidance, missions)
+      --WebSocket--> ground station (FastAPI + dashboard + viser) <-- browsers
+
+The arena is a 6 x 6 m room (drywall, glass, metal and whiteboard walls) with a net and a
+metal panel inside; the floor is one surface (``--floor``, textured carpet by default,
+``polished_floor`` or ``whiteboard`` for textureless). The default mission takes off,
+holds position (the loiter measurement), explores with avoidance, and lands.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard_agent.flight.clock import WallClock
+from onboard_agent.radar.chirp import RadarConfig
+from onboard_agent.radar.profile import Profile, load_profile
+from onboard_agent.runtime.agent import Agent
+from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
+from onboard_agent.sim.closed_loop import RadarRenderer
+from onboard_agent.sim.dca1000_emulator import EmulatedRadar, FrameBytes
+from onboard_agent.sim.scenes import make_down_scene, walls_scene
+from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig, TrueState
+from onboard_agent.sim.vehicle_ideal import Wall
+
+ARENA_HALF_M = 3.0
+ARENA_CENTER_NE = (2.0, 0.0)  # the vehicle starts at the NED origin, 2 m south of the centre
+VEHICLE_RADIUS_M = 0.15
+
+
+def arena_walls() -> list[tuple[str, Wall]]:
+    """The arena's vertical surfaces as (material, NE segment), m."""
+    h = ARENA_HALF_M
+    cn, ce = ARENA_CENTER_NE
+
+    def w(a: tuple[float, float], b: tuple[float, float]) -> Wall:
+        return Wall((cn + a[0], ce + a[1]), (cn + b[0], ce + b[1]))
+
+    return [
+        ("drywall", w((h, -h), (h, h))),
+        ("glass", w((h, h), (-h, h))),
+        ("metal", w((-h, h), (-h, -h))),
+        ("whiteboard", w((-h, -h), (h, -h))),
+        ("net", w((0.6, -2.0), (0.6, -0.8))),
+        ("metal", w((1.2, 0.8), (1.2, 2.0))),
+    ]
+
+
+def segment_distance(p: tuple[float, float], w: Wall) -> float:
+    """Distance (m) from NE point ``p`` to wall segment ``w``."""
+    a, b = np.asarray(w.a), np.asarray(w.b)
+    d = b - a
+    t = float(np.clip(np.dot(np.asarray(p) - a, d) / max(float(np.dot(d, d)), 1e-12), 0, 1))
+    return float(np.linalg.norm(np.asarray(p) - (a + t * d)))
+
+
+def default_mission(duration_s: float, hover_s: float = 10.0) -> dict[str, Any]:
+    """Take off, hold (loiter), explore with avoidance for the rest, land."""
+    explore = max(5.0, duration_s - hover_s - 15.0)
+    return {
+        "name": "demo-explore",
+        "description": "take off, loiter, explore the arena with avoidance, land",
+        "limits": {"max_speed_m_s": 0.5, "max_altitude_m": 2.0},
+        "steps": [
+            {"type": "takeoff", "altitude_m": 1.0},
+            {"type": "hover", "duration_s": hover_s},
+            {"type": "explore", "speed_m_s": 0.4, "duration_s": explore},
+            {"type": "land"},
+        ],
+    }
+
+
+@dataclass
+class FlightLog:
+    """True-state track of the vehicle at 20 Hz and the derived summary."""
+
+    track: list[TrueState] = field(default_factory=list)
+    last_t: float = -math.inf
+    hover_window: tuple[float, float] | None = None
+
+    def record(self, s: TrueState) -> None:
+        if s.t - self.last_t >= 0.05:
+            self.last_t = s.t
+            self.track.append(s)
+
+    def summary(self, walls: list[Wall]) -> dict[str, float]:
+        pts = [(s.position[0], s.position[1]) for s in self.track if s.altitude_m > 0.2]
+        dist = sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
+        clear = [min(segment_distance(p, w) for w in walls) for p in pts] or [math.inf]
+        collisions = 0
+        inside = False
+        for c in clear:
+            hit = c < VEHICLE_RADIUS_M
+            collisions += hit and not inside
+            inside = hit
+        out = {"distance_m": dist, "min_clearance_m": float(min(clear)),
+               "collisions": float(collisions)}
+        if self.hover_window is not None:
+            t0, t1 = self.hover_window
+            hold = [s.position for s in self.track if t0 <= s.t <= t1]
+            if len(hold) > 2:
+                ref = np.asarray(hold[0][:2])
+                dev = np.linalg.norm(np.asarray([h[:2] for h in hold]) - ref, axis=1)
+                out["loiter_median_m"] = float(np.median(dev))
+                out["loiter_p95_m"] = float(np.percentile(dev, 95))
+        return out
+
+
+class ClosedLoopWorld:
+    """The arena, both radars rendered from the vehicle's true state on request."""
+
+    def __init__(self, vehicle: SimVehicle, floor: str, seed: int, budget_ms: float) -> None:
+        self.vehicle = vehicle
+        self.seeds = np.random.SeedSequence(seed)
+        rng = np.random.default_rng(self.seeds.spawn(1)[0])
+        self.down_scene = make_down_scene(floor, rng, 400, center=(0.0, 0.0))
+        self.front_scene = walls_scene([(m, w.a, w.b) for m, w in arena_walls()], rng, floor)
+        self.budget_ms = budget_ms
+
+    def frames_for(self, role: str) -> Callable[[RadarConfig], FrameBytes]:
+        """``EmulatedRadar`` callback: the frame source for the cfg the sensor was sent."""
+        def make(radar: RadarConfig) -> FrameBytes:
+            scene = self.down_scene if role == "down" else self.front_scene
+            rng = np.random.default_rng(self.seeds.spawn(1)[0])  # one generator per thread
+            renderer = RadarRenderer(radar, role, scene, rng)
+
+            def frame(_index: int) -> bytes:
+                raw = renderer.render(self.vehicle.truth())
+                renderer.adapt(self.budget_ms / 2)
+                return raw
+
+            return frame
+        return make
+
+
+@dataclass
+class Demo:
+    """Everything ``batmobility demo`` starts; :meth:`close` stops it in reverse order."""
+
+    profile: Profile
+    vehicle: SimVehicle
+    rigs: dict[str, EmulatedRadar]
+    agent: Agent
+    station: Any
+    log: FlightLog
+    url: str
+    tokens: dict[str, str]
+
+    def close(self) -> None:
+        self.agent.stop()
+        for rig in self.rigs.values():
+            rig.close()
+        self.vehicle.close()
+        if self.station is not None:
+            self.station.stop()
+
+
+class StationThread:
+    """The ground station's uvicorn server on a background thread."""
+
+    def __init__(self, port: int, data_dir: Path, tokens: dict[str, str], viser: bool) -> None:
+        import uvicorn
+
+        from groundstation.app import create_app
+        from groundstation.settings import load_settings
+
+        settings = load_settings(
+            None, host="127.0.0.1", port=port, data_dir=data_dir, viser=viser,
+            operator_token=tokens["operator"], viewer_token=tokens["viewer"],
+            agent_token=tokens["agent"],
+        )
+        config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port,
+                                log_level="warning", ws_max_size=1 << 20, lifespan="on")
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, name="groundstation",
+                                       daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not self.server.started:
+            raise RuntimeError("the ground station did not start within 20 s")
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(10.0)
+
+
+def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
+               seed: int = 0, station: bool = True, viser: bool = True,
+               data_dir: Path = Path("data/demo"), budget_ms: float = 8.0,
+               models_dir: Path | None = None) -> Demo:
+    """Start the simulated world, the radars, PX4, the agent and the ground station."""
+    prof = load_profile(profile)
+    clock = WallClock()
+    vehicle = SimVehicle(SimVehicleConfig(listen_port=0), clock)
+    log = FlightLog()
+    vehicle.on_step(log.record)
+    vehicle.start()
+    world = ClosedLoopWorld(vehicle, floor, seed, budget_ms)
+    rigs = {
+        "down": EmulatedRadar(prof.down.board, world.frames_for("down")).start(),
+        "front": EmulatedRadar(prof.front.board, world.frames_for("front")).start(),
+    }
+    tokens = {k: secrets.token_urlsafe(18) for k in ("operator", "viewer", "agent")}
+    gs = StationThread(port, data_dir, tokens, viser) if station else None
+    cfg = AgentConfig(
+        vehicle_id="bat1",
+        profile=profile,
+        models_dir=models_dir,
+        sources=SourcesConfig(down=rigs["down"].url(), front=rigs["front"].url()),
+        mavlink={"connection": f"udpout:127.0.0.1:{vehicle.port}"},  # type: ignore[arg-type]
+        groundstation=GroundStationConfig(
+            url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
+            token=tokens["agent"] if station else None),
+        limits={"max_horizontal_m_s": 0.6, "max_vertical_m_s": 0.6},  # type: ignore[arg-type]
+        recording={"dir": data_dir / "recordings"},  # type: ignore[arg-type]
+    )
+    agent = Agent(cfg).start()
+    url = f"http://127.0.0.1:{port}/#token={tokens['operator']}"
+    return Demo(prof, vehicle, rigs, agent, gs, log, url, tokens)
