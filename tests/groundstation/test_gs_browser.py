@@ -226,3 +226,20 @@ def test_recording_from_the_dashboard(page: Page, live: LiveStation):
         row.locator("button").click()
     path = dl.value.path()
     assert Path(path).read_bytes() == (live.station.recorder.path("from-browser")).read_bytes()
+
+
+def test_wrong_token_asks_again(browser, live, vehicle):  # type: ignore[no-untyped-def]
+    page = browser.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.goto(f"{live.http}/#token=not-a-valid-token-at-all")
+        sync_api.expect(page.locator("#login")).to_be_visible()
+        sync_api.expect(page.locator("#login-error")).to_have_text("token not accepted")
+        page.locator("#token-input").fill(VIEWER)
+        page.locator("#login-form button").click()
+        page.wait_for_function("document.body.dataset.ready === '1'", timeout=10_000)
+        sync_api.expect(page.locator("#role-badge")).to_have_text("viewer")
+    finally:
+        page.close()
+    assert errors == []

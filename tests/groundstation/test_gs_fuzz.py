@@ -4,6 +4,7 @@ and matching its schema. Kept short: a few examples per operation."""
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -17,9 +18,14 @@ schemathesis = pytest.importorskip("schemathesis")
 from schemathesis.checks import positive_data_acceptance  # noqa: E402
 
 APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="batmobility-gs-fuzz-"))))
-_lifespan = TestClient(APP)
-_lifespan.__enter__()  # the station lives for the module; closed at interpreter exit
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def station() -> Iterator[None]:
+    """Run the app's lifespan (the station) around the module's fuzz cases."""
+    with TestClient(APP):
+        yield
 
 
 @schema.auth()

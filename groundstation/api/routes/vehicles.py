@@ -34,7 +34,8 @@ STATS_PERIOD_S = 1.0
 @router.get("")
 def list_vehicles(_: ViewerDep, station: StationDep) -> list[dict[str, Any]]:
     """Every vehicle seen since the station started, connected or not."""
-    return [station.vehicle_summary(s) for _, s in sorted(station.vehicles.sessions.items())]
+    sessions = station.vehicles.sessions
+    return [station.vehicle_summary(sessions[vid]) for vid in sorted(sessions)]
 
 
 @router.get("/{vehicle_id}", responses={404: {"description": "unknown vehicle"}})
