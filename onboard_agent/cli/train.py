@@ -86,7 +86,7 @@ def train_command(
     = "velocity",
     patience: Annotated[int | None, typer.Option(help="early-stop patience, epochs")] = None,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
-    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 1,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 420.0,
     ship: Annotated[bool, typer.Option("--ship", help="copy to --models + write model card")]
     = False,

@@ -75,7 +75,11 @@ class TrainConfig(BaseModel):
     patience: int = Field(default=12, ge=1, le=1000, description="epochs without improvement")
     augment: bool = True
     seed: int = Field(default=1, ge=0)
-    threads: int = Field(default=2, ge=1, le=64, description="torch intra-op threads")
+    threads: int = Field(
+        default=1, ge=1, le=64,
+        description="torch intra-op threads (1: OpenMP spin-waits make 2+ threads several times "
+        "slower on a shared 2-core machine)",
+    )
     time_budget_s: float = Field(default=420.0, gt=0, description="wall-clock cap per run")
     progress: bool = True
 
