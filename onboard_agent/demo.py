@@ -15,13 +15,16 @@ holds position (the loiter measurement), explores with avoidance, and lands.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
+import multiprocessing as mp
 import secrets
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -148,24 +151,109 @@ class ClosedLoopWorld:
         return make
 
 
+def _world_main(conn: Connection, profile: str, floor: str, seed: int,
+                budget_ms: float) -> None:
+    """The simulated hardware's process: PX4, both radar rigs, the true-state log.
+
+    Answers requests on ``conn``: ``("query",)`` -> state dict, ``("hover", t0, t1)`` sets the
+    loiter window, ``("summary",)`` -> summary dict, ``("stop",)`` closes everything.
+    """
+    prof = load_profile(profile)
+    vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock())
+    log = FlightLog()
+    vehicle.on_step(log.record)
+    vehicle.start()
+    world = ClosedLoopWorld(vehicle, floor, seed, budget_ms)
+    rigs = {
+        "down": EmulatedRadar(prof.down.board, world.frames_for("down")).start(),
+        "front": EmulatedRadar(prof.front.board, world.frames_for("front")).start(),
+    }
+    conn.send({"vehicle_port": vehicle.port, "urls": {k: r.url() for k, r in rigs.items()}})
+    walls = [w for _, w in arena_walls()]
+    try:
+        while True:
+            msg = conn.recv()
+            if msg[0] == "query":
+                tr = vehicle.truth()
+                radars = {k: r.sensor.radar for k, r in rigs.items()}
+                conn.send({
+                    "t": tr.t, "position": tr.position, "altitude_m": tr.altitude_m,
+                    "armed": tr.armed, "flow_counts": list(vehicle.flow_quality_counts),
+                    "frame_period_ms": {k: (r.frame_period_ms if r else None)
+                                        for k, r in radars.items()},
+                })
+            elif msg[0] == "hover":
+                log.hover_window = (float(msg[1]), float(msg[2]))
+                conn.send(True)
+            elif msg[0] == "summary":
+                conn.send(log.summary(walls))
+            else:
+                break
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        for rig in rigs.values():
+            rig.close()
+        vehicle.close()
+
+
+class SimWorld:
+    """The simulated PX4 and radars in a child process, reached only through their wire
+    protocols (MAVLink/UDP, DCA1000/UDP, TI CLI/pty), like hardware; queries for the demo's
+    bookkeeping go over a pipe."""
+
+    def __init__(self, profile: str, floor: str, seed: int, budget_ms: float) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._lock = threading.Lock()
+        self.proc = ctx.Process(target=_world_main, args=(child, profile, floor, seed,
+                                                          budget_ms), name="sim-world",
+                                daemon=True)
+        self.proc.start()
+        if not self._conn.poll(60):
+            self.proc.kill()
+            raise RuntimeError("the simulated world did not start within 60 s")
+        info = self._conn.recv()
+        self.vehicle_port: int = info["vehicle_port"]
+        self.urls: dict[str, str] = info["urls"]
+
+    def _ask(self, *msg: Any) -> Any:
+        with self._lock:
+            self._conn.send(msg)
+            return self._conn.recv()
+
+    def query(self) -> dict[str, Any]:
+        """True state, flow messages received by PX4 (quality 0 / > 0), radar frame periods."""
+        return dict(self._ask("query"))
+
+    def set_hover_window(self, t0: float, t1: float) -> None:
+        self._ask("hover", t0, t1)
+
+    def summary(self) -> dict[str, float]:
+        return dict(self._ask("summary"))
+
+    def close(self) -> None:
+        with self._lock, contextlib.suppress(BrokenPipeError, OSError):
+            self._conn.send(("stop",))
+        self.proc.join(10)
+        if self.proc.is_alive():
+            self.proc.kill()
+
+
 @dataclass
 class Demo:
     """Everything ``batmobility demo`` starts; :meth:`close` stops it in reverse order."""
 
     profile: Profile
-    vehicle: SimVehicle
-    rigs: dict[str, EmulatedRadar]
+    world: SimWorld
     agent: Agent
     station: Any
-    log: FlightLog
     url: str
     tokens: dict[str, str]
 
     def close(self) -> None:
         self.agent.stop()
-        for rig in self.rigs.values():
-            rig.close()
-        self.vehicle.close()
+        self.world.close()
         if self.station is not None:
             self.station.stop()
 
@@ -207,24 +295,15 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
                models_dir: Path | None = None) -> Demo:
     """Start the simulated world, the radars, PX4, the agent and the ground station."""
     prof = load_profile(profile)
-    clock = WallClock()
-    vehicle = SimVehicle(SimVehicleConfig(listen_port=0), clock)
-    log = FlightLog()
-    vehicle.on_step(log.record)
-    vehicle.start()
-    world = ClosedLoopWorld(vehicle, floor, seed, budget_ms)
-    rigs = {
-        "down": EmulatedRadar(prof.down.board, world.frames_for("down")).start(),
-        "front": EmulatedRadar(prof.front.board, world.frames_for("front")).start(),
-    }
+    world = SimWorld(profile, floor, seed, budget_ms)
     tokens = {k: secrets.token_urlsafe(18) for k in ("operator", "viewer", "agent")}
     gs = StationThread(port, data_dir, tokens, viser) if station else None
     cfg = AgentConfig(
         vehicle_id="bat1",
         profile=profile,
         models_dir=models_dir,
-        sources=SourcesConfig(down=rigs["down"].url(), front=rigs["front"].url()),
-        mavlink={"connection": f"udpout:127.0.0.1:{vehicle.port}"},  # type: ignore[arg-type]
+        sources=SourcesConfig(down=world.urls["down"], front=world.urls["front"]),
+        mavlink={"connection": f"udpout:127.0.0.1:{world.vehicle_port}"},  # type: ignore[arg-type]
         groundstation=GroundStationConfig(
             url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
             token=tokens["agent"] if station else None),
@@ -233,4 +312,4 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
     )
     agent = Agent(cfg).start()
     url = f"http://127.0.0.1:{port}/#token={tokens['operator']}"
-    return Demo(prof, vehicle, rigs, agent, gs, log, url, tokens)
+    return Demo(prof, world, agent, gs, url, tokens)

@@ -37,7 +37,7 @@ def demo_command(
     Ctrl-C stops everything cleanly. With --duration the run ends by itself with a summary
     (distance flown, collisions, minimum clearance, dropped updates, loiter deviation).
     """
-    from onboard_agent.demo import arena_walls, default_mission, start_demo
+    from onboard_agent.demo import default_mission, start_demo
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
@@ -60,22 +60,23 @@ def demo_command(
         t0 = time.monotonic()
         last_print = 0.0
         hover_started: float | None = None
-        while not stop.wait(0.1):
+        hover_done = False
+        while not stop.wait(0.2):
             ex = agent.executor
-            tr = demo.vehicle.truth()
+            tr = demo.world.query()
             if ex is not None and ex.step == 1 and hover_started is None:
-                hover_started = tr.t + 2.0  # let the take-off transient settle
-            if ex is not None and ex.step >= 2 and hover_started is not None and \
-                    demo.log.hover_window is None:
-                demo.log.hover_window = (hover_started, tr.t)
+                hover_started = tr["t"] + 2.0  # let the take-off transient settle
+            if ex is not None and ex.step >= 2 and hover_started is not None and not hover_done:
+                demo.world.set_hover_window(hover_started, tr["t"])
+                hover_done = True
             now = time.monotonic() - t0
             if now - last_print >= 5.0:
                 last_print = now
                 c = agent.counters.values
+                n, e, _ = tr["position"]
                 typer.echo(f"[{now:5.0f} s] step {ex.step if ex else -1} {ex.state if ex else ''}"
-                           f" pos ({tr.position[0]:+.2f}, {tr.position[1]:+.2f}) alt "
-                           f"{tr.altitude_m:.2f} m  flow updates {c['down_updates']} late "
-                           f"{c['down_late']}")
+                           f" pos ({n:+.2f}, {e:+.2f}) alt {tr['altitude_m']:.2f} m  "
+                           f"flow updates {c['down_updates']} late {c['down_late']}")
             if ex is not None and ex.state not in ("running", "paused"):
                 break
             if duration is not None and now > duration + 30:
@@ -84,8 +85,7 @@ def demo_command(
     except UserError:
         raise
     finally:
-        walls = [w for _, w in arena_walls()]
-        summary = demo.log.summary(walls)
+        summary = demo.world.summary()
         c = dict(agent.counters.values)
         lat = agent.latency_summary()
         demo.close()

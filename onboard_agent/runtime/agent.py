@@ -288,12 +288,13 @@ class Agent:
             self.latencies_ms.append(latency * 1e3)
             self.last_down = up
             self.last_down_t = time.monotonic()
-            if self._switch_started is not None and up.valid:
+            if self._switch_started is not None and up.heatmap is not None:
                 ms = (time.monotonic() - self._switch_started) * 1e3
                 self.switch_times_ms.append(ms)
                 self._switch_started = None
                 self.event("info", "profile",
-                           f"profile {pipe.profile.name} delivering after {ms:.0f} ms")
+                           f"profile {pipe.profile.name}: first heatmap {ms:.0f} ms after the "
+                           "switch command (radar restart + FIFO fill)")
             self._down_telemetry(up, t_sent)
 
     def _down_telemetry(self, up: DownUpdate, t_sent: float) -> None:
