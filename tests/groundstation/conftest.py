@@ -1,84 +1,16 @@
-"""Fixtures: a ground station app with known tokens, a real uvicorn on 127.0.0.1, and a
-synthetic vehicle connected through the real GroundStationLink."""
+"""Fixtures: a live station (real uvicorn on 127.0.0.1) and a synthetic vehicle connected
+through the real GroundStationLink."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-import uvicorn
-from fastapi import FastAPI
+from gs_helpers import AGENT, LiveStation, make_settings, serve
 from gs_vehicle import SyntheticVehicle
 
 from groundstation.app import create_app
-from groundstation.settings import Settings, load_settings
-
-OPERATOR, VIEWER, AGENT = (
-    "operator-token-0123456789",
-    "viewer-token-0123456789",
-    "agent-token-0123456789",
-)
-OP_HEADERS = {"Authorization": f"Bearer {OPERATOR}"}
-VIEW_HEADERS = {"Authorization": f"Bearer {VIEWER}"}
-
-
-def make_settings(data_dir: Path, **kw: object) -> Settings:
-    base: dict[str, object] = dict(
-        data_dir=data_dir,
-        operator_token=OPERATOR,
-        viewer_token=VIEWER,
-        agent_token=AGENT,
-        viser=False,
-        command_timeout_s=3.0,
-    )
-    base.update(kw)
-    return load_settings(None, **base)
-
-
-@dataclass
-class LiveStation:
-    app: FastAPI
-    server: uvicorn.Server
-    port: int
-
-    @property
-    def http(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    @property
-    def agent_url(self) -> str:
-        return f"ws://127.0.0.1:{self.port}/api/agent"
-
-    @property
-    def station(self):  # type: ignore[no-untyped-def]
-        return self.app.state.station
-
-
-def serve(app: FastAPI, port: int = 0, log_level: str = "warning") -> Iterator[LiveStation]:
-    """Run ``app`` in a real uvicorn on 127.0.0.1 (``port`` 0: a free one) until closed."""
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(("127.0.0.1", port))
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, ws_max_size=1 << 20))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not server.started:
-        if time.monotonic() > deadline:
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.01)
-    try:
-        yield LiveStation(app, server, port)
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
 
 
 @pytest.fixture

@@ -10,8 +10,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import AGENT, OP_HEADERS, OPERATOR, VIEW_HEADERS, VIEWER, make_settings
 from fastapi.testclient import TestClient
+from gs_helpers import AGENT, OP_HEADERS, OPERATOR, VIEW_HEADERS, VIEWER, make_settings
 from starlette.websockets import WebSocketDisconnect
 
 from groundstation.app import create_app

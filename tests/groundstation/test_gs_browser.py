@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import AGENT, OPERATOR, VIEWER, LiveStation, make_settings, serve
+from gs_helpers import AGENT, OPERATOR, VIEWER, LiveStation, make_settings, serve
 from gs_vehicle import SyntheticVehicle
 
 from groundstation.app import create_app

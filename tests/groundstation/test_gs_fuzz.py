@@ -8,8 +8,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import OPERATOR, make_settings
 from fastapi.testclient import TestClient
+from gs_helpers import OPERATOR, make_settings
 from hypothesis import HealthCheck, settings
 
 from groundstation.app import create_app

@@ -7,7 +7,7 @@ import time
 
 import httpx
 import pytest
-from conftest import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, make_settings, serve
+from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, make_settings, serve
 from gs_vehicle import SyntheticVehicle
 
 from groundstation.app import create_app

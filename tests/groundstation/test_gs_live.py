@@ -16,7 +16,7 @@ import httpx
 import numpy as np
 import pytest
 import rerun as rr
-from conftest import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, make_settings, serve
+from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, make_settings, serve
 from gs_vehicle import SyntheticVehicle
 from websockets.sync.client import connect
 
