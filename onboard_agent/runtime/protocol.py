@@ -354,7 +354,8 @@ def _problems(exc: ValidationError) -> str:
     for err in exc.errors()[:5]:
         loc = ".".join(str(p) for p in err["loc"]) or "(message)"
         got = err.get("input")
-        shown = "" if isinstance(got, dict | list) else f" (got {str(got)[:60]!r})"
+        secret = loc.endswith("token")  # never echo a token into a reply or a log
+        shown = "" if secret or isinstance(got, dict | list) else f" (got {str(got)[:60]!r})"
         out.append(f"{loc}: {err['msg']}{shown}")
     return "; ".join(out)
 

@@ -192,8 +192,9 @@ def test_every_command_round_trips_and_unknown_kinds_fail():
 def test_hello_ack_and_state():
     hello = Hello(version=1, vehicle_id="sim1", token="t" * 16, profiles=["40hz"])
     assert parse_agent_message(encode(hello)) == hello
-    with pytest.raises(ProtocolError, match=r"hello\.token"):
+    with pytest.raises(ProtocolError, match=r"hello\.token") as exc:
         parse_agent_message(encode(hello).replace("t" * 16, "short"))
+    assert "short" not in str(exc.value)  # a token is never echoed
     ack = Ack.failure("c1", "no mission uploaded")
     assert parse_agent_message(encode(ack)) == ack and not ack.ok
     state = VehicleState(t=1.0, mode="POSCTL", armed=True, aiding=Aiding(flow=True))
