@@ -117,6 +117,7 @@ def test_dashboard_shows_live_telemetry(page: Page, live: LiveStation):
     sync_api.expect(pg.locator("#st-link")).to_have_text("connected")
     p_right = float(pg.locator("#sector-right").get_attribute("data-p"))
     assert p_right in (0.0, 0.9)  # the synthetic vehicle's right sector toggles 0 / 0.9
+    sync_api.expect(pg.locator(".front .axes")).to_have_text("rows 0..3 m, cols -45..45 deg")
     sync_api.expect(pg.locator("#viz-link")).to_be_visible()
     ARTIFACTS.mkdir(exist_ok=True)
     pg.screenshot(path=str(ARTIFACTS / "dashboard.png"), full_page=True)

@@ -25,6 +25,14 @@ export class HeatmapView {
     this.pending = hm; // drawn at the next animation frame: newest wins
   }
 
+  // "rows lo..hi unit, cols lo..hi deg" under the canvas, when the axes change
+  axes(hm, rowUnit) {
+    const f = (v) => Number(v.toFixed(2));
+    const text = `rows ${f(hm.rowRange[0])}..${f(hm.rowRange[1])} ${rowUnit}, cols ${f(hm.colRange[0])}..${f(hm.colRange[1])} deg`;
+    const cap = this.canvas.closest("figure").querySelector(".axes");
+    if (cap && cap.textContent !== text) cap.textContent = text;
+  }
+
   draw() {
     const hm = this.pending;
     if (!hm) return;

@@ -57,7 +57,13 @@ function main(role) {
   $("pause-plots").onchange = (e) => { plots.paused = e.target.checked; };
 
   const handlers = {
-    heatmap: [(m) => { views[m.kind]?.update(m); if (m.kind === "front") sectors.layout(m.colRange); }],
+    heatmap: [(m) => {
+      const view = views[m.kind];
+      if (!view) return;
+      view.update(m);
+      view.axes(m, m.kind === "front" ? "m" : "m/s");
+      if (m.kind === "front") sectors.layout(m.colRange);
+    }],
     flow: [(m) => plots.onFlow(m)],
     obstacles: [(m) => { plots.onObstacles(m); sectors.update(m); }],
     timings: [(m) => plots.onTimings(m)],
