@@ -7,6 +7,7 @@ Makefile's test target installs chromium). Screenshots go to tests/artifacts/.
 
 from __future__ import annotations
 
+import re
 import shutil
 import time
 from collections.abc import Iterator
@@ -139,6 +140,10 @@ def test_profile_switch_round_trip(page: Page, vehicle: SyntheticVehicle):
 def test_tuner_validates_inline(page: Page):
     pg = page.page
     sync_api.expect(pg.locator("#tuner-result")).to_have_text("valid")  # a profile is loaded
+    # the tuner follows the vehicle's active profile until the operator edits it
+    sync_api.expect(pg.locator("#st-profile")).to_have_text(re.compile(r"^\d+hz$"))
+    active = pg.locator("#st-profile").text_content()
+    sync_api.expect(pg.locator("#tuner-name")).to_have_value(f"{active}-tuned")
     pg.locator("#tune-flow-heatmap_rows").fill("999")
     sync_api.expect(pg.locator("#tuner-problems")).to_contain_text("flow.heatmap_rows")
     sync_api.expect(pg.locator("#tune-flow-heatmap_rows")).to_have_class("invalid")

@@ -50,7 +50,7 @@ function main(role) {
   const events = new EventLog($("event-log"));
   const tuner = new Tuner(vid);
   // the tuner follows the selected profile, but never overwrites an edit in progress
-  const profiles = new ProfilesPanel(vid, (name, data, auto) => (!auto || !tuner.data) && tuner.load(name, data));
+  const profiles = new ProfilesPanel(vid, (name, data, auto) => (!auto || !tuner.edited) && tuner.load(name, data));
   tuner.onSaved = () => profiles.refresh();
   const mission = new MissionEditor(vid, () => state.profile);
   new RecordingsPanel(vid);

@@ -148,6 +148,7 @@ export class Tuner {
 
   load(name, data) {
     this.data = structuredClone(data);
+    this.edited = false; // set by the first edit; automatic loads then leave the form alone
     for (const [path, input] of Object.entries(this.inputs)) input.value = getPath(data, path) ?? "";
     document.getElementById("tuner-name").value = `${name}-tuned`;
     this.validate();
@@ -163,6 +164,7 @@ export class Tuner {
   }
 
   changed() {
+    this.edited = true;
     clearTimeout(this.timer);
     this.timer = setTimeout(() => this.validate(), 250);
   }
