@@ -3,8 +3,11 @@
 Definition (the fast estimator and the plain reference compute the same thing):
 
 1. boresight beam ``b[l, n] = sum_c cube[l, c, n]`` (coherent sum of all 12 channels);
-2. static clutter removal: subtract the mean over the loops of the batch (TX-RX leakage,
-   radome and airframe returns are constant over a frame);
+2. static clutter handling: TX-RX leakage, radome and airframe returns sit at fixed ranges
+   below ``min_altitude_m``; the Hann window keeps their sidelobes out of the search window,
+   which starts at ``min_altitude_m``. Nothing is subtracted: the floor under a hovering
+   drone is as static as the leakage, so removing the mean over loops (the artifact's
+   choice) would remove the ground exactly when the vehicle holds position;
 3. range profile ``p[r] = sum_l |sum_n w[n] b[l, n] exp(-2 pi j r n / N_s)|^2`` with a Hann
    window ``w``;
 4. peak search over the bins between the minimum and maximum valid altitude, parabolic
@@ -15,8 +18,7 @@ Definition (the fast estimator and the plain reference compute the same thing):
    linearly from 0 at ``min_snr_db`` to 1 at ``full_snr_db``. Valid when the SNR reaches
    ``min_snr_db`` and the altitude lies within [min_altitude_m, max_altitude_m].
 
-Because of step 2 a radar that is perfectly still over a still floor sees no ground (the
-artifact has the same property); in flight, vibration and motion keep the ground return.
+A radar perfectly still over a still floor therefore still measures its altitude.
 """
 
 from __future__ import annotations
@@ -114,23 +116,18 @@ class AltitudeSearch:
 
 
 class AltitudeEstimator:
-    """Fast altitude: windowed, clutter-removed boresight, range FFT, power over loops."""
+    """Fast altitude: windowed boresight, range FFT, power summed over loops."""
 
     def __init__(self, radar: RadarConfig, limits: AltitudeLimits, max_loops: int) -> None:
         self.search = AltitudeSearch(radar, limits)
         self._window = range_window(radar.samples).astype(np.float32)
         self._beam = np.empty((max_loops, radar.samples), dtype=np.complex64)
-        self._ones = np.ones(max_loops, dtype=np.complex64)
-        self._mean = np.empty(radar.samples, dtype=np.complex64)
 
     def estimate(self, boresight: np.ndarray) -> AltitudeEstimate:
         """Altitude from the boresight beam, complex (loops, samples)."""
         n = boresight.shape[0]
         beam = self._beam[:n]
         np.multiply(boresight, self._window, out=beam)
-        np.matmul(self._ones[:n], beam, out=self._mean)
-        self._mean *= np.float32(1.0 / n)
-        beam -= self._mean  # static clutter (mean over loops), windowed
         spectrum = scipy.fft.fft(beam, axis=1, overwrite_x=True)
         bins = spectrum.T[: self.search.bins_needed]
         return self.search.estimate(np.vecdot(bins, bins).real)

@@ -67,9 +67,8 @@ def doppler_angle_map(loops: np.ndarray, profile: Profile) -> np.ndarray:
 
 
 def altitude_power_profile(cube: np.ndarray, bins: int) -> np.ndarray:
-    """Range power profile of the clutter-removed boresight beam (first ``bins`` bins)."""
+    """Range power profile of the boresight beam (first ``bins`` bins)."""
     beam = cube.sum(axis=1)
-    beam = beam - beam.mean(axis=0)
     spectrum = np.fft.fft(beam * range_window(cube.shape[2]), axis=1)
     return (np.abs(spectrum) ** 2).sum(axis=0)[:bins]
 

@@ -40,12 +40,16 @@ def test_altitude_within_one_range_bin(h: float, seed: int) -> None:
     assert ref.altitude_m == pytest.approx(alt.altitude_m, abs=1e-4)
 
 
-def test_static_floor_is_removed_as_clutter() -> None:
-    """Mean-over-loops removal: a perfectly still radar over a still floor sees no ground."""
+def test_hovering_still_sees_the_floor_through_strong_leakage() -> None:
+    """A still radar over a still floor keeps its altitude; leakage and airframe returns
+    close to the radar (much stronger than the floor) do not capture the peak."""
     p = profile("40hz")
-    cube = frame_cube(p.down, floor_patch(1.5, 0.0), 0, noise_std=3.0)
+    leakage = [Scatterer((0.0, 0.0, 0.03), (0.0, 0.0, 0.0), 3000.0, 0.0),
+               Scatterer((0.05, 0.0, 0.08), (0.0, 0.0, 0.0), 800.0, 1.0)]
+    cube = frame_cube(p.down, floor_patch(1.5, 0.0) + leakage, 0, noise_std=3.0)
     alt = FlowProcessor(p).update(cube).altitude
-    assert not alt.valid and "SNR" in alt.reason and alt.confidence == 0.0
+    assert alt.valid, alt.reason
+    assert abs(alt.altitude_m - 1.5) <= p.down.range_resolution_m
 
 
 def test_limits_and_range_bias() -> None:
