@@ -85,6 +85,8 @@ def train_command(
     loss: Annotated[str, typer.Option(help="flow loss: velocity (m/s) or flow (arctan v/h)")]
     = "velocity",
     patience: Annotated[int | None, typer.Option(help="early-stop patience, epochs")] = None,
+    augment: Annotated[bool, typer.Option(help="flow: mirror angle columns + negate velocity")]
+    = True,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads")] = 1,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 420.0,
@@ -121,7 +123,8 @@ def train_command(
         "seed": seed, "threads": threads, "time_budget_s": time_budget,
     }
     for n in names:
-        kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss)
+        kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss,
+                  augment=augment)
         if epochs is not None:
             kw["epochs"] = epochs
         if patience is not None:
