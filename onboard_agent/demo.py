@@ -35,6 +35,7 @@ from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
+from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.sim.closed_loop import RadarRenderer
 from onboard_agent.sim.dca1000_emulator import EmulatedRadar, FrameBytes
 from onboard_agent.sim.scenes import make_down_scene, walls_scene
@@ -158,6 +159,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     Answers requests on ``conn``: ``("query",)`` -> state dict, ``("hover", t0, t1)`` sets the
     loiter window, ``("summary",)`` -> summary dict, ``("stop",)`` closes everything.
     """
+    single_threaded_blas()  # the renderers' small matrix products, like the agent's
     prof = load_profile(profile)
     vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock())
     log = FlightLog()

@@ -56,6 +56,7 @@ from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
     ForwardPipeline,
+    single_threaded_blas,
     stream_mismatch,
 )
 from onboard_agent.runtime.recorder import Recorder
@@ -110,6 +111,7 @@ class Agent:
 
     def __init__(self, config: AgentConfig, source_factory: SourceFactory | None = None,
                  stack: FlightStack | None = None) -> None:
+        single_threaded_blas()
         self.config = config
         self.models_dir = config.models_dir
         self._source_factory = source_factory or self._open_configured

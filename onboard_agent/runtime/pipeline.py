@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from onboard_agent.dsp.capon import CaponProcessor
 from onboard_agent.dsp.flow import FlowProcessor
@@ -30,6 +31,16 @@ from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
 
 SECTORS: tuple[str, ...] = ("left", "center", "right")
+
+
+def single_threaded_blas() -> None:
+    """Limit numpy's BLAS to one thread for the whole process.
+
+    The pipelines' matrices are small: BLAS worker threads only add hand-offs, and on a
+    busy 2-core computer their spin-waits made a 0.3 ms downward update take 60 ms (measured).
+    Parallelism comes from the pipelines' own threads instead.
+    """
+    threadpool_limits(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from onboard_agent.runtime.pipeline import (
     DownwardPipeline,
     ForwardPipeline,
     adopt_stream,
+    single_threaded_blas,
     stream_mismatch,
 )
 
@@ -69,6 +70,7 @@ def _fmt(v: float, digits: int = 6) -> str:
 def replay_capture(path: Path, out: Path, profile: str | None = None,
                    models_dir: Path | None = None, progress: bool = True) -> ReplaySummary:
     """Run the pipeline over ``path`` and write the CSV to ``out``."""
+    single_threaded_blas()
     src = ReplaySource(Path(path))
     prof = capture_profile(src, profile)
     role = src.role
