@@ -85,8 +85,8 @@ def train_command(
     loss: Annotated[str, typer.Option(help="flow loss: velocity (m/s) or flow (arctan v/h)")]
     = "velocity",
     patience: Annotated[int | None, typer.Option(help="early-stop patience, epochs")] = None,
-    augment: Annotated[bool, typer.Option(help="flow: mirror angle columns + negate velocity")]
-    = True,
+    augment: Annotated[bool, typer.Option(help="flow: mirror angle columns + negate velocity "
+                                          "(off: TDM breaks the mirror symmetry)")] = False,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads")] = 1,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 420.0,

@@ -8,10 +8,13 @@ validation metric = RMSE of the same quantity.
 Collision: cross-entropy, at most 20 epochs, validation metric = accuracy. Both stop early
 after ``patience`` epochs without improvement or when ``time_budget_s`` is spent.
 
-Augmentation (flow, on by default): per axis with probability 0.5 the angle columns of that
-channel are mirrored and that velocity component negated. The angle grid is symmetric, and
-``v_r = -v sin(theta)`` is odd in theta, so this is an exact symmetry of the physics (unlike a
-doppler flip, which also negates vertical motion and is one bin off for even row counts).
+Augmentation (flow, off by default): per axis with probability 0.5 the angle columns of that
+channel are mirrored and that velocity component negated. ``v_r = -v sin(theta)`` is odd in
+theta, but the TDM array is not mirror-symmetric: the elements of each sub-array come from two
+TX slots, and the motion-induced phase between slots (4 pi v_r T_c / lambda, ~0.6 rad at 1 m/s)
+skews the angle spectrum per doppler bin in a direction fixed by the layout. Mirrored maps are
+therefore not what the radar sees; on the simulator's 40hz data the augmentation made the test
+median flow error 2.4x worse (0.115 vs 0.047 rad/s on X), so it is opt-in.
 
 Before each validation the BatchNorm statistics are recomputed over up to 2048 training
 samples with the current weights (see :func:`_recalibrate_bn`).
@@ -73,7 +76,7 @@ class TrainConfig(BaseModel):
     lr: float = Field(default=1e-4, gt=0, le=1.0)
     loss: Literal["velocity", "flow"] = "velocity"
     patience: int = Field(default=12, ge=1, le=1000, description="epochs without improvement")
-    augment: bool = True
+    augment: bool = False
     seed: int = Field(default=1, ge=0)
     threads: int = Field(
         default=1, ge=1, le=64,

@@ -85,3 +85,23 @@ def test_bad_datasets_are_user_errors(tmp_path: Path, profile) -> None:
 def test_config_limits_name_the_field() -> None:
     with pytest.raises(ValueError, match="batch_size"):
         TrainConfig(task="flow", profile="40hz", arch="micro", batch_size=0)
+
+
+def test_angle_mirror_augmentation_flips_columns_and_negates_velocity(data_root: Path) -> None:
+    import torch
+
+    from onboard_agent.learn.train import _Flow
+
+    task = _Flow(TrainConfig(task="flow", profile="50hz", arch="nano", data_root=data_root,
+                             augment=True))
+    orig = tuple(t[:64].clone() for t in task.tensors("train"))
+    batch = tuple(t.clone() for t in orig)
+    task.augment(batch, torch.Generator().manual_seed(0))
+    x0, v0, _, f0 = orig
+    x, v, _, f = batch
+    for c in range(2):
+        flipped = v[:, c] == -v0[:, c]
+        assert 0 < int(flipped.sum()) < 64  # about half, drawn per axis
+        assert torch.equal(x[flipped, c], torch.flip(x0[flipped, c], dims=(-1,)))
+        assert torch.equal(x[~flipped, c], x0[~flipped, c])
+        assert torch.equal(f[flipped, c], -f0[flipped, c])
