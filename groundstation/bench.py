@@ -63,7 +63,7 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else math.nan
 
 
-def _serve_station(data_dir: str, ports: mp.Queue) -> None:
+def serve_station(data_dir: str, ports: mp.Queue) -> None:
     """Station process: uvicorn on a free 127.0.0.1 port, reported through ``ports``."""
     settings = load_settings(None, data_dir=Path(data_dir), viser=False, **TOKENS)
     sock = socket.socket()
@@ -73,7 +73,7 @@ def _serve_station(data_dir: str, ports: mp.Queue) -> None:
     server.run(sockets=[sock])
 
 
-def _browsers(url: str, n: int, seconds: float, out: mp.Queue) -> None:
+def browser_clients(url: str, n: int, seconds: float, out: mp.Queue) -> None:
     """Browser process: ``n`` clients read everything for ``seconds``; reports
     (received frames, flow latencies in ms)."""
     from websockets.asyncio.client import connect
@@ -138,7 +138,7 @@ def run_bench(browsers: int, seconds: float, rate_hz: float) -> list[Phase]:
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp:
         ports: mp.Queue = ctx.Queue()
-        station = ctx.Process(target=_serve_station, args=(tmp, ports), daemon=True)
+        station = ctx.Process(target=serve_station, args=(tmp, ports), daemon=True)
         station.start()
         try:
             port = ports.get(timeout=30)
@@ -162,7 +162,8 @@ def _phase(ctx: Any, port: int, n: int, seconds: float, rate_hz: float) -> Phase
             raise RuntimeError(f"bench agent could not connect: {link.last_error}")
     out: mp.Queue = ctx.Queue()
     stream_url = f"ws://127.0.0.1:{port}/api/vehicles/{vid}/stream"
-    pool = ctx.Process(target=_browsers, args=(stream_url, n, seconds + 3.0, out), daemon=True)
+    pool = ctx.Process(target=browser_clients, args=(stream_url, n, seconds + 3.0, out),
+                       daemon=True)
     if n:
         pool.start()
         time.sleep(2.0)  # let the browser process start and connect

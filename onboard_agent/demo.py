@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from onboard_agent.flight.clock import WallClock
+from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.runtime.agent import Agent
@@ -152,9 +153,22 @@ class ClosedLoopWorld:
         return make
 
 
+def _replayed(path: Path) -> Callable[[RadarConfig], FrameBytes]:
+    """``EmulatedRadar`` callback streaming a capture folder's raw frames in a loop."""
+    frames = [raw.data for raw in CaptureReader(path).raw_frames()]
+
+    def make(_radar: RadarConfig) -> FrameBytes:
+        return lambda index: frames[index % len(frames)]
+
+    return make
+
+
 def _world_main(conn: Connection, profile: str, floor: str, seed: int,
-                budget_ms: float) -> None:
+                budget_ms: float, replay: dict[str, Path] | None = None) -> None:
     """The simulated hardware's process: PX4, both radar rigs, the true-state log.
+
+    The radars render the arena from the vehicle's true state, or, with ``replay``, stream
+    capture folders (role -> folder) in a loop at their real frame rate.
 
     Answers requests on ``conn``: ``("query",)`` -> state dict, ``("hover", t0, t1)`` sets the
     loiter window, ``("summary",)`` -> summary dict, ``("stop",)`` closes everything.
@@ -167,8 +181,9 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     vehicle.start()
     world = ClosedLoopWorld(vehicle, floor, seed, budget_ms)
     rigs = {
-        "down": EmulatedRadar(prof.down.board, world.frames_for("down")).start(),
-        "front": EmulatedRadar(prof.front.board, world.frames_for("front")).start(),
+        role: EmulatedRadar(prof.radar(role).board,
+                            _replayed(replay[role]) if replay else world.frames_for(role)).start()
+        for role in ("down", "front")
     }
     conn.send({"vehicle_port": vehicle.port, "urls": {k: r.url() for k, r in rigs.items()}})
     walls = [w for _, w in arena_walls()]
@@ -204,12 +219,13 @@ class SimWorld:
     protocols (MAVLink/UDP, DCA1000/UDP, TI CLI/pty), like hardware; queries for the demo's
     bookkeeping go over a pipe."""
 
-    def __init__(self, profile: str, floor: str, seed: int, budget_ms: float) -> None:
+    def __init__(self, profile: str, floor: str = "carpet", seed: int = 0,
+                 budget_ms: float = 8.0, replay: dict[str, Path] | None = None) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._lock = threading.Lock()
         self.proc = ctx.Process(target=_world_main, args=(child, profile, floor, seed,
-                                                          budget_ms), name="sim-world",
+                                                          budget_ms, replay), name="sim-world",
                                 daemon=True)
         self.proc.start()
         if not self._conn.poll(60):

@@ -11,6 +11,7 @@ from typing import Annotated
 
 import typer
 
+from onboard_agent.cli.bench import bench_group
 from onboard_agent.paths import CONFIGS
 
 
@@ -74,6 +75,22 @@ def replay_command(
                f"{s.valid} valid updates, {s.gappy} gappy frames")
 
 
+def bench_agent_command(
+    profile: Annotated[str, typer.Option(help="profile to run")] = "50hz",
+    seconds: Annotated[float, typer.Option(min=5, max=3600, help="measured window")] = 60.0,
+    browsers: Annotated[int, typer.Option(min=0, max=100, help="dashboard clients")] = 10,
+    models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
+) -> None:
+    """The agent at full rate: replayed raw frames of both radars through the DCA1000
+    emulators, simulated PX4, a ground station with dashboard clients. Reports late and lost
+    updates, end-to-end latency p50/p99, CPU per core and memory (use --seconds 600 for the
+    soak); the pipeline is compared with the plain reference DSP on the same frames."""
+    from onboard_agent.bench_agent import report, run_agent_bench
+
+    typer.echo(report(run_agent_bench(profile, seconds, browsers, models_dir=models)))
+
+
 def register(app: typer.Typer) -> None:
     app.command("agent")(agent_command)
     app.command("replay")(replay_command)
+    bench_group(app).command("agent")(bench_agent_command)

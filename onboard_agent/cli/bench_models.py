@@ -19,6 +19,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from onboard_agent.cli.bench import bench_group
 from onboard_agent.paths import MODELS
 from onboard_agent.radar.profile import available_profiles, load_profile
 
@@ -95,10 +96,5 @@ def models_command(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``models`` to the ``bench`` group (created here if no other module made it)."""
-    group = next((g.typer_instance for g in app.registered_groups if g.name == "bench"), None)
-    if group is None:
-        group = typer.Typer(help="Benchmarks: median and p99 with the ratio to a plain "
-                            "reference in the same process.", no_args_is_help=True)
-        app.add_typer(group, name="bench")
-    group.command("models")(models_command)
+    """Add ``models`` to the ``bench`` group."""
+    bench_group(app).command("models")(models_command)

@@ -6,6 +6,7 @@ from typing import Annotated
 
 import typer
 
+from onboard_agent.cli.bench import bench_group
 from onboard_agent.radar.bench import fastest_profile_mbps, reassembly_timings, sustained
 from onboard_agent.radar.profile import load_profile
 
@@ -36,10 +37,5 @@ def radar_command(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``radar`` to the ``bench`` group (created here if no other module made it)."""
-    group = next((g.typer_instance for g in app.registered_groups if g.name == "bench"), None)
-    if group is None:
-        group = typer.Typer(help="Benchmarks: median and p99 with the ratio to a plain "
-                            "reference in the same process.", no_args_is_help=True)
-        app.add_typer(group, name="bench")
-    group.command("radar")(radar_command)
+    """Add ``radar`` to the ``bench`` group."""
+    bench_group(app).command("radar")(radar_command)

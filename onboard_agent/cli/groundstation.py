@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from onboard_agent.cli.bench import bench_group
+
 
 def groundstation(
     host: Annotated[
@@ -62,12 +64,4 @@ def bench_groundstation(
 
 def register(app: typer.Typer) -> None:
     app.command("groundstation")(groundstation)
-    group = next((g.typer_instance for g in app.registered_groups if g.name == "bench"), None)
-    if group is None:
-        group = typer.Typer(
-            help="Benchmarks: median and p99 with the ratio to a plain "
-            "reference in the same process.",
-            no_args_is_help=True,
-        )
-        app.add_typer(group, name="bench")
-    group.command("groundstation")(bench_groundstation)
+    bench_group(app).command("groundstation")(bench_groundstation)
