@@ -82,6 +82,8 @@ def train_command(
     = None,
     batch_size: Annotated[int, typer.Option(help="batch size (paper: 128)")] = 128,
     lr: Annotated[float, typer.Option(help="Adam learning rate (paper: 1e-4)")] = 1e-4,
+    lr_plateau: Annotated[float, typer.Option(help="lr factor after 4 flat epochs (0: off)")]
+    = 0.0,
     loss: Annotated[str, typer.Option(help="flow loss: velocity (m/s) or flow (arctan v/h)")]
     = "velocity",
     patience: Annotated[int | None, typer.Option(help="early-stop patience, epochs")] = None,
@@ -120,7 +122,7 @@ def train_command(
 
     common: dict[str, Any] = {
         "data_root": data, "runs_root": runs, "batch_size": batch_size, "lr": lr,
-        "seed": seed, "threads": threads, "time_budget_s": time_budget,
+        "seed": seed, "threads": threads, "time_budget_s": time_budget, "lr_plateau": lr_plateau,
     }
     for n in names:
         kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss,

@@ -30,7 +30,8 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
     except (OSError, json.JSONDecodeError) as exc:
         raise UserError(f"{run_dir}: not a complete training run ({exc})") from None
     meta = met.get("data_meta", {})
-    flag = (f"--profile {cfg['profile']} --loss {cfg['loss']}" if cfg["task"] == "flow"
+    aug = "--augment" if cfg.get("augment") else "--no-augment"
+    flag = (f"--profile {cfg['profile']} --loss {cfg['loss']} {aug}" if cfg["task"] == "flow"
             else f"--collision --collision-data {cfg['profile']}")
     lines = [
         f"# Model card: {name}",
@@ -50,7 +51,8 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
         *_fmt(met["test"]), "",
         "## Reproduce", "",
         f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} "
-        f"--lr {cfg['lr']:g} --batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "
+        f"--lr {cfg['lr']:g} --lr-plateau {cfg.get('lr_plateau', 0):g} "
+        f"--batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "
         f"--patience {cfg['patience']} --time-budget {cfg['time_budget_s']:g} --ship",
         "",
     ]

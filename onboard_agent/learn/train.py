@@ -1,6 +1,8 @@
 """Training the flow and collision networks with the paper's recipe (Sec. 4.2, 4.3).
 
-Defaults: Adam, lr 1e-4, batch 128, the checkpoint with the best validation metric kept.
+Defaults: Adam, lr 1e-4, batch 128, the checkpoint with the best validation metric kept;
+optionally (``lr_plateau``) the learning rate drops by that factor after 4 epochs without
+validation improvement.
 Flow: RMSE loss on velocity (m/s, array frame) or, with ``loss = "flow"``, on the angular
 flow ``arctan(v / h)`` (rad/s, h = the DSP's radar altitude clamped to >= 0.1 m, against
 ``arctan(flow)`` of the ground truth; the true altitude stands in where the DSP's is invalid);
@@ -59,6 +61,8 @@ from onboard_agent.learn.models import (
 
 MIN_ALTITUDE_M = 0.1  # the clamp of the radar altitude in arctan(v / h)
 DEFAULT_RUNS = Path("data/runs")
+BN_SAMPLES = 2048  # training samples the BatchNorm statistics are recomputed on
+MIN_REL_IMPROVEMENT = 1e-3  # a validation score must drop by 0.1 % to count as better
 
 
 class TrainConfig(BaseModel):
@@ -74,6 +78,11 @@ class TrainConfig(BaseModel):
     epochs: int = Field(default=60, ge=1, le=1000)
     batch_size: int = Field(default=128, ge=1, le=4096)
     lr: float = Field(default=1e-4, gt=0, le=1.0)
+    lr_plateau: float = Field(
+        default=0.0, ge=0, lt=1,
+        description="0: constant lr (paper); else multiply lr by this after 4 epochs "
+        "without validation improvement",
+    )
     loss: Literal["velocity", "flow"] = "velocity"
     patience: int = Field(default=12, ge=1, le=1000, description="epochs without improvement")
     augment: bool = False
@@ -203,8 +212,8 @@ class _Collision:
         return 1.0 - m["accuracy"] + 1e-3 * m["cross_entropy"]
 
 
-def _recalibrate_bn(model: nn.Module, x: torch.Tensor, batch: int, limit: int = 2048) -> None:
-    """Replace BatchNorm running statistics by exact averages over (up to ``limit``) inputs.
+def _recalibrate_bn(model: nn.Module, x: torch.Tensor, batch: int) -> None:
+    """Replace BatchNorm running statistics by exact averages over the inputs ``x``.
 
     The exponential running averages lag behind fast-changing weights when an epoch has only
     a few batches, which makes eval-mode outputs collapse; evaluating with statistics of the
@@ -217,7 +226,7 @@ def _recalibrate_bn(model: nn.Module, x: torch.Tensor, batch: int, limit: int = 
         m.momentum = None  # cumulative average
     model.train()
     with torch.no_grad():
-        for i in range(0, min(limit, x.shape[0]), batch):
+        for i in range(0, x.shape[0], batch):
             model(x[i : i + batch])
     for m, mom in zip(bns, saved, strict=True):
         m.momentum = mom
@@ -265,7 +274,14 @@ def train(cfg: TrainConfig) -> TrainResult:
     (run_dir / "config.json").write_text(cfg.model_dump_json(indent=2))
 
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    plateau = None
+    if cfg.lr_plateau > 0:
+        plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            opt, factor=cfg.lr_plateau, patience=4, threshold=MIN_REL_IMPROVEMENT
+        )
     gen = torch.Generator().manual_seed(cfg.seed)
+    # A fixed random subset for the BatchNorm statistics: evaluations differ only by weights.
+    bn_inputs = train_t[0][torch.randperm(n, generator=gen)[:BN_SAMPLES]]
     drop_last = n > cfg.batch_size  # BatchNorm needs > 1 sample per batch
     metric_key = "flow_rmse_rad_s" if cfg.task == "flow" else "accuracy"
     history: list[dict[str, float]] = []
@@ -292,13 +308,16 @@ def train(cfg: TrainConfig) -> TrainResult:
             opt.step()
             total += loss.item() * idx.numel()
             count += idx.numel()
-        _recalibrate_bn(model, train_t[0][order], cfg.batch_size)
+        _recalibrate_bn(model, bn_inputs, cfg.batch_size)
         val = task.metrics(_predict(model, val_t[0]), val_t)
         row = {"epoch": float(epoch), "train_loss": total / max(count, 1)}
         row.update({f"val_{k}": v for k, v in val.items()})
         history.append(row)
         score = task.select(val)
-        if score < best:
+        if plateau is not None:
+            plateau.step(score)
+        row["lr"] = opt.param_groups[0]["lr"]
+        if score < best * (1.0 - MIN_REL_IMPROVEMENT):
             best, best_epoch = score, epoch
             best_state = {k: v.clone() for k, v in model.state_dict().items()}
         bar.set_postfix(loss=f"{row['train_loss']:.4f}", val=f"{val[metric_key]:.4f}",

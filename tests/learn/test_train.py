@@ -105,3 +105,12 @@ def test_angle_mirror_augmentation_flips_columns_and_negates_velocity(data_root:
         assert torch.equal(x[flipped, c], torch.flip(x0[flipped, c], dims=(-1,)))
         assert torch.equal(x[~flipped, c], x0[~flipped, c])
         assert torch.equal(f[flipped, c], -f0[flipped, c])
+
+
+def test_lr_drops_on_a_validation_plateau(data_root: Path, tmp_path: Path) -> None:
+    cfg = TrainConfig(task="flow", profile="50hz", arch="nano", data_root=data_root,
+                      runs_root=tmp_path, epochs=7, lr=1e-6, lr_plateau=0.1, patience=100,
+                      batch_size=128, progress=False)
+    lrs = [h["lr"] for h in train(cfg).history]
+    assert lrs[0] == pytest.approx(1e-6)
+    assert lrs[-1] == pytest.approx(1e-7)  # 5 epochs without improvement, then x 0.1
