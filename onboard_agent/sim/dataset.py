@@ -54,7 +54,7 @@ from onboard_agent.sim.materials import SURFACES
 from onboard_agent.sim.scenes import SECTORS, make_down_scene, make_front_scene
 from onboard_agent.sim.simulator import RadarSim
 
-GENERATOR_VERSION = "batmobility-sim 1.1"
+GENERATOR_VERSION = "batmobility-sim 1.2"
 FLOW_SPLITS: dict[str, tuple[str, ...]] = {
     "train": ("carpet", "grass", "wood", "tile", "whiteboard"),
     "val": ("gravel", "concrete", "metal"),

@@ -169,9 +169,14 @@ def hand_sweep(rng: np.random.Generator, seconds: float, v_limit: float,
 
 def hover(rng: np.random.Generator, seconds: float, v_limit: float,
           altitude: float | None = None, mount: np.ndarray = MOUNT_DOWN) -> SampledTrajectory:
-    """Flight-like hover with drift: small random velocities (OU, std 0.05-0.3 m/s)."""
+    """Flight-like hover with drift: small random velocities (OU). Half the hovers drift
+    with std 0.05-0.3 m/s, half hold almost still (std 3-50 mm/s, log-uniform): a vehicle
+    holding position spends its time below one doppler bin (v_res 18-42 mm/s), and the flow
+    model must learn that an almost empty heatmap means "not moving"."""
     n = max(2, int(round(seconds / DT)) + 1)
-    s = min(rng.uniform(0.05, 0.3), 0.5 * v_limit)
+    drift = rng.uniform(0.05, 0.3) if rng.uniform() < 0.5 else math.exp(
+        rng.uniform(math.log(0.003), math.log(0.05)))
+    s = min(drift, 0.5 * v_limit)
     v = _limit_speed(np.column_stack([_ou(rng, n, s, 1.0), _ou(rng, n, s, 1.0)]), v_limit)
     h0 = altitude if altitude is not None else rng.uniform(ALT_MIN + 0.1, ALT_MAX - 0.2)
     h = _altitude(rng, n, h0, rng.uniform(0.0, 0.05) * h0)
