@@ -116,6 +116,14 @@ def train_command(
                         f"generate it with `batmobility dataset make --profile "
                         f"{collision_data}`")
     _need_torch()
+    from onboard_agent.inference import collision_model, flow_model
+    from onboard_agent.learn.data import load_collision_split, load_flow_split
+    from onboard_agent.learn.evaluate import (
+        collision_table_md,
+        evaluate_collision,
+        evaluate_flow,
+        flow_table_md,
+    )
     from onboard_agent.learn.models import build_collision_model, build_flow_model, parameter_count
     from onboard_agent.learn.ship import ship as ship_run
     from onboard_agent.learn.train import TrainConfig, train
@@ -138,7 +146,10 @@ def train_command(
               + f" -> {res.run_dir}")
         if ship:
             params = parameter_count(build_flow_model(load_profile(n).model))
-            print(f"  shipped {ship_run(res.run_dir, f'flow_{n}', params, models)}")
+            ev = evaluate_flow(flow_model(load_profile(n), res.onnx_path),
+                               load_flow_split(data, n, "test"))
+            dst = ship_run(res.run_dir, f"flow_{n}", params, models, flow_table_md(ev))
+            print(f"  shipped {dst}")
     if do_collision:
         ckw = dict(common)
         if epochs is not None:
@@ -152,7 +163,10 @@ def train_command(
               f"-> {res.run_dir}")
         if ship:
             params = parameter_count(build_collision_model(cfg.arch))
-            print(f"  shipped {ship_run(res.run_dir, 'collision', params, models)}")
+            cev = evaluate_collision(collision_model(res.onnx_path),
+                                     load_collision_split(data, collision_data, "test"))
+            dst = ship_run(res.run_dir, "collision", params, models, collision_table_md(cev))
+            print(f"  shipped {dst}")
 
 
 def evaluate_command(

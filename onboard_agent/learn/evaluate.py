@@ -144,9 +144,9 @@ PAPER_MEDIAN_RAD_S = {"15hz": 0.091, "30hz": 0.093, "40hz": 0.097}
 PAPER_PMW3901_MEDIAN_RAD_S = 0.230
 
 
-def _flow_md(ev: FlowEvaluation) -> list[str]:
-    lines = [f"### Flow {ev.profile}", "",
-             "| group | n | model median x / y | model MAE x / y | model RMSE x / y "
+def flow_table_md(ev: FlowEvaluation) -> list[str]:
+    """Markdown table of the model vs the baseline per group (rad/s)."""
+    lines = ["| group | n | model median x / y | model MAE x / y | model RMSE x / y "
              "| baseline median x / y | model beats baseline |",
              "|---|---|---|---|---|---|---|"]
     for name, row in ev.table().items():
@@ -157,6 +157,17 @@ def _flow_md(ev: FlowEvaluation) -> list[str]:
             f"| {m['mae_x']:.3f} / {m['mae_y']:.3f} | {m['rmse_x']:.3f} / {m['rmse_y']:.3f} "
             f"| {b['median_x']:.3f} / {b['median_y']:.3f} | {'yes' if beats else 'NO'} |"
         )
+    return lines
+
+
+def collision_table_md(ev: CollisionEvaluation) -> list[str]:
+    """Markdown table of the accuracy per group."""
+    return ["| group | n | accuracy |", "|---|---|---|",
+            *(f"| {k} | {int(v['n'])} | {v['accuracy']:.3f} |" for k, v in ev.table().items())]
+
+
+def _flow_md(ev: FlowEvaluation) -> list[str]:
+    lines = [f"### Flow {ev.profile}", "", *flow_table_md(ev)]
     paper = PAPER_MEDIAN_RAD_S.get(ev.profile)
     lines += ["", f"{ev.invalid_altitude} samples with an invalid DSP altitude left out."]
     if paper is not None:
@@ -210,9 +221,7 @@ def write_report(
         lines += _flow_md(ev)
         _flow_png(ev, out_dir / f"flow_{ev.profile}.png")
     if collision is not None:
-        lines += ["### Collision", "", "| group | n | accuracy |", "|---|---|---|"]
-        lines += [f"| {k} | {int(v['n'])} | {v['accuracy']:.3f} |"
-                  for k, v in collision.table().items()]
+        lines += ["### Collision", "", *collision_table_md(collision)]
         lines += ["", "Paper (real flights): 77-95 % per material.", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))

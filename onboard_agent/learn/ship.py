@@ -22,8 +22,10 @@ def _fmt(metrics: dict[str, Any]) -> list[str]:
             for k, v in metrics.items()]
 
 
-def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
-    """Markdown card for the run in ``run_dir`` (reads config.json and metrics.json)."""
+def model_card(run_dir: Path, name: str, params: int | None = None,
+               evaluation: list[str] | None = None) -> str:
+    """Markdown card for the run in ``run_dir`` (reads config.json and metrics.json), with
+    ``evaluation`` (markdown lines, e.g. the per-class test table) appended."""
     try:
         cfg = json.loads((run_dir / "config.json").read_text())
         met = json.loads((run_dir / "metrics.json").read_text())
@@ -33,6 +35,9 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
     aug = "--augment" if cfg.get("augment") else "--no-augment"
     flag = (f"--profile {cfg['profile']} --loss {cfg['loss']} {aug}" if cfg["task"] == "flow"
             else f"--collision --collision-data {cfg['profile']}")
+    flow = cfg["task"] == "flow"
+    loss = cfg["loss"] if flow else "cross-entropy"
+    held_out = "held-out surfaces" if flow else "held-out scenes"
     lines = [
         f"# Model card: {name}",
         "",
@@ -42,13 +47,14 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
         f"- data: `{cfg['data_root']}`, generator seed {meta.get('seed', '?')}, "
         f"generator {meta.get('generator', meta.get('generator_version', '?'))}",
         f"- split sizes: {met.get('counts')}",
-        f"- recipe: Adam lr {cfg['lr']:g}, batch {cfg['batch_size']}, loss {cfg['loss']}, "
+        f"- recipe: Adam lr {cfg['lr']:g}, batch {cfg['batch_size']}, loss {loss}, "
         f"seed {cfg['seed']}, best epoch {met['best_epoch']} of {met['epochs_run']} "
         f"({met['stopped']})",
         "",
         "## Validation", "", "| metric | value |", "|---|---|", *_fmt(met["val"]), "",
-        "## Test (held-out surfaces)", "", "| metric | value |", "|---|---|",
+        f"## Test ({held_out})", "", "| metric | value |", "|---|---|",
         *_fmt(met["test"]), "",
+        *([f"## Test per group ({held_out})", "", *evaluation, ""] if evaluation else []),
         "## Reproduce", "",
         f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} "
         f"--lr {cfg['lr']:g} --lr-plateau {cfg.get('lr_plateau', 0):g} "
@@ -59,14 +65,15 @@ def model_card(run_dir: Path, name: str, params: int | None = None) -> str:
     return "\n".join(lines)
 
 
-def ship(run_dir: Path, name: str, params: int | None = None, models: Path = MODELS) -> Path:
+def ship(run_dir: Path, name: str, params: int | None = None, models: Path = MODELS,
+         evaluation: list[str] | None = None) -> Path:
     """Copy ``run_dir/model.onnx`` to ``models/<name>.onnx`` and write ``<name>.md``."""
     src = run_dir / "model.onnx"
     if not src.exists():
         raise UserError(f"{src}: run has no exported model")
     models.mkdir(parents=True, exist_ok=True)
     dst = models / f"{name}.onnx"
-    card = model_card(run_dir, name, params)
+    card = model_card(run_dir, name, params, evaluation)
     shutil.copyfile(src, dst)
     (models / f"{name}.md").write_text(card)
     return dst

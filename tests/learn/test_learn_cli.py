@@ -45,6 +45,8 @@ def test_train_ship_evaluate_bench(data_root: Path, tmp_path: Path) -> None:
         assert (models / f).exists(), f
     card = (models / "flow_50hz.md").read_text()
     assert "generator seed 11" in card and "## Test (held-out surfaces)" in card
+    assert "| smooth |" in card  # the per-class test table
+    assert "material:glass" in (models / "collision.md").read_text()
     out = _cli("evaluate", "--report", str(tmp_path / "rep"), "--data", str(data_root),
                "--models", str(models), "--profile", "50hz")
     assert out.returncode == 0, out.stderr
