@@ -96,5 +96,4 @@ def models_command(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``models`` to the ``bench`` group."""
     bench_group(app).command("models")(models_command)
