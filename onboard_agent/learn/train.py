@@ -15,8 +15,9 @@ channel are mirrored and that velocity component negated. ``v_r = -v sin(theta)`
 theta, but the TDM array is not mirror-symmetric: the elements of each sub-array come from two
 TX slots, and the motion-induced phase between slots (4 pi v_r T_c / lambda, ~0.6 rad at 1 m/s)
 skews the angle spectrum per doppler bin in a direction fixed by the layout. Mirrored maps are
-therefore not what the radar sees; on the simulator's 40hz data the augmentation made the test
-median flow error 2.4x worse (0.115 vs 0.047 rad/s on X), so it is opt-in.
+therefore not what the radar sees; on the simulator's 40hz data (same lr 1e-3, same data) the
+augmentation made the test median flow error 1.6x worse (0.073 vs 0.047 rad/s) and the
+training-set median velocity error 3.6x worse (0.168 vs 0.047 m/s on X), so it is opt-in.
 
 Before each validation the BatchNorm statistics are recomputed over up to 2048 training
 samples with the current weights (see :func:`_recalibrate_bn`).
