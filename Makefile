@@ -15,8 +15,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/batmobility profiles
-	$(BIN)/batmobility cfg 40hz --radar down
+	$(BIN)/batmobility demo --headless --duration 60
 
 # Debian's Chromium drives the dashboard tests (Playwright never downloads a browser here).
 browser:

@@ -171,7 +171,8 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     capture folders (role -> folder) in a loop at their real frame rate.
 
     Answers requests on ``conn``: ``("query",)`` -> state dict, ``("hover", t0, t1)`` sets the
-    loiter window, ``("summary",)`` -> summary dict, ``("stop",)`` closes everything.
+    loiter window, ``("summary",)`` -> summary dict, ``("track", t0)`` -> true track since
+    t0, ``("stop",)`` closes everything.
     """
     single_threaded_blas()  # the renderers' small matrix products, like the agent's
     prof = load_profile(profile)
@@ -204,6 +205,8 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
                 conn.send(True)
             elif msg[0] == "summary":
                 conn.send(log.summary(walls))
+            elif msg[0] == "track":
+                conn.send([(s.t, *s.position) for s in log.track if s.t >= float(msg[1])])
             else:
                 break
     except (EOFError, KeyboardInterrupt):
@@ -249,6 +252,11 @@ class SimWorld:
 
     def summary(self) -> dict[str, float]:
         return dict(self._ask("summary"))
+
+    def track(self, since_t: float = -math.inf) -> np.ndarray:
+        """True track since vehicle time ``since_t``: rows (t, north, east, down), 20 Hz."""
+        rows = self._ask("track", since_t)
+        return np.asarray(rows, dtype=float).reshape(-1, 4)
 
     def close(self) -> None:
         with self._lock, contextlib.suppress(BrokenPipeError, OSError):

@@ -30,6 +30,7 @@ def demo_command(
     port: Annotated[int, typer.Option(help="ground-station HTTP port")] = 8000,
     seed: Annotated[int, typer.Option(help="world seed")] = 0,
     no_viser: Annotated[bool, typer.Option("--no-viser", help="no 3D view")] = False,
+    models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
 ) -> None:
     """Start the simulated arena, radars (through DCA1000 emulators), PX4, the onboard agent
     and the ground station; fly a mission with avoidance; print the dashboard URL.
@@ -41,7 +42,7 @@ def demo_command(
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
-    demo = start_demo(profile, floor, port, seed, viser=not no_viser)
+    demo = start_demo(profile, floor, port, seed, viser=not no_viser, models_dir=models)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -578,7 +578,7 @@ class Agent:
         if self.gs is None or self.mission is None:
             return
         names = ("idle", "uploaded", "running", "paused", "done", "aborted", "failed")
-        st = state if state in names else "running"
+        st = "done" if state == "finished" else state if state in names else "running"
         self.gs.send(proto.MissionProgress(t=time.time(), state=st,  # type: ignore[arg-type]
                                        mission_id=self.mission_id, step=step,
                                        steps=len(self.mission.steps)))

@@ -1,0 +1,243 @@
+"""``batmobility evaluate flight``: closed-loop evaluation in the simulated arena.
+
+Every run is the demo's full stack (:func:`onboard_agent.demo.start_demo` without the
+station): the simulated PX4 flies on the agent's radar flow alone, in real time.
+
+- loiter: take off to 1 m, hold ``hold_s`` seconds, land; deviation of the true position
+  from the position at the start of the hold (median, p95), per profile;
+- deviation vs update rate (the paper's Fig. 11b analogue), from the loiter runs;
+- missions: seeded explore missions in the arena with avoidance: success (mission done and
+  landed without a collision), collisions, minimum clearance to any wall;
+- profile switch mid-flight: hover at one profile, switch, measure the switch time (command to
+  first heatmap of the new profile) and the position excursion in the 3 s after the command.
+
+Writes ``report.md``, ``results.json`` and PNG plots to the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard_agent.demo import Demo, start_demo
+
+PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
+
+
+@dataclass
+class LoiterResult:
+    profile: str
+    median_m: float
+    p95_m: float
+    max_m: float
+    samples: int
+    state: str
+
+
+@dataclass
+class MissionResult:
+    seed: int
+    state: str
+    collisions: int
+    min_clearance_m: float
+    distance_m: float
+
+    @property
+    def success(self) -> bool:
+        return self.state == "finished" and self.collisions == 0
+
+
+@dataclass
+class SwitchResult:
+    from_profile: str
+    to_profile: str
+    switch_ack_ms: float
+    first_heatmap_ms: float
+    excursion_m: float
+
+
+@dataclass
+class FlightEvaluation:
+    loiter: list[LoiterResult] = field(default_factory=list)
+    missions: list[MissionResult] = field(default_factory=list)
+    switch: SwitchResult | None = None
+
+
+def _fly(demo: Demo, mission: dict[str, Any], on_step: Callable[[int, float], None] | None,
+         timeout_s: float) -> str:
+    agent = demo.agent
+    agent.upload_mission(str(mission["name"]), mission)
+    agent.start_mission()
+    ex = agent.executor
+    assert ex is not None
+    last_step = -2
+    deadline = time.monotonic() + timeout_s
+    while ex.state in ("running", "paused") and time.monotonic() < deadline:
+        if ex.step != last_step and on_step is not None:
+            on_step(ex.step, float(demo.world.query()["t"]))
+        last_step = ex.step
+        time.sleep(0.05)
+    if ex.state in ("running", "paused"):
+        ex.abort("evaluation timeout")
+        ex.wait(30)
+    return ex.state
+
+
+def _hover_mission(hold_s: float) -> dict[str, Any]:
+    return {"name": "loiter", "limits": {"max_speed_m_s": 0.5, "max_altitude_m": 2.0},
+            "steps": [{"type": "takeoff", "altitude_m": 1.0},
+                      {"type": "hover", "duration_s": hold_s}, {"type": "land"}]}
+
+
+def loiter(profile: str, hold_s: float = 20.0, models_dir: Path | None = None,
+           settle_s: float = 2.0) -> LoiterResult:
+    demo = start_demo(profile, station=False, viser=False, models_dir=models_dir,
+                      data_dir=Path("data/eval"))
+    window: dict[str, float] = {}
+
+    def on_step(step: int, t: float) -> None:
+        if step == 1:
+            window["t0"] = t + settle_s
+        elif step == 2 and "t0" in window:
+            window["t1"] = t
+
+    try:
+        state = _fly(demo, _hover_mission(hold_s + settle_s), on_step, hold_s + 60)
+        track = demo.world.track(window.get("t0", math.inf))
+    finally:
+        demo.close()
+    t1 = window.get("t1", math.inf)
+    hold = track[track[:, 0] <= t1]
+    if len(hold) < 3:
+        return LoiterResult(profile, math.nan, math.nan, math.nan, len(hold), state)
+    dev = np.linalg.norm(hold[:, 1:3] - hold[0, 1:3], axis=1)
+    return LoiterResult(profile, float(np.median(dev)), float(np.percentile(dev, 95)),
+                        float(dev.max()), len(hold), state)
+
+
+def explore_mission(seed: int, duration_s: float = 30.0, models_dir: Path | None = None
+                    ) -> MissionResult:
+    demo = start_demo("40hz", station=False, viser=False, models_dir=models_dir, seed=seed,
+                      data_dir=Path("data/eval"))
+    mission = {"name": f"explore-{seed}", "limits": {"max_speed_m_s": 0.5,
+                                                      "max_altitude_m": 2.0},
+               "steps": [{"type": "takeoff", "altitude_m": 1.0},
+                         {"type": "turn", "angle_deg": float(seed * 47 % 360 - 180)},
+                         {"type": "explore", "speed_m_s": 0.4, "duration_s": duration_s},
+                         {"type": "land"}]}
+    try:
+        state = _fly(demo, mission, None, duration_s + 90)
+        s = demo.world.summary()
+    finally:
+        demo.close()
+    return MissionResult(seed, state, int(s["collisions"]), s["min_clearance_m"],
+                         s["distance_m"])
+
+
+def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None = None
+                   ) -> SwitchResult:
+    demo = start_demo(src, station=False, viser=False, models_dir=models_dir,
+                      data_dir=Path("data/eval"))
+    marks: dict[str, float] = {}
+    result = SwitchResult(src, dst, math.nan, math.nan, math.nan)
+
+    def on_step(step: int, t: float) -> None:
+        if step == 1:
+            time.sleep(5.0)  # settle in the hover, then switch while holding
+            n0 = len(demo.agent.switch_times_ms)
+            marks["t"] = float(demo.world.query()["t"])
+            result.switch_ack_ms = demo.agent.switch_profile(dst)
+            deadline = time.monotonic() + 5
+            while len(demo.agent.switch_times_ms) == n0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if len(demo.agent.switch_times_ms) > n0:
+                result.first_heatmap_ms = demo.agent.switch_times_ms[-1]
+
+    try:
+        _fly(demo, _hover_mission(12.0), on_step, 90)
+        track = demo.world.track(marks.get("t", math.inf))
+    finally:
+        demo.close()
+    win = track[track[:, 0] <= marks.get("t", math.inf) + 3.0]
+    if len(win) > 1:
+        result.excursion_m = float(np.linalg.norm(win[:, 1:3] - win[0, 1:3], axis=1).max())
+    return result
+
+
+def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float = 20.0,
+                    mission_s: float = 30.0, models_dir: Path | None = None,
+                    progress: Callable[[str], None] = print) -> FlightEvaluation:
+    ev = FlightEvaluation()
+    for p in profiles:
+        progress(f"loiter {p} ({hold_s:g} s hold)")
+        ev.loiter.append(loiter(p, hold_s, models_dir))
+    for seed in range(missions):
+        progress(f"arena mission seed {seed}")
+        ev.missions.append(explore_mission(seed, mission_s, models_dir))
+    progress("profile switch 40hz -> 50hz in hover")
+    ev.switch = profile_switch(models_dir=models_dir)
+    write_report(ev, out)
+    return ev
+
+
+def write_report(ev: FlightEvaluation, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    data = {"loiter": [asdict(r) for r in ev.loiter],
+            "missions": [{**asdict(m), "success": m.success} for m in ev.missions],
+            "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER}
+    (out / "results.json").write_text(json.dumps(data, indent=2))
+    lines = ["# Closed-loop flight evaluation (simulated arena, real time)", "",
+             "Reproduce: `batmobility evaluate flight --out " + str(out) + "`", "",
+             "## Loiter (position hold at 1 m on radar flow alone)", "",
+             "| profile | median deviation (m) | p95 (m) | max (m) | mission |",
+             "|---|---|---|---|---|"]
+    for r in ev.loiter:
+        lines.append(f"| {r.profile} | {r.median_m:.3f} | {r.p95_m:.3f} | {r.max_m:.3f} | "
+                     f"{r.state} |")
+    lines += ["", f"Paper: {PAPER['loiter_radar_40hz_m']} m with radar at 40 Hz, "
+              f"{PAPER['loiter_optical_flow_m']} m with an optical-flow sensor in good light.",
+              "", "![deviation vs update rate](loiter_vs_rate.png)", ""]
+    if ev.missions:
+        ok = sum(m.success for m in ev.missions)
+        lines += ["## Arena missions (explore with avoidance)", "",
+                  f"success {ok}/{len(ev.missions)}, collisions "
+                  f"{sum(m.collisions for m in ev.missions)}, minimum clearance "
+                  f"{min(m.min_clearance_m for m in ev.missions):.2f} m", "",
+                  "| seed | state | collisions | min clearance (m) | distance (m) |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {m.seed} | {m.state} | {m.collisions} | {m.min_clearance_m:.2f} | "
+                  f"{m.distance_m:.1f} |" for m in ev.missions]
+        lines.append("")
+    if ev.switch:
+        s = ev.switch
+        lines += ["## Profile switch in hover", "",
+                  f"{s.from_profile} -> {s.to_profile}: radar stop/start {s.switch_ack_ms:.0f} ms,"
+                  f" first heatmap of the new profile after {s.first_heatmap_ms:.0f} ms, "
+                  f"position excursion in the 3 s after the command {s.excursion_m:.3f} m", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    if ev.loiter:
+        rates = [float(r.profile.removesuffix("hz")) for r in ev.loiter]
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        ax.plot(rates, [r.median_m for r in ev.loiter], "o-", label="median")
+        ax.plot(rates, [r.p95_m for r in ev.loiter], "s--", label="p95")
+        ax.axhline(PAPER["loiter_radar_40hz_m"], color="gray", ls=":", label="paper radar 40 Hz")
+        ax.set_xlabel("flow update rate (Hz)")
+        ax.set_ylabel("loiter deviation (m)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "loiter_vs_rate.png", dpi=120)
+        plt.close(fig)
+    return out / "report.md"
+
