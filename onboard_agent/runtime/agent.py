@@ -125,9 +125,13 @@ class Agent:
         self._down_pipes: dict[str, DownwardPipeline] = {}
         self.profile = self._load_profile(config.profile)
         self.profile_ref = config.profile
-        for name in config.preload_profiles:
-            self._pipeline(self._load_profile(name))
         self.down_pipe = self._pipeline(self.profile)
+        self._preload_warnings: list[str] = []
+        for name in config.preload_profiles:
+            try:  # other profiles are an optimisation: switching to one without a model
+                self._pipeline(self._load_profile(name))  # is refused with the reason
+            except ConfigError as exc:
+                self._preload_warnings.append(f"profile {name} not preloaded: {exc}")
         self.front_pipe: ForwardPipeline | None = None
         if config.sources.front:
             self.front_pipe = ForwardPipeline(self.profile, collision_model(self._collision_path))
@@ -201,6 +205,8 @@ class Agent:
             self.start_recording()
         self._spawn("housekeeping", self._housekeeping, nice=10)
         self.event("info", "agent", f"agent {__version__} up, profile {self.profile.name}")
+        for w in self._preload_warnings:
+            self.event("warning", "agent", w)
         return self
 
     def stop(self) -> None:

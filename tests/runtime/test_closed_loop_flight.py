@@ -1,0 +1,48 @@
+"""CI-sized closed loop: the simulated PX4 flies on the agent's radar flow alone.
+
+A few seconds of real-time flight in the arena: take off, hold, a short exploration with
+avoidance, land. The full report (20 s loiters per profile, 20 seeded missions, a profile
+switch) is ``batmobility evaluate flight``; this test catches a broken loop.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from onboard_agent.demo import start_demo
+
+MODELS = Path(os.environ["BATMOBILITY_TEST_MODELS"]) if "BATMOBILITY_TEST_MODELS" in os.environ \
+    else None
+
+
+def test_take_off_hold_explore_land_on_radar_flow(tmp_path: Path) -> None:
+    demo = start_demo("40hz", station=False, viser=False, models_dir=MODELS, data_dir=tmp_path)
+    agent = demo.agent
+    mission = {"name": "ci", "limits": {"max_speed_m_s": 0.4, "max_altitude_m": 2.0},
+               "steps": [{"type": "takeoff", "altitude_m": 1.0},
+                         {"type": "hover", "duration_s": 6},
+                         {"type": "explore", "speed_m_s": 0.3, "duration_s": 4},
+                         {"type": "land"}]}
+    try:
+        agent.upload_mission("ci", mission)
+        agent.start_mission()
+        ex = agent.executor
+        assert ex is not None
+        assert ex.wait(90) == "finished", [e.message for e in ex.events]
+        track = demo.world.track()
+        summary = demo.world.summary()
+        c = dict(agent.counters.values)
+    finally:
+        demo.close()
+    altitude = -track[:, 3]
+    assert 0.7 < altitude.max() < 1.4
+    assert altitude[-1] < 0.05  # landed
+    assert summary["collisions"] == 0
+    assert summary["min_clearance_m"] > 0.3
+    flying = track[altitude > 0.8]
+    drift = np.linalg.norm(flying[:, 1:3] - flying[0, 1:3], axis=1)
+    assert drift.max() < 1.5  # it holds roughly where it is; the report measures precision
+    assert c["down_valid"] > 0.5 * c["down_updates"]
