@@ -147,15 +147,17 @@ PAPER_PMW3901_MEDIAN_RAD_S = 0.230
 def flow_table_md(ev: FlowEvaluation) -> list[str]:
     """Markdown table of the model vs the baseline per group (rad/s)."""
     lines = ["| group | n | model median x / y | model MAE x / y | model RMSE x / y "
-             "| baseline median x / y | model beats baseline |",
+             "| baseline median x / y | model median beats baseline |",
              "|---|---|---|---|---|---|---|"]
     for name, row in ev.table().items():
         m, b = row["model"], row["baseline"]
-        beats = (m["median_x"] + m["median_y"]) < (b["median_x"] + b["median_y"])
+        better = [m[f"median_{a}"] < b[f"median_{a}"] for a in "xy"]
+        beats = {(True, True): "yes", (True, False): "x only", (False, True): "y only",
+                 (False, False): "NO"}[(better[0], better[1])]
         lines.append(
             f"| {name} | {int(m['n'])} | {m['median_x']:.3f} / {m['median_y']:.3f} "
             f"| {m['mae_x']:.3f} / {m['mae_y']:.3f} | {m['rmse_x']:.3f} / {m['rmse_y']:.3f} "
-            f"| {b['median_x']:.3f} / {b['median_y']:.3f} | {'yes' if beats else 'NO'} |"
+            f"| {b['median_x']:.3f} / {b['median_y']:.3f} | {beats} |"
         )
     return lines
 

@@ -69,3 +69,20 @@ def test_invalid_radar_altitude_is_left_out(flow_run, data_root: Path, profile) 
     assert ev.invalid_altitude == 10
     assert ev.table()["all"]["model"]["n"] == len(split) - 10
     assert np.all(np.isfinite(ev.model_err)) and np.abs(ev.model_err).max() < 10
+
+
+def test_beats_baseline_is_judged_per_axis() -> None:
+    from onboard_agent.learn.data import FlowSplit
+    from onboard_agent.learn.evaluate import FlowEvaluation, flow_table_md
+
+    n = 4
+    split = FlowSplit(np.zeros((n, 2, 4, 4), np.float32), np.zeros((n, 2), np.float32),
+                      np.ones(n, np.float32), np.ones(n, np.float32),
+                      np.zeros((n, 2), np.float32), np.array(["wood"] * n),
+                      np.array(["moderate"] * n))
+    model = np.tile([0.01, 0.20], (n, 1))  # better on x, worse on y
+    base = np.tile([0.10, 0.05], (n, 1))
+    rows = flow_table_md(FlowEvaluation("40hz", model, base, split))
+    assert rows[2].startswith("| all | 4 |") and rows[2].endswith("| x only |")
+    rows = flow_table_md(FlowEvaluation("40hz", base * 0.5, base, split))
+    assert rows[2].endswith("| yes |")
