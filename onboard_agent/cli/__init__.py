@@ -28,43 +28,19 @@ app = typer.Typer(
 )
 
 
+# Subcommand modules, in the order their commands appear in --help. Each has
+# ``register(app)``; ``train`` creates the ``evaluate`` group that ``demo`` extends.
+COMMAND_MODULES: tuple[str, ...] = (
+    "profiles", "agent", "groundstation", "mission", "px4", "record", "sim",
+    "train", "demo", "bench", "bench_radar", "bench_models",
+)
+
+
 def _register() -> None:
-    from onboard_agent.cli import profiles as _profiles
+    import importlib
 
-    _profiles.register(app)
-    from onboard_agent.cli import agent as _agent
-
-    _agent.register(app)
-    from onboard_agent.cli import demo as _demo
-
-    _demo.register(app)
-    from onboard_agent.cli import record as _record
-
-    _record.register(app)
-    from onboard_agent.cli import bench_radar as _bench_radar
-
-    _bench_radar.register(app)
-    from onboard_agent.cli import train as _train
-
-    _train.register(app)
-    from onboard_agent.cli import bench_models as _bench_models
-
-    _bench_models.register(app)
-    from onboard_agent.cli import bench as _bench
-
-    _bench.register(app)
-    from onboard_agent.cli import groundstation as _groundstation
-
-    _groundstation.register(app)
-    from onboard_agent.cli import mission as _mission
-
-    _mission.register(app)
-    from onboard_agent.cli import px4 as _px4
-
-    _px4.register(app)
-    from onboard_agent.cli import sim as _sim
-
-    _sim.register(app)
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"onboard_agent.cli.{name}").register(app)
 
 
 _register()

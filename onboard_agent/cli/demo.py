@@ -106,5 +106,27 @@ def demo_command(
                    f"{summary['loiter_p95_m']:.3f} m")
 
 
+def evaluate_flight_command(
+    out: Annotated[Path, typer.Option(help="folder for report.md, results.json, plots")] = Path(
+        "data/eval/flight"),
+    profile: Annotated[list[str] | None, typer.Option(help="loiter profiles (repeat)")] = None,
+    missions: Annotated[int, typer.Option(min=0, max=200, help="seeded arena missions")] = 20,
+    hold: Annotated[float, typer.Option(min=5, max=300, help="loiter hold, s")] = 20.0,
+    mission_seconds: Annotated[float, typer.Option(min=5, max=600, help="explore, s")] = 30.0,
+    models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
+) -> None:
+    """Closed-loop flight evaluation in the simulated arena, in real time: loiter per profile,
+    deviation vs update rate, seeded explore missions with avoidance, a profile switch in
+    hover. Writes a markdown report with plots."""
+    from onboard_agent.evaluate_flight import evaluate_flight
+
+    profiles = profile or ["15hz", "30hz", "40hz", "50hz"]
+    evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo)
+    typer.echo(f"report: {out / 'report.md'}")
+
+
 def register(app: typer.Typer) -> None:
     app.command("demo")(demo_command)
+    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
+    assert group is not None, "the train module registers the evaluate group first"
+    group.command("flight")(evaluate_flight_command)

@@ -170,7 +170,8 @@ def train_command(
 
 
 def evaluate_command(
-    report: Annotated[Path, typer.Option(help="folder for report.md and figures")],
+    ctx: typer.Context,
+    report: Annotated[Path | None, typer.Option(help="folder for report.md and figures")] = None,
     profile: ProfileOpt = None,
     data: DataOpt = DEFAULT_ROOT,
     models: Annotated[Path, typer.Option(help="folder with flow_<p>.onnx, collision.onnx")]
@@ -178,7 +179,14 @@ def evaluate_command(
     split: Annotated[str, typer.Option(help="dataset split to score")] = "test",
     collision_data: CollisionDataOpt = COLLISION_DATA_PROFILE,
 ) -> None:
-    """Score the ONNX models (and the physics baseline) on a dataset split; write a report."""
+    """Score the ONNX models (and the physics baseline) on a dataset split; write a report.
+
+    `batmobility evaluate flight` is the closed-loop flight evaluation instead.
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    if report is None:
+        raise UserError("evaluate: --report DIR is required (or use `evaluate flight`)")
     from onboard_agent.inference import collision_model, flow_model
     from onboard_agent.learn.data import load_collision_split, load_flow_split
     from onboard_agent.learn.evaluate import evaluate_collision, evaluate_flow, write_report
@@ -227,7 +235,11 @@ def sweep_command(
     print(f"table: {md}")
 
 
+evaluate_app = typer.Typer(invoke_without_command=True, no_args_is_help=False)
+
+
 def register(app: typer.Typer) -> None:
     app.command("train")(train_command)
-    app.command("evaluate")(evaluate_command)
+    evaluate_app.callback()(evaluate_command)
+    app.add_typer(evaluate_app, name="evaluate")
     app.command("sweep")(sweep_command)
