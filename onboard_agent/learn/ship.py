@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +41,8 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
         f"# Model card: {name}",
         "",
         f"- task: {cfg['task']}; profile: {cfg['profile']}; architecture: {cfg['arch']}",
-        f"- trained: {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}, run `{run_dir.name}`",
+        f"- trained: run `{run_dir.name}` (named <model>-<UTC start time>), "
+        f"{met['train_seconds']:.0f} s",
         f"- parameters: {params if params is not None else 'see `batmobility train --dry-run`'}",
         f"- data: `{cfg['data_root']}`, generator seed {meta.get('seed', '?')}, "
         f"generator {meta.get('generator', meta.get('generator_version', '?'))}",
