@@ -509,7 +509,7 @@ class Agent:
                                 f"{exc}") from None
             if self.recorder.active:  # the cfg changed: a new capture folder per profile
                 self.start_recording()
-            ms = (time.monotonic() - t0) * 1e3
+            ms = round((time.monotonic() - t0) * 1e3, 1)
             self._switch_started = t0
             self.counters.inc("switches")
             self.event("info", "profile", f"switched to {prof.name} in {ms:.0f} ms "
