@@ -34,7 +34,8 @@ from onboard_agent.flight.clock import WallClock
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
-from onboard_agent.runtime.agent import Agent
+from onboard_agent.runtime import protocol as proto
+from onboard_agent.runtime.agent import Agent, yaw_quaternion
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.sim.closed_loop import RadarRenderer
@@ -46,6 +47,7 @@ from onboard_agent.sim.vehicle_ideal import Wall
 ARENA_HALF_M = 3.0
 ARENA_CENTER_NE = (2.0, 0.0)  # the vehicle starts at the NED origin, 2 m south of the centre
 VEHICLE_RADIUS_M = 0.15
+WALL_HEIGHT_M = 2.5
 
 
 def arena_walls() -> list[tuple[str, Wall]]:
@@ -64,6 +66,17 @@ def arena_walls() -> list[tuple[str, Wall]]:
         ("net", w((0.6, -2.0), (0.6, -0.8))),
         ("metal", w((1.2, 0.8), (1.2, 2.0))),
     ]
+
+
+def arena_scene_message() -> proto.Scene:
+    """The arena's walls as boxes for the station's 3D view (NED, m)."""
+    boxes = []
+    for _, w in arena_walls():
+        (n0, e0), (n1, e1) = w.a, w.b
+        boxes.append(proto.SceneObstacle(
+            shape="box", center=((n0 + n1) / 2, (e0 + e1) / 2, -WALL_HEIGHT_M / 2),
+            size=(max(abs(n1 - n0), 0.05), max(abs(e1 - e0), 0.05), WALL_HEIGHT_M)))
+    return proto.Scene(obstacles=boxes)
 
 
 def segment_distance(p: tuple[float, float], w: Wall) -> float:
@@ -196,6 +209,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
                 radars = {k: r.sensor.radar for k, r in rigs.items()}
                 conn.send({
                     "t": tr.t, "position": tr.position, "altitude_m": tr.altitude_m,
+                    "yaw": tr.yaw,
                     "armed": tr.armed, "flow_counts": list(vehicle.flow_quality_counts),
                     "frame_period_ms": {k: (r.frame_period_ms if r else None)
                                         for k, r in radars.items()},
@@ -276,6 +290,21 @@ class Demo:
     station: Any
     url: str
     tokens: dict[str, str]
+    _scene_sent_at: float = -math.inf
+
+    def publish_truth(self, state: dict[str, Any]) -> None:
+        """Send the simulator's true pose (and, every 5 s, the arena) to the station's 3D
+        view, through the agent's station link."""
+        gs = self.agent.gs
+        if gs is None or not gs.connected:
+            return
+        now = time.monotonic()
+        if now - self._scene_sent_at > 5.0:
+            self._scene_sent_at = now
+            gs.send(arena_scene_message())
+        n, e, d = state["position"]
+        gs.send(proto.Pose(t=time.time(), source="truth", position=(n, e, d),
+                           q_wxyz=yaw_quaternion(state["yaw"])))
 
     def close(self) -> None:
         self.agent.stop()

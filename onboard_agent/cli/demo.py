@@ -65,6 +65,7 @@ def demo_command(
         while not stop.wait(0.2):
             ex = agent.executor
             tr = demo.world.query()
+            demo.publish_truth(tr)
             if ex is not None and ex.step == 1 and hover_started is None:
                 hover_started = tr["t"] + 2.0  # let the take-off transient settle
             if ex is not None and ex.step >= 2 and hover_started is not None and not hover_done:

@@ -381,6 +381,10 @@ class Agent:
             if gs is None or not gs.connected:
                 continue
             gs.send(self.vehicle_state())
+            st = self.stack.telemetry.state
+            if math.isfinite(st.t_position):
+                gs.send(proto.Pose(t=time.time(), source="estimate", position=(st.x, st.y, st.z),
+                                   q_wxyz=yaw_quaternion(st.yaw)))
             values = dict(self.counters.values)
             values.update({f"gs_{k}": v for k, v in gs.stats().items()})
             values.update(self.recorder.stats())
@@ -596,6 +600,11 @@ class Agent:
             return {}
         return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
                 "max_ms": float(lat.max()), "updates": float(lat.size)}
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """Body -> NED quaternion (w, x, y, z) of a level vehicle at ``yaw`` rad."""
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
 
 
 def _clip(v: float, limit: float) -> float:

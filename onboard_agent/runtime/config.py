@@ -64,7 +64,7 @@ class TelemetryRates(BaseModel):
     flow_hz: float = Field(default=50.0, gt=0, le=200)
     heatmap_hz: float = Field(default=10.0, gt=0, le=100)
     obstacles_hz: float = Field(default=20.0, gt=0, le=200)
-    state_hz: float = Field(default=2.0, gt=0, le=50)
+    state_hz: float = Field(default=5.0, gt=0, le=50, description="state, pose, counters")
     timings_hz: float = Field(default=5.0, gt=0, le=100)
 
 
