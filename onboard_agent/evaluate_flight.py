@@ -175,15 +175,16 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
                     mission_s: float = 30.0, models_dir: Path | None = None,
                     progress: Callable[[str], None] = print) -> FlightEvaluation:
     ev = FlightEvaluation()
-    for p in profiles:
-        progress(f"loiter {p} ({hold_s:g} s hold)")
-        ev.loiter.append(loiter(p, hold_s, models_dir))
     for seed in range(missions):
         progress(f"arena mission seed {seed}")
         ev.missions.append(explore_mission(seed, mission_s, models_dir))
+        write_report(ev, out)
     progress("profile switch 40hz -> 50hz in hover")
     ev.switch = profile_switch(models_dir=models_dir)
-    write_report(ev, out)
+    for p in profiles:
+        progress(f"loiter {p} ({hold_s:g} s hold)")
+        ev.loiter.append(loiter(p, hold_s, models_dir))
+        write_report(ev, out)
     return ev
 
 
@@ -228,6 +229,7 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
                   f"position excursion in the 3 s after the command {s.excursion_m:.3f} m", ""]
     (out / "report.md").write_text("\n".join(lines))
     if ev.loiter:
+        ev.loiter.sort(key=lambda r: float(r.profile.removesuffix("hz")))
         rates = [float(r.profile.removesuffix("hz")) for r in ev.loiter]
         fig, ax = plt.subplots(figsize=(5, 3.2))
         ax.plot(rates, [r.median_m for r in ev.loiter], "o-", label="median")
