@@ -40,6 +40,7 @@ from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, Sourc
 from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.sim.closed_loop import RadarRenderer
 from onboard_agent.sim.dca1000_emulator import EmulatedRadar, FrameBytes
+from onboard_agent.sim.hil_truth import SIH_TRUTH_CONNECTION, HilTruth
 from onboard_agent.sim.scenes import make_down_scene, walls_scene
 from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig, TrueState
 from onboard_agent.sim.vehicle_ideal import Wall
@@ -142,8 +143,9 @@ class FlightLog:
 class ClosedLoopWorld:
     """The arena, both radars rendered from the vehicle's true state on request."""
 
-    def __init__(self, vehicle: SimVehicle, floor: str, seed: int, budget_ms: float) -> None:
-        self.vehicle = vehicle
+    def __init__(self, truth: Callable[[], TrueState], floor: str, seed: int,
+                 budget_ms: float) -> None:
+        self.truth = truth
         self.seeds = np.random.SeedSequence(seed)
         rng = np.random.default_rng(self.seeds.spawn(1)[0])
         self.down_scene = make_down_scene(floor, rng, 400, center=(0.0, 0.0))
@@ -158,7 +160,7 @@ class ClosedLoopWorld:
             renderer = RadarRenderer(radar, role, scene, rng)
 
             def frame(_index: int) -> bytes:
-                raw = renderer.render(self.vehicle.truth())
+                raw = renderer.render(self.truth())
                 renderer.adapt(self.budget_ms / 2)
                 return raw
 
@@ -177,11 +179,14 @@ def _replayed(path: Path) -> Callable[[RadarConfig], FrameBytes]:
 
 
 def _world_main(conn: Connection, profile: str, floor: str, seed: int,
-                budget_ms: float, replay: dict[str, Path] | None = None) -> None:
+                budget_ms: float, replay: dict[str, Path] | None = None,
+                px4_truth: str | None = None) -> None:
     """The simulated hardware's process: PX4, both radar rigs, the true-state log.
 
     The radars render the arena from the vehicle's true state, or, with ``replay``, stream
-    capture folders (role -> folder) in a loop at their real frame rate.
+    capture folders (role -> folder) in a loop at their real frame rate. With ``px4_truth``
+    (a pymavlink connection string) the vehicle is a real PX4 SIH whose true state arrives as
+    HIL_STATE_QUATERNION there; no simulated PX4 is started.
 
     Answers requests on ``conn``: ``("query",)`` -> state dict, ``("hover", t0, t1)`` sets the
     loiter window, ``("summary",)`` -> summary dict, ``("track", t0)`` -> true track since
@@ -189,28 +194,36 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     """
     single_threaded_blas()  # the renderers' small matrix products, like the agent's
     prof = load_profile(profile)
-    vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock())
     log = FlightLog()
-    vehicle.on_step(log.record)
-    vehicle.start()
-    world = ClosedLoopWorld(vehicle, floor, seed, budget_ms)
+    vehicle: SimVehicle | None = None
+    hil: HilTruth | None = None
+    if px4_truth is None:
+        vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock())
+        vehicle.on_step(log.record)
+        vehicle.start()
+        truth = vehicle.truth
+    else:
+        hil = HilTruth(px4_truth, on_state=log.record).start()
+        truth = hil.truth
+    world = ClosedLoopWorld(truth, floor, seed, budget_ms)
     rigs = {
         role: EmulatedRadar(prof.radar(role).board,
                             _replayed(replay[role]) if replay else world.frames_for(role)).start()
         for role in ("down", "front")
     }
-    conn.send({"vehicle_port": vehicle.port, "urls": {k: r.url() for k, r in rigs.items()}})
+    conn.send({"vehicle_port": vehicle.port if vehicle else None,
+               "urls": {k: r.url() for k, r in rigs.items()}})
     walls = [w for _, w in arena_walls()]
     try:
         while True:
             msg = conn.recv()
             if msg[0] == "query":
-                tr = vehicle.truth()
+                tr = truth()
                 radars = {k: r.sensor.radar for k, r in rigs.items()}
                 conn.send({
                     "t": tr.t, "position": tr.position, "altitude_m": tr.altitude_m,
-                    "yaw": tr.yaw,
-                    "armed": tr.armed, "flow_counts": list(vehicle.flow_quality_counts),
+                    "yaw": tr.yaw, "armed": tr.armed,
+                    "flow_counts": list(vehicle.flow_quality_counts) if vehicle else [0, 0],
                     "frame_period_ms": {k: (r.frame_period_ms if r else None)
                                         for k, r in radars.items()},
                 })
@@ -228,7 +241,10 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     finally:
         for rig in rigs.values():
             rig.close()
-        vehicle.close()
+        if vehicle is not None:
+            vehicle.close()
+        if hil is not None:
+            hil.close()
 
 
 class SimWorld:
@@ -237,19 +253,21 @@ class SimWorld:
     bookkeeping go over a pipe."""
 
     def __init__(self, profile: str, floor: str = "carpet", seed: int = 0,
-                 budget_ms: float = 8.0, replay: dict[str, Path] | None = None) -> None:
+                 budget_ms: float = 8.0, replay: dict[str, Path] | None = None,
+                 px4_truth: str | None = None) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._lock = threading.Lock()
         self.proc = ctx.Process(target=_world_main, args=(child, profile, floor, seed,
-                                                          budget_ms, replay), name="sim-world",
+                                                          budget_ms, replay, px4_truth),
+                                name="sim-world",
                                 daemon=True)
         self.proc.start()
         if not self._conn.poll(60):
             self.proc.kill()
             raise RuntimeError("the simulated world did not start within 60 s")
         info = self._conn.recv()
-        self.vehicle_port: int = info["vehicle_port"]
+        self.vehicle_port: int | None = info["vehicle_port"]
         self.urls: dict[str, str] = info["urls"]
 
     def _ask(self, *msg: Any) -> Any:
@@ -347,10 +365,17 @@ class StationThread:
 def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
                seed: int = 0, station: bool = True, viser: bool = True,
                data_dir: Path = Path("data/demo"), budget_ms: float = 8.0,
-               models_dir: Path | None = None) -> Demo:
-    """Start the simulated world, the radars, PX4, the agent and the ground station."""
+               models_dir: Path | None = None, px4: str | None = None,
+               px4_truth: str = SIH_TRUTH_CONNECTION) -> Demo:
+    """Start the simulated world, the radars, PX4, the agent and the ground station.
+
+    ``px4``: fly a real PX4 SITL (pymavlink connection string, e.g. ``udpin:0.0.0.0:14540``)
+    instead of the built-in vehicle; the radars then follow SIH's ground truth received on
+    ``px4_truth`` (HIL_STATE_QUATERNION).
+    """
     prof = load_profile(profile)
-    world = SimWorld(profile, floor, seed, budget_ms)
+    world = SimWorld(profile, floor, seed, budget_ms, px4_truth=px4_truth if px4 else None)
+    connection = px4 or f"udpout:127.0.0.1:{world.vehicle_port}"
     tokens = {k: secrets.token_urlsafe(18) for k in ("operator", "viewer", "agent")}
     gs = StationThread(port, data_dir, tokens, viser) if station else None
     cfg = AgentConfig(
@@ -358,7 +383,7 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
         profile=profile,
         models_dir=models_dir,
         sources=SourcesConfig(down=world.urls["down"], front=world.urls["front"]),
-        mavlink={"connection": f"udpout:127.0.0.1:{world.vehicle_port}"},  # type: ignore[arg-type]
+        mavlink={"connection": connection},  # type: ignore[arg-type]
         groundstation=GroundStationConfig(
             url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
             token=tokens["agent"] if station else None),

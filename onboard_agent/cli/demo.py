@@ -31,6 +31,11 @@ def demo_command(
     seed: Annotated[int, typer.Option(help="world seed")] = 0,
     no_viser: Annotated[bool, typer.Option("--no-viser", help="no 3D view")] = False,
     models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
+    px4: Annotated[str | None, typer.Option(
+        help="fly a real PX4 SITL (SIH) instead of the built-in vehicle, e.g. "
+        "udpin:0.0.0.0:14540; radars follow SIH's HIL_STATE_QUATERNION (docs/px4.md)")] = None,
+    px4_truth: Annotated[str, typer.Option(
+        help="where SIH sends HIL_STATE_QUATERNION")] = "udpin:127.0.0.1:19410",
 ) -> None:
     """Start the simulated arena, radars (through DCA1000 emulators), PX4, the onboard agent
     and the ground station; fly a mission with avoidance; print the dashboard URL.
@@ -42,7 +47,8 @@ def demo_command(
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
-    demo = start_demo(profile, floor, port, seed, viser=not no_viser, models_dir=models)
+    demo = start_demo(profile, floor, port, seed, viser=not no_viser, models_dir=models,
+                      px4=px4, px4_truth=px4_truth)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
