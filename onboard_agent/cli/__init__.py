@@ -29,10 +29,11 @@ app = typer.Typer(
 
 
 # Subcommand modules, in the order their commands appear in --help. Each has
-# ``register(app)``; ``train`` creates the ``evaluate`` group that ``demo`` extends.
+# ``register(app)``; ``train`` creates the ``evaluate`` group that ``agent`` and ``demo``
+# extend.
 COMMAND_MODULES: tuple[str, ...] = (
-    "profiles", "agent", "groundstation", "mission", "px4", "record", "sim",
-    "train", "demo", "bench", "bench_radar", "bench_models",
+    "profiles", "groundstation", "mission", "px4", "record", "sim",
+    "train", "agent", "demo", "bench", "bench_radar", "bench_models",
 )
 
 

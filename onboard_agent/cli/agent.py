@@ -75,6 +75,18 @@ def replay_command(
                f"{s.valid} valid updates, {s.gappy} gappy frames")
 
 
+def evaluate_replay_command(
+    pred: Annotated[Path, typer.Argument(help="CSV written by `batmobility replay`")],
+    truth: Annotated[Path, typer.Argument(help="truth.csv of a simulated capture folder")],
+) -> None:
+    """Score replay predictions against ground truth (median / mean absolute flow error per
+    axis for the downward radar, per-sector accuracy for the forward radar)."""
+    from onboard_agent.runtime.replay import score_replay
+
+    for k, v in score_replay(pred, truth).items():
+        typer.echo(f"{k:16s} {v:.4f}")
+
+
 def bench_agent_command(
     profile: Annotated[str, typer.Option(help="profile to run")] = "50hz",
     seconds: Annotated[float, typer.Option(min=5, max=3600, help="measured window")] = 60.0,
@@ -94,3 +106,6 @@ def register(app: typer.Typer) -> None:
     app.command("agent")(agent_command)
     app.command("replay")(replay_command)
     bench_group(app).command("agent")(bench_agent_command)
+    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
+    assert group is not None, "the train module registers the evaluate group first"
+    group.command("replay")(evaluate_replay_command)

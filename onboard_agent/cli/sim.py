@@ -29,10 +29,13 @@ def sim(
 ) -> None:
     """Simulate one radar over a scene and write a capture folder (ARCHITECTURE 4.3) that
     replays through the radar I/O path (`batmobility replay`)."""
+    from urllib.parse import parse_qsl
+
     from tqdm import tqdm
 
     from onboard_agent.radar.source import open_source, record
-    from onboard_agent.sim.catalog import DOWN_SCENES, FRONT_SCENES
+    from onboard_agent.sim.catalog import DOWN_SCENES, FRONT_SCENES, SceneOptions, build_sim
+    from onboard_agent.sim.simulator import TRUTH_NAME, write_truth_csv
 
     if radar not in ("down", "front"):
         raise UserError(f"--radar {radar!r}: must be 'down' or 'front'")
@@ -51,7 +54,10 @@ def sim(
     with tqdm(total=n, desc=f"sim {radar} {scene}", unit="frame") as bar:
         writer = record(src, out, max_frames=n, notes=f"simulated: scene {scene}, motion "
                         f"{motion}, seed {seed}", on_frame=lambda _: bar.update())
-    print(f"wrote {writer.frames} frames to {out}")
+    opts = SceneOptions.parse(dict(parse_qsl(query)))
+    write_truth_csv(build_sim(scene, prof.radar(radar), radar, opts), writer.frames,
+                    out / TRUTH_NAME)
+    print(f"wrote {writer.frames} frames to {out} (ground truth in {TRUTH_NAME})")
 
 
 @dataset_app.command("make")

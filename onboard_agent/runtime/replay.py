@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from onboard_agent.errors import ConfigError, UserError
@@ -108,3 +109,55 @@ def replay_capture(path: Path, out: Path, profile: str | None = None,
                 w.writerow([f.frame, _fmt(f.t), _fmt(f.p_left, 4), _fmt(f.p_center, 4),
                             _fmt(f.p_right, 4)])
     return ReplaySummary(role, prof.name, frames, valid, gappy)
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    try:
+        with path.open(newline="") as fh:
+            return list(csv.DictReader(fh))
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read: {exc.strerror or exc}") from None
+
+
+def score_replay(pred_csv: Path, truth_csv: Path) -> dict[str, float]:
+    """Score ``batmobility replay`` predictions against a capture's ``truth.csv``.
+
+    Downward: per-axis median and mean absolute angular-flow error (rad/s) and velocity error
+    (m/s) over the updates that carry an estimate (quality > 0), plus the fraction of frames
+    with one. Forward: per-sector accuracy of ``p >= 0.5`` against the labels.
+    """
+    pred, truth = _read_csv(pred_csv), _read_csv(truth_csv)
+    by_frame = {row["frame"]: row for row in truth}
+    if not pred:
+        raise UserError(f"{pred_csv}: no predictions")
+    if "vx" in pred[0]:
+        if "flow_x" not in (truth[0] if truth else {}):
+            raise UserError(f"{truth_csv}: not a downward truth file (no flow_x column)")
+        errs: list[list[float]] = []
+        for row in pred:
+            t = by_frame.get(row["frame"])
+            if t is None or int(row["quality"]) == 0:
+                continue
+            errs.append([float(row["flow_x"]) - float(t["flow_x"]),
+                         float(row["flow_y"]) - float(t["flow_y"]),
+                         float(row["vx"]) - float(t["vx"]), float(row["vy"]) - float(t["vy"])])
+        if not errs:
+            raise UserError(f"{pred_csv}: no update with quality > 0 to score")
+        e = np.abs(np.asarray(errs))
+        return {"updates": float(len(pred)), "scored": float(len(errs)),
+                "median_flow_x": float(np.median(e[:, 0])),
+                "median_flow_y": float(np.median(e[:, 1])),
+                "mae_flow_x": float(e[:, 0].mean()), "mae_flow_y": float(e[:, 1].mean()),
+                "median_vx": float(np.median(e[:, 2])), "median_vy": float(np.median(e[:, 3]))}
+    if "present_left" not in (truth[0] if truth else {}):
+        raise UserError(f"{truth_csv}: not a forward truth file (no present_left column)")
+    hits: dict[str, list[bool]] = {s: [] for s in ("left", "center", "right")}
+    for row in pred:
+        t = by_frame.get(row["frame"])
+        if t is None or row["p_left"] == "nan":
+            continue
+        for s in hits:
+            hits[s].append((float(row[f"p_{s}"]) >= 0.5) == (t[f"present_{s}"] == "1"))
+    out = {"updates": float(len(pred))}
+    out.update({f"accuracy_{s}": float(np.mean(h)) if h else math.nan for s, h in hits.items()})
+    return out

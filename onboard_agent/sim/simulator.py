@@ -9,7 +9,9 @@ decoder and cube assembler see the simulated scene through the hardware path.
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -83,3 +85,30 @@ class RadarSim:
             labels, materials = lab, tuple(mats)
         t_end = self.frame_t0(index) + self.radar.active_time_ms * 1e-3
         return FrameTruth(index, self.frame_t0(index), t_end, vel, alt, labels, materials)
+
+
+TRUTH_NAME = "truth.csv"
+"""Ground truth a simulated capture folder carries beside its raw data."""
+DOWN_TRUTH_COLUMNS = ("frame", "t", "vx", "vy", "altitude", "flow_x", "flow_y")
+FRONT_TRUTH_COLUMNS = ("frame", "t", "present_left", "present_center", "present_right",
+                       "material_left", "material_center", "material_right")
+
+
+def write_truth_csv(sim: RadarSim, frames: int, path: Path) -> None:
+    """One row per frame: down -> velocity (m/s, array frame), altitude (m) and flow (rad/s);
+    front -> obstacle present per sector (0/1) and the nearest material. ``t`` is the end of
+    the frame's last chirp, as in ``batmobility replay``'s CSV (ARCHITECTURE 4.4)."""
+    front = isinstance(sim.scene, FrontScene)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(FRONT_TRUTH_COLUMNS if front else DOWN_TRUTH_COLUMNS)
+        for k in range(frames):
+            tr = sim.truth(k)
+            if front:
+                assert tr.labels is not None and tr.materials is not None
+                w.writerow([k, f"{tr.t_end:.6f}", *(int(b) for b in tr.labels), *tr.materials])
+            else:
+                vx, vy = float(tr.velocity[0]), float(tr.velocity[1])
+                h = tr.altitude
+                w.writerow([k, f"{tr.t_end:.6f}", f"{vx:.6f}", f"{vy:.6f}", f"{h:.4f}",
+                            f"{vx / h:.6f}", f"{vy / h:.6f}"])
