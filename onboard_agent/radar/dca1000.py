@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import threading
 import time
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -167,6 +168,7 @@ class Dca1000Control:
     retries: int = 2
     async_status: list[int] = field(default_factory=list)
     _sock: socket.socket | None = field(default=None, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def open(self) -> Dca1000Control:
         if self._sock is None:
@@ -207,10 +209,12 @@ class Dca1000Control:
         """
         sock = self._sock
         new: list[int] = []
-        if sock is None:
+        # The radar thread polls while another thread may be in command(): the lock keeps
+        # one user on the socket (a poll that would wait is skipped, it is only a poll).
+        if sock is None or not self._lock.acquire(blocking=False):
             return new
-        sock.setblocking(False)
         try:
+            sock.setblocking(False)  # command() sets its own timeout before every receive
             while True:
                 try:
                     data = sock.recv(2048)
@@ -223,16 +227,21 @@ class Dca1000Control:
                 if rcmd == Cmd.SYSTEM_ERROR:
                     new.append(status)
         finally:
-            sock.setblocking(True)
+            self._lock.release()
         self.async_status.extend(new)
         return new
 
     def command(self, cmd: Cmd, payload: bytes = b"") -> int:
         """Send one command and return the status of its reply (raises on timeout)."""
+        with self._lock:
+            return self._command(cmd, payload)
+
+    def _command(self, cmd: Cmd, payload: bytes) -> int:
         sock = self.open()._sock
         assert sock is not None
         packet = encode_command(cmd, payload)
         for _ in range(self.retries + 1):
+            sock.settimeout(self.timeout_s)
             sock.sendto(packet, self.fpga)
             deadline = time.monotonic() + self.timeout_s
             while (left := deadline - time.monotonic()) > 0:
