@@ -53,6 +53,11 @@ class GroundStationConfig(BaseModel):
             raise ConfigError(
                 f"groundstation: url is set but no token (set {self.token_env} or token)"
             )
+        if self.url and not 16 <= len(token) <= 256:
+            raise ConfigError(
+                f"groundstation token: {len(token)} characters, must be 16..256 (the station's "
+                "agent token, printed when the station first starts)"
+            )
         return token
 
 
