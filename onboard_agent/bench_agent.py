@@ -122,13 +122,12 @@ def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int 
             pool.start()
             time.sleep(5.0)  # warm-up: FIFO full, browsers connected, caches hot
             c0 = dict(agent.counters.values)
-            n0 = len(agent.latencies_ms)
             cpu0, res.rss_start_mb = _cpu_times(), _rss_mb()
             time.sleep(seconds)
             cpu1, res.rss_end_mb = _cpu_times(), _rss_mb()
             c1 = dict(agent.counters.values)
-            res.latency_ms = agent.latencies_ms[n0:]
             res.updates = c1["down_updates"] - c0["down_updates"]
+            res.latency_ms = list(agent.latencies_ms)[-res.updates:]
             res.late = c1["down_late"] - c0["down_late"]
             res.gappy = c1["down_gappy"] - c0["down_gappy"]
             expected = int(seconds * load_profile(profile).update_rate_hz)

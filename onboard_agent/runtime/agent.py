@@ -25,6 +25,7 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +64,7 @@ from onboard_agent.runtime.recorder import Recorder
 
 log = logging.getLogger("batmobility.agent")
 EST_POS_HORIZ_ABS = 16  # ESTIMATOR_STATUS_FLAGS: absolute horizontal position (GPS)
+LATENCY_WINDOW = 200_000  # updates kept for latency statistics (> 1 h at 50 Hz)
 
 SourceFactory = Callable[[str, Profile], RadarSource]
 """(role "down" | "front", profile) -> an opened radar source following that profile."""
@@ -116,9 +118,10 @@ class Agent:
         self.models_dir = config.models_dir
         self._source_factory = source_factory or self._open_configured
         self.counters = Counters()
-        self.latencies_ms: list[float] = []  # frame complete -> MAVLink sent, down pipeline
+        # frame complete -> MAVLink sent (ms) of the newest updates; bounded memory in flight
+        self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.switch_times_ms: list[float] = []
-        self.events: list[proto.Event] = []
+        self.events: deque[proto.Event] = deque(maxlen=500)
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._profiles: dict[str, Profile] = {}
@@ -595,7 +598,7 @@ class Agent:
 
     # ---- reporting -----------------------------------------------------------------------
     def latency_summary(self) -> dict[str, float]:
-        lat = np.asarray(self.latencies_ms[-100_000:])
+        lat = np.asarray(self.latencies_ms)
         if lat.size == 0:
             return {}
         return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
