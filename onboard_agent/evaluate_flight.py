@@ -195,6 +195,7 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
+    ev.loiter.sort(key=lambda r: float(r.profile.removesuffix("hz")))
     data = {"loiter": [asdict(r) for r in ev.loiter],
             "missions": [{**asdict(m), "success": m.success} for m in ev.missions],
             "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER}
@@ -229,7 +230,6 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
                   f"position excursion in the 3 s after the command {s.excursion_m:.3f} m", ""]
     (out / "report.md").write_text("\n".join(lines))
     if ev.loiter:
-        ev.loiter.sort(key=lambda r: float(r.profile.removesuffix("hz")))
         rates = [float(r.profile.removesuffix("hz")) for r in ev.loiter]
         fig, ax = plt.subplots(figsize=(5, 3.2))
         ax.plot(rates, [r.median_m for r in ev.loiter], "o-", label="median")
