@@ -10,13 +10,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Request, WebSocket, status
+from fastapi import Depends, HTTPException, Path, Request, WebSocket, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from groundstation.security import Role
 from groundstation.station import Station
 from groundstation.vehicles import CommandTimeoutError, VehicleUnavailableError
-from onboard_agent.runtime.protocol import Ack, CommandBody
+from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, CommandBody
+
+VehicleId = Path(pattern=NAME_PATTERN, description="the vehicle_id of the agent's hello")
 
 _bearer = HTTPBearer(auto_error=False, description="operator or viewer token")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Path, status
+from fastapi import APIRouter, HTTPException, status
 from pydantic import BaseModel, ConfigDict, Field
 
 from groundstation.api.deps import (
@@ -12,6 +12,7 @@ from groundstation.api.deps import (
     COMMAND_RESPONSES,
     OperatorDep,
     StationDep,
+    VehicleId,
     ViewerDep,
     relay,
 )
@@ -30,7 +31,6 @@ from onboard_agent.runtime.protocol import (
 )
 
 router = APIRouter(tags=["missions"], responses=AUTH_RESPONSES)
-VehicleId = Path(pattern=NAME_PATTERN)
 
 
 class ValidateRequest(BaseModel):

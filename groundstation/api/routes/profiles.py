@@ -12,6 +12,7 @@ from groundstation.api.deps import (
     COMMAND_RESPONSES,
     OperatorDep,
     StationDep,
+    VehicleId,
     ViewerDep,
     relay,
 )
@@ -22,7 +23,6 @@ from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, ProfileEdit, Profi
 
 router = APIRouter(tags=["profiles"], responses=AUTH_RESPONSES)
 ProfileName = Path(pattern=NAME_PATTERN)
-VehicleId = Path(pattern=NAME_PATTERN)
 ProfileData = Annotated[dict[str, Any], Body(description="profile tables, as in the TOML file")]
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "unknown profile"}}
 

@@ -8,13 +8,14 @@ import re
 import time
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Path, WebSocket, WebSocketException, status
+from fastapi import APIRouter, HTTPException, WebSocket, WebSocketException, status
 
 from groundstation.api.deps import (
     AUTH_RESPONSES,
     COMMAND_RESPONSES,
     OperatorDep,
     StationDep,
+    VehicleId,
     ViewerDep,
     browser_role,
     relay,
@@ -27,7 +28,6 @@ from groundstation.vehicles import VehicleUnavailableError
 from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, Land
 
 router = APIRouter(prefix="/api/vehicles", tags=["vehicles"], responses=AUTH_RESPONSES)
-VehicleId = Path(pattern=NAME_PATTERN, description="the vehicle_id of the agent's hello")
 STATS_PERIOD_S = 1.0
 
 
