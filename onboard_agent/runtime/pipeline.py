@@ -156,7 +156,7 @@ class DownwardPipeline:
         altitude = alt.altitude_m if alt.valid else math.nan
         if not hm.valid or hm.heatmap is None:
             return _invalid_down(frame, hm.reason, altitude, stages)
-        heatmap = hm.heatmap.copy()
+        heatmap = hm.heatmap  # a fresh array per update (FlowProcessor allocates it)
         v = self.model.predict(heatmap)
         stages["inference"] = time.perf_counter()
         vx, vy = float(v[0]), float(v[1])
@@ -195,4 +195,4 @@ class ForwardPipeline:
         p = self.model.probabilities(self.dsp.model_input(ra))
         stages["inference"] = time.perf_counter()
         return FrontUpdate(frame.index, frame.t_end_s, float(p[0]), float(p[1]), float(p[2]),
-                           True, "", ra.power.copy(), stages)
+                           True, "", ra.power, stages)
