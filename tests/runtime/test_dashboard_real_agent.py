@@ -61,6 +61,8 @@ def test_operator_flies_the_real_agent_from_the_browser(demo: Demo) -> None:
         sync_api.expect(page.locator("#st-profile")).to_have_text("40hz", timeout=10_000)
         # profile switch, answered by the agent's real radar restart
         page.locator("#profile-buttons button[data-profile='50hz']").click()
+        # the detail (and its switch button) is re-rendered once the 50hz profile has loaded
+        sync_api.expect(page.locator("#profile-detail")).to_have_attribute("data-profile", "50hz")
         page.locator("#profile-switch").click()
         sync_api.expect(page.locator("#profile-result")).to_contain_text("switched to 50hz",
                                                                           timeout=15_000)
