@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft
 
+from onboard_agent.dsp.kernels import range_power
 from onboard_agent.radar.chirp import RadarConfig
 
 MIN_ALTITUDE_M = 0.2
@@ -116,18 +117,16 @@ class AltitudeSearch:
 
 
 class AltitudeEstimator:
-    """Fast altitude: windowed boresight, range FFT, power summed over loops."""
+    """Fast altitude: range FFT of the windowed boresight, power summed over loops."""
 
-    def __init__(self, radar: RadarConfig, limits: AltitudeLimits, max_loops: int) -> None:
+    def __init__(self, radar: RadarConfig, limits: AltitudeLimits) -> None:
         self.search = AltitudeSearch(radar, limits)
-        self._window = range_window(radar.samples).astype(np.float32)
-        self._beam = np.empty((max_loops, radar.samples), dtype=np.complex64)
+        self.window = range_window(radar.samples).astype(np.float32)
+        self._power = np.empty(self.search.bins_needed, dtype=np.float32)
 
-    def estimate(self, boresight: np.ndarray) -> AltitudeEstimate:
-        """Altitude from the boresight beam, complex (loops, samples)."""
-        n = boresight.shape[0]
-        beam = self._beam[:n]
-        np.multiply(boresight, self._window, out=beam)
-        spectrum = scipy.fft.fft(beam, axis=1, overwrite_x=True)
-        bins = spectrum.T[: self.search.bins_needed]
-        return self.search.estimate(np.vecdot(bins, bins).real)
+    def estimate(self, windowed: np.ndarray) -> AltitudeEstimate:
+        """Altitude from the boresight beam times :attr:`window`, complex (loops, samples);
+        ``windowed`` is overwritten."""
+        spectrum = scipy.fft.fft(windowed, axis=1, overwrite_x=True)
+        range_power(spectrum.view(np.float32), self._power)
+        return self.search.estimate(self._power)

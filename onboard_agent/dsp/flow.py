@@ -21,7 +21,8 @@ How it is made fast (each step is exact, not an approximation):
   for a uniform 4-element array this needs only the lag sums ``rho_m = sum_k R_d[k, k+m]``
   (m = 0..3), so the angle spectrum is one real matrix product with a (8 x angles) matrix;
 * fftshift (and the DFT's output order) is a column permutation of the precomputed
-  row-resize matrix; the area resize is two small matrix products.
+  row-resize weights; the area resize and the map to [0, 1] are one compiled loop over
+  the few non-zero weights (:mod:`onboard_agent.dsp.kernels`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
@@ -49,24 +49,12 @@ from onboard_agent.dsp.geometry import (
     angle_grid_deg,
     doppler_axis_hz,
 )
+from onboard_agent.dsp.kernels import area_heatmap, beams, lag_sums, warm_up
 from onboard_agent.dsp.resize import area_axis, area_weights
 from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
 
 FLOW_STAGES: tuple[str, ...] = ("check", "fifo", "altitude", "doppler", "angle", "heatmap")
-
-
-class _BatchViews(NamedTuple):
-    """Views of the insertion buffers for one batch size (made once, reused)."""
-
-    kept: np.ndarray  # (loops, 12, samples/K) complex
-    kept_f: np.ndarray  # same, float view
-    stage: np.ndarray  # (loops, 8, samples/K) complex sub-array elements
-    stage_f: np.ndarray
-    stage_rows: np.ndarray  # (loops * 8, samples/K)
-    means: np.ndarray  # (loops * 8,)
-    means_col: np.ndarray  # (loops, 8, 1)
-    fifo_rows: np.ndarray  # (loops, 2, 4 * samples/K)
 
 
 @dataclass(frozen=True)
@@ -124,39 +112,29 @@ class FlowProcessor:
         n, ns4 = self.size, SUBARRAY_SIZE * self.nsub
         self.dft = DopplerDft(n, (2, ns4))
         self.fifo = ChirpFifo(n, (2, ns4), np.complex64, order=self.dft.order)
-        # pair sums: rows 0..3 = X elements, 4..7 = Y elements, as sums of two channels
-        pairs = np.zeros((2 * SUBARRAY_SIZE, DOWN_CHANNELS), dtype=np.float32)
-        for axis, axis_pairs in enumerate(SUBARRAY_PAIRS):
-            for k, (a, b) in enumerate(axis_pairs):
-                pairs[axis * SUBARRAY_SIZE + k, [a, b]] = 1.0
-        self._pair_matrix = pairs
-        self._all_channels = np.ones((1, DOWN_CHANNELS), dtype=np.float32)
-        self._bore = np.empty((n, 1, 2 * self.samples), dtype=np.float32)
-        self._kept = np.empty((n, DOWN_CHANNELS, self.nsub), dtype=np.complex64)
+        # sub-array elements 0..3 = X, 4..7 = Y, each the sum of two channels
+        pairs = np.array([pair for axis in SUBARRAY_PAIRS for pair in axis], dtype=np.int64)
+        self._pair_a, self._pair_b = pairs[:, 0].copy(), pairs[:, 1].copy()
+        self._bore = np.empty((n, self.samples), dtype=np.complex64)
         self._stage = np.empty((n, 2 * SUBARRAY_SIZE, self.nsub), dtype=np.complex64)
-        self._sample_mean = np.full(self.nsub, 1.0 / self.nsub, dtype=np.complex64)
-        self._means = np.empty(n * 2 * SUBARRAY_SIZE, dtype=np.complex64)
-        self._rho = np.zeros((n, 2, SUBARRAY_SIZE), dtype=np.complex64)
         self._lag_power = lag_power_matrix(self.angles_deg, self.nsub).astype(np.float32)
-        na, ns = self.angles_deg.size, self.nsub
+        na = self.angles_deg.size
         self._power = np.empty((n * 2, na), dtype=np.float32)
-        spec = self.dft.spectrum
-        self._lag_views = [  # rho_m = sum_k <D_k, D_k+m>: row-wise dots of shifted blocks
-            (spec[:, :, m * ns :], spec[:, :, : (SUBARRAY_SIZE - m) * ns], self._rho[:, :, m])
-            for m in range(SUBARRAY_SIZE)
-        ]
-        self._lags = self._rho.view(np.float32).reshape(n * 2, 2 * SUBARRAY_SIZE)
-        self._by_rows = np.empty((rows, 2 * na), dtype=np.float32)
-        self._resized = np.empty((rows * 2, cols), dtype=np.float32)
-        self._views: dict[int, _BatchViews] = {}
+        self._spectrum_rows = self.dft.spectrum.view(np.float32).reshape(n * 2, -1)
+        self._lags = np.empty((n * 2, 2 * SUBARRAY_SIZE), dtype=np.float32)
         w_rows = area_weights(n, rows)
         centred = np.argsort(np.fft.fftshift(np.arange(n)))  # centred row of each frequency
-        self._rows = w_rows[:, centred[self.dft.bins]].astype(np.float32)  # per spectrum row
-        self._cols_t = area_weights(self.angles_deg.size, cols).T.astype(np.float32)
+        w_rows = w_rows[:, centred[self.dft.bins]]  # (M, spectrum rows), CSR below
+        nonzero = w_rows > 0
+        self._row_ptr = np.concatenate([[0], np.cumsum(nonzero.sum(axis=1))]).astype(np.int64)
+        self._row_index = np.nonzero(nonzero)[1].astype(np.int64)
+        self._row_weight = w_rows[nonzero].astype(np.float32)
+        self._cols_t = np.ascontiguousarray(area_weights(self.angles_deg.size, cols).T, np.float32)
         self._clip = (np.float32(math.exp(self.lo)), np.float32(math.exp(self.hi)))
-        self._lo, self._scale = np.float32(self.lo), np.float32(1.0 / (self.hi - self.lo))
+        self._lo, self._scale = float(self.lo), 1.0 / (self.hi - self.lo)  # floats: one signature
         self._dc_row = int(np.flatnonzero(self.dft.bins == 0)[0])
-        self.altimeter = AltitudeEstimator(down, limits or AltitudeLimits(), n)
+        self.altimeter = AltitudeEstimator(down, limits or AltitudeLimits())
+        warm_up()  # compile the kernels now, not on the first frame in flight
         self.stage_ns = np.zeros(len(FLOW_STAGES), dtype=np.int64)
 
     def reset(self) -> None:
@@ -173,17 +151,20 @@ class FlowProcessor:
         t0 = clock()
         reason = cube_problem(cube, "down", DOWN_CHANNELS, self.samples, (1, self.size), gappy)
         if not reason:
-            bore_f = self._bore[: cube.shape[0]]
-            np.matmul(self._all_channels, cube.view(np.float32), out=bore_f)
-            bore = bore_f.view(np.complex64)[:, 0]  # (loops, samples) boresight beam
-            total = complex(bore.sum())
+            loops = cube.shape[0]
+            bore = self._bore[:loops]  # (loops, samples) windowed boresight beam
+            total = beams(
+                np.ascontiguousarray(cube).view(np.float32), self._pair_a, self._pair_b,
+                self.k, self.altimeter.window, bore.view(np.float32),
+                self._stage[:loops].view(np.float32),
+            )
             reason = values_problem("down", total, total != 0 or bool(bore.any()))
         t1 = clock()
         if reason:
             self.stage_ns[:] = 0
             self.stage_ns[0] = t1 - t0
             return FlowHeatmap(None, invalid_altitude(reason), False, reason, self.fifo.filled)
-        self._insert(cube)
+        self.fifo.push(self._stage[:loops].reshape(loops, 2, -1))
         t2 = clock()
         altitude = self.altimeter.estimate(bore)
         t3 = clock()
@@ -201,36 +182,12 @@ class FlowProcessor:
         self.stage_ns[3:] = (t4 - t3, t5 - t4, t6 - t5)
         return FlowHeatmap(heatmap, altitude, True, "", self.fifo.filled)
 
-    def _batch_views(self, n: int) -> _BatchViews:
-        views = self._views.get(n)
-        if views is None:
-            kept, stage = self._kept[:n], self._stage[:n]
-            means = self._means[: n * 2 * SUBARRAY_SIZE]
-            views = _BatchViews(
-                kept, kept.view(np.float32), stage, stage.view(np.float32),
-                stage.reshape(-1, self.nsub), means, means.reshape(n, -1, 1),
-                stage.reshape(n, 2, -1),
-            )
-            self._views[n] = views
-        return views
-
-    def _insert(self, cube: np.ndarray) -> None:
-        """Keep samples 0, K, 2K, ..., form the sub-array elements, remove their mean over
-        samples, push into the FIFO."""
-        v = self._batch_views(cube.shape[0])
-        np.copyto(v.kept, cube[:, :, :: self.k])
-        np.matmul(self._pair_matrix, v.kept_f, out=v.stage_f)
-        np.matmul(v.stage_rows, self._sample_mean, out=v.means)
-        np.subtract(v.stage, v.means_col, out=v.stage)
-        self.fifo.push(v.fifo_rows)
-
     def _doppler(self) -> None:
         spectrum = self.dft(self.fifo.data)  # always self.dft.spectrum
         spectrum[self._dc_row] = 0.0  # = removing the mean over loops
 
     def _angle(self) -> None:
-        for shifted, base, rho in self._lag_views:
-            np.vecdot(shifted, base, out=rho)
+        lag_sums(self._spectrum_rows, self.nsub, self._lags)
         np.matmul(self._lags, self._lag_power, out=self._power)
 
     def _heatmap(self) -> np.ndarray:
@@ -239,12 +196,9 @@ class FlowProcessor:
         p = self._power
         np.clip(p, self._clip[0], self._clip[1], out=p)
         np.log(p, out=p)
-        np.matmul(self._rows, p.reshape(self.size, -1), out=self._by_rows)  # (M, 2 * angles)
-        na = self.angles_deg.size
-        np.matmul(self._by_rows.reshape(-1, na), self._cols_t, out=self._resized)  # (M * 2, N)
         out = np.empty(self.profile.heatmap_shape, dtype=np.float32)
-        m, n = out.shape[1:]
-        np.subtract(self._resized.reshape(m, 2, n).transpose(1, 0, 2), self._lo, out=out)
-        out *= self._scale
-        np.clip(out, 0.0, 1.0, out=out)
+        area_heatmap(
+            p.reshape(self.size, -1), self._row_ptr, self._row_index, self._row_weight,
+            self._cols_t, self._lo, self._scale, out,
+        )
         return out
