@@ -17,11 +17,14 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/batmobility demo --headless --duration 60
 
-# Debian's Chromium drives the dashboard tests (Playwright never downloads a browser here).
+# Debian's Chromium (Playwright) and Firefox ESR (WebDriver BiDi) drive the dashboard tests;
+# no test ever downloads a browser build of its own.
 browser:
-	@command -v chromium >/dev/null 2>&1 || { \
-	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq chromium >/dev/null; \
-	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
+	@missing=""; command -v chromium >/dev/null 2>&1 || missing="chromium"; \
+	command -v firefox-esr >/dev/null 2>&1 || missing="$$missing firefox-esr"; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq $$missing >/dev/null; \
+	  else echo "$$missing missing and not root: those browser tests will be skipped"; fi; fi
 
 lint: $(STAMP)
 	$(BIN)/ruff check onboard_agent groundstation tests
