@@ -33,7 +33,8 @@ def create_app(settings: Settings) -> FastAPI:
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        scene = SceneView(settings.host, settings.viser_port) if settings.viser else None
+        # viser has no authentication: loopback only, browsers go through /viz/ (routes/viz.py)
+        scene = SceneView("127.0.0.1", settings.viser_port) if settings.viser else None
         station = Station(settings, tokens, scene)
         app.state.station = station
         try:

@@ -52,6 +52,7 @@ class Station:
         self.recorder = Recorder(settings.recordings_dir)
         self.profiles = ProfileStore(settings.profiles_dir)
         self.started = time.time()
+        self.viz_sessions: dict[str, float] = {}  # 3D-view session key -> expiry (monotonic s)
 
     def close(self) -> None:
         self.recorder.close()

@@ -58,7 +58,7 @@ def test_every_route_needs_a_token(client: TestClient):
 
 
 def test_viewer_may_read_but_not_command(client: TestClient):
-    readable = ("/api/validate/profile", "/api/validate/mission")
+    readable = ("/api/validate/profile", "/api/validate/mission", "/api/viz/session")
     for method, path in api_routes(client):
         r = client.request(method, concrete(path), headers=VIEW_HEADERS, json={})
         if method == "GET" or path in readable:

@@ -249,3 +249,29 @@ def test_wrong_token_asks_again(browser, live, vehicle):  # type: ignore[no-unty
     finally:
         page.close()
     assert errors == []
+
+
+def test_3d_view_through_the_authenticated_proxy(page: Page, live: LiveStation):
+    """The dashboard's 3D-view link opens viser through /viz/ (cookie session); viser's own
+    port listens on 127.0.0.1 only and the proxy refuses a browser without the cookie."""
+    pg = page.page
+    link = pg.locator("#viz-link")
+    sync_api.expect(link).to_have_attribute("href", "/viz/")
+    scene = live.station.scene
+    before = len(scene.server.get_clients())
+    with pg.context.expect_page() as opened:
+        link.click()
+    viz = opened.value
+    viz.wait_for_load_state()
+    deadline = time.monotonic() + 15
+    while len(scene.server.get_clients()) <= before and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert len(scene.server.get_clients()) > before, "the viser client did not connect"
+    viz.wait_for_selector("canvas", timeout=15_000)
+    viz.screenshot(path=str(ARTIFACTS / "viz.png"))
+    viz.close()
+    other = page.page.context.browser.new_context()  # no cookie: refused, nothing proxied
+    try:
+        assert other.request.get(f"{live.http}/viz/").status == 401
+    finally:
+        other.close()

@@ -16,9 +16,12 @@ import httpx
 import numpy as np
 import pytest
 import rerun as rr
+import viser
 from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, make_settings, serve
 from gs_vehicle import SyntheticVehicle
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
 from groundstation.app import create_app
 from groundstation.scene import WEDGE_MAX_M, WEDGE_MIN_M
@@ -186,8 +189,9 @@ def test_viser_scene_follows_telemetry(tmp_path: Path):
     gen = serve(create_app(make_settings(tmp_path, viser=True, viser_port=0)))
     live = next(gen)
     try:
-        port = httpx.get(f"{live.http}/api/viz", headers=VIEW_HEADERS).json()["viser_port"]
-        assert httpx.get(f"http://127.0.0.1:{port}/").status_code == 200
+        viz = httpx.get(f"{live.http}/api/viz", headers=VIEW_HEADERS).json()
+        assert viz["path"] == "/viz/" and live.station.scene.server.get_host() == "127.0.0.1"
+        assert httpx.get(f"http://127.0.0.1:{viz['viser_port']}/").status_code == 200
         scene = live.station.scene
         scene.offer("v", Obstacles(t=1.0, frame=1, p_left=0.0, p_center=0.5, p_right=1.0))
         scene.offer("v", Pose(t=1.0, position=(1.0, 2.0, -1.5), q_wxyz=(1.0, 0.0, 0.0, 0.0)))
@@ -198,5 +202,38 @@ def test_viser_scene_follows_telemetry(tmp_path: Path):
         assert scene.wedge_scale("v", "right") == pytest.approx(WEDGE_MAX_M)
         assert np.allclose(scene._nodes["v"].body.position, (1.0, 2.0, -1.5))
         assert HeatmapKind.DOWN_X in scene._nodes["v"].images
+    finally:
+        gen.close()
+
+
+def test_3d_view_proxy_needs_a_session(tmp_path: Path):
+    """/viz/ (HTTP and WebSocket) is refused without the session cookie, which only a valid
+    token can open; with it, viser's page and WebSocket come through."""
+    gen = serve(create_app(make_settings(tmp_path, viser=True, viser_port=0)))
+    live = next(gen)
+    try:
+        assert httpx.get(f"{live.http}/viz/").status_code == 401
+        assert httpx.get(f"{live.http}/viz/", cookies={"bm_viz": "guess"}).status_code == 401
+        assert httpx.post(f"{live.http}/api/viz/session").status_code == 401
+        bad = {"Authorization": "Bearer not-a-token"}
+        assert httpx.post(f"{live.http}/api/viz/session", headers=bad).status_code == 401
+        with httpx.Client(base_url=live.http) as client:
+            r = client.post("/api/viz/session", headers=VIEW_HEADERS)
+            assert r.status_code == 204
+            cookie = r.headers["set-cookie"]
+            assert "HttpOnly" in cookie and "SameSite=strict" in cookie and "Path=/viz" in cookie
+            assert VIEWER not in cookie
+            page = client.get("/viz/")
+            assert page.status_code == 200 and "Viser" in page.text
+            key = client.cookies["bm_viz"]
+        ws_url = f"ws://127.0.0.1:{live.port}/viz"
+        proto = [Subprotocol(f"viser-v{viser.__version__}")]
+        with pytest.raises(InvalidStatus), connect(ws_url, subprotocols=proto):
+            pass  # no cookie: the handshake is refused
+        with connect(
+            ws_url, subprotocols=proto, additional_headers={"Cookie": f"bm_viz={key}"}
+        ) as ws:
+            assert ws.subprotocol == proto[0]
+            assert isinstance(ws.recv(timeout=10), bytes)  # viser's first scene messages
     finally:
         gen.close()

@@ -111,10 +111,12 @@ function main(role) {
   pollVehicles();
   setInterval(pollVehicles, 3000);
 
-  api("GET", "/api/viz").then((v) => {
-    if (v.viser_port === null) return;
+  // the 3D view sits behind the station's proxy: a session cookie first, then the link
+  api("GET", "/api/viz").then(async (v) => {
+    if (v.path === null) return;
+    await api("POST", "/api/viz/session");
     const a = $("viz-link");
-    a.href = `${location.protocol}//${location.hostname}:${v.viser_port}/`;
+    a.href = v.path;
     a.hidden = false;
   }, () => {});
 
