@@ -48,23 +48,26 @@ class AgentBench:
     gappy: int = 0
     latency_ms: list[float] = field(default_factory=list)
     cpu_per_core: list[float] = field(default_factory=list)
+    steal_per_core: list[float] = field(default_factory=list)  # % taken by the hypervisor
     rss_start_mb: float = 0.0
     rss_end_mb: float = 0.0
     fast_ms: list[float] = field(default_factory=list)
     reference_ms: list[float] = field(default_factory=list)
     telemetry_dropped: int = 0
+    late_reports: list[str] = field(default_factory=list)  # the agent's "late update" events
     browsers_received: int = 0
 
 
-def _cpu_times() -> list[tuple[int, int]]:
-    """(busy, total) jiffies per core from /proc/stat."""
+def _cpu_times() -> list[tuple[int, int, int]]:
+    """(busy, total, steal) jiffies per core from /proc/stat; steal (time the hypervisor
+    gave to other guests) is not counted as busy."""
     out = []
     with open("/proc/stat") as fh:
         for line in fh:
             if line.startswith("cpu") and line[3].isdigit():
                 v = [int(x) for x in line.split()[1:]]
-                idle = v[3] + v[4]
-                out.append((sum(v) - idle, sum(v)))
+                idle, steal = v[3] + v[4], v[7] if len(v) > 7 else 0
+                out.append((sum(v) - idle - steal, sum(v), steal))
     return out
 
 
@@ -132,9 +135,11 @@ def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int 
             res.gappy = c1["down_gappy"] - c0["down_gappy"]
             expected = int(seconds * load_profile(profile).update_rate_hz)
             res.lost_frames = max(0, expected - 1 - (c1["down_frames"] - c0["down_frames"]))
-            res.cpu_per_core = [100.0 * (b1 - b0) / max(t1 - t0, 1)
-                                for (b0, t0), (b1, t1) in zip(cpu0, cpu1, strict=True)]
+            pairs = list(zip(cpu0, cpu1, strict=True))
+            res.cpu_per_core = [100.0 * (a[0] - b[0]) / max(a[1] - b[1], 1) for b, a in pairs]
+            res.steal_per_core = [100.0 * (a[2] - b[2]) / max(a[1] - b[1], 1) for b, a in pairs]
             res.telemetry_dropped = agent.gs.stats()["dropped"] if agent.gs else 0
+            res.late_reports = [e.text for e in agent.events if e.text.startswith("late update")]
         finally:
             agent.stop()
             if pool is not None:
@@ -186,10 +191,12 @@ def report(r: AgentBench) -> str:
         f"pipeline vs plain reference (same frames, same model)  p50 {fast:.2f} ms vs "
         f"{slow:.2f} ms  (x{slow / fast:.1f})",
         "CPU per core       " + "  ".join(f"{c:.0f} %" for c in r.cpu_per_core)
-        + "  (whole machine: agent, simulated hardware, station, browsers)",
+        + "  (whole machine: agent, simulated hardware, station, browsers); stolen by the "
+        "hypervisor " + "  ".join(f"{c:.1f} %" for c in r.steal_per_core),
         f"agent memory (RSS) {r.rss_start_mb:.1f} MB -> {r.rss_end_mb:.1f} MB "
         f"({r.rss_end_mb - r.rss_start_mb:+.1f} MB over the run)",
         f"telemetry dropped on the agent link {r.telemetry_dropped}; browsers received "
         f"{r.browsers_received} messages",
     ]
+    lines += [f"  {text}" for text in r.late_reports]
     return "\n".join(lines)

@@ -23,6 +23,7 @@ import contextlib
 import logging
 import math
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -108,6 +109,9 @@ class RateGate:
         return True
 
 
+GIL_SWITCH_INTERVAL_S = 0.0005
+
+
 class Agent:
     """The onboard agent (see module docstring). ``start()``, then ``stop()``."""
 
@@ -120,6 +124,7 @@ class Agent:
         self.counters = Counters()
         # frame complete -> MAVLink sent (ms) of the newest updates; bounded memory in flight
         self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self._last_late_report = -math.inf
         self.switch_times_ms: list[float] = []
         self.events: deque[proto.Event] = deque(maxlen=500)
         self._lock = threading.RLock()
@@ -191,7 +196,13 @@ class Agent:
 
     # ---- lifecycle -----------------------------------------------------------------------
     def start(self, wait_px4_s: float = 10.0) -> Agent:
-        """Connect to PX4 and the station, open the radars and start the pipelines."""
+        """Connect to PX4 and the station, open the radars and start the pipelines.
+
+        Also shortens the interpreter's GIL switch interval (process-wide) to
+        :data:`GIL_SWITCH_INTERVAL_S`, so that the downward thread waits at most that long
+        for a busy Python thread (telemetry, station link) instead of the default 5 ms.
+        """
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.stack.start(wait_px4_s)
         gs = self.config.groundstation
         if gs.url:
@@ -285,6 +296,7 @@ class Agent:
             if frame.has_gaps:
                 c.inc("down_gappy")
             self.recorder.offer("down", raw.data, frame.has_gaps)
+            t_ready = time.perf_counter()
             up = pipe.process(frame, t_frame)
             flow.send(int(time.time() * 1e6), up.vx, up.vy, up.altitude, up.quality,
                       integration_us)
@@ -296,6 +308,7 @@ class Agent:
             latency = t_sent - t_frame
             if latency > period:
                 c.inc("down_late")
+                self._report_late(latency, period, t_frame, t_ready, up.stages, t_sent)
             self.latencies_ms.append(latency * 1e3)
             self.last_down = up
             self.last_down_t = time.monotonic()
@@ -307,6 +320,24 @@ class Agent:
                            f"profile {pipe.profile.name}: first heatmap {ms:.0f} ms after the "
                            "switch command (radar restart + FIFO fill)")
             self._down_telemetry(up, t_sent)
+
+    def _report_late(self, latency: float, period: float, t_frame: float, t_ready: float,
+                     stages: dict[str, float], t_sent: float) -> None:
+        """A warning event saying where a late update spent its time (at most one a second;
+        the counter has them all)."""
+        now = time.monotonic()
+        if now - self._last_late_report < 1.0:
+            return
+        self._last_late_report = now
+        marks = [("assembly+record", t_ready)] + [
+            (name, stages[name]) for name in ("dsp", "inference", "quality") if name in stages
+        ] + [("flow+send", t_sent)]
+        parts, prev = [], t_frame
+        for name, t in marks:
+            parts.append(f"{name} {(t - prev) * 1e3:.1f}")
+            prev = t
+        self.event("warning", "down", f"late update: {latency * 1e3:.1f} ms (period "
+                   f"{period * 1e3:.0f} ms): " + ", ".join(parts) + " ms")
 
     def _down_telemetry(self, up: DownUpdate, t_sent: float) -> None:
         gs = self.gs
