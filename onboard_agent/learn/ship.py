@@ -21,6 +21,15 @@ def _fmt(metrics: dict[str, Any]) -> list[str]:
             for k, v in metrics.items()]
 
 
+def _dataset_command(cfg: dict[str, Any], met: dict[str, Any]) -> str:
+    """The ``dataset make`` line that regenerates a flow run's data (split sizes, seed)."""
+    counts = met.get("counts") or {}
+    seed = met.get("data_meta", {}).get("seed", 0)
+    sizes = " ".join(f"--flow-{k} {counts[k]}" for k in ("train", "val", "test") if k in counts)
+    return (f"    batmobility dataset make --profile {cfg['profile']} --root {cfg['data_root']} "
+            f"--kind flow --seed {seed} {sizes}")
+
+
 def model_card(run_dir: Path, name: str, params: int | None = None,
                evaluation: list[str] | None = None) -> str:
     """Markdown card for the run in ``run_dir`` (reads config.json and metrics.json), with
@@ -56,6 +65,7 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
         *_fmt(met["test"]), "",
         *([f"## Test per group ({held_out})", "", *evaluation, ""] if evaluation else []),
         "## Reproduce", "",
+        *([_dataset_command(cfg, met)] if flow else []),
         f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} "
         f"--lr {cfg['lr']:g} --lr-plateau {cfg.get('lr_plateau', 0):g} "
         f"--batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "
