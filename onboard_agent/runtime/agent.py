@@ -20,6 +20,7 @@ restored.
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -218,6 +219,13 @@ class Agent:
         if self.config.recording.on_start:
             self.start_recording()
         self._spawn("housekeeping", self._housekeeping, nice=10)
+        # Everything allocated so far (modules, models, numba, buffers) lives as long as the
+        # agent: move it out of the collector's reach, so that a full collection scans only
+        # what is allocated from now on (measured: 13-110 ms pauses with ~290 000 objects,
+        # each one stalling the downward thread, which cannot run while the collector holds
+        # the interpreter).
+        gc.collect()
+        gc.freeze()
         self.event("info", "agent", f"agent {__version__} up, profile {self.profile.name}")
         for w in self._preload_warnings:
             self.event("warning", "agent", w)
