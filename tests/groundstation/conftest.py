@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from gs_helpers import AGENT, LiveStation, make_settings, serve
-from gs_vehicle import SyntheticVehicle
+from gs_vehicle import SyntheticVehicle, connected_vehicle
 
 from groundstation.app import create_app
 
@@ -20,7 +20,4 @@ def live(tmp_path: Path) -> Iterator[LiveStation]:
 
 @pytest.fixture
 def vehicle(live: LiveStation) -> Iterator[SyntheticVehicle]:
-    v = SyntheticVehicle(live.agent_url, AGENT).start()
-    assert v.link.wait_connected(5), v.link.last_error
-    yield v
-    v.stop()
+    yield from connected_vehicle(live.agent_url, AGENT)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -280,3 +281,11 @@ class SyntheticVehicle:
                 step_elapsed_s=elapsed,
             )
         )
+
+
+def connected_vehicle(agent_url: str, token: str) -> Iterator[SyntheticVehicle]:
+    """A started SyntheticVehicle connected to the station (for fixtures), stopped after."""
+    v = SyntheticVehicle(agent_url, token).start()
+    assert v.link.wait_connected(5), v.link.last_error
+    yield v
+    v.stop()

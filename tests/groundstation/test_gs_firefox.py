@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from bidi import FIREFOX, Firefox
 from gs_helpers import AGENT, OPERATOR, LiveStation, make_settings, serve
-from gs_vehicle import SyntheticVehicle
+from gs_vehicle import SyntheticVehicle, connected_vehicle
 
 from groundstation.app import create_app
 
@@ -31,10 +31,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveStation]:
 
 @pytest.fixture(scope="module")
 def vehicle(live: LiveStation) -> Iterator[SyntheticVehicle]:
-    v = SyntheticVehicle(live.agent_url, AGENT).start()
-    assert v.link.wait_connected(5), v.link.last_error
-    yield v
-    v.stop()
+    yield from connected_vehicle(live.agent_url, AGENT)
 
 
 @pytest.fixture(scope="module")
