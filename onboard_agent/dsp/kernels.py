@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def beams(
     cube: np.ndarray,
     pair_a: np.ndarray,
@@ -63,7 +63,7 @@ def beams(
     return complex(total_re, total_im)
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def lag_sums(rows: np.ndarray, block: int, out: np.ndarray) -> None:
     """Lag sums of uniform-array snapshots, float view in and out.
 
@@ -88,7 +88,7 @@ def lag_sums(rows: np.ndarray, block: int, out: np.ndarray) -> None:
             out[r, 2 * m + 1] = im
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def mirror_rows_2d(
     z: np.ndarray, half1: int, mirrored1: int, half2: int, mirrored2: int, out: np.ndarray
 ) -> None:
@@ -143,7 +143,7 @@ def mirror_rows_2d(
                 out[k1, k2, :] = z[k1, k2, :]
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def range_power(spectrum: np.ndarray, out: np.ndarray) -> None:
     """``out[r] = sum_l |spectrum[l, r]|^2`` for ``r < out.size``, float view
     ``spectrum`` (loops, 2 * samples)."""
@@ -156,7 +156,7 @@ def range_power(spectrum: np.ndarray, out: np.ndarray) -> None:
             out[r] += re * re + im * im
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def area_heatmap(
     log_power: np.ndarray,
     row_ptr: np.ndarray,
