@@ -10,16 +10,18 @@ columns = angle -theta_max -> +theta_max.
 
 How it is made fast (each step is exact, not an approximation):
 
-* the sub-array sums (one real matrix product), the subsampling by K and the removal of the
-  mean over samples are linear and per loop, so they happen once, when a batch enters the
-  FIFO, which stores only the reduced (2 x 4 x N_s/K) loops;
+* the sub-array sums, the subsampling by K and the removal of the mean over samples are
+  linear and per loop, so they happen once, when a batch enters the FIFO (one compiled pass
+  over the cube that also forms the windowed boresight, :func:`kernels.beams`); the FIFO
+  stores only the reduced (2 x 4 x N_s/K) loops;
 * the doppler DFT runs over the FIFO in ring order (a per-bin phase ramp, invisible to the
-  power), as two small matrix products for lengths with a large prime factor
-  (:mod:`onboard_agent.dsp.dft`) or an FFT; the mean over loops is removed by zeroing the DC
-  bin afterwards;
+  power), as real-rows matrix products along the two prime factors for lengths with a large
+  prime factor (:mod:`onboard_agent.dsp.dft`) or an FFT; the mean over loops is removed by
+  zeroing the DC bin afterwards;
 * ``mean_n |a^H D_d|^2 = a^H R_d a`` with the 4x4 covariance ``R_d`` of each doppler bin;
   for a uniform 4-element array this needs only the lag sums ``rho_m = sum_k R_d[k, k+m]``
-  (m = 0..3), so the angle spectrum is one real matrix product with a (8 x angles) matrix;
+  (m = 0..3, compiled), so the angle spectrum is one real matrix product with a (8 x angles)
+  matrix;
 * fftshift (and the DFT's output order) is a column permutation of the precomputed
   row-resize weights; the area resize and the map to [0, 1] are one compiled loop over
   the few non-zero weights (:mod:`onboard_agent.dsp.kernels`).
@@ -129,6 +131,7 @@ class FlowProcessor:
         self._row_ptr = np.concatenate([[0], np.cumsum(nonzero.sum(axis=1))]).astype(np.int64)
         self._row_index = np.nonzero(nonzero)[1].astype(np.int64)
         self._row_weight = w_rows[nonzero].astype(np.float32)
+        self._resize_row = np.empty(2 * na, dtype=np.float32)  # area_heatmap's scratch
         self._cols_t = np.ascontiguousarray(area_weights(self.angles_deg.size, cols).T, np.float32)
         self._clip = (np.float32(math.exp(self.lo)), np.float32(math.exp(self.hi)))
         self._lo, self._scale = float(self.lo), 1.0 / (self.hi - self.lo)  # floats: one signature
@@ -199,6 +202,6 @@ class FlowProcessor:
         out = np.empty(self.profile.heatmap_shape, dtype=np.float32)
         area_heatmap(
             p.reshape(self.size, -1), self._row_ptr, self._row_index, self._row_weight,
-            self._cols_t, self._lo, self._scale, out,
+            self._cols_t, self._lo, self._scale, self._resize_row, out,
         )
         return out

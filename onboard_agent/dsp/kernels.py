@@ -165,17 +165,18 @@ def area_heatmap(
     cols_t: np.ndarray,
     lo: float,
     scale: float,
+    acc: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """Area resize of both channels and the map to [0, 1], row weights in CSR form.
 
     ``log_power`` (rows_in, channels * angles); output row ``m`` is the sum over ``t`` in
     ``row_ptr[m]..row_ptr[m + 1]`` of ``row_weight[t] * log_power[row_index[t]]``; then per
-    channel ``@ cols_t`` (angles, N); ``out[ch, m] = clip((. - lo) * scale, 0, 1)``.
+    channel ``@ cols_t`` (angles, N); ``out[ch, m] = clip((. - lo) * scale, 0, 1)``. ``acc``
+    is float32 scratch of ``log_power.shape[1]`` (passed in: no allocation per call).
     """
     channels, rows, cols = out.shape
     angles = cols_t.shape[0]
-    acc = np.empty(log_power.shape[1], dtype=np.float32)
     for m in range(rows):
         acc[:] = 0.0
         for t in range(row_ptr[m], row_ptr[m + 1]):
@@ -203,6 +204,6 @@ def warm_up() -> None:
     ptr, idx = np.array([0, 1], np.int64), np.zeros(1, np.int64)
     area_heatmap(
         np.zeros((1, 2), np.float32), ptr, idx, np.ones(1, np.float32), np.ones((1, 1), np.float32),
-        0.0, 1.0, np.empty((2, 1, 1), np.float32),
+        0.0, 1.0, np.empty(2, np.float32), np.empty((2, 1, 1), np.float32),
     )
     lag_sums(np.zeros((1, 4), np.float32), 1, np.empty((1, 4), np.float32))
