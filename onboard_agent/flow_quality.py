@@ -14,17 +14,20 @@ each angle column (the ridge of the v*sin(theta) envelope) and fits
 ``v_r = a sin(theta) + b cos(theta)`` by weighted least squares; ``v = -a`` and ``v_z = b``.
 It is exact on clean diffuse ground and degrades on smooth surfaces (power only near nadir)
 and in clutter, which is why the paper learns the mapping; here it is the sanity monitor and
-one input of :func:`flow_quality`. numpy only: this module is on the flight path.
+one input of :func:`flow_quality`. numpy (and one compiled kernel) only: this module is on
+the flight path.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from onboard_agent.dsp import kernels
 from onboard_agent.dsp.geometry import angle_grid_deg, doppler_axis_hz
 from onboard_agent.dsp.resize import area_axis
 from onboard_agent.radar.profile import Profile
@@ -58,6 +61,14 @@ class HeatmapAxes:
         lo, hi = flow.log_power_range
         return cls(v_r_m_s=v_r, theta_rad=theta, log_span=hi - lo)
 
+    @functools.cached_property
+    def sin_theta(self) -> np.ndarray:
+        return np.ascontiguousarray(np.sin(self.theta_rad), dtype=np.float64)
+
+    @functools.cached_property
+    def cos_theta(self) -> np.ndarray:
+        return np.ascontiguousarray(np.cos(self.theta_rad), dtype=np.float64)
+
     @property
     def v_max_m_s(self) -> float:
         """Largest radial speed on the doppler axis (m/s)."""
@@ -82,7 +93,20 @@ class BaselineEstimate:
 def baseline_velocity(
     heatmaps: np.ndarray, axes: HeatmapAxes, sharpness: float = 2.0
 ) -> BaselineEstimate:
-    """Non-learned velocity of heatmaps ``(2, M, N)`` or ``(B, 2, M, N)`` (see module doc)."""
+    """Non-learned velocity of heatmaps ``(2, M, N)`` or ``(B, 2, M, N)`` (see module doc).
+
+    One heatmap (the flight path) goes through the compiled :func:`kernels.baseline_fit`; a
+    batch (evaluation) through the numpy expressions below, which define the result.
+    """
+    if np.shape(heatmaps) == (2, axes.v_r_m_s.size, axes.theta_rad.size):
+        fit = np.empty((2, 4))
+        kernels.baseline_fit(np.asarray(heatmaps, dtype=np.float32), axes.v_r_m_s,
+                             axes.sin_theta, axes.cos_theta,
+                             sharpness * axes.log_span, fit)
+        return BaselineEstimate(velocity=(-fit[:, 0]).astype(np.float32),
+                                v_z=np.float32(fit[:, 1].mean()),
+                                contrast=np.float32(fit[:, 2].max()),
+                                residual=fit[:, 3].astype(np.float32))
     h = np.asarray(heatmaps, dtype=np.float64)
     single = h.ndim == 3
     if single:

@@ -1,4 +1,5 @@
-"""Compiled (numba) loops of the downward update where numpy would pass over memory twice.
+"""Compiled (numba) loops of the downward update where numpy would pass over memory twice
+(or spend more time dispatching small array operations than computing).
 
 The kernels compute what the numpy expressions in their docstrings compute (float32, sums
 in another order; they take float views of the complex64 arrays); ``tests/dsp`` checks them
@@ -191,6 +192,56 @@ def area_heatmap(
                 out[ch, m, c] = min(max((v - lo) * scale, 0.0), 1.0)
 
 
+@njit(cache=True)
+def baseline_fit(h: np.ndarray, v_r: np.ndarray, sin_t: np.ndarray, cos_t: np.ndarray,
+                 scale: float, out: np.ndarray) -> None:
+    """The physics baseline of one heatmap (:func:`onboard_agent.flow_quality.
+    baseline_velocity`, float64 as there): ``h`` (2, M, N) float32, ``v_r`` (M,), ``sin_t``
+    and ``cos_t`` (N,) of the column angles, ``scale`` = sharpness * log span. Per axis c:
+    ``out[c] = (a, b, contrast, residual)`` of the fit ``v_r = a sin + b cos`` to the
+    power-weighted doppler ridge."""
+    channels, m, n = h.shape
+    p = np.empty((m, n))
+    col_w, ridge = np.empty(n), np.empty(n)
+    for ch in range(channels):
+        x = h[ch].astype(np.float64)
+        peak = x.max()
+        contrast = peak - np.median(x)
+        for i in range(m):
+            for j in range(n):
+                p[i, j] = np.exp(scale * (x[i, j] - peak))
+        floor = np.median(p)
+        for j in range(n):
+            w_sum, r_sum = 0.0, 0.0
+            for i in range(m):
+                w = p[i, j] - floor
+                if w > 0.0:
+                    w_sum += w
+                    r_sum += w * v_r[i]
+            col_w[j] = w_sum
+            ridge[j] = r_sum / w_sum if w_sum > 0.0 else r_sum
+        a11 = a12 = a22 = r1 = r2 = total = 0.0
+        for j in range(n):
+            sw, cw = col_w[j] * sin_t[j], col_w[j] * cos_t[j]
+            a11 += sw * sin_t[j]
+            a12 += sw * cos_t[j]
+            a22 += cw * cos_t[j]
+            r1 += sw * ridge[j]
+            r2 += cw * ridge[j]
+            total += col_w[j]
+        det = a11 * a22 - a12 * a12
+        a = b = 0.0
+        if det > 1e-12 * max(a11 * a22, 1e-300):
+            a = (a22 * r1 - a12 * r2) / det
+            b = (a11 * r2 - a12 * r1) / det
+        misfit = 0.0
+        for j in range(n):
+            d = ridge[j] - (a * sin_t[j] + b * cos_t[j])
+            misfit += col_w[j] * d * d
+        out[ch, 0], out[ch, 1], out[ch, 2] = a, b, contrast
+        out[ch, 3] = np.sqrt(misfit / (total if total > 0.0 else 1.0))
+
+
 def warm_up() -> None:
     """Compile the kernels (or load them from the cache) for the types the DSP uses."""
     cube, index = np.zeros((1, 2, 8), dtype=np.float32), np.zeros(1, dtype=np.int64)
@@ -207,3 +258,5 @@ def warm_up() -> None:
         0.0, 1.0, np.empty(2, np.float32), np.empty((2, 1, 1), np.float32),
     )
     lag_sums(np.zeros((1, 4), np.float32), 1, np.empty((1, 4), np.float32))
+    one = np.ones(1)
+    baseline_fit(np.zeros((2, 1, 1), np.float32), one, one, one, 1.0, np.empty((2, 4)))

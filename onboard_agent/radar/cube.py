@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from onboard_agent.errors import ConfigError
+from onboard_agent.radar import kernels
 from onboard_agent.radar.boards import Board
 from onboard_agent.radar.chirp import RadarConfig
-from onboard_agent.radar.raw import RawBytes, adc_limits, cube_shape, decode_frame
+from onboard_agent.radar.raw import RawBytes, adc_limits, cube_shape, decode_frame, frame_words
 
 
 @dataclass(frozen=True)
@@ -116,6 +117,15 @@ class CubeAssembler:
         self._perm = azimuth_permutation(radar, self.board)
         self._g = self._gains[:, None]
         self._trivial = bool(np.all(self._gains == 1))
+        # the compiled one-pass assembly of the complex formats (the result of
+        # calibrate(decode_frame(...)), see radar.kernels)
+        self._fast = radar.is_complex
+        if self._fast:
+            self._gains_ri = np.ascontiguousarray(self._gains.view(np.float32).reshape(-1, 2))
+            n_virtual = self.shape[1]
+            self._perm_or_id = (self._perm if self._perm is not None
+                                else np.arange(n_virtual, dtype=np.intp))
+            kernels.warm_up()
 
     def calibrate(self, adc_cube: np.ndarray) -> np.ndarray:
         """Raw ADC cube -> calibrated cube (signs, channel compensation, azimuth flip)."""
@@ -153,7 +163,14 @@ class CubeAssembler:
         self, raw: RawBytes, index: int, zero_filled_bytes: int = 0, complete: bool = True
     ) -> RadarFrame:
         """Assemble one frame's raw bytes (exactly ``bytes_per_frame``)."""
-        cube = self.calibrate(decode_frame(raw, self.radar))
+        if self._fast:
+            loops, channels, samples = self.shape
+            words = frame_words(raw, self.radar).reshape(loops, channels, samples // 2, 4)
+            cube = np.empty(self.shape, dtype=np.complex64)
+            kernels.assemble_complex(words, self.radar.iq_swap, self.radar.adc_bits,
+                                     self._gains_ri, self._perm_or_id, cube.view(np.float32))
+        else:
+            cube = self.calibrate(decode_frame(raw, self.radar))
         return RadarFrame(
             cube=cube,
             index=index,

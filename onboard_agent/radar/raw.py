@@ -96,12 +96,11 @@ def encode_frame(cube_adc: np.ndarray, radar: RadarConfig) -> bytes:
 RawBytes = bytes | bytearray | memoryview | np.ndarray
 
 
-def decode_frame(raw: RawBytes, radar: RadarConfig) -> np.ndarray:
-    """The raw LVDS bytes of one frame -> complex64 cube (loops, num_virtual, samples).
+def frame_words(raw: RawBytes, radar: RadarConfig) -> np.ndarray:
+    """The raw LVDS bytes of one frame as its int16 words (a view, not yet sign-extended).
 
     ``raw`` holds exactly ``radar.bytes_per_frame`` bytes (or that many bytes as a uint8 /
-    int16 array). Values are raw ADC codes (sign-extended for 12/14-bit), I + jQ; the real
-    format gives a zero imaginary part.
+    int16 array); anything else is a :class:`RawFormatError` naming both sizes.
     """
     _check_layout(radar)
     if isinstance(raw, np.ndarray):
@@ -117,6 +116,16 @@ def decode_frame(raw: RawBytes, radar: RadarConfig) -> np.ndarray:
             f"per frame ({radar.loops_per_frame} loops x {radar.num_tx} chirps x "
             f"{radar.num_rx} RX x {radar.samples} samples x {radar.bytes_per_sample} B)"
         )
+    return words
+
+
+def decode_frame(raw: RawBytes, radar: RadarConfig) -> np.ndarray:
+    """The raw LVDS bytes of one frame -> complex64 cube (loops, num_virtual, samples).
+
+    ``raw`` as for :func:`frame_words`. Values are raw ADC codes (sign-extended for
+    12/14-bit), I + jQ; the real format gives a zero imaginary part.
+    """
+    words = frame_words(raw, radar)
     words = _from_codes(words, radar.adc_bits)
     shape = cube_shape(radar)
     if not radar.is_complex:

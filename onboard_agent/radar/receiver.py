@@ -26,6 +26,7 @@ import queue
 import socket
 import struct
 import threading
+import time
 from collections import deque
 from dataclasses import asdict, dataclass
 
@@ -75,6 +76,9 @@ class RawFrame:
     data: bytes
     zero_filled_bytes: int
     complete: bool = True
+    # time.perf_counter() s when the frame's last byte was taken off the socket (live
+    # receivers only): the start of the agent's end-to-end latency
+    t_complete: float | None = None
 
 
 @dataclass
@@ -276,7 +280,8 @@ class StreamReassembler:
                 self._emit(complete=True)
 
     def _emit(self, complete: bool) -> None:
-        frame = RawFrame(self._frame_index, bytes(self._frame), self._frame_zero, complete)
+        frame = RawFrame(self._frame_index, bytes(self._frame), self._frame_zero, complete,
+                         time.perf_counter())
         if frame.zero_filled_bytes or not complete:
             self.stats.frames_flagged += 1
         else:
@@ -320,6 +325,11 @@ class Dca1000Receiver:
         self.rcvbuf_bytes = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+
+    @property
+    def native_thread_id(self) -> int | None:
+        """The OS id of the receive thread (None before :meth:`start`)."""
+        return self._thread.native_id if self._thread is not None else None
 
     @property
     def address(self) -> tuple[str, int]:

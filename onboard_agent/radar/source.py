@@ -120,6 +120,11 @@ class RadarSource:
     def stats(self) -> dict[str, int]:
         return {}
 
+    def io_thread_ids(self) -> list[int]:
+        """OS ids of the threads that receive this source's data (the agent raises their
+        priority with the pipeline's); none for sources without their own threads."""
+        return []
+
     def close(self) -> None:
         """Release sockets / ports (idempotent)."""
 
@@ -259,6 +264,10 @@ class Dca1000Source(RadarSource):
             self.control.poll_async()
             yield frame
             k += 1
+
+    def io_thread_ids(self) -> list[int]:
+        tid = self.receiver.native_thread_id
+        return [] if tid is None else [tid]
 
     def stats(self) -> dict[str, int]:
         """Receiver counters plus ``fpga_async_status`` (unsolicited status packets seen)."""

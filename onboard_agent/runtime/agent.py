@@ -19,7 +19,6 @@ restored.
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import logging
 import math
@@ -67,6 +66,11 @@ from onboard_agent.runtime.recorder import Recorder
 log = logging.getLogger("batmobility.agent")
 EST_POS_HORIZ_ABS = 16  # ESTIMATOR_STATUS_FLAGS: absolute horizontal position (GPS)
 LATENCY_WINDOW = 200_000  # updates kept for latency statistics (> 1 h at 50 Hz)
+DOWN_NICE = -10
+"""Nice value of the downward thread and its radar's receive thread: the kernel then runs
+them ahead of the other threads and processes on the computer when a frame completes. Needs
+root, CAP_SYS_NICE or RLIMIT_NICE >= 30 (``LimitNICE=-10`` in a systemd unit); without it
+they stay at 0 and the agent says so in an event."""
 
 SourceFactory = Callable[[str, Profile], RadarSource]
 """(role "down" | "front", profile) -> an opened radar source following that profile."""
@@ -252,12 +256,18 @@ class Agent:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    def _set_nice(self, tid: int, nice: int, name: str) -> None:
+        """Set one thread's nice value; a refused raise is reported, never fatal."""
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+        except OSError as exc:
+            self.event("warning", "agent", f"thread {name}: cannot set nice {nice} ({exc}); "
+                       "run with CAP_SYS_NICE or LimitNICE=-10 for the documented latency")
+
     def _spawn(self, name: str, target: Callable[[], None], nice: int = 0) -> None:
         def run() -> None:
-            if nice:
-                # lower the priority of everything that is not flight-critical
-                with contextlib.suppress(OSError, AttributeError):
-                    os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+            if nice:  # above (< 0) or below (> 0) the default priority
+                self._set_nice(threading.get_native_id(), nice, name)
             try:
                 target()
             except Exception as exc:  # a thread must not die silently
@@ -271,7 +281,9 @@ class Agent:
     def _start_down(self) -> None:
         self._down_src = self._source_factory("down", self.profile)
         self._check_source(self._down_src, self.profile, "down")
-        self._spawn("down", self._run_down)
+        for tid in self._down_src.io_thread_ids():
+            self._set_nice(tid, DOWN_NICE, "down radar receiver")
+        self._spawn("down", self._run_down, nice=DOWN_NICE)
 
     def _start_front(self) -> None:
         self._front_src = self._source_factory("front", self.profile)
@@ -296,7 +308,8 @@ class Agent:
         flow = self.stack.flow
         c = self.counters
         for raw in src.raw_frames():
-            t_frame = time.perf_counter()
+            t_got = time.perf_counter()
+            t_frame = raw.t_complete or t_got
             if self._stop.is_set() or src is not self._down_src:
                 break
             frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
@@ -316,7 +329,7 @@ class Agent:
             latency = t_sent - t_frame
             if latency > period:
                 c.inc("down_late")
-                self._report_late(latency, period, t_frame, t_ready, up.stages, t_sent)
+                self._report_late(latency, period, t_frame, t_got, t_ready, up.stages, t_sent)
             self.latencies_ms.append(latency * 1e3)
             self.last_down = up
             self.last_down_t = time.monotonic()
@@ -329,15 +342,15 @@ class Agent:
                            "switch command (radar restart + FIFO fill)")
             self._down_telemetry(up, t_sent)
 
-    def _report_late(self, latency: float, period: float, t_frame: float, t_ready: float,
-                     stages: dict[str, float], t_sent: float) -> None:
+    def _report_late(self, latency: float, period: float, t_frame: float, t_got: float,
+                     t_ready: float, stages: dict[str, float], t_sent: float) -> None:
         """A warning event saying where a late update spent its time (at most one a second;
         the counter has them all)."""
         now = time.monotonic()
         if now - self._last_late_report < 1.0:
             return
         self._last_late_report = now
-        marks = [("assembly+record", t_ready)] + [
+        marks = [("hand-over", t_got), ("assembly+record", t_ready)] + [
             (name, stages[name]) for name in ("dsp", "inference", "quality") if name in stages
         ] + [("flow+send", t_sent)]
         parts, prev = [], t_frame
@@ -380,7 +393,7 @@ class Agent:
         asm = CubeAssembler(src.radar)
         period = 1.0 / pipe.profile.update_rate_hz
         for raw in src.raw_frames():
-            t_frame = time.perf_counter()
+            t_frame = raw.t_complete or time.perf_counter()
             if self._stop.is_set() or src is not self._front_src:
                 break
             frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)

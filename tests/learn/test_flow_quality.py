@@ -124,3 +124,18 @@ def test_quality_is_bounded_and_monotonic_in_agreement(v, b, c, alt) -> None:
     q = flow_quality(v, _est(b, c), alt)
     assert 0 <= q <= 255
     assert flow_quality(v, _est(v, c), alt) >= q  # perfect agreement is never worse
+
+
+@settings(max_examples=60, deadline=None)
+@given(profile=st.sampled_from(available_profiles()), seed=st.integers(0, 2**31),
+       power=st.floats(0.5, 8.0))
+def test_compiled_single_heatmap_baseline_equals_the_numpy_batch(profile: str, seed: int,
+                                                                  power: float) -> None:
+    # one heatmap takes the compiled kernel, a batch the numpy expressions that define it
+    ax = HeatmapAxes.from_profile(load_profile(profile))
+    rng = np.random.default_rng(seed)
+    h = (rng.random((2, ax.v_r_m_s.size, ax.theta_rad.size)) ** power).astype(np.float32)
+    one, batch = baseline_velocity(h, ax), baseline_velocity(h[None], ax)
+    for name in ("velocity", "v_z", "contrast", "residual"):
+        np.testing.assert_allclose(np.asarray(getattr(one, name)),
+                                   np.asarray(getattr(batch, name))[0], rtol=1e-5, atol=1e-6)

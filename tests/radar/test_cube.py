@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.boards import load_board
@@ -106,3 +108,35 @@ def test_frame_end_time() -> None:
     assert t == pytest.approx(5 * DOWN.frame_period_ms / 1e3
                               + DOWN.loops_per_frame * DOWN.loop_time_us / 1e6)
     assert frame_end_time_s(DOWN, 0) < DOWN.frame_period_ms / 1e3
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    fmt=st.sampled_from(["complex1x", "complex2x"]),
+    swap=st.booleans(),
+    bits=st.sampled_from([12, 14, 16]),
+    flip=st.booleans(),
+    seed=st.integers(0, 2**31),
+)
+def test_compiled_assembly_is_decode_then_calibrate(
+    fmt: str, swap: bool, bits: int, flip: bool, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    for base, board_flip in ((DOWN, False), (FRONT, flip)):
+        for comp in (base.rx_phase_comp, tuple(float(x) for x in rng.normal(0, 1, 24))):
+            radar = base.model_copy(update={"adc_format": fmt, "iq_swap": swap,
+                                            "adc_bits": bits, "loops_per_frame": 3,
+                                            "rx_phase_comp": comp})
+            board = radar.board_spec.model_copy(update={"azimuth_flip": board_flip})
+            asm = CubeAssembler(radar, board)
+            # every 16-bit word, including upper bits a 12/14-bit stream leaves set
+            words = rng.integers(-32768, 32768, radar.bytes_per_frame // 2).astype(np.int16)
+            raw = words.tobytes()
+            fast = asm.frame(raw, 0).cube
+            slow = asm.calibrate(decode_frame(raw, radar))
+            assert fast.dtype == np.complex64
+            if comp == base.rx_phase_comp:  # the boards' factors (+-1): bit for bit
+                assert np.array_equal(fast, slow)
+            else:  # arbitrary factors: numpy's complex product may round differently
+                scale = float(np.abs(slow).max())
+                np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-6 * scale)
