@@ -104,8 +104,8 @@ def baseline_velocity(
                              axes.sin_theta, axes.cos_theta,
                              sharpness * axes.log_span, fit)
         return BaselineEstimate(velocity=(-fit[:, 0]).astype(np.float32),
-                                v_z=np.float32(fit[:, 1].mean()),
-                                contrast=np.float32(fit[:, 2].max()),
+                                v_z=fit[:, 1].mean(keepdims=True).astype(np.float32)[0],
+                                contrast=fit[:, 2].max(keepdims=True).astype(np.float32)[0],
                                 residual=fit[:, 3].astype(np.float32))
     h = np.asarray(heatmaps, dtype=np.float64)
     single = h.ndim == 3
