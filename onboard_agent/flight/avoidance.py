@@ -10,7 +10,11 @@ obstacle, and no reading for ``max_age_s`` blocks every sector (unknown = unsafe
 Output (:meth:`Avoidance.decide`): the paper's reactive policy as a body-frame velocity +
 yaw-rate :class:`~onboard_agent.flight.offboard.Setpoint` — forward at ``speed`` while the
 center is clear; otherwise stop and turn toward the freer side (lower mean probability; the
-previous turn direction is kept while both sides stay blocked). :meth:`Avoidance.gate` is the
+previous turn direction is kept while both sides stay blocked). Added to the paper's policy:
+while the center is clear but one side is blocked, it slows to ``side_speed_factor`` and
+veers away from that side (``veer_m_s`` sideways, ``veer_turn_deg_s`` yaw), so that the end
+of a panel passed nearly edge-on is not clipped once it leaves the sectors' +-45 deg; with
+both sides blocked (a corridor) it only slows. :meth:`Avoidance.gate` is the
 safety gate applied to every setpoint sent to PX4: forward motion is zeroed while the center
 is blocked, and sideways motion toward a blocked side is zeroed, whatever the mission says.
 Decisions are logged (``logging`` and :attr:`Avoidance.log`) with the probabilities behind them.
@@ -44,6 +48,12 @@ class AvoidanceConfig(BaseModel):
     exit_votes: int = Field(default=1, ge=0, le=49, description="votes at or below: clear again")
     max_age_s: float = Field(default=0.5, gt=0, le=5, description="older input = all blocked")
     turn_rate_deg_s: float = Field(default=30.0, gt=0, le=180, description="turn when blocked")
+    side_speed_factor: float = Field(
+        default=0.6, gt=0, le=1, description="forward speed fraction while a side is blocked")
+    veer_m_s: float = Field(
+        default=0.2, ge=0, le=1, description="sideways speed away from a blocked side, m/s")
+    veer_turn_deg_s: float = Field(
+        default=15.0, ge=0, le=90, description="yaw rate away from a blocked side, deg/s")
 
     @model_validator(mode="after")
     def _votes(self) -> AvoidanceConfig:
@@ -75,7 +85,7 @@ class Decision:
     """What the policy chose and why (probabilities of the newest reading)."""
 
     t: float
-    action: str  # forward | stop_turn_left | stop_turn_right | stop
+    action: str  # forward | veer_left | veer_right | stop_turn_left | stop_turn_right | stop
     blocked: tuple[bool, bool, bool]
     probs: tuple[float, float, float]
     setpoint: Setpoint
@@ -128,12 +138,22 @@ class Avoidance:
         return (b[0], b[1], b[2])
 
     def decide(self, speed_m_s: float) -> Decision:
-        """The explore policy: forward while the center is clear, else stop and turn."""
+        """The explore policy: forward while the center is clear (slower, veering away from a
+        blocked side), else stop and turn. The horizontal speed never exceeds ``speed_m_s``."""
         left, center, right = self.blocked
-        rate = math.radians(self.config.turn_rate_deg_s)
+        c = self.config
+        rate = math.radians(c.turn_rate_deg_s)
         with self._lock:
-            if not center:
-                action, sp = "forward", Setpoint(vx=speed_m_s)
+            if not center and left == right:
+                action = "forward"
+                sp = Setpoint(vx=speed_m_s * (c.side_speed_factor if left else 1.0))
+            elif not center:
+                self._turn = away = 1.0 if left else -1.0  # +1: veer right (FRD body frame)
+                action = "veer_right" if left else "veer_left"
+                vx = speed_m_s * c.side_speed_factor
+                vy = min(c.veer_m_s, math.sqrt(max(speed_m_s**2 - vx**2, 0.0)))  # |v| <= speed
+                sp = Setpoint(vx=vx, vy=away * vy,
+                              yaw_rate=away * math.radians(c.veer_turn_deg_s))
             else:
                 if left and not right:
                     self._turn = 1.0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -94,3 +96,27 @@ def test_gate_never_moves_into_a_blocked_sector(vx: float, vy: float, vz: float,
     assert (out.vz, out.yaw_rate) == (vz, r)
     if not any(blocked):
         assert out == Setpoint(vx, vy, vz, r)
+
+
+def test_policy_veers_away_from_a_blocked_side_and_slows_in_a_corridor() -> None:
+    clock = FakeTime()
+    cfg = AvoidanceConfig(window=3, enter_votes=2, exit_votes=0, side_speed_factor=0.6,
+                          veer_m_s=0.2, veer_turn_deg_s=15)
+    av = Avoidance(cfg, clock)
+    _feed(av, clock, [(0.9, 0.1, 0.0)] * 3)  # a panel end on the left, the way ahead clear
+    d = av.decide(0.5)
+    assert d.action == "veer_right"
+    assert d.setpoint.vx == pytest.approx(0.3) and d.setpoint.vy == pytest.approx(0.2)
+    assert d.setpoint.yaw_rate == pytest.approx(math.radians(15))
+    _feed(av, clock, [(0.0, 0.1, 0.9)] * 3)
+    d = av.decide(0.5)
+    assert d.action == "veer_left" and d.setpoint.vy < 0 and d.setpoint.yaw_rate < 0
+    # the gate agrees: the veer never points into the blocked side
+    assert av.gate(d.setpoint) == d.setpoint
+    _feed(av, clock, [(0.9, 0.1, 0.9)] * 3)  # a corridor: slower, straight on
+    d = av.decide(0.5)
+    assert d.action == "forward" and d.setpoint == Setpoint(vx=pytest.approx(0.3))
+    # a slow mission is never sped up by the veer
+    _feed(av, clock, [(0.9, 0.1, 0.0)] * 3)
+    d = av.decide(0.1)
+    assert math.hypot(d.setpoint.vx, d.setpoint.vy) <= 0.1 + 1e-12
