@@ -88,7 +88,8 @@ def train_command(
     = "velocity",
     patience: Annotated[int | None, typer.Option(help="early-stop patience, epochs")] = None,
     augment: Annotated[bool, typer.Option(help="flow: mirror angle columns + negate velocity "
-                                          "(off: TDM breaks the mirror symmetry)")] = False,
+                                          "(off: TDM breaks the mirror symmetry); collision: "
+                                          "random gain -8..+3 dB per crop")] = False,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads")] = 1,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 420.0,
@@ -156,7 +157,7 @@ def train_command(
             ckw["epochs"] = epochs
         if patience is not None:
             ckw["patience"] = patience
-        cfg = TrainConfig.collision_defaults(collision_data, **ckw)
+        cfg = TrainConfig.collision_defaults(collision_data, augment=augment, **ckw)
         res = train(cfg)
         print(f"collision: best epoch {res.best_epoch}, val accuracy {res.val_metric:.4f}, "
               f"test accuracy {res.test_metrics.get('accuracy', float('nan')):.4f} "

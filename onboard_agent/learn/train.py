@@ -18,6 +18,9 @@ skews the angle spectrum per doppler bin in a direction fixed by the layout. Mir
 therefore not what the radar sees; on the simulator's 40hz data (same lr 1e-3, same data) the
 augmentation made the test median flow error 1.6x worse (0.073 vs 0.047 rad/s) and the
 training-set median velocity error 3.6x worse (0.168 vs 0.047 m/s on X), so it is opt-in.
+Augmentation (collision, off by default): each crop's power is scaled by a random gain in
+:data:`COLLISION_GAIN_DB` (weaker returns than the scene drew: materials, aspect angles and
+radars vary more than the simulator's jitter).
 
 Before each validation the BatchNorm statistics are recomputed over up to 2048 training
 samples with the current weights (see :func:`_recalibrate_bn`).
@@ -43,6 +46,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from tqdm import tqdm
 
+from onboard_agent.dsp.capon import CROP_LOG_RANGE
 from onboard_agent.errors import UserError
 from onboard_agent.learn.data import (
     DEFAULT_ROOT,
@@ -63,6 +67,7 @@ from onboard_agent.learn.models import (
 MIN_ALTITUDE_M = 0.1  # the clamp of the radar altitude in arctan(v / h)
 DEFAULT_RUNS = Path("data/runs")
 BN_SAMPLES = 2048  # training samples the BatchNorm statistics are recomputed on
+COLLISION_GAIN_DB = (-8.0, 3.0)  # range of the collision augmentation's random gain, dB
 MIN_REL_IMPROVEMENT = 1e-3  # a validation score must drop by 0.1 % to count as better
 
 
@@ -200,7 +205,13 @@ class _Collision:
         return self.ce(out, batch[1])
 
     def augment(self, batch: tuple[torch.Tensor, ...], gen: torch.Generator) -> None:
-        return None
+        # A gain change of g dB (material, aspect, radar) shifts ln-power by g ln(10) / 10, i.e.
+        # the crop pixels by that over the crop window; clipped to [0, 1] as the DSP clips.
+        x = batch[0]
+        lo, hi = COLLISION_GAIN_DB
+        g = lo + (hi - lo) * torch.rand((x.shape[0], 1, 1, 1), generator=gen)
+        x.add_(g * (math.log(10.0) / 10.0) / (CROP_LOG_RANGE[1] - CROP_LOG_RANGE[0]))
+        x.clamp_(0.0, 1.0)
 
     def metrics(self, out: torch.Tensor, batch: tuple[torch.Tensor, ...]) -> dict[str, float]:
         label = batch[1]

@@ -107,6 +107,31 @@ def test_angle_mirror_augmentation_flips_columns_and_negates_velocity(data_root:
         assert torch.equal(f[flipped, c], -f0[flipped, c])
 
 
+def test_collision_gain_augmentation_shifts_each_crop_by_a_gain_in_range(
+        data_root: Path) -> None:
+    import math
+
+    import torch
+
+    from onboard_agent.dsp.capon import CROP_LOG_RANGE
+    from onboard_agent.learn.train import COLLISION_GAIN_DB, _Collision
+
+    task = _Collision(TrainConfig.collision_defaults("40hz", data_root=data_root, augment=True))
+    x0, y0 = (t[:64].clone() for t in task.tensors("train"))
+    x0 = x0.clamp(0.2, 0.8)  # away from the clip so every pixel shows the shift
+    batch = (x0.clone(), y0.clone())
+    task.augment(batch, torch.Generator().manual_seed(0))
+    x, y = batch
+    shift = (x - x0).flatten(1)
+    assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-6)  # one gain per crop
+    per_db = math.log(10.0) / 10.0 / (CROP_LOG_RANGE[1] - CROP_LOG_RANGE[0])
+    gain_db = shift[:, 0] / per_db
+    assert float(gain_db.min()) >= COLLISION_GAIN_DB[0] - 1e-3
+    assert float(gain_db.max()) <= COLLISION_GAIN_DB[1] + 1e-3
+    assert float(gain_db.std()) > 1.0  # drawn per crop, not one gain for the batch
+    assert torch.equal(y, y0)
+
+
 def test_lr_drops_on_a_validation_plateau(data_root: Path, tmp_path: Path) -> None:
     cfg = TrainConfig(task="flow", profile="50hz", arch="nano", data_root=data_root,
                       runs_root=tmp_path, epochs=7, lr=1e-6, lr_plateau=0.1, patience=100,
