@@ -21,13 +21,25 @@ def _fmt(metrics: dict[str, Any]) -> list[str]:
             for k, v in metrics.items()]
 
 
-def _dataset_command(cfg: dict[str, Any], met: dict[str, Any]) -> str:
-    """The ``dataset make`` line that regenerates a flow run's data (split sizes, seed)."""
-    counts = met.get("counts") or {}
-    seed = met.get("data_meta", {}).get("seed", 0)
-    sizes = " ".join(f"--flow-{k} {counts[k]}" for k in ("train", "val", "test") if k in counts)
-    return (f"    batmobility dataset make --profile {cfg['profile']} --root {cfg['data_root']} "
-            f"--kind flow --seed {seed} {sizes}")
+def _dataset_command(cfg: dict[str, Any], met: dict[str, Any]) -> list[str]:
+    """The ``dataset make`` line that regenerates a run's data (split sizes, seed); none for
+    a collision dataset whose meta.json predates the frame counts."""
+    meta = met.get("data_meta", {})
+    seed = meta.get("seed", 0)
+    if cfg["task"] == "flow":
+        counts = met.get("counts") or {}
+        sizes = " ".join(f"--flow-{k} {counts[k]}" for k in ("train", "val", "test")
+                         if k in counts)
+        kind = "flow"
+    elif "frames" in meta:
+        frames = meta["frames"]
+        sizes = (f"--collision-frames {frames['train_val']} "
+                 f"--collision-test-frames {frames['test']}")
+        kind = "collision"
+    else:
+        return []
+    return [f"    batmobility dataset make --profile {cfg['profile']} --root {cfg['data_root']} "
+            f"--kind {kind} --seed {seed} {sizes}"]
 
 
 def model_card(run_dir: Path, name: str, params: int | None = None,
@@ -42,7 +54,7 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
     meta = met.get("data_meta", {})
     aug = "--augment" if cfg.get("augment") else "--no-augment"
     flag = (f"--profile {cfg['profile']} --loss {cfg['loss']} {aug}" if cfg["task"] == "flow"
-            else f"--collision --collision-data {cfg['profile']}")
+            else f"--collision --collision-data {cfg['profile']} {aug}")
     flow = cfg["task"] == "flow"
     loss = cfg["loss"] if flow else "cross-entropy"
     held_out = "held-out surfaces" if flow else "held-out scenes"
@@ -65,7 +77,7 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
         *_fmt(met["test"]), "",
         *([f"## Test per group ({held_out})", "", *evaluation, ""] if evaluation else []),
         "## Reproduce", "",
-        *([_dataset_command(cfg, met)] if flow else []),
+        *_dataset_command(cfg, met),
         f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} "
         f"--lr {cfg['lr']:g} --lr-plateau {cfg.get('lr_plateau', 0):g} "
         f"--batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "

@@ -294,6 +294,7 @@ def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
         positives[split] = float(arrays["label"].mean()) if counts[split] else 0.0
     meta = {
         "kind": "collision", "profile": profile.name, "seed": seed, "counts": counts,
+        "frames": {"train_val": sizes.collision_frames, "test": sizes.collision_test_frames},
         "positive_fraction": positives, "crop_log_range": list(CROP_LOG_RANGE),
         "sectors": [s[0] for s in SECTORS], "generator": GENERATOR_VERSION,
         "split": "train/val 80/20 by scene, test = separate scenes; balanced per split",

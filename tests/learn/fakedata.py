@@ -142,6 +142,7 @@ def write_collision_dataset(root: Path, profile: str, sizes: dict[str, int], see
     folder.mkdir(parents=True, exist_ok=True)
     for k, (split, n) in enumerate(sizes.items()):
         np.savez(folder / f"{split}.npz", **make_collision_split(n, seed + k))
+    frames = {"train_val": (sizes["train"] + sizes["val"]) // 3, "test": sizes["test"] // 3}
     (folder / "meta.json").write_text(json.dumps({"profile": profile, "seed": seed,
-                                                  "counts": sizes}))
+                                                  "counts": sizes, "frames": frames}))
     return folder

@@ -46,7 +46,12 @@ def test_train_ship_evaluate_bench(data_root: Path, tmp_path: Path) -> None:
     card = (models / "flow_50hz.md").read_text()
     assert "generator seed 11" in card and "## Test (held-out surfaces)" in card
     assert "| smooth |" in card  # the per-class test table
-    assert "material:glass" in (models / "collision.md").read_text()
+    assert "batmobility dataset make --profile 50hz" in card and "--flow-train 384" in card
+    ccard = (models / "collision.md").read_text()
+    assert "material:glass" in ccard
+    # the reproduce lines regenerate the data and repeat the run's options
+    assert "--kind collision --seed 11 --collision-frames 117 --collision-test-frames 32" in ccard
+    assert "--collision --collision-data 40hz --no-augment" in ccard
     out = _cli("evaluate", "--report", str(tmp_path / "rep"), "--data", str(data_root),
                "--models", str(models), "--profile", "50hz")
     assert out.returncode == 0, out.stderr
