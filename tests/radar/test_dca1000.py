@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -99,9 +101,14 @@ def _stream(n: int, imp: Impairments, period: float | None) -> Streamed:
 
 
 def test_clean_stream_gives_identical_cubes() -> None:
+    t0 = time.perf_counter()
     frames, emu, rx, raws, cubes = _stream(12, Impairments(), period=0.002)
     asm = CubeAssembler(RADAR)
     assert [f.index for f in frames] == list(range(12))
+    # each frame is stamped when its last byte arrived: the agent's latency starts there
+    stamps = [f.t_complete for f in frames]
+    assert all(s is not None for s in stamps)
+    assert t0 < stamps[0] and stamps == sorted(stamps) and stamps[-1] < time.perf_counter()
     for f, raw, adc in zip(frames, raws, cubes, strict=True):
         assert f.data == raw and f.complete and f.zero_filled_bytes == 0
         assert np.array_equal(asm.frame(f.data, f.index).cube, asm.calibrate(adc))

@@ -146,3 +146,19 @@ def test_malformed_mission_is_refused_with_its_field(demo: Demo) -> None:
     assert r.status_code == 422
     assert "vx" in r.text or "speed" in r.text
     assert demo.agent.mission is None or demo.agent.mission_id != "bad"
+
+
+def test_downward_thread_and_its_receiver_run_above_everything_else(demo: Demo) -> None:
+    from onboard_agent.runtime.agent import DOWN_NICE
+
+    agent = demo.agent
+    down = agent._threads["down"].native_id
+    src = agent._down_src
+    assert down is not None and src is not None
+    ids = [down, *src.io_thread_ids()]
+    assert len(ids) == 2  # the dca1000:// source has its own receive thread
+    nices = [os.getpriority(os.PRIO_PROCESS, tid) for tid in ids]
+    if os.geteuid() == 0:  # allowed to raise priority: both raised
+        assert nices == [DOWN_NICE, DOWN_NICE]
+    elif nices != [DOWN_NICE, DOWN_NICE]:  # not allowed: left as they were, and said so
+        assert any("cannot set nice" in e.text for e in agent.events)
