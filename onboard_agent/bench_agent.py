@@ -55,6 +55,7 @@ class AgentBench:
     reference_ms: list[float] = field(default_factory=list)
     telemetry_dropped: int = 0
     late_reports: list[str] = field(default_factory=list)  # the agent's "late update" events
+    stage_ms: dict[str, tuple[float, ...]] = field(default_factory=dict)  # p50, p99 per stage
     browsers_received: int = 0
 
 
@@ -131,6 +132,7 @@ def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int 
             c1 = dict(agent.counters.values)
             res.updates = c1["down_updates"] - c0["down_updates"]
             res.latency_ms = list(agent.latencies_ms)[-res.updates:]
+            res.stage_ms = agent.stage_times.percentiles(res.updates)
             res.late = c1["down_late"] - c0["down_late"]
             res.gappy = c1["down_gappy"] - c0["down_gappy"]
             expected = int(seconds * load_profile(profile).update_rate_hz)
@@ -188,6 +190,8 @@ def report(r: AgentBench) -> str:
         f"lost frames {r.lost_frames}, gappy {r.gappy}",
         f"latency (frame complete -> MAVLink sent)  p50 {np.percentile(lat, 50):.2f} ms  "
         f"p99 {np.percentile(lat, 99):.2f} ms  max {lat.max():.2f} ms",
+        "stages p50 / p99 (ms)  " + ", ".join(f"{k} {v[0]:.2f} / {v[1]:.2f}"
+                                             for k, v in r.stage_ms.items()),
         f"pipeline vs plain reference (same frames, same model)  p50 {fast:.2f} ms vs "
         f"{slow:.2f} ms  (x{slow / fast:.1f})",
         "CPU per core       " + "  ".join(f"{c:.0f} %" for c in r.cpu_per_core)

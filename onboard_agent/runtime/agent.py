@@ -66,6 +66,7 @@ from onboard_agent.runtime.recorder import Recorder
 log = logging.getLogger("batmobility.agent")
 EST_POS_HORIZ_ABS = 16  # ESTIMATOR_STATUS_FLAGS: absolute horizontal position (GPS)
 LATENCY_WINDOW = 200_000  # updates kept for latency statistics (> 1 h at 50 Hz)
+STAGE_WINDOW = 60_000  # updates kept for stage statistics (20 min at 50 Hz, 1.4 MB)
 DOWN_NICE = -10
 """Nice value of the downward thread and its radar's receive thread: the kernel then runs
 them ahead of the other threads and processes on the computer when a frame completes. Needs
@@ -100,6 +101,50 @@ class Counters:
         self.values[key] = self.values.get(key, 0) + n
 
 
+DOWN_STAGES: tuple[str, ...] = ("hand-over", "assembly+record", "dsp", "inference", "quality",
+                                "flow+send")
+"""Stages of a downward update, in order: receiver -> downward thread, cube assembly and the
+recording offer, FIFO + DSP, flow model, baseline + quality, MAVLink send."""
+
+
+class StageTimes:
+    """Stage durations (ms) of the newest ``capacity`` downward updates (preallocated, so a
+    long flight does not grow memory). A stage an update skipped (no inference while the FIFO
+    fills) is NaN and its time counts in the next stage."""
+
+    def __init__(self, capacity: int) -> None:
+        self._ms = np.full((capacity, len(DOWN_STAGES)), np.nan, dtype=np.float32)
+        self._n = 0
+
+    def add(self, t_frame: float, ends: tuple[float | None, ...]) -> np.ndarray:
+        """Record one update from its stage end stamps (perf_counter s); returns its row."""
+        row = self._ms[self._n % len(self._ms)]
+        prev = t_frame
+        for i, t in enumerate(ends):
+            if t is None:
+                row[i] = np.nan
+            else:
+                row[i] = (t - prev) * 1e3
+                prev = t
+        self._n += 1
+        return row
+
+    def percentiles(self, last: int, q: tuple[float, ...] = (50.0, 99.0)
+                    ) -> dict[str, tuple[float, ...]]:
+        """Per stage, the ``q`` percentiles (ms) over the newest ``last`` updates."""
+        n = min(last, self._n, len(self._ms))
+        if n == 0:
+            return {}
+        idx = (self._n - 1 - np.arange(n)) % len(self._ms)
+        rows = self._ms[idx]
+        out = {}
+        for i, name in enumerate(DOWN_STAGES):
+            col = rows[:, i][np.isfinite(rows[:, i])]
+            if col.size:
+                out[name] = tuple(float(v) for v in np.percentile(col, q))
+        return out
+
+
 class RateGate:
     """Lets one item per ``1 / rate_hz`` seconds through (per stream)."""
 
@@ -129,6 +174,7 @@ class Agent:
         self.counters = Counters()
         # frame complete -> MAVLink sent (ms) of the newest updates; bounded memory in flight
         self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.stage_times = StageTimes(STAGE_WINDOW)
         self._last_late_report = -math.inf
         self.switch_times_ms: list[float] = []
         self.events: deque[proto.Event] = deque(maxlen=500)
@@ -327,9 +373,12 @@ class Agent:
             if up.valid:
                 c.inc("down_valid")
             latency = t_sent - t_frame
+            st = up.stages
+            row = self.stage_times.add(t_frame, (t_got, t_ready, st.get("dsp"),
+                                                 st.get("inference"), st.get("quality"), t_sent))
             if latency > period:
                 c.inc("down_late")
-                self._report_late(latency, period, t_frame, t_got, t_ready, up.stages, t_sent)
+                self._report_late(latency, period, row)
             self.latencies_ms.append(latency * 1e3)
             self.last_down = up
             self.last_down_t = time.monotonic()
@@ -342,21 +391,15 @@ class Agent:
                            "switch command (radar restart + FIFO fill)")
             self._down_telemetry(up, t_sent)
 
-    def _report_late(self, latency: float, period: float, t_frame: float, t_got: float,
-                     t_ready: float, stages: dict[str, float], t_sent: float) -> None:
+    def _report_late(self, latency: float, period: float, stage_ms: np.ndarray) -> None:
         """A warning event saying where a late update spent its time (at most one a second;
         the counter has them all)."""
         now = time.monotonic()
         if now - self._last_late_report < 1.0:
             return
         self._last_late_report = now
-        marks = [("hand-over", t_got), ("assembly+record", t_ready)] + [
-            (name, stages[name]) for name in ("dsp", "inference", "quality") if name in stages
-        ] + [("flow+send", t_sent)]
-        parts, prev = [], t_frame
-        for name, t in marks:
-            parts.append(f"{name} {(t - prev) * 1e3:.1f}")
-            prev = t
+        parts = [f"{name} {ms:.1f}" for name, ms in zip(DOWN_STAGES, stage_ms, strict=True)
+                 if math.isfinite(ms)]
         self.event("warning", "down", f"late update: {latency * 1e3:.1f} ms (period "
                    f"{period * 1e3:.0f} ms): " + ", ".join(parts) + " ms")
 
