@@ -76,8 +76,9 @@ class RawFrame:
     data: bytes
     zero_filled_bytes: int
     complete: bool = True
-    # time.perf_counter() s when the frame's last byte was taken off the socket (live
-    # receivers only): the start of the agent's end-to-end latency
+    # time.perf_counter() s when the receiver completed the frame (its last byte taken off
+    # the socket; for a frame cut short, when it gave up on it); live receivers only. The
+    # start of the agent's end-to-end latency.
     t_complete: float | None = None
 
 
