@@ -4,10 +4,12 @@
 The kernels compute what the numpy expressions in their docstrings compute (float32, sums
 in another order; they take float views of the complex64 arrays); ``tests/dsp`` checks them
 against the plain reference. They are compiled on first use (about a second, cached on disk when the
-package directory is writable); :func:`warm_up` compiles them ahead of a flight.
+package directory is writable); :func:`warm_up` compiles them ahead of a flight (once per process).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 from numba import njit
@@ -242,6 +244,7 @@ def baseline_fit(h: np.ndarray, v_r: np.ndarray, sin_t: np.ndarray, cos_t: np.nd
         out[ch, 3] = np.sqrt(misfit / (total if total > 0.0 else 1.0))
 
 
+@functools.cache
 def warm_up() -> None:
     """Compile the kernels (or load them from the cache) for the types the DSP uses."""
     cube, index = np.zeros((1, 2, 8), dtype=np.float32), np.zeros(1, dtype=np.int64)

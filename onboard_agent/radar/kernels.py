@@ -5,10 +5,12 @@ by :meth:`onboard_agent.radar.cube.CubeAssembler.calibrate` compute for the comp
 bit for bit with the boards' +-1 channel factors, within a float32 rounding (numpy's complex
 product may round differently) for arbitrary ones; ``tests/radar`` checks both.
 Compiled on first use (cached on disk when the package directory is writable);
-:func:`warm_up` compiles it ahead of a flight.
+:func:`warm_up` compiles it ahead of a flight (once per process).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 from numba import njit
@@ -47,6 +49,7 @@ def assemble_complex(
                     o[j + 1] = g_re * fq + g_im * fi
 
 
+@functools.cache
 def warm_up() -> None:
     """Compile the kernel (or load it from the cache) for the types cube assembly uses."""
     words = np.zeros((1, 1, 1, 4), np.int16)
