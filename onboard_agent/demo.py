@@ -41,7 +41,7 @@ from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.sim.closed_loop import RadarRenderer
 from onboard_agent.sim.dca1000_emulator import EmulatedRadar, FrameBytes
 from onboard_agent.sim.hil_truth import SIH_TRUTH_CONNECTION, HilTruth
-from onboard_agent.sim.scenes import make_down_scene, walls_scene
+from onboard_agent.sim.scenes import make_down_scene, nominal_thickness, walls_scene
 from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig, TrueState
 from onboard_agent.sim.vehicle_ideal import Wall
 
@@ -117,10 +117,14 @@ class FlightLog:
             self.last_t = s.t
             self.track.append(s)
 
-    def summary(self, walls: list[Wall]) -> dict[str, float]:
+    def summary(self, walls: list[tuple[str, Wall]]) -> dict[str, float]:
+        """Distance flown, collisions and minimum clearance (m, from the vehicle's centre to
+        the nearest wall surface: its segment less half its thickness) over ``walls``
+        (material, segment), and the loiter deviation over the hover window."""
         pts = [(s.position[0], s.position[1]) for s in self.track if s.altitude_m > 0.2]
         dist = sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
-        clear = [min(segment_distance(p, w) for w in walls) for p in pts] or [math.inf]
+        half = [(w, nominal_thickness(m) / 2) for m, w in walls]
+        clear = [min(segment_distance(p, w) - t for w, t in half) for p in pts] or [math.inf]
         collisions = 0
         inside = False
         for c in clear:
@@ -213,7 +217,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     }
     conn.send({"vehicle_port": vehicle.port if vehicle else None,
                "urls": {k: r.url() for k, r in rigs.items()}})
-    walls = [w for _, w in arena_walls()]
+    walls = arena_walls()
     try:
         while True:
             msg = conn.recv()

@@ -10,7 +10,9 @@ Layout under a root folder (default ``data/``)::
     flow_<profile>/meta.json              profile, seed, counts, surfaces per split, generator
     collision_<profile>/{train,val,test}.npz  crops (n,1,R,A) float32 in [0, 1], label (n,)
                                           int64 (1 = obstacle within 1 m), sector (n,) str,
-                                          material (n,) str
+                                          material (n,) str, distance (n,) float32 m to
+                                          the nearest obstacle in the sector (inf: none
+                                          within 6 m; optional, NaN when absent)
     collision_<profile>/meta.json
 
 Every array is checked on load; a malformed file is a :class:`UserError` naming the file, the
@@ -72,6 +74,7 @@ class CollisionSplit:
     label: np.ndarray
     sector: np.ndarray
     material: np.ndarray
+    distance: np.ndarray
 
     def __len__(self) -> int:
         return int(self.crops.shape[0])
@@ -192,4 +195,6 @@ def load_collision_split(root: Path, profile: str, split: str) -> CollisionSplit
         label=label.astype(np.int64),
         sector=_take(z, path, "sector", 1, n).astype(str),
         material=_take(z, path, "material", 1, n).astype(str),
+        distance=(_take(z, path, "distance", 1, n).astype(np.float32) if "distance" in z
+                  else np.full(n, np.nan, np.float32)),
     )

@@ -13,6 +13,7 @@ Models run through :mod:`onboard_agent.inference` (the shipped ONNX files), neve
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,10 @@ from onboard_agent.inference import CollisionModel, FlowModel
 from onboard_agent.learn.data import SURFACE_CLASSES, CollisionSplit, FlowSplit
 
 MIN_ALTITUDE_M = 0.1
+DISTANCE_BANDS_M: tuple[tuple[float, float], ...] = (
+    (0.0, 0.5), (0.5, 0.9), (0.9, 1.1), (1.1, 2.0), (2.0, 6.0), (6.0, math.inf))
+"""Bands of the distance to the nearest obstacle (m) for the collision table; 0.9-1.1 m
+straddles the 1 m label boundary, 6 m+ means nothing in the sector."""
 
 
 def angular_flow(velocity: np.ndarray, altitude_m: np.ndarray) -> np.ndarray:
@@ -118,12 +123,17 @@ class CollisionEvaluation:
     split: CollisionSplit
 
     def table(self) -> dict[str, dict[str, float]]:
-        """{group: {"n", "accuracy"}} for all, each material and each sector."""
+        """{group: {"n", "accuracy"}} for all, each material, each sector and each band of
+        :data:`DISTANCE_BANDS_M` (distance to the nearest obstacle in the sector, where the
+        dataset records it)."""
         groups = {"all": np.ones(len(self.split), bool)}
         for m in sorted(set(self.split.material.tolist())):
             groups[f"material:{m}"] = self.split.material == m
         for s in sorted(set(self.split.sector.tolist())):
             groups[f"sector:{s}"] = self.split.sector == s
+        d = self.split.distance
+        for lo, hi in DISTANCE_BANDS_M:
+            groups[f"distance:{lo:g}-{hi:g} m"] = (d >= lo) & ((d < hi) | math.isinf(hi))
         return {k: {"n": float(v.sum()), "accuracy": float(self.correct[v].mean())}
                 for k, v in groups.items() if v.any()}
 

@@ -148,24 +148,28 @@ def collision_job(profile_name: str, seed: int, split: str, job: int
     labels: list[int] = []
     sectors: list[str] = []
     mats: list[str] = []
+    dists: list[float] = []
     for k in range(n_frames):
         res = proc.update(asm.frame(sim.raw(k), k).cube)
         if not res.valid:
             continue
         truth = sim.truth(k)
         assert truth.labels is not None and truth.materials is not None
+        assert truth.distances is not None
         batch = proc.model_input(res)  # (3, ranges, width): left, center, right
         for i, (name, _, _) in enumerate(SECTORS):
             crops.append(batch[i][None])
             labels.append(int(truth.labels[i]))
             sectors.append(name)
             mats.append(truth.materials[i])
+            dists.append(float(truth.distances[i]))
     nr, width = proc.ranges_m.size, max(s.stop - s.start for s in proc.sectors)
     return {
         "crops": np.asarray(crops, np.float32).reshape(len(crops), 1, nr, width),
         "label": np.asarray(labels, np.int64),
         "sector": np.asarray(sectors, dtype=str),
         "material": np.asarray(mats, dtype=str),
+        "distance": np.asarray(dists, np.float32),
     }
 
 

@@ -85,6 +85,9 @@ OBSTACLE_MATERIALS: dict[str, Material] = {m.name: m for m in (
     _m("net", "obstacle", -17.0, 0.5, 0.08, 0.3, 5.0),
     _m("furniture", "obstacle", -12.0, 1.5, 0.3, 0.2, 4.0),
     _m("person", "obstacle", -9.0, 1.0, 0.3, 0.3, 4.0),
+    # the end of a thin panel or its frame: a strip a few cm wide diffracts over tens of
+    # degrees (lambda / width), so it scatters broadly rather than like a mirror
+    _m("edge", "obstacle", -8.0, 0.5, 0.2, 0.4, 3.0),
 )}
 
 

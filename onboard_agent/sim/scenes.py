@@ -164,7 +164,8 @@ def make_down_scene(surface: str, rng: np.random.Generator, n_ground: int = 2000
 
 # ---- forward scenes -------------------------------------------------------------------------
 class Obstacle(Protocol):
-    material: str
+    @property
+    def material(self) -> str: ...
 
     def scatterers(self, pose: Pose) -> list[Scatterers]: ...
 
@@ -179,15 +180,43 @@ class Panel:
     material: str
     rng: np.random.Generator
     n: int = 400
+    uniform: bool = False
+    """Facets uniform over the rectangle, drawn once (for small faces; see SampledPlane)."""
     _patch: SampledPlane | None = None
 
     def scatterers(self, pose: Pose) -> list[Scatterers]:
-        if self._patch is None or self._patch.needs_resample(pose.position):
-            self._patch = SampledPlane.sample(self.plane, pose.position, self.n, self.rng)
+        if self._patch is None or (not self.uniform
+                                   and self._patch.needs_resample(pose.position)):
+            self._patch = SampledPlane.sample(self.plane, pose.position, self.n, self.rng,
+                                              uniform=self.uniform)
         return list(self._patch.scatterers(pose))
 
     def label_points(self, center: np.ndarray, radius: float, t: float) -> np.ndarray:
         return self.plane.grid(center, radius)
+
+
+@dataclass
+class Slab:
+    """A free-standing wall or panel with a thickness: its broad face (one :class:`Panel` on
+    the mid-plane, facing whichever side the radar is on) and its two vertical end faces
+    (``thickness`` x height, of ``end_material``: the edge or frame, see :data:`PANEL_ENDS`).
+    Without the ends a panel seen edge-on returns nothing, which a real one does not."""
+
+    face: Panel
+    ends: list[Panel]
+
+    @property
+    def material(self) -> str:
+        return self.face.material
+
+    def scatterers(self, pose: Pose) -> list[Scatterers]:
+        out = self.face.scatterers(pose)
+        for e in self.ends:
+            out += e.scatterers(pose)
+        return out
+
+    def label_points(self, center: np.ndarray, radius: float, t: float) -> np.ndarray:
+        return np.vstack([p.label_points(center, radius, t) for p in (self.face, *self.ends)])
 
 
 @dataclass
@@ -326,9 +355,10 @@ class FrontScene:
         vel = g.vel * np.array([1.0, 1.0, -1.0])
         return Scatterers(pos, vel, g.amp * self.bounce_gain, g.t_ref)
 
-    def labels(self, pose: Pose) -> tuple[np.ndarray, list[str]]:
-        """Per sector (left, center, right): obstacle present (bool (3,)) and the material of
-        the nearest obstacle seen in the sector within 6 m ("none" if there is none)."""
+    def labels(self, pose: Pose) -> tuple[np.ndarray, list[str], np.ndarray]:
+        """Per sector (left, center, right): obstacle present (bool (3,)), the material of
+        the nearest obstacle seen in the sector within 6 m ("none" if there is none) and its
+        distance (float (3,) m, inf if none)."""
         present = np.zeros(3, dtype=bool)
         best = [math.inf] * 3
         mats = ["none"] * 3
@@ -357,17 +387,44 @@ class FrontScene:
                 if rmin < best[k]:
                     best[k] = rmin
                     mats[k] = ob.material
-        return present, mats
+        return present, mats, np.asarray(best)
+
+
+PANEL_ENDS: dict[str, tuple[str, float, float]] = {
+    "drywall": ("drywall", 0.07, 0.15),
+    "glass": ("edge", 0.02, 0.05),  # the pane's frame
+    "metal": ("edge", 0.002, 0.03),
+    "whiteboard": ("edge", 0.015, 0.03),  # its aluminium frame
+    "net": ("furniture", 0.03, 0.06),  # the post it hangs from
+}
+"""Per panel material: the material of its end faces and their thickness range (m)."""
+
+
+def nominal_thickness(material: str) -> float:
+    """The middle of ``material``'s thickness range in :data:`PANEL_ENDS` (m)."""
+    _, t0, t1 = PANEL_ENDS[material]
+    return (t0 + t1) / 2
 
 
 def wall(rng: np.random.Generator, material: str, center: np.ndarray, along: np.ndarray,
-         width: float, height: float, n: int) -> Panel:
+         width: float, height: float, n: int, thickness: float | None = None) -> Slab:
     """A vertical panel standing on the floor: ``center`` (NE m), ``along`` its horizontal
-    unit direction, ``width`` x ``height`` m, ``n`` scatterers, material jittered by ``rng``."""
+    unit direction, ``width`` x ``height`` m, ``n`` scatterers on its face and n/8 on each
+    end, materials jittered by ``rng``; ``thickness`` m (default: drawn from
+    :data:`PANEL_ENDS`)."""
+    end_name, t0, t1 = PANEL_ENDS[material]
+    t = float(rng.uniform(t0, t1)) if thickness is None else thickness
     mat = jitter(OBSTACLE_MATERIALS[material], rng)
+    up = np.array([0, 0, 1.0])
+    along = np.asarray(along, float)
     origin = np.array([center[0], center[1], -height / 2])
-    return Panel(Plane(origin, along, np.array([0, 0, 1.0]), mat, (width / 2, height / 2)),
-                 material, rng, n)
+    face = Panel(Plane(origin, along, up, mat, (width / 2, height / 2)), material, rng, n)
+    normal = np.cross(along, up)
+    end_mat = jitter(OBSTACLE_MATERIALS[end_name], rng)
+    ends = [Panel(Plane(origin + s * along * width / 2, normal, up, end_mat,
+                        (t / 2, height / 2)), material, rng, max(16, n // 8), uniform=True)
+            for s in (-1.0, 1.0)]
+    return Slab(face, ends)
 
 
 PANEL_MATERIALS: tuple[str, ...] = ("drywall", "glass", "metal", "whiteboard", "net")
@@ -405,7 +462,7 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
     obs: list[Obstacle] = []
     mat = material or str(rng.choice(PANEL_MATERIALS))
     if layout == "wall":
-        ang = rng.uniform(-0.7, 0.7)
+        ang = rng.uniform(-1.2, 1.2)
         c = at(dist(), rng.uniform(-0.3, 0.3))
         along = math.cos(ang) * right + math.sin(ang) * fwd
         obs.append(wall(rng, mat, c, along, rng.uniform(1.0, 6.0), rng.uniform(2.0, 3.0),
@@ -413,7 +470,7 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
     elif layout == "panel":
         for _ in range(int(rng.integers(1, 3))):
             c = at(dist(), rng.uniform(-0.9, 0.9))
-            ang = rng.uniform(-1.0, 1.0)
+            ang = rng.uniform(-math.pi / 2, math.pi / 2)  # edge-on included
             along = math.cos(ang) * right + math.sin(ang) * fwd
             obs.append(wall(rng, str(rng.choice(PANEL_MATERIALS)) if material is None else mat,
                              c, along, rng.uniform(0.4, 1.2), rng.uniform(0.8, 2.0), n(250)))
@@ -454,13 +511,15 @@ def walls_scene(walls: list[tuple[str, tuple[float, float], tuple[float, float]]
                 rng: np.random.Generator, floor: str = "carpet", height_m: float = 2.5,
                 points_per_m: float = 40.0) -> FrontScene:
     """A fixed forward scene of vertical walls ``(material, NE start, NE end)`` on ``floor``
-    (e.g. the demo arena); ``points_per_m`` scatterers per metre of wall."""
+    (e.g. the demo arena), each of :func:`nominal_thickness` centred on its segment;
+    ``points_per_m`` scatterers per metre of wall."""
     obstacles: list[Obstacle] = []
     for material, a, b in walls:
         pa, pb = np.array([a[0], a[1], 0.0]), np.array([b[0], b[1], 0.0])
         length = float(np.linalg.norm(pb - pa))
         along = (pb - pa) / max(length, 1e-9)
         n = max(24, int(points_per_m * length))
-        obstacles.append(wall(rng, material, (pa + pb) / 2, along, length, height_m, n))
+        obstacles.append(wall(rng, material, (pa + pb) / 2, along, length, height_m, n,
+                              nominal_thickness(material)))
     return FrontScene(obstacles, jitter(SURFACES[floor], rng), rng, body_scatterers(rng, 0.3),
                       200, 0.3)

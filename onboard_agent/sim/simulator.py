@@ -26,7 +26,8 @@ from onboard_agent.sim.scenes import FrontScene, Scene
 class FrameTruth:
     """Ground truth of one frame. Times in s; ``velocity`` (3,) m/s in the radar frame (col,
     row, boresight) averaged over the frame's chirps; ``altitude`` m above the floor (mean);
-    ``labels`` / ``materials`` per forward sector (None for the downward radar)."""
+    ``labels`` / ``materials`` / ``distances`` (m) per forward sector (None for the downward
+    radar; see :meth:`FrontScene.labels`)."""
 
     index: int
     t_start: float
@@ -35,6 +36,7 @@ class FrameTruth:
     altitude: float
     labels: np.ndarray | None = None
     materials: tuple[str, ...] | None = None
+    distances: np.ndarray | None = None
 
 
 class RadarSim:
@@ -79,12 +81,13 @@ class RadarSim:
         else:
             vel = np.einsum("tk,tkj->tj", traj.velocity(t), traj.rotation(t)).mean(axis=0)
             alt = float(-traj.position(t)[:, 2].mean())
-        labels = materials = None
+        labels = materials = distances = None
         if isinstance(self.scene, FrontScene):
-            lab, mats = self.scene.labels(self.mid_pose(index))
-            labels, materials = lab, tuple(mats)
+            labels, mats, distances = self.scene.labels(self.mid_pose(index))
+            materials = tuple(mats)
         t_end = self.frame_t0(index) + self.radar.active_time_ms * 1e-3
-        return FrameTruth(index, self.frame_t0(index), t_end, vel, alt, labels, materials)
+        return FrameTruth(index, self.frame_t0(index), t_end, vel, alt, labels, materials,
+                          distances)
 
 
 TRUTH_NAME = "truth.csv"

@@ -97,17 +97,24 @@ class SampledPlane:
     @staticmethod
     def sample(plane: Plane, anchor: np.ndarray, n: int, rng: np.random.Generator,
                n_glint: int = 24, sector: tuple[np.ndarray, float, float, float] | None = None,
-               ) -> SampledPlane:
+               uniform: bool = False) -> SampledPlane:
         """Draw ``n`` facets (and glints for mirror-like materials) for a radar at ``anchor``.
 
         ``sector``: (heading (3,) in-plane unit vector, half-angle rad, r_min, r_max m)
         draws facets uniformly over that polar sector of the plane instead (grazing views,
-        such as a floor seen by the forward radar).
+        such as a floor seen by the forward radar). ``uniform`` draws them uniformly over the
+        whole rectangle (small faces, such as a panel's end, that the view-centred draw would
+        mostly miss).
         """
         m = plane.material
         f, h, _nrm = plane.foot(anchor)
         h = max(h, 0.02)
-        if sector is not None:
+        if uniform and plane.half_size is not None:
+            a, b = plane.half_size
+            u = rng.uniform(-1.0, 1.0, (n, 2))
+            pts = plane.origin + (a * u[:, :1]) * plane.e1 + (b * u[:, 1:]) * plane.e2
+            area = np.full(n, 4 * a * b / n)
+        elif sector is not None:
             heading, half, r0, r1 = sector
             side = np.cross(plane.normal, heading)
             rho = rng.uniform(r0, r1, n)

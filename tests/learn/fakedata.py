@@ -119,8 +119,10 @@ def make_collision_split(
         crops[i, 0, rr, rng.integers(0, a_bins)] += 0.6
     materials = np.array(["wall", "glass", "metal"])[np.arange(n) % 3]
     sectors = np.array(["left", "center", "right"])[rng.integers(0, 3, n)]
+    distance = np.where(label == 1, rng.uniform(0.3, 1.0, n), rng.uniform(1.05, 8.0, n))
+    distance[distance > 6.0] = np.inf  # nothing in the sector
     return {"crops": np.clip(crops, 0, 1), "label": label, "sector": sectors,
-            "material": materials}
+            "material": materials, "distance": distance.astype(np.float32)}
 
 
 def write_flow_dataset(root: Path, profile: Profile, sizes: dict[str, int], seed: int) -> Path:

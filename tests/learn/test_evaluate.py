@@ -53,6 +53,11 @@ def test_evaluation_tables_and_report(flow_run, collision_run, data_root: Path, 
     ct = cev.table()
     assert {"all", "material:glass", "material:metal", "material:wall"} <= set(ct)
     assert ct["all"]["accuracy"] == pytest.approx(cev.correct.mean())
+    bands = [k for k in ct if k.startswith("distance:")]
+    assert "distance:6-inf m" in bands and "distance:0.9-1.1 m" in bands
+    assert sum(ct[k]["n"] for k in bands) == len(cs)
+    near = cs.distance < 0.5
+    assert ct["distance:0-0.5 m"]["accuracy"] == pytest.approx(cev.correct[near].mean())
 
     md = write_report(tmp_path / "report", [ev], cev)
     text = md.read_text()

@@ -78,6 +78,9 @@ def test_bad_datasets_are_user_errors(tmp_path: Path, profile) -> None:
            material=np.array(["wall"] * 2))
     with pytest.raises(UserError, match="label holds values other than 0 and 1"):
         load_collision_split(tmp_path, "40hz", "train")
+    _write(tmp_path / "collision_40hz" / "val.npz", crops=crops, label=np.array([0, 1]),
+           sector=np.array(["left"] * 2), material=np.array(["wall"] * 2))
+    assert np.isnan(load_collision_split(tmp_path, "40hz", "val").distance).all()  # older file
     with pytest.raises(UserError, match="split 'dev'"):
         load_flow_split(tmp_path, "50hz", "dev")
 

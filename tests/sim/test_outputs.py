@@ -59,6 +59,8 @@ def test_datasets_follow_the_contract(tmp_path: Path) -> None:
         c = load_collision_split(tmp_path, "40hz", split)
         assert c.crops.shape[1] == 1 and set(c.sector.tolist()) <= {"left", "center", "right"}
         assert c.label.sum() * 2 == len(c)  # balanced
+        assert ((c.distance <= 1.0) == (c.label == 1)).all()  # the label is the distance
+        assert (np.isinf(c.distance) == (c.material == "none")).all()
     assert not seen["train"] & seen["val"] and not seen["test"] & (seen["train"] | seen["val"])
     meta = json.loads((tmp_path / "flow_40hz" / "meta.json").read_text())
     assert meta["counts"] == {"train": 8, "val": 8, "test": 8} and meta["seed"] == 0

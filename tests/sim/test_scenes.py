@@ -14,7 +14,15 @@ from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim import motion
 from onboard_agent.sim.fmcw import Impairments, Pose
 from onboard_agent.sim.materials import SURFACES
-from onboard_agent.sim.scenes import FrontScene, Panel, Person, body_scatterers, make_down_scene
+from onboard_agent.sim.scenes import (
+    FrontScene,
+    Panel,
+    Person,
+    Slab,
+    body_scatterers,
+    make_down_scene,
+    wall,
+)
 from onboard_agent.sim.simulator import RadarSim
 from onboard_agent.sim.surfaces import Plane, SampledPlane
 
@@ -120,11 +128,13 @@ def _panel_at(r: float, az_deg: float, width: float, material: str = "drywall") 
 ])
 def test_labels_match_geometry(r: float, az: float, expected: list[bool]) -> None:
     scene, pose = _front([_panel_at(r, az, 0.2)])
-    present, mats = scene.labels(pose)
+    present, mats, dist = scene.labels(pose)
     assert present.tolist() == expected
     k = int(np.argmax(expected)) if any(expected) else None
     if k is not None:
         assert mats[k] == "drywall"
+        assert abs(dist[k] - r) < 0.02
+    assert all(np.isinf(d) for d, m in zip(dist, mats, strict=True) if m == "none")
 
 
 def test_wide_wall_fills_all_sectors_and_person_moves() -> None:
@@ -165,3 +175,33 @@ def test_double_bounce_ghost_at_twice_range_and_doppler() -> None:
     f1 = -2 * 0.4 / radar.wavelength_m * loops * radar.loop_time_us * 1e-6  # approaching
     assert abs(dop_bin(k1) - f1) <= 1
     assert abs(dop_bin(k2) - 2 * f1) <= 1
+
+
+@pytest.mark.parametrize("material", ["metal", "net", "drywall", "glass"])
+def test_panel_seen_edge_on_returns_from_its_end(material: str) -> None:
+    """A panel pointing straight at the radar shows its end face (frame, post, wall end) at
+    the end's range; the same panel without ends (a zero-thickness sheet) returns ~nothing
+    there."""
+    from onboard_agent.sim.fmcw import FmcwSynth
+
+    radar = PROFILE.front
+    rng = np.random.default_rng(3)
+    traj = motion.constant((0.0, 0.0, 0.0), 1.0, 0.1, mount=motion.MOUNT_FRONT)
+    pose = Pose.of(traj, 0.0)
+    fwd = pose.rotation[:, 2].copy()
+    fwd[2] = 0.0
+    near = 0.7
+    slab = wall(rng, material, pose.position[:2] + (near + 0.6) * fwd[:2], fwd, 1.2, 2.0, 250)
+    synth = FmcwSynth(radar)
+
+    def range_profile(ob: Slab) -> np.ndarray:
+        cube = synth.frame(traj, 0.0, ob.scatterers(pose))
+        spec = np.fft.fft(cube * np.hanning(cube.shape[-1]), axis=-1)
+        return np.abs(spec).sum(axis=(0, 1))
+
+    with_ends = range_profile(slab)
+    sheet = range_profile(Slab(slab.face, []))
+    k = round(near / radar.range_resolution_m)
+    peak = with_ends[k - 1 : k + 2].max()
+    assert peak > 10 * sheet[k - 1 : k + 2].max()
+    assert int(np.argmax(with_ends[: round(3.0 / radar.range_resolution_m)])) in range(k - 1, k + 2)
