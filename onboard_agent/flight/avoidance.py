@@ -14,9 +14,12 @@ previous turn direction is kept while both sides stay blocked). Added to the pap
 while the center is clear but one side is blocked, it slows to ``side_speed_factor`` and
 veers away from that side (``veer_m_s`` sideways, ``veer_turn_deg_s`` yaw), so that the end
 of a panel passed nearly edge-on is not clipped once it leaves the sectors' +-45 deg; with
-both sides blocked (a corridor) it only slows. :meth:`Avoidance.gate` is the
+both sides blocked (a corridor) it only slows. A side sector that has just cleared while the
+vehicle moves on is usually an obstacle passing beside it, out of the radar's view, so it
+counts as *occupied* for ``flank_hold_s`` more: the policy never veers toward an occupied side
+(with both sides occupied it goes straight on, slower). :meth:`Avoidance.gate` is the
 safety gate applied to every setpoint sent to PX4: forward motion is zeroed while the center
-is blocked, and sideways motion toward a blocked side is zeroed, whatever the mission says.
+is blocked, and sideways motion toward an occupied side is zeroed, whatever the mission says.
 Decisions are logged (``logging`` and :attr:`Avoidance.log`) with the probabilities behind them.
 """
 
@@ -54,6 +57,9 @@ class AvoidanceConfig(BaseModel):
         default=0.2, ge=0, le=1, description="sideways speed away from a blocked side, m/s")
     veer_turn_deg_s: float = Field(
         default=15.0, ge=0, le=90, description="yaw rate away from a blocked side, deg/s")
+    flank_hold_s: float = Field(
+        default=1.5, ge=0, le=10,
+        description="a side that just cleared counts as occupied this long, s")
 
     @model_validator(mode="after")
     def _votes(self) -> AvoidanceConfig:
@@ -100,6 +106,7 @@ class Avoidance:
         self.clock = clock or WallClock()
         self._votes = [deque[bool](maxlen=self.config.window) for _ in SECTORS]
         self._blocked = [False, False, False]
+        self._flank_until = [-math.inf, -math.inf, -math.inf]  # (left, -, right) clock s
         self._means = [0.0, 0.0, 0.0]
         self._last: ObstacleReading | None = None
         self._turn = 1.0  # +1 right, -1 left
@@ -119,6 +126,7 @@ class Avoidance:
                     self._blocked[i] = True
                 elif self._blocked[i] and n <= c.exit_votes:
                     self._blocked[i] = False
+                    self._flank_until[i] = reading.t + c.flank_hold_s
                 q = p if ok else 1.0
                 self._means[i] = 0.7 * self._means[i] + 0.3 * q
             self._last = reading
@@ -137,19 +145,28 @@ class Avoidance:
         b = self._blocked
         return (b[0], b[1], b[2])
 
+    @property
+    def occupied(self) -> tuple[bool, bool]:
+        """(left, right): the side sector is blocked or cleared less than ``flank_hold_s``
+        ago (see the module docstring); both True while the input is stale."""
+        left, _, right = self.blocked
+        now = self.clock.now()
+        return (left or now < self._flank_until[0], right or now < self._flank_until[2])
+
     def decide(self, speed_m_s: float) -> Decision:
-        """The explore policy: forward while the center is clear (slower, veering away from a
-        blocked side), else stop and turn. The horizontal speed never exceeds ``speed_m_s``."""
+        """The explore policy: forward while the center is clear (slower, veering away from an
+        occupied side), else stop and turn. The horizontal speed never exceeds ``speed_m_s``."""
         left, center, right = self.blocked
+        occ_left, occ_right = self.occupied
         c = self.config
         rate = math.radians(c.turn_rate_deg_s)
         with self._lock:
-            if not center and left == right:
+            if not center and occ_left == occ_right:
                 action = "forward"
-                sp = Setpoint(vx=speed_m_s * (c.side_speed_factor if left else 1.0))
+                sp = Setpoint(vx=speed_m_s * (c.side_speed_factor if occ_left else 1.0))
             elif not center:
-                self._turn = away = 1.0 if left else -1.0  # +1: veer right (FRD body frame)
-                action = "veer_right" if left else "veer_left"
+                self._turn = away = 1.0 if occ_left else -1.0  # +1: veer right (FRD body)
+                action = "veer_right" if occ_left else "veer_left"
                 vx = speed_m_s * c.side_speed_factor
                 vy = min(c.veer_m_s, math.sqrt(max(speed_m_s**2 - vx**2, 0.0)))  # |v| <= speed
                 sp = Setpoint(vx=vx, vy=away * vy,
@@ -169,12 +186,14 @@ class Avoidance:
         return d
 
     def gate(self, sp: Setpoint) -> Setpoint:
-        """Zero forward motion into a blocked center and sideways motion into a blocked side."""
+        """Zero forward motion into a blocked center and sideways motion into an occupied
+        side."""
         left, center, right = self.blocked
+        occ_left, occ_right = self.occupied
         out = sp
         if center and out.vx > 0:
             out = replace(out, vx=0.0)
-        if (left and out.vy < 0) or (right and out.vy > 0):
+        if (occ_left and out.vy < 0) or (occ_right and out.vy > 0):
             out = replace(out, vy=0.0)
         if out != sp:
             probs = self._last.probs if self._last else (math.nan,) * 3

@@ -108,6 +108,12 @@ def test_policy_veers_away_from_a_blocked_side_and_slows_in_a_corridor() -> None
     assert d.setpoint.vx == pytest.approx(0.3) and d.setpoint.vy == pytest.approx(0.2)
     assert d.setpoint.yaw_rate == pytest.approx(math.radians(15))
     _feed(av, clock, [(0.0, 0.1, 0.9)] * 3)
+    # the panel end just left the left sector: it is beside the vehicle now, out of view, so
+    # no veer toward it for flank_hold_s (straight on, slower), and the gate agrees
+    d = av.decide(0.5)
+    assert d.action == "forward" and d.setpoint == Setpoint(vx=pytest.approx(0.3))
+    assert av.gate(Setpoint(vx=0.3, vy=-0.2)).vy == 0.0
+    _feed(av, clock, [(0.0, 0.1, 0.9)] * (round(cfg.flank_hold_s / 0.025) + 5))  # 25 ms apart
     d = av.decide(0.5)
     assert d.action == "veer_left" and d.setpoint.vy < 0 and d.setpoint.yaw_rate < 0
     # the gate agrees: the veer never points into the blocked side
@@ -116,6 +122,7 @@ def test_policy_veers_away_from_a_blocked_side_and_slows_in_a_corridor() -> None
     d = av.decide(0.5)
     assert d.action == "forward" and d.setpoint == Setpoint(vx=pytest.approx(0.3))
     # a slow mission is never sped up by the veer
-    _feed(av, clock, [(0.9, 0.1, 0.0)] * 3)
+    _feed(av, clock, [(0.9, 0.1, 0.0)] * (round(cfg.flank_hold_s / 0.025) + 5))
     d = av.decide(0.1)
+    assert d.action == "veer_right"
     assert math.hypot(d.setpoint.vx, d.setpoint.vy) <= 0.1 + 1e-12
