@@ -133,6 +133,11 @@ class FlightLog:
             inside = hit
         out = {"distance_m": dist, "min_clearance_m": float(min(clear)),
                "collisions": float(collisions)}
+        if pts:  # the closest approach: vehicle time and NE position
+            k = int(np.argmin(clear))
+            flown = [s for s in self.track if s.altitude_m > 0.2]
+            out.update(closest_t_s=flown[k].t, closest_north_m=pts[k][0],
+                       closest_east_m=pts[k][1])
         if self.hover_window is not None:
             t0, t1 = self.hover_window
             hold = [s.position for s in self.track if t0 <= s.t <= t1]

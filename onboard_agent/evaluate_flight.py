@@ -7,7 +7,9 @@ station): the simulated PX4 flies on the agent's radar flow alone, in real time.
   from the position at the start of the hold (median, p95), per profile;
 - deviation vs update rate (the paper's Fig. 11b analogue), from the loiter runs;
 - missions: seeded explore missions in the arena with avoidance: success (mission done and
-  landed without a collision), collisions, minimum clearance to any wall;
+  landed without a collision), collisions, minimum clearance to any wall surface and, for a
+  mission that came within ``EXPLAIN_CLEARANCE_M``, where (the wall) and the avoidance
+  decisions of the seconds before (action, blocked sectors, probabilities);
 - profile switch mid-flight: hover at one profile, switch, measure the switch time (command to
   first heatmap of the new profile) and the position excursion in the 3 s after the command.
 
@@ -26,9 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from onboard_agent.demo import Demo, start_demo
+from onboard_agent.demo import Demo, arena_walls, segment_distance, start_demo
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
+EXPLAIN_CLEARANCE_M = 0.2
+"""Missions that come closer than this (m) to a wall get their closest approach explained."""
+EXPLAIN_WINDOW_S = 4.0
 
 
 @dataclass
@@ -48,6 +53,10 @@ class MissionResult:
     collisions: int
     min_clearance_m: float
     distance_m: float
+    closest_wall: str = ""
+    """The wall of the closest approach (material and NE segment), when explained."""
+    decisions: list[str] = field(default_factory=list)
+    """Avoidance decisions in the EXPLAIN_WINDOW_S before the closest approach."""
 
     @property
     def success(self) -> bool:
@@ -135,10 +144,24 @@ def explore_mission(seed: int, duration_s: float = 30.0, models_dir: Path | None
     try:
         state = _fly(demo, mission, None, duration_s + 90)
         s = demo.world.summary()
+        offset = demo.agent.stack.clock.now() - float(demo.world.query()["t"])
+        log = list(demo.agent.stack.avoidance.log)
     finally:
         demo.close()
-    return MissionResult(seed, state, int(s["collisions"]), s["min_clearance_m"],
-                         s["distance_m"])
+    result = MissionResult(seed, state, int(s["collisions"]), s["min_clearance_m"],
+                           s["distance_m"])
+    if s["min_clearance_m"] < EXPLAIN_CLEARANCE_M and "closest_t_s" in s:
+        p = (s["closest_north_m"], s["closest_east_m"])
+        mat, wall = min(arena_walls(), key=lambda mw: segment_distance(p, mw[1]))
+        t0 = s["closest_t_s"]
+        result.closest_wall = (f"{mat} {wall.a}-{wall.b} at t={t0:.1f} s, vehicle at "
+                               f"({p[0]:.2f}, {p[1]:.2f})")
+        result.decisions = [
+            f"t{d.t - offset - t0:+.2f} s {d.action:15s} blocked="
+            f"{''.join(c if b else '-' for c, b in zip('LCR', d.blocked, strict=True))} "
+            f"p=({d.probs[0]:.2f}, {d.probs[1]:.2f}, {d.probs[2]:.2f})"
+            for d in log if -EXPLAIN_WINDOW_S <= d.t - offset - t0 <= 0.5]
+    return result
 
 
 def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None = None
@@ -222,6 +245,10 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
         lines += [f"| {m.seed} | {m.state} | {m.collisions} | {m.min_clearance_m:.2f} | "
                   f"{m.distance_m:.1f} |" for m in ev.missions]
         lines.append("")
+        for m in ev.missions:
+            if m.closest_wall:
+                lines += [f"Seed {m.seed}, {m.min_clearance_m:.2f} m from {m.closest_wall}; "
+                          "avoidance decisions before it:", "", "```", *m.decisions, "```", ""]
     if ev.switch:
         s = ev.switch
         lines += ["## Profile switch in hover", "",

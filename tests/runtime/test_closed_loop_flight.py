@@ -7,12 +7,14 @@ switch) is ``batmobility evaluate flight``; this test catches a broken loop.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
 import numpy as np
 
 from onboard_agent.demo import start_demo
+from onboard_agent.evaluate_flight import FlightEvaluation, MissionResult, write_report
 
 MODELS = Path(os.environ["BATMOBILITY_TEST_MODELS"]) if "BATMOBILITY_TEST_MODELS" in os.environ \
     else None
@@ -42,7 +44,20 @@ def test_take_off_hold_explore_land_on_radar_flow(tmp_path: Path) -> None:
     assert altitude[-1] < 0.05  # landed
     assert summary["collisions"] == 0
     assert summary["min_clearance_m"] > 0.3
+    assert track[0, 0] <= summary["closest_t_s"] <= track[-1, 0]
     flying = track[altitude > 0.8]
     drift = np.linalg.norm(flying[:, 1:3] - flying[0, 1:3], axis=1)
     assert drift.max() < 1.5  # it holds roughly where it is; the report measures precision
     assert c["down_valid"] > 0.5 * c["down_updates"]
+
+
+def test_report_explains_a_close_approach(tmp_path: Path) -> None:
+    close = MissionResult(3, "finished", 1, 0.1, 7.0, "net (2.6, -2.0)-(2.6, -0.8) at t=40.0 s",
+                          ["t-0.50 s veer_right      blocked=L-- p=(0.92, 0.01, 0.00)"])
+    ev = FlightEvaluation(missions=[MissionResult(0, "finished", 0, 0.6, 8.0), close])
+    text = write_report(ev, tmp_path).read_text()
+    assert "success 1/2, collisions 1, minimum clearance 0.10 m" in text
+    assert "Seed 3, 0.10 m from net" in text and "veer_right      blocked=L--" in text
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["missions"][1]["decisions"] == close.decisions
+    assert not data["missions"][1]["success"]
