@@ -120,11 +120,14 @@ class FlightLog:
     def summary(self, walls: list[tuple[str, Wall]]) -> dict[str, float]:
         """Distance flown, collisions and minimum clearance (m, from the vehicle's centre to
         the nearest wall surface: its segment less half its thickness) over ``walls``
-        (material, segment), and the loiter deviation over the hover window."""
-        pts = [(s.position[0], s.position[1]) for s in self.track if s.altitude_m > 0.2]
+        (material, segment), the closest approach (vehicle time, NE position, index of the
+        wall in ``walls``) and the loiter deviation over the hover window."""
+        flown = [s for s in self.track if s.altitude_m > 0.2]
+        pts = [(s.position[0], s.position[1]) for s in flown]
         dist = sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
         half = [(w, nominal_thickness(m) / 2) for m, w in walls]
-        clear = [min(segment_distance(p, w) - t for w, t in half) for p in pts] or [math.inf]
+        gaps = np.array([[segment_distance(p, w) - t for w, t in half] for p in pts])
+        clear = list(gaps.min(axis=1)) if pts else [math.inf]
         collisions = 0
         inside = False
         for c in clear:
@@ -133,11 +136,10 @@ class FlightLog:
             inside = hit
         out = {"distance_m": dist, "min_clearance_m": float(min(clear)),
                "collisions": float(collisions)}
-        if pts:  # the closest approach: vehicle time and NE position
+        if pts:
             k = int(np.argmin(clear))
-            flown = [s for s in self.track if s.altitude_m > 0.2]
             out.update(closest_t_s=flown[k].t, closest_north_m=pts[k][0],
-                       closest_east_m=pts[k][1])
+                       closest_east_m=pts[k][1], closest_wall=float(np.argmin(gaps[k])))
         if self.hover_window is not None:
             t0, t1 = self.hover_window
             hold = [s.position for s in self.track if t0 <= s.t <= t1]

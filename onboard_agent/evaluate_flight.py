@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard_agent.demo import Demo, arena_walls, segment_distance, start_demo
+from onboard_agent.demo import Demo, arena_walls, start_demo
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
 EXPLAIN_CLEARANCE_M = 0.2
@@ -152,7 +152,7 @@ def explore_mission(seed: int, duration_s: float = 30.0, models_dir: Path | None
                            s["distance_m"])
     if s["min_clearance_m"] < EXPLAIN_CLEARANCE_M and "closest_t_s" in s:
         p = (s["closest_north_m"], s["closest_east_m"])
-        mat, wall = min(arena_walls(), key=lambda mw: segment_distance(p, mw[1]))
+        mat, wall = arena_walls()[int(s["closest_wall"])]
         t0 = s["closest_t_s"]
         result.closest_wall = (f"{mat} {wall.a}-{wall.b} at t={t0:.1f} s, vehicle at "
                                f"({p[0]:.2f}, {p[1]:.2f})")

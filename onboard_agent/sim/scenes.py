@@ -199,8 +199,9 @@ class Panel:
 class Slab:
     """A free-standing wall or panel with a thickness: its broad face (one :class:`Panel` on
     the mid-plane, facing whichever side the radar is on) and its two vertical end faces
-    (``thickness`` x height, of ``end_material``: the edge or frame, see :data:`PANEL_ENDS`).
-    Without the ends a panel seen edge-on returns nothing, which a real one does not."""
+    (thickness x height, of the edge or frame material of :data:`PANEL_ENDS`; built by
+    :func:`wall`). Without the ends a panel seen edge-on returns nothing, which a real one
+    does not."""
 
     face: Panel
     ends: list[Panel]
