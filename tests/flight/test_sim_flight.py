@@ -47,7 +47,7 @@ def test_biased_flow_makes_the_vehicle_drift() -> None:
     m = _mission({"type": "hover", "duration_s": 6})
     good = SimRun(m, 40.0, ScaledClock(SCALE)).run(timeout_s=120)
     bad = SimRun(m, 40.0, ScaledClock(SCALE), flow_bias_body_m_s=(0.3, 0.0)).run(timeout_s=120)
-    assert good.state == bad.state == "finished"
+    assert good.state == bad.state == "finished", (good.events[-3:], bad.events[-3:])
     assert abs(good.track[-1].position[0]) < 0.05
     # hovering ~9 s (climb + hover + descent) on flow that claims +0.3 m/s
     assert bad.track[-1].position[0] < -1.5
