@@ -38,6 +38,11 @@ CAPON_STAGES: tuple[str, ...] = ("check", "range", "covariance", "inverse", "spe
 CROP_LOG_RANGE: tuple[float, float] = (3.0, 15.0)
 """Fixed ln-power window of the crops mapped to [0, 1] for the collision model (noise floor
 of the simulated front radar .. a strong wall); the window the simulated datasets use."""
+RETURN_FLOOR_LN = 9.6
+"""ln power a cell needs to count as a surface return (0.55 of :data:`CROP_LOG_RANGE`): 90 % of
+the simulated empty crops' strongest cells within 1.2 m are below it."""
+RETURN_DROP_LN = math.log(4.0)
+"""A return is kept down to 6 dB below the strongest one of its sector."""
 
 
 @dataclass(frozen=True)
@@ -120,6 +125,28 @@ class CaponProcessor:
             after = before + crop.shape[1]
             out[i, :, after:] = out[i, :, after - 1 : after]
         return out
+
+    def returns(self, result: RangeAngleHeatmap, near_m: float,
+                far_m: float) -> tuple[np.ndarray, ...]:
+        """Where the surfaces are, per sector: (K, 2) float64 (forward, right) m in the radar
+        frame (forward along boresight, right = +angle; the radar sits at the vehicle's
+        centre). Per angle column, the nearest range in [``near_m``, ``far_m``] whose power is
+        >= :data:`RETURN_FLOOR_LN` and within :data:`RETURN_DROP_LN` of the sector's strongest
+        cell there; columns without one give no point. Empty for an invalid map."""
+        rows = np.flatnonzero((self.ranges_m >= near_m) & (self.ranges_m <= far_m))
+        if result.power is None or rows.size == 0:
+            return tuple(np.empty((0, 2)) for _ in self.sectors)
+        band = result.power[rows]
+        out = []
+        for cols in self.sectors:
+            sub = band[:, cols]
+            peak = float(sub.max(initial=-np.inf))
+            strong = sub >= max(RETURN_FLOOR_LN, peak - RETURN_DROP_LN)
+            hit = strong.any(axis=0)
+            r = self.ranges_m[rows[strong.argmax(axis=0)[hit]]]
+            theta = np.radians(self.angles_deg[cols][hit])
+            out.append(np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1))
+        return tuple(out)
 
     def update_frame(self, frame: RadarFrame) -> RangeAngleHeatmap:
         """:meth:`update` on an assembled frame; frames with zero-filled bytes are gappy."""

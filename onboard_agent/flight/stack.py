@@ -20,6 +20,7 @@ from onboard_agent.flight.failsafe import FailsafeConfig, Failsafes
 from onboard_agent.flight.flow import FlowLimits, FlowMount, FlowSender
 from onboard_agent.flight.link import CommandResult, LinkConfig, MavLink
 from onboard_agent.flight.mission import Mission
+from onboard_agent.flight.obstacle_map import Pose2D
 from onboard_agent.flight.offboard import Offboard, SetpointLimits
 from onboard_agent.flight.telemetry import Telemetry
 
@@ -32,6 +33,8 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
     1: 2.0,  # SYS_STATUS
     147: 1.0,  # BATTERY_STATUS
 }
+POSE_MAX_AGE_S = 0.5  # older LOCAL_POSITION_NED: no pose for the avoidance memory
+MEMORY_MIN_ALTITUDE_M = 0.5  # m above the home position
 
 
 class FlightStack:
@@ -54,11 +57,20 @@ class FlightStack:
         self.telemetry = Telemetry(self.link)
         self.flow = FlowSender(self.link, flow_rate_hz, mount, flow_limits)
         self.offboard = Offboard(self.link, self.telemetry, setpoint_limits)
-        self.avoidance = Avoidance(avoidance, self.clock)
+        self.avoidance = Avoidance(avoidance, self.clock, pose=self._pose)
         self.failsafes = Failsafes(self.link, self.telemetry, self.flow, gs_last_seen, failsafe)
         self.rate_results: dict[int, CommandResult] = {}
         self._rates_done = threading.Event()
         self.link.on_link_change(self._on_link)
+
+    def _pose(self) -> Pose2D | None:
+        """PX4's estimated (north, east, yaw) for the avoidance memory, if its local position
+        is fresh and the vehicle is above :data:`MEMORY_MIN_ALTITUDE_M` (lower, the forward
+        radar sees the floor, which is not an obstacle)."""
+        s = self.telemetry.state
+        if self.clock.now() - s.t_position > POSE_MAX_AGE_S or -s.z < MEMORY_MIN_ALTITUDE_M:
+            return None
+        return (s.x, s.y, s.yaw)
 
     def start(self, wait_link_s: float = 10.0) -> FlightStack:
         """Open the link, start the flow keep-alive and wait up to ``wait_link_s`` for PX4.

@@ -443,7 +443,8 @@ class Agent:
             self.counters.inc("front_frames")
             self.recorder.offer("front", raw.data, frame.has_gaps)
             up = pipe.process(frame, t_frame)
-            self.stack.avoidance.update(ObstacleReading(self.stack.clock.now(), *up.probabilities))
+            self.stack.avoidance.update(ObstacleReading(self.stack.clock.now(), *up.probabilities,
+                                                        up.returns))
             self.counters.inc("front_updates")
             if time.perf_counter() - t_frame > period:
                 self.counters.inc("front_late")

@@ -79,6 +79,7 @@ class FrontUpdate:
     reason: str
     power: np.ndarray | None  # Capon ln-power map (ranges, angles), owned by this update
     stages: dict[str, float] = field(default_factory=dict)
+    returns: tuple[np.ndarray, ...] = ()  # per sector (K, 2) forward, right m (CaponProcessor)
 
     @property
     def probabilities(self) -> tuple[float, float, float]:
@@ -86,6 +87,8 @@ class FrontUpdate:
 
 
 NAN = math.nan
+RETURNS_NEAR_M = 0.35  # nearer, the airframe (8-25 cm, smeared by the range window) is as strong
+RETURNS_MARGIN_M = 0.2  # ... and kept this far beyond the obstacle label range
 # RadarConfig fields that change the samples' meaning for the DSP; a stream must match the
 # profile in these. Calibration, gains and frame counts may differ (the stream's own apply).
 DSP_FIELDS: tuple[str, ...] = (
@@ -194,5 +197,7 @@ class ForwardPipeline:
                                None, stages)
         p = self.model.probabilities(self.dsp.model_input(ra))
         stages["inference"] = time.perf_counter()
+        far = self.profile.obstacle.obstacle_range_m + RETURNS_MARGIN_M
+        returns = self.dsp.returns(ra, RETURNS_NEAR_M, far)
         return FrontUpdate(frame.index, frame.t_end_s, float(p[0]), float(p[1]), float(p[2]),
-                           True, "", ra.power, stages)
+                           True, "", ra.power, stages, returns)

@@ -1,15 +1,19 @@
-"""N-of-M sector filter, the reactive policy and the safety gate."""
+"""N-of-M sector filter, the reactive policy, its memory of obstacles out of view and the
+safety gate."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from onboard_agent.flight.avoidance import Avoidance, AvoidanceConfig, ObstacleReading
 from onboard_agent.flight.clock import Clock
+from onboard_agent.flight.obstacle_map import Pose2D
 from onboard_agent.flight.offboard import Setpoint
 
 
@@ -126,3 +130,76 @@ def test_policy_veers_away_from_a_blocked_side_and_slows_in_a_corridor() -> None
     d = av.decide(0.1)
     assert d.action == "veer_right"
     assert math.hypot(d.setpoint.vx, d.setpoint.vy) <= 0.1 + 1e-12
+
+
+def _pose_source(pose: list[Pose2D]) -> Callable[[], Pose2D]:
+    return lambda: pose[0]
+
+
+def test_policy_turns_away_from_a_remembered_obstacle_it_no_longer_sees() -> None:
+    """A panel end seen in the left sector at 0.6 m, 30 deg; the vehicle turns and slides on
+    until the end is beside its path, out of the sectors' view. The center is clear, but the
+    end lies in the strip ahead: no forward motion (policy and gate) until the vehicle has
+    turned far enough. A remembered point the radar has in view again is left to the live
+    sectors, unless it is nearer than the returns the radar uses."""
+    clock = FakeTime()
+    pose: list[Pose2D] = [(0.0, 0.0, 0.0)]
+    cfg = AvoidanceConfig(window=3, enter_votes=2, exit_votes=0, memory_s=4.0)
+    av = Avoidance(cfg, clock, pose=_pose_source(pose))
+    n_end, e_end = 0.6 * math.cos(math.radians(-30)), 0.6 * math.sin(math.radians(-30))
+    none = np.empty((0, 2))
+    for _ in range(3):
+        clock.t += 0.025
+        # the vehicle is at the origin facing north: body (forward, right) = (north, east)
+        av.update(ObstacleReading(clock.t, 0.95, 0.1, 0.0, (np.array([[n_end, e_end]]),
+                                                            none, none)))
+    assert av.blocked == (True, False, False)
+
+    def place(heading: float, ahead: float, left: float) -> None:
+        """Put the vehicle so that the end is ``ahead`` / ``left`` of it (m)."""
+        fwd, right = (math.cos(heading), math.sin(heading)), (-math.sin(heading),
+                                                               math.cos(heading))
+        pose[0] = (n_end - ahead * fwd[0] + left * right[0],
+                   e_end - ahead * fwd[1] + left * right[1], heading)
+
+    heading = math.radians(40)
+    place(heading, 0.2, 0.25)  # 51 deg left of the nose, 0.32 m away: out of view
+    for _ in range(3):
+        clock.t += 0.025
+        av.update(ObstacleReading(clock.t, 0.0, 0.1, 0.0, (none, none, none)))
+    assert av.blocked == (False, False, False)
+    d = av.decide(0.4)
+    assert d.action == "path_turn_right" and d.setpoint.vx == 0 and d.setpoint.yaw_rate > 0
+    assert av.gate(Setpoint(vx=0.4)) == Setpoint()
+    assert av.gate(Setpoint(vx=-0.2)) == Setpoint(vx=-0.2)  # backing away is allowed
+    assert av.gate(Setpoint(yaw_rate=0.5)) == Setpoint(yaw_rate=0.5)  # turning in place too
+    pose[0] = (pose[0][0], pose[0][1], heading + math.radians(40))  # turned on: strip free
+    d = av.decide(0.4)  # the left side is still occupied (flank hold): veer away, moving on
+    assert d.action == "veer_right" and d.setpoint.vx > 0
+    place(heading, 0.45, 0.15)  # 18 deg left, 0.47 m: in view, the live sectors decide
+    assert math.isnan(av.path_blocked(0.4, 0.0))
+    place(heading, 0.3, 0.1)  # in view but 0.32 m away, nearer than the returns used
+    assert av.path_blocked(0.4, 0.0) == pytest.approx(-0.1, abs=0.04)
+    clock.t += cfg.memory_s + 0.1  # forgotten: the end no longer blocks
+    for _ in range(3):
+        clock.t += 0.025
+        av.update(ObstacleReading(clock.t, 0.0, 0.1, 0.0, (none, none, none)))
+    assert av.decide(0.4).action == "forward"
+
+
+def test_no_pose_no_memory_and_clear_sectors_add_nothing() -> None:
+    clock = FakeTime()
+    pt = np.array([[0.4, 0.0]])
+    av = Avoidance(AvoidanceConfig(window=1, enter_votes=1, exit_votes=0), clock)
+    clock.t += 0.025
+    av.update(ObstacleReading(clock.t, 0.0, 0.9, 0.0, (pt, pt, pt)))
+    assert av.map.points(clock.t).size == 0  # no pose source
+    pose: list[Pose2D] = [(0.0, 0.0, 0.0)]
+    av = Avoidance(AvoidanceConfig(window=1, enter_votes=1, exit_votes=0), clock,
+                   pose=_pose_source(pose))
+    clock.t += 0.025
+    av.update(ObstacleReading(clock.t, 0.0, 0.1, 0.0, (pt, pt, pt)))  # nothing blocked
+    assert av.map.points(clock.t).size == 0
+    clock.t += 0.025
+    av.update(ObstacleReading(clock.t, 0.0, 0.9, 0.0, (pt, pt * 2, pt)))  # center blocked
+    np.testing.assert_allclose(av.map.points(clock.t), [[0.8, 0.0]])

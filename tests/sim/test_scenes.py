@@ -205,3 +205,29 @@ def test_panel_seen_edge_on_returns_from_its_end(material: str) -> None:
     peak = with_ends[k - 1 : k + 2].max()
     assert peak > 10 * sheet[k - 1 : k + 2].max()
     assert int(np.argmax(with_ends[: round(3.0 / radar.range_resolution_m)])) in range(k - 1, k + 2)
+
+
+@pytest.mark.parametrize(("r", "az", "sector"), [(0.7, 30.0, 2), (0.5, -25.0, 0), (0.8, 0.0, 1)])
+def test_surface_returns_lie_on_the_panel(r: float, az: float, sector: int) -> None:
+    """The avoidance memory's input: the returns the Capon map gives for a panel lie on the
+    panel (within a range bin and a few degrees), in the radar frame (forward, right)."""
+    from onboard_agent.dsp.capon import CaponProcessor
+    from onboard_agent.sim.fmcw import FmcwSynth
+
+    panel = _panel_at(r, az, 0.3)
+    scene, pose = _front([panel])
+    traj = motion.constant((0.0, 0.0, 0.0), 1.0, 0.1, mount=motion.MOUNT_FRONT)
+    cube = FmcwSynth(PROFILE.front).frame(traj, 0.0, scene.scatterers(pose))
+    proc = CaponProcessor(PROFILE)
+    returns = proc.returns(proc.update(cube), 0.2, 1.2)
+    pts = returns[sector]
+    assert len(pts) >= 3
+    a = math.radians(az)
+    centre = np.array([r * math.cos(a), r * math.sin(a)])
+    along = np.array([-math.sin(a), math.cos(a)])  # the panel's width direction
+    rel = pts - centre
+    assert np.abs(rel @ along).max() < 0.15 + 0.1  # within its half-width (+ a beam's smear)
+    assert np.abs(rel @ np.array([math.cos(a), math.sin(a)])).max() < 0.1  # range: one bin
+    for k, other in enumerate(returns):  # any other sector's returns are this panel's too
+        if k != sector and len(other):
+            assert np.abs(np.hypot(*other.T) - r).max() < 0.12
