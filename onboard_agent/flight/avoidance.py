@@ -47,6 +47,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from onboard_agent.dsp.capon import RETURNS_NEAR_M
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.obstacle_map import ObstacleMap, Pose2D
 from onboard_agent.flight.offboard import Setpoint
@@ -88,7 +89,7 @@ class AvoidanceConfig(BaseModel):
         default=45.0, ge=0, le=90,
         description="remembered points within this of the nose are left to the live sectors")
     view_near_m: float = Field(
-        default=0.35, ge=0, le=1,
+        default=RETURNS_NEAR_M, ge=0, le=1,
         description="... unless nearer than this (the radar's returns there are not used)")
 
     @model_validator(mode="after")

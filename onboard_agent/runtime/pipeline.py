@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from onboard_agent.dsp.capon import CaponProcessor
+from onboard_agent.dsp.capon import RETURNS_MARGIN_M, RETURNS_NEAR_M, CaponProcessor
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import ConfigError
 from onboard_agent.flow_quality import HeatmapAxes, QualityConfig, baseline_velocity, flow_quality
@@ -87,8 +87,6 @@ class FrontUpdate:
 
 
 NAN = math.nan
-RETURNS_NEAR_M = 0.35  # nearer, the airframe (8-25 cm, smeared by the range window) is as strong
-RETURNS_MARGIN_M = 0.2  # ... and kept this far beyond the obstacle label range
 # RadarConfig fields that change the samples' meaning for the DSP; a stream must match the
 # profile in these. Calibration, gains and frame counts may differ (the stream's own apply).
 DSP_FIELDS: tuple[str, ...] = (
