@@ -269,6 +269,22 @@ def _plot_curves(history: list[dict[str, float]], metric: str, path: Path) -> No
     plt.close(fig)
 
 
+
+def new_run_dir(root: Path, name: str) -> Path:
+    """Create and return ``root/<name>-<UTC start, s>``, or ``...-2``, ``-3`` ... when a run
+    of the same name started in the same second (runs started side by side)."""
+    root.mkdir(parents=True, exist_ok=True)
+    base = f"{name}-{datetime.now(UTC).strftime('%Y%m%d-%H%M%S')}"
+    for k in range(1, 1000):
+        run_dir = root / (base if k == 1 else f"{base}-{k}")
+        try:
+            run_dir.mkdir()
+        except FileExistsError:
+            continue
+        return run_dir
+    raise UserError(f"{root}: 999 runs named {base} already")
+
+
 def train(cfg: TrainConfig) -> TrainResult:
     """Run one training job (see module doc); returns the run folder and metrics."""
     torch.manual_seed(cfg.seed)
@@ -280,9 +296,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     n = train_t[0].shape[0]
     if n == 0 or val_t[0].shape[0] == 0:
         raise UserError(f"{cfg.data_root}: {cfg.name} train and val splits must not be empty")
-    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
-    run_dir = Path(cfg.runs_root) / f"{cfg.name}-{stamp}"
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = new_run_dir(Path(cfg.runs_root), cfg.name)
     (run_dir / "config.json").write_text(cfg.model_dump_json(indent=2))
 
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)

@@ -15,7 +15,7 @@ from fakedata import make_flow_split
 
 from onboard_agent.errors import UserError
 from onboard_agent.learn.data import load_collision_split, load_flow_split
-from onboard_agent.learn.train import TrainConfig, train
+from onboard_agent.learn.train import TrainConfig, new_run_dir, train
 
 
 def test_flow_run_folder_and_learning(flow_run, data_root: Path) -> None:
@@ -142,3 +142,9 @@ def test_lr_drops_on_a_validation_plateau(data_root: Path, tmp_path: Path) -> No
     lrs = [h["lr"] for h in train(cfg).history]
     assert lrs[0] == pytest.approx(1e-6)
     assert lrs[-1] == pytest.approx(1e-7)  # 5 epochs without improvement, then x 0.1
+
+
+def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path: Path) -> None:
+    dirs = [new_run_dir(tmp_path / "runs", "flow_50hz") for _ in range(5)]
+    assert len({d.name for d in dirs}) == 5
+    assert all(d.is_dir() and d.name.startswith("flow_50hz-") for d in dirs)
