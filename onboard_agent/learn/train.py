@@ -269,7 +269,6 @@ def _plot_curves(history: list[dict[str, float]], metric: str, path: Path) -> No
     plt.close(fig)
 
 
-
 def new_run_dir(root: Path, name: str) -> Path:
     """Create and return ``root/<name>-<UTC start, s>``, or ``...-2``, ``-3`` ... when a run
     of the same name started in the same second (runs started side by side)."""

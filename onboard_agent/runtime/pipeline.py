@@ -184,6 +184,7 @@ class ForwardPipeline:
         self.profile = profile
         self.model = model
         self.dsp = CaponProcessor(profile)
+        self.returns_far_m = profile.obstacle.obstacle_range_m + RETURNS_MARGIN_M
 
     def process(self, frame: RadarFrame, t_frame: float | None = None) -> FrontUpdate:
         stages = {"frame": time.perf_counter() if t_frame is None else t_frame}
@@ -195,7 +196,6 @@ class ForwardPipeline:
                                None, stages)
         p = self.model.probabilities(self.dsp.model_input(ra))
         stages["inference"] = time.perf_counter()
-        far = self.profile.obstacle.obstacle_range_m + RETURNS_MARGIN_M
-        returns = self.dsp.returns(ra, RETURNS_NEAR_M, far)
+        returns = self.dsp.returns(ra, RETURNS_NEAR_M, self.returns_far_m)
         return FrontUpdate(frame.index, frame.t_end_s, float(p[0]), float(p[1]), float(p[2]),
                            True, "", ra.power, stages, returns)
