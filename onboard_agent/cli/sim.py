@@ -88,6 +88,24 @@ def make(
         make_collision(root, prof, seed, sizes, workers)
 
 
+@dataset_app.command("merge")
+def merge(
+    sources: Annotated[list[Path], typer.Argument(help="dataset roots to join (two or more)")],
+    out: Annotated[Path, typer.Option(help="root of the merged dataset")],
+    profile: Annotated[str, typer.Option(help="profile name")] = "40hz",
+    kind: Annotated[str, typer.Option(help="flow | collision")] = "collision",
+) -> None:
+    """Join <root>/<kind>_<profile>/ of several roots split by split into --out, e.g. a
+    second seed's collision dataset onto the first: the data grows without regenerating it.
+
+        batmobility dataset merge data_big/edges data_big/edges_s1 --out data_big/col2
+    """
+    from onboard_agent.sim.dataset import merge_datasets
+
+    load_profile(profile)
+    merge_datasets(sources, out, kind, profile)
+
+
 def bench_sim(
     profile: Annotated[str, typer.Option(help="profile name")] = "40hz",
     frames: Annotated[int, typer.Option(min=10, help="timed frames per path")] = 50,

@@ -21,25 +21,36 @@ def _fmt(metrics: dict[str, Any]) -> list[str]:
             for k, v in metrics.items()]
 
 
-def _dataset_command(cfg: dict[str, Any], met: dict[str, Any]) -> list[str]:
-    """The ``dataset make`` line that regenerates a run's data (split sizes, seed); none for
-    a collision dataset whose meta.json predates the frame counts."""
-    meta = met.get("data_meta", {})
-    seed = meta.get("seed", 0)
-    if cfg["task"] == "flow":
-        counts = met.get("counts") or {}
+def _make_line(profile: str, root: str, kind: str, meta: dict[str, Any]) -> list[str]:
+    """The ``dataset make`` line of one generated dataset; none for a collision dataset whose
+    meta.json predates the frame counts."""
+    if kind == "flow":
+        counts = meta.get("counts") or {}
         sizes = " ".join(f"--flow-{k} {counts[k]}" for k in ("train", "val", "test")
                          if k in counts)
-        kind = "flow"
     elif "frames" in meta:
         frames = meta["frames"]
         sizes = (f"--collision-frames {frames['train_val']} "
                  f"--collision-test-frames {frames['test']}")
-        kind = "collision"
     else:
         return []
-    return [f"    batmobility dataset make --profile {cfg['profile']} --root {cfg['data_root']} "
-            f"--kind {kind} --seed {seed} {sizes}"]
+    return [f"    batmobility dataset make --profile {profile} --root {root} "
+            f"--kind {kind} --seed {meta.get('seed', 0)} {sizes}"]
+
+
+def _dataset_command(cfg: dict[str, Any], met: dict[str, Any]) -> list[str]:
+    """The commands that regenerate a run's data: ``dataset make`` (split sizes, seed), one per
+    source plus the ``dataset merge`` line for a merged dataset."""
+    meta = dict(met.get("data_meta", {}))
+    kind, profile = cfg["task"], cfg["profile"]
+    sources = meta.get("merged_from")
+    if not sources:
+        meta.setdefault("counts", met.get("counts"))
+        return _make_line(profile, cfg["data_root"], kind, meta)
+    lines = [line for m in sources for line in _make_line(profile, m["root"], kind, m)]
+    roots = " ".join(m["root"] for m in sources)
+    return [*lines, f"    batmobility dataset merge {roots} --out {cfg['data_root']} "
+                    f"--profile {profile} --kind {kind}"]
 
 
 def model_card(run_dir: Path, name: str, params: int | None = None,

@@ -22,6 +22,10 @@ right) labelled by :meth:`FrontScene.labels`. Crops are exactly the collision mo
 fixed window, edge-padded to the widest sector). Train / val are an 80 / 20 split of jobs;
 test uses separate jobs. Each split is balanced (equal obstacle / free crops).
 
+Merging: :func:`merge_datasets` joins datasets of one kind and profile made with different
+seeds (or sizes) split by split into a new root, so a dataset can grow without regenerating
+what exists; its meta.json lists the sources' meta under ``merged_from``.
+
 Determinism: job ``j`` of split ``s`` uses ``default_rng([seed, s, j])`` whichever worker runs
 it; jobs always run in spawned single-threaded-BLAS workers, so the bytes do not depend on
 the number of workers. Resumable: each job's arrays are saved under ``<dir>/.parts/`` and
@@ -45,6 +49,7 @@ from tqdm import tqdm
 
 from onboard_agent.dsp.capon import CROP_LOG_RANGE, CaponProcessor
 from onboard_agent.dsp.flow import FlowProcessor
+from onboard_agent.errors import UserError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.sim import motion
@@ -229,6 +234,62 @@ def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     os.replace(tmp, path)
+
+
+def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
+                   progress: Callable[[str], None] = print) -> Path:
+    """Write ``<out_root>/<kind>_<profile>/`` as the split-by-split union of that folder under
+    each of ``sources`` (at least two, same generator, same arrays and sample shapes); returns
+    the folder. Balanced sources give a balanced union; splits stay disjoint as long as the
+    sources' scenes are (different seeds)."""
+    if kind not in ("flow", "collision"):
+        raise UserError(f"--kind {kind!r}: must be flow or collision")
+    if len(sources) < 2:
+        raise UserError(f"merge: needs at least two dataset roots, got {len(sources)}")
+    name = f"{kind}_{profile}"
+    out = Path(out_root) / name
+    dirs = [Path(s) / name for s in sources]
+    if out.resolve() in {d.resolve() for d in dirs}:
+        raise UserError(f"merge: --out {out_root} is one of the sources")
+    metas: list[dict[str, Any]] = []
+    for d in dirs:
+        try:
+            metas.append(json.loads((d / "meta.json").read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"{d}: not a finished {kind} dataset ({exc})") from None
+    gens = {m.get("generator") for m in metas}
+    if len(gens) > 1:
+        raise UserError(f"merge: the sources come from different generators "
+                        f"{sorted(map(str, gens))}")
+    merged: dict[str, dict[str, np.ndarray]] = {}
+    for split in ("train", "val", "test"):
+        parts = []
+        for d in dirs:
+            with np.load(d / f"{split}.npz", allow_pickle=False) as z:
+                parts.append({k: z[k] for k in z.files})
+        first = parts[0]
+        for d, arrays in zip(dirs[1:], parts[1:], strict=True):
+            if set(arrays) != set(first):
+                raise UserError(f"{d / split}.npz: arrays {sorted(arrays)}, the first source "
+                                f"has {sorted(first)}")
+            for k, v in arrays.items():
+                if v.shape[1:] != first[k].shape[1:]:
+                    raise UserError(f"{d / split}.npz: {k} samples are {v.shape[1:]}, the first "
+                                    f"source's {first[k].shape[1:]}")
+        merged[split] = {k: np.concatenate([a[k] for a in parts]) for k in first}
+    out.mkdir(parents=True, exist_ok=True)
+    counts = {}
+    for split, arrays in merged.items():
+        _save(out / f"{split}.npz", arrays)
+        counts[split] = int(next(iter(arrays.values())).shape[0])
+    meta = {
+        "kind": kind, "profile": profile, "seed": [m.get("seed") for m in metas],
+        "counts": counts, "generator": metas[0].get("generator"),
+        "merged_from": [dict(m, root=str(s)) for s, m in zip(sources, metas, strict=True)],
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    progress(f"{name}: {counts} from {len(sources)} datasets")
+    return out
 
 
 def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, workers: int = 2,

@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from onboard_agent.cli import app
+from onboard_agent.errors import UserError
 from onboard_agent.learn.data import load_collision_split, load_flow_split
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.source import open_source
@@ -64,6 +65,40 @@ def test_datasets_follow_the_contract(tmp_path: Path) -> None:
     assert not seen["train"] & seen["val"] and not seen["test"] & (seen["train"] | seen["val"])
     meta = json.loads((tmp_path / "flow_40hz" / "meta.json").read_text())
     assert meta["counts"] == {"train": 8, "val": 8, "test": 8} and meta["seed"] == 0
+
+
+def test_merge_joins_two_seeds_split_by_split(tmp_path: Path) -> None:
+    sizes = DatasetSizes(8, 8, 8, collision_frames=8, collision_test_frames=4)
+    roots = [tmp_path / "s0", tmp_path / "s1"]
+    for seed, root in enumerate(roots):
+        make_collision(root, PROFILE, seed, sizes, workers=1, progress=lambda _: None)
+    out = CliRunner().invoke(app, ["dataset", "merge", *map(str, roots), "--out",
+                                   str(tmp_path / "both"), "--kind", "collision"])
+    assert out.exit_code == 0, out.output
+    for split in ("train", "val", "test"):
+        parts = [load_collision_split(r, "40hz", split) for r in roots]
+        both = load_collision_split(tmp_path / "both", "40hz", split)
+        assert np.array_equal(both.crops, np.concatenate([p.crops for p in parts]))
+        assert np.array_equal(both.material, np.concatenate([p.material for p in parts]))
+        assert both.label.sum() * 2 == len(both)  # balanced sources, balanced union
+    meta = json.loads((tmp_path / "both" / "collision_40hz" / "meta.json").read_text())
+    assert meta["seed"] == [0, 1] and [m["root"] for m in meta["merged_from"]] == [
+        str(r) for r in roots]
+    assert meta["merged_from"][1]["frames"] == {"train_val": 8, "test": 4}
+    with pytest.raises(UserError, match="is one of the sources"):
+        dataset.merge_datasets(roots, roots[0], "collision", "40hz")
+    with pytest.raises(UserError, match="at least two"):
+        dataset.merge_datasets(roots[:1], tmp_path / "x", "collision", "40hz")
+    with pytest.raises(UserError, match="not a finished collision dataset"):
+        dataset.merge_datasets([roots[0], tmp_path / "nothing"], tmp_path / "x", "collision",
+                               "40hz")
+    test1 = roots[1] / "collision_40hz" / "test.npz"
+    with np.load(test1) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["crops"] = arrays["crops"][..., :-1]
+    np.savez(test1, **arrays)
+    with pytest.raises(UserError, match=r"crops samples are \(1, 39, 30\)"):
+        dataset.merge_datasets(roots, tmp_path / "x", "collision", "40hz")
 
 
 def test_resume_skips_finished_jobs(tmp_path: Path) -> None:
