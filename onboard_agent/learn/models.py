@@ -16,11 +16,7 @@ stage after the first halves the resolution. Global average pooling makes the ne
 accept any input at least :data:`onboard_agent.radar.profile.MIN_HEATMAP_SIDE` wide.
 
 The collision network takes one Capon range-angle sector crop ``(B, 1, R, A)`` and returns
-two logits ``(no obstacle, obstacle)``; its trunk is one of the same architectures. Its label
-depends on where a return lies in range (within 1 m or beyond), which convolutions and a
-global average pool do not see, so it stacks a constant second channel onto the crop before
-the stem: the range-bin index times :data:`RANGE_CHANNEL_SCALE` (0 at the nearest bin, the
-same for every row whatever R is).
+two logits ``(no obstacle, obstacle)``; its trunk is one of the same architectures.
 """
 
 from __future__ import annotations
@@ -43,7 +39,6 @@ STAGE_BLOCKS: dict[str, tuple[int, ...]] = {
 }
 STAGE_WIDTHS: tuple[int, ...] = (64, 128, 256, 512)
 COLLISION_DEFAULT_ARCH = "micro"
-RANGE_CHANNEL_SCALE = 1.0 / 32.0  # collision range channel per range bin
 
 
 class BasicBlock(nn.Module):
@@ -69,20 +64,14 @@ class BasicBlock(nn.Module):
 
 
 class ResNet(nn.Module):
-    """Stem, ``len(blocks)`` stages of BasicBlocks, global average pool, linear head.
+    """Stem, ``len(blocks)`` stages of BasicBlocks, global average pool, linear head."""
 
-    With ``range_channel`` the input gets one more channel before the stem: row index times
-    :data:`RANGE_CHANNEL_SCALE` (rows are range bins in the collision crops).
-    """
-
-    def __init__(self, in_channels: int, blocks: Sequence[int], outputs: int,
-                 range_channel: bool = False) -> None:
+    def __init__(self, in_channels: int, blocks: Sequence[int], outputs: int) -> None:
         super().__init__()
         if not 1 <= len(blocks) <= len(STAGE_WIDTHS):
             raise ValueError(f"1..{len(STAGE_WIDTHS)} stages, got {len(blocks)}")
-        self.range_channel = range_channel
         self.stem = nn.Sequential(
-            nn.Conv2d(in_channels + int(range_channel), 64, 7, stride=2, padding=3, bias=False),
+            nn.Conv2d(in_channels, 64, 7, stride=2, padding=3, bias=False),
             nn.BatchNorm2d(64),
             nn.ReLU(inplace=True),
             nn.MaxPool2d(3, stride=2, padding=1),
@@ -119,9 +108,6 @@ class ResNet(nn.Module):
         nn.init.zeros_(self.fc.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.range_channel:
-            rows = torch.arange(x.shape[2], dtype=x.dtype, device=x.device) * RANGE_CHANNEL_SCALE
-            x = torch.cat([x, rows.view(1, 1, -1, 1).expand(x.shape[0], 1, -1, x.shape[3])], 1)
         x = self.stages(self.stem(x))
         return self.fc(torch.flatten(self.pool(x), 1))
 
@@ -138,10 +124,9 @@ def build_flow_model(arch: str) -> ResNet:
 
 
 def build_collision_model(arch: str = COLLISION_DEFAULT_ARCH) -> ResNet:
-    """A collision network: (B, 1, R, A) sector crop -> (B, 2) logits (free, obstacle), with
-    the range channel (module docstring)."""
+    """A collision network: (B, 1, R, A) sector crop -> (B, 2) logits (free, obstacle)."""
     _check_arch(arch)
-    return ResNet(in_channels=1, blocks=STAGE_BLOCKS[arch], outputs=2, range_channel=True)
+    return ResNet(in_channels=1, blocks=STAGE_BLOCKS[arch], outputs=2)
 
 
 def parameter_count(model: nn.Module) -> int:
