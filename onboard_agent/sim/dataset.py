@@ -222,11 +222,19 @@ def _run_jobs(jobs: list[tuple[str, str, int, str, int]], parts: Path, workers: 
 
 
 def _concat(paths: list[Path]) -> dict[str, np.ndarray]:
+    """The arrays of the .npz ``paths`` joined along the sample axis; every file must hold the
+    first one's array names and sample shapes (:class:`UserError` naming the file if not)."""
     acc: dict[str, list[np.ndarray]] = {}
-    for p in paths:
+    for i, p in enumerate(paths):
         with np.load(p, allow_pickle=False) as z:
+            if i and set(z.files) != set(acc):
+                raise UserError(f"{p}: arrays {sorted(z.files)}, {paths[0]} has {sorted(acc)}")
             for k in z.files:
-                acc.setdefault(k, []).append(z[k])
+                v = z[k]
+                if i and v.shape[1:] != acc[k][0].shape[1:]:
+                    raise UserError(f"{p}: {k} samples are {v.shape[1:]}, {paths[0]}'s "
+                                    f"{acc[k][0].shape[1:]}")
+                acc.setdefault(k, []).append(v)
     return {k: np.concatenate(v) for k, v in acc.items()}
 
 
@@ -261,31 +269,19 @@ def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
     if len(gens) > 1:
         raise UserError(f"merge: the sources come from different generators "
                         f"{sorted(map(str, gens))}")
-    merged: dict[str, dict[str, np.ndarray]] = {}
-    for split in ("train", "val", "test"):
-        parts = []
-        for d in dirs:
-            with np.load(d / f"{split}.npz", allow_pickle=False) as z:
-                parts.append({k: z[k] for k in z.files})
-        first = parts[0]
-        for d, arrays in zip(dirs[1:], parts[1:], strict=True):
-            if set(arrays) != set(first):
-                raise UserError(f"{d / split}.npz: arrays {sorted(arrays)}, the first source "
-                                f"has {sorted(first)}")
-            for k, v in arrays.items():
-                if v.shape[1:] != first[k].shape[1:]:
-                    raise UserError(f"{d / split}.npz: {k} samples are {v.shape[1:]}, the first "
-                                    f"source's {first[k].shape[1:]}")
-        merged[split] = {k: np.concatenate([a[k] for a in parts]) for k in first}
+    merged = {split: _concat([d / f"{split}.npz" for d in dirs])
+              for split in ("train", "val", "test")}
     out.mkdir(parents=True, exist_ok=True)
     counts = {}
     for split, arrays in merged.items():
         _save(out / f"{split}.npz", arrays)
         counts[split] = int(next(iter(arrays.values())).shape[0])
+    # A source that is itself a merge contributes its own sources, so the list stays flat.
+    origins = [o for s, m in zip(sources, metas, strict=True)
+               for o in m.get("merged_from", [dict(m, root=str(s))])]
     meta = {
-        "kind": kind, "profile": profile, "seed": [m.get("seed") for m in metas],
-        "counts": counts, "generator": metas[0].get("generator"),
-        "merged_from": [dict(m, root=str(s)) for s, m in zip(sources, metas, strict=True)],
+        "kind": kind, "profile": profile, "seed": [o.get("seed") for o in origins],
+        "counts": counts, "generator": metas[0].get("generator"), "merged_from": origins,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2))
     progress(f"{name}: {counts} from {len(sources)} datasets")

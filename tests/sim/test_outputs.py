@@ -85,6 +85,10 @@ def test_merge_joins_two_seeds_split_by_split(tmp_path: Path) -> None:
     assert meta["seed"] == [0, 1] and [m["root"] for m in meta["merged_from"]] == [
         str(r) for r in roots]
     assert meta["merged_from"][1]["frames"] == {"train_val": 8, "test": 4}
+    again = dataset.merge_datasets([tmp_path / "both", roots[0]], tmp_path / "again",
+                                   "collision", "40hz", progress=lambda _: None)
+    nested = json.loads((again / "meta.json").read_text())  # a merged source stays flat
+    assert [m["root"] for m in nested["merged_from"]] == [str(r) for r in (*roots, roots[0])]
     with pytest.raises(UserError, match="is one of the sources"):
         dataset.merge_datasets(roots, roots[0], "collision", "40hz")
     with pytest.raises(UserError, match="at least two"):
