@@ -90,6 +90,10 @@ def train_command(
     augment: Annotated[bool, typer.Option(help="flow: mirror angle columns + negate velocity "
                                           "(off: TDM breaks the mirror symmetry); collision: "
                                           "random gain -8..+3 dB per crop")] = False,
+    mirror: Annotated[bool, typer.Option(help="collision: mirror each crop's angle columns "
+                                         "with p = 0.5")] = False,
+    weight_decay: Annotated[float, typer.Option(help="AdamW decoupled weight decay (0: Adam)")]
+    = 0.0,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads")] = 1,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 420.0,
@@ -132,6 +136,7 @@ def train_command(
     common: dict[str, Any] = {
         "data_root": data, "runs_root": runs, "batch_size": batch_size, "lr": lr,
         "seed": seed, "threads": threads, "time_budget_s": time_budget, "lr_plateau": lr_plateau,
+        "weight_decay": weight_decay,
     }
     for n in names:
         kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss,
@@ -157,7 +162,8 @@ def train_command(
             ckw["epochs"] = epochs
         if patience is not None:
             ckw["patience"] = patience
-        cfg = TrainConfig.collision_defaults(collision_data, augment=augment, **ckw)
+        cfg = TrainConfig.collision_defaults(collision_data, augment=augment, mirror=mirror,
+                                              **ckw)
         res = train(cfg)
         print(f"collision: best epoch {res.best_epoch}, val accuracy {res.val_metric:.4f}, "
               f"test accuracy {res.test_metrics.get('accuracy', float('nan')):.4f} "
@@ -221,6 +227,10 @@ def sweep_command(
     epochs: Annotated[int, typer.Option(help="max epochs per run")] = 30,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per run, s")] = 300.0,
     lr: Annotated[float, typer.Option(help="Adam learning rate (paper: 1e-4)")] = 1e-4,
+    mirror: Annotated[bool, typer.Option(help="collision: mirror each crop's angle columns "
+                                         "with p = 0.5")] = False,
+    weight_decay: Annotated[float, typer.Option(help="AdamW decoupled weight decay (0: Adam)")]
+    = 0.0,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
 ) -> None:
     """The paper's Table 2 grid: preprocessing variants of 15hz x (ResNet18, Mini)."""

@@ -65,7 +65,10 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
     meta = met.get("data_meta", {})
     aug = "--augment" if cfg.get("augment") else "--no-augment"
     flag = (f"--profile {cfg['profile']} --loss {cfg['loss']} {aug}" if cfg["task"] == "flow"
-            else f"--collision --collision-data {cfg['profile']} {aug}")
+            else f"--collision --collision-data {cfg['profile']} {aug}"
+            + (" --mirror" if cfg.get("mirror") else ""))
+    wd = cfg.get("weight_decay", 0.0)
+    optimiser = f"AdamW weight decay {wd:g}" if wd else "Adam"
     flow = cfg["task"] == "flow"
     loss = cfg["loss"] if flow else "cross-entropy"
     held_out = "held-out surfaces" if flow else "held-out scenes"
@@ -79,7 +82,7 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
         f"- data: `{cfg['data_root']}`, generator seed {meta.get('seed', '?')}, "
         f"generator {meta.get('generator', meta.get('generator_version', '?'))}",
         f"- split sizes: {met.get('counts')}",
-        f"- recipe: Adam lr {cfg['lr']:g}, batch {cfg['batch_size']}, loss {loss}, "
+        f"- recipe: {optimiser} lr {cfg['lr']:g}, batch {cfg['batch_size']}, loss {loss}, "
         f"seed {cfg['seed']}, best epoch {met['best_epoch']} of {met['epochs_run']} "
         f"({met['stopped']})",
         "",
@@ -91,7 +94,8 @@ def model_card(run_dir: Path, name: str, params: int | None = None,
         *_dataset_command(cfg, met),
         f"    batmobility train {flag} --data {cfg['data_root']} --seed {cfg['seed']} "
         f"--lr {cfg['lr']:g} --lr-plateau {cfg.get('lr_plateau', 0):g} "
-        f"--batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "
+        + (f"--weight-decay {wd:g} " if wd else "")
+        + f"--batch-size {cfg['batch_size']} --epochs {cfg['epochs']} "
         f"--patience {cfg['patience']} --time-budget {cfg['time_budget_s']:g} --ship",
         "",
     ]

@@ -42,7 +42,7 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import nn
 from tqdm import tqdm
 
@@ -92,6 +92,13 @@ class TrainConfig(BaseModel):
     loss: Literal["velocity", "flow"] = "velocity"
     patience: int = Field(default=12, ge=1, le=1000, description="epochs without improvement")
     augment: bool = False
+    mirror: bool = Field(
+        default=False,
+        description="collision: mirror each crop's angle columns with p = 0.5 (a left-sector "
+        "crop becomes the right-sector crop of the mirrored scene; the label is unchanged)",
+    )
+    weight_decay: float = Field(default=0.0, ge=0, le=1.0,
+                                description="decoupled weight decay (AdamW); 0: Adam (paper)")
     seed: int = Field(default=1, ge=0)
     threads: int = Field(
         default=1, ge=1, le=64,
@@ -100,6 +107,13 @@ class TrainConfig(BaseModel):
     )
     time_budget_s: float = Field(default=420.0, gt=0, description="wall-clock cap per run")
     progress: bool = True
+
+    @model_validator(mode="after")
+    def _mirror_is_collision_only(self) -> TrainConfig:
+        if self.mirror and self.task != "collision":
+            raise ValueError("mirror: collision only (flow's --augment mirrors and negates "
+                             "the velocity)")
+        return self
 
     @classmethod
     def collision_defaults(cls, profile: str, **kw: Any) -> TrainConfig:
@@ -213,6 +227,14 @@ class _Collision:
         x.add_(g * (math.log(10.0) / 10.0) / (CROP_LOG_RANGE[1] - CROP_LOG_RANGE[0]))
         x.clamp_(0.0, 1.0)
 
+    def mirror(self, batch: tuple[torch.Tensor, ...], gen: torch.Generator) -> None:
+        # The forward array is a uniform line, so the Capon map of the mirrored scene is the
+        # map mirrored in angle; the crops are padded on their outer side (see
+        # CaponProcessor.model_input), so a mirrored left crop has the right crop's layout.
+        x = batch[0]
+        flip = torch.rand(x.shape[0], generator=gen) < 0.5
+        x[flip] = x[flip].flip(dims=(3,))
+
     def metrics(self, out: torch.Tensor, batch: tuple[torch.Tensor, ...]) -> dict[str, float]:
         label = batch[1]
         return {
@@ -298,7 +320,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     run_dir = new_run_dir(Path(cfg.runs_root), cfg.name)
     (run_dir / "config.json").write_text(cfg.model_dump_json(indent=2))
 
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     plateau = None
     if cfg.lr_plateau > 0:
         plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(
@@ -327,6 +349,8 @@ def train(cfg: TrainConfig) -> TrainResult:
             batch = tuple(t[idx].clone() for t in train_t)
             if cfg.augment:
                 task.augment(batch, gen)
+            if cfg.mirror and isinstance(task, _Collision):
+                task.mirror(batch, gen)
             opt.zero_grad()
             loss = task.loss(model(batch[0]), batch)
             loss.backward()

@@ -81,6 +81,26 @@ def test_sector_crops() -> None:
     np.testing.assert_array_equal(batch[2, :, 30], batch[2, :, 29])
 
 
+def test_a_mirrored_static_scene_gives_mirrored_model_input() -> None:
+    """What the collision training's ``mirror`` relies on: the uniform line array maps the
+    scene mirrored in azimuth to the map mirrored in angle, and the outer-side padding of the
+    crops turns a mirrored left crop into the right crop."""
+    p = profile("40hz")
+    proc = CaponProcessor(p)
+
+    def batch(sign: float, seed: int) -> np.ndarray:
+        scene = [at_angle(0.8, -30.0 * sign, amplitude=40.0),
+                 at_angle(2.1, -8.0 * sign, amplitude=25.0),
+                 at_angle(3.0, 27.0 * sign, amplitude=30.0)]
+        cube = frame_cube(p.front, scene, 0, noise_std=0.5, rng=np.random.default_rng(seed))
+        return proc.model_input(proc.update(cube))
+
+    a, b = batch(1.0, 1), batch(-1.0, 2)
+    for i, j in ((0, 2), (1, 1), (2, 0)):
+        assert a[i].max() > 0.8  # each sector holds a target
+        np.testing.assert_allclose(b[j], a[i][:, ::-1], atol=0.06)  # noise differs
+
+
 @pytest.mark.parametrize("name", PROFILES)
 def test_fast_equals_reference(name: str) -> None:
     p = profile(name)

@@ -34,3 +34,18 @@ def test_card_of_a_merged_dataset_regenerates_each_source(collision_run, tmp_pat
                      "--profile 40hz --kind collision"]
     train = next(x for x in lines if "batmobility train" in x)
     assert f"--data {cfg['data_root']}" in train
+
+
+def test_card_names_mirror_and_weight_decay(collision_run, tmp_path: Path) -> None:
+    run = tmp_path / collision_run.run_dir.name
+    shutil.copytree(collision_run.run_dir, run)
+    cfg = json.loads((run / "config.json").read_text())
+    assert "--mirror" not in model_card(run, "collision")
+    assert "- recipe: Adam lr" in model_card(run, "collision")
+    cfg.update(mirror=True, weight_decay=0.05)
+    (run / "config.json").write_text(json.dumps(cfg))
+    card = model_card(run, "collision")
+    assert "- recipe: AdamW weight decay 0.05 lr" in card
+    train = next(x for x in card.splitlines() if "batmobility train --collision" in x)
+    assert " --augment --mirror " in train or " --no-augment --mirror " in train
+    assert " --weight-decay 0.05 --batch-size " in train

@@ -135,6 +135,25 @@ def test_collision_gain_augmentation_shifts_each_crop_by_a_gain_in_range(
     assert torch.equal(y, y0)
 
 
+def test_collision_mirror_flips_the_angle_columns_of_about_half_the_crops(
+        data_root: Path) -> None:
+    import torch
+
+    from onboard_agent.learn.train import _Collision
+
+    task = _Collision(TrainConfig.collision_defaults("40hz", data_root=data_root, mirror=True))
+    x0, y0 = (t[:64].clone() for t in task.tensors("train"))
+    batch = (x0.clone(), y0.clone())
+    task.mirror(batch, torch.Generator().manual_seed(0))
+    x, y = batch
+    flipped = torch.tensor([not torch.equal(x[i], x0[i]) for i in range(64)])
+    assert 16 < int(flipped.sum()) < 48
+    assert torch.equal(x[flipped], x0[flipped].flip(dims=(3,)))
+    assert torch.equal(y, y0)
+    with pytest.raises(ValueError, match="mirror: collision only"):
+        TrainConfig(task="flow", profile="40hz", arch="micro", mirror=True)
+
+
 def test_lr_drops_on_a_validation_plateau(data_root: Path, tmp_path: Path) -> None:
     cfg = TrainConfig(task="flow", profile="50hz", arch="nano", data_root=data_root,
                       runs_root=tmp_path, epochs=7, lr=1e-6, lr_plateau=0.1, patience=100,
