@@ -227,10 +227,6 @@ def sweep_command(
     epochs: Annotated[int, typer.Option(help="max epochs per run")] = 30,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per run, s")] = 300.0,
     lr: Annotated[float, typer.Option(help="Adam learning rate (paper: 1e-4)")] = 1e-4,
-    mirror: Annotated[bool, typer.Option(help="collision: mirror each crop's angle columns "
-                                         "with p = 0.5")] = False,
-    weight_decay: Annotated[float, typer.Option(help="AdamW decoupled weight decay (0: Adam)")]
-    = 0.0,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
 ) -> None:
     """The paper's Table 2 grid: preprocessing variants of 15hz x (ResNet18, Mini)."""
