@@ -112,6 +112,9 @@ def train_command(
         return
     if not names and not do_collision:
         raise UserError("train: name --profile P (repeatable), --collision or --all")
+    if mirror and not do_collision:
+        raise UserError("--mirror: collision only; add --collision (flow's --augment mirrors "
+                        "the angle columns and negates the velocity)")
     for n in names:
         if not flow_dir(data, n).exists():
             raise UserError(f"{flow_dir(data, n)}: no flow dataset for profile {n}; "

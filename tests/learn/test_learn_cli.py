@@ -31,6 +31,8 @@ def test_user_errors_are_one_line(tmp_path: Path) -> None:
     assert "Traceback" not in out.stderr
     out = _cli("train", "--profile", "40hz", "--data", str(tmp_path))
     assert out.returncode == 2 and "no flow dataset for profile 40hz" in out.stderr
+    out = _cli("train", "--profile", "40hz", "--mirror", "--data", str(tmp_path))
+    assert out.returncode == 2 and out.stderr.startswith("error: --mirror: collision only")
 
 
 @pytest.mark.slow
