@@ -245,11 +245,53 @@ def sweep_command(
     print(f"table: {md}")
 
 
+def evaluate_visibility_command(
+    out: Annotated[Path, typer.Option(help="folder for visibility.md and visibility.npz")] = Path(
+        "data/eval/visibility"),
+    jobs: Annotated[int, typer.Option(min=1, max=100_000, help="collision jobs (scenes of 4 "
+                                      "frames)")] = 1200,
+    seed: Annotated[int, typer.Option(min=0, help="generator seed of the scenes")] = 77,
+    models: Annotated[Path, typer.Option(help="folder with collision.onnx")] = MODELS,
+    workers: Annotated[int, typer.Option(min=1, max=64, help="worker processes")] = 2,
+) -> None:
+    """Detection rate of the collision model against each obstacle's own SNR in its sector.
+
+    Renders the labelled obstacle of every obstacle crop alone with the frame's noise through
+    the Capon processor (onboard_agent/sim/visibility.py) and tabulates, per material, the
+    crops, the share detected and the detection rate per SNR band (1200 jobs: ~8 min on two
+    cores).
+    """
+    import numpy as np
+
+    from onboard_agent.inference import collision_model
+    from onboard_agent.sim.visibility import VisibilityTable, measure_visibility
+
+    profile = COLLISION_DATA_PROFILE
+    model = collision_model(models / "collision.onnx")
+    arrays = measure_visibility(profile, seed, jobs, workers)
+    if arrays["crops"].shape[0] == 0:
+        raise UserError(f"evaluate visibility: no obstacle crop in {jobs} jobs; use more")
+    prob = np.concatenate([model.probabilities(arrays["crops"][i : i + 512])
+                           for i in range(0, arrays["crops"].shape[0], 512)])
+    table = VisibilityTable(arrays["material"], arrays["snr_db"], prob > 0.5)
+    out.mkdir(parents=True, exist_ok=True)
+    saved = {k: v for k, v in arrays.items() if k != "crops"} | {"probability": prob}
+    np.savez(out / "visibility.npz", **saved)  # type: ignore[arg-type]
+    md = [f"# Collision model vs obstacle SNR ({profile}, generator seed {seed}, {jobs} jobs, "
+          f"model {models / 'collision.onnx'})", "",
+          "Cells: obstacle crops in the band: share detected (p > 0.5).", "",
+          *table.markdown(), ""]
+    (out / "visibility.md").write_text("\n".join(md))
+    typer.echo("\n".join(table.markdown()))
+    typer.echo(f"report: {out / 'visibility.md'}")
+
+
 evaluate_app = typer.Typer(invoke_without_command=True, no_args_is_help=False)
 
 
 def register(app: typer.Typer) -> None:
     app.command("train")(train_command)
     evaluate_app.callback()(evaluate_command)
+    evaluate_app.command("visibility")(evaluate_visibility_command)
     app.add_typer(evaluate_app, name="evaluate")
     app.command("sweep")(sweep_command)

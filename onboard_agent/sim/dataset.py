@@ -39,7 +39,8 @@ import math
 import multiprocessing as mp
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,6 +51,7 @@ from tqdm import tqdm
 from onboard_agent.dsp.capon import CROP_LOG_RANGE, CaponProcessor
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import UserError
+from onboard_agent.inference import collision_input_shape
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.sim import motion
@@ -134,43 +136,52 @@ def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int =
     }
 
 
-def collision_job(profile_name: str, seed: int, split: str, job: int
-                  ) -> dict[str, np.ndarray]:
-    """One collision job's crops (3 per frame)."""
-    prof = load_profile(profile_name)
+def collision_sim(prof: Profile, seed: int, split: str, job: int) -> RadarSim:
+    """The forward radar of collision job ``job``: its random scene, hand-held walk of
+    :data:`FRAMES_PER_COLLISION_JOB` frames and radar unit (deterministic per argument)."""
     front = prof.front
     rng = np.random.default_rng([seed, SPLIT_IDS[split] + 10, job])
-    n_frames = FRAMES_PER_COLLISION_JOB
-    seconds = n_frames * front.frame_period_ms * 1e-3 + 0.05
+    seconds = FRAMES_PER_COLLISION_JOB * front.frame_period_ms * 1e-3 + 0.05
     height = float(rng.uniform(0.5, 1.8))
     traj = motion.hand_sweep(rng, seconds, float(rng.uniform(0.05, 1.0)), height,
                              motion.MOUNT_FRONT)
     scene = make_front_scene(rng, Pose.of(traj, 0.0), n_scale=float(rng.uniform(0.7, 1.3)))
-    sim = RadarSim(front, scene, traj, sample_impairments(rng, front), rng)
-    asm = CubeAssembler(front)
+    return RadarSim(front, scene, traj, sample_impairments(rng, front), rng)
+
+
+def collision_frames(prof: Profile, sim: RadarSim) -> Iterator[tuple[int, np.ndarray]]:
+    """The valid frames of a collision job's ``sim`` through the hardware path: (frame index,
+    the collision model's batch float32 (3, ranges, W): left, center, right)."""
+    asm = CubeAssembler(prof.front)
     proc = CaponProcessor(prof)
+    for k in range(FRAMES_PER_COLLISION_JOB):
+        res = proc.update(asm.frame(sim.raw(k), k).cube)
+        if res.valid:
+            yield k, proc.model_input(res)
+
+
+def collision_job(profile_name: str, seed: int, split: str, job: int
+                  ) -> dict[str, np.ndarray]:
+    """One collision job's crops (3 per frame)."""
+    prof = load_profile(profile_name)
+    sim = collision_sim(prof, seed, split, job)
     crops: list[np.ndarray] = []
     labels: list[int] = []
     sectors: list[str] = []
     mats: list[str] = []
     dists: list[float] = []
-    for k in range(n_frames):
-        res = proc.update(asm.frame(sim.raw(k), k).cube)
-        if not res.valid:
-            continue
+    for k, batch in collision_frames(prof, sim):
         truth = sim.truth(k)
         assert truth.labels is not None and truth.materials is not None
         assert truth.distances is not None
-        batch = proc.model_input(res)  # (3, ranges, width): left, center, right
         for i, (name, _, _) in enumerate(SECTORS):
             crops.append(batch[i][None])
             labels.append(int(truth.labels[i]))
             sectors.append(name)
             mats.append(truth.materials[i])
             dists.append(float(truth.distances[i]))
-    nr, width = proc.ranges_m.size, max(s.stop - s.start for s in proc.sectors)
     return {
-        "crops": np.asarray(crops, np.float32).reshape(len(crops), 1, nr, width),
+        "crops": np.asarray(crops, np.float32).reshape(len(crops), *collision_input_shape(prof)),
         "label": np.asarray(labels, np.int64),
         "sector": np.asarray(sectors, dtype=str),
         "material": np.asarray(mats, dtype=str),
@@ -200,25 +211,33 @@ def _run_jobs(jobs: list[tuple[str, str, int, str, int]], parts: Path, workers: 
     parts.mkdir(parents=True, exist_ok=True)
     todo = [j for j in jobs if not (parts / f"{j[0]}_{j[3]}_{j[4]:06d}.npz").exists()]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job")
-    # Always in spawned workers with single-threaded BLAS: results then do not depend on the
-    # number of workers (threaded BLAS sums in a different order).
-    saved = {v: os.environ.get(v) for v in SINGLE_THREAD_VARS}
-    os.environ.update({v: "1" for v in SINGLE_THREAD_VARS})
     try:
         if not todo:
             return
-        ctx = mp.get_context("spawn")
-        n = max(1, min(workers, len(todo)))
-        with ctx.Pool(n, initializer=_init_worker, initargs=(str(parts),)) as pool:
-            for _ in pool.imap_unordered(_run_job, todo, chunksize=1):
-                bar.update()
+        with single_thread_blas():
+            ctx = mp.get_context("spawn")
+            n = max(1, min(workers, len(todo)))
+            with ctx.Pool(n, initializer=_init_worker, initargs=(str(parts),)) as pool:
+                for _ in pool.imap_unordered(_run_job, todo, chunksize=1):
+                    bar.update()
+    finally:
+        bar.close()
+
+
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """Within: processes spawned get single-threaded BLAS / OpenMP, so their results do not
+    depend on the number of workers (threaded BLAS sums in a different order)."""
+    saved = {v: os.environ.get(v) for v in SINGLE_THREAD_VARS}
+    os.environ.update({v: "1" for v in SINGLE_THREAD_VARS})
+    try:
+        yield
     finally:
         for v, val in saved.items():
             if val is None:
                 os.environ.pop(v, None)
             else:
                 os.environ[v] = val
-        bar.close()
 
 
 def _concat(paths: list[Path]) -> dict[str, np.ndarray]:

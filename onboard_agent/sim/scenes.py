@@ -337,7 +337,7 @@ class FrontScene:
         for ob in self.obstacles:
             out += ob.scatterers(pose)
         if self.bounce_gain > 0:
-            out += [self._bounce(g) for g in out if len(g)]
+            out += [self.bounce(g) for g in out if len(g)]
         fl = Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.floor)
         if self._floor_patch is None or self._floor_patch.needs_resample(pose.position):
             heading = pose.rotation[:, 2].copy()
@@ -350,19 +350,18 @@ class FrontScene:
         out.append(self.body)
         return out
 
-    def _bounce(self, g: Scatterers) -> Scatterers:
+    def bounce(self, g: Scatterers) -> Scatterers:
         """Floor-bounce image of obstacle scatterers (mirrored in z = 0)."""
         pos = g.pos * np.array([1.0, 1.0, -1.0])
         vel = g.vel * np.array([1.0, 1.0, -1.0])
         return Scatterers(pos, vel, g.amp * self.bounce_gain, g.t_ref)
 
-    def labels(self, pose: Pose) -> tuple[np.ndarray, list[str], np.ndarray]:
-        """Per sector (left, center, right): obstacle present (bool (3,)), the material of
-        the nearest obstacle seen in the sector within 6 m ("none" if there is none) and its
-        distance (float (3,) m, inf if none)."""
-        present = np.zeros(3, dtype=bool)
-        best = [math.inf] * 3
-        mats = ["none"] * 3
+    def nearest(self, pose: Pose) -> tuple[list[Obstacle | None], np.ndarray]:
+        """Per sector (left, center, right): the nearest obstacle seen in the sector within
+        6 m (None if there is none) and its distance (float (3,) m, inf if none). Seen: in
+        front of the radar (boresight > 0) and within LABEL_ELEVATION_DEG of its plane."""
+        best = np.full(3, math.inf)
+        nearest: list[Obstacle | None] = [None] * 3
         for ob in self.obstacles:
             pts = ob.label_points(pose.position, 6.0, pose.t)
             if len(pts) == 0:
@@ -380,15 +379,18 @@ class FrontScene:
                 else:
                     ins = (az > lo) & (az <= hi)
                 sel = ok & ins
-                if not sel.any():
-                    continue
-                rmin = float(rng[sel].min())
-                if rmin <= self.obstacle_range_m:
-                    present[k] = True
-                if rmin < best[k]:
-                    best[k] = rmin
-                    mats[k] = ob.material
-        return present, mats, np.asarray(best)
+                if sel.any() and float(rng[sel].min()) < best[k]:
+                    best[k] = float(rng[sel].min())
+                    nearest[k] = ob
+        return nearest, best
+
+    def labels(self, pose: Pose) -> tuple[np.ndarray, list[str], np.ndarray]:
+        """Per sector (left, center, right): obstacle present (bool (3,): the nearest one is
+        within ``obstacle_range_m``), the material of the nearest obstacle seen in the sector
+        within 6 m ("none" if there is none) and its distance (float (3,) m, inf if none)."""
+        nearest, best = self.nearest(pose)
+        mats = [ob.material if ob is not None else "none" for ob in nearest]
+        return best <= self.obstacle_range_m, mats, best
 
 
 PANEL_ENDS: dict[str, tuple[str, float, float]] = {
