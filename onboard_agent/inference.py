@@ -20,8 +20,6 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from onboard_agent.dsp.capon import range_bins
-from onboard_agent.dsp.geometry import angle_grid_deg, sector_columns
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.paths import MODELS
 from onboard_agent.radar.profile import Profile
@@ -152,14 +150,6 @@ class CollisionModel:
         logits -= logits.max(axis=1, keepdims=True)
         e = np.exp(logits)
         return (e[:, 1] / e.sum(axis=1)).astype(np.float32)
-
-
-def collision_input_shape(profile: Profile) -> tuple[int, int, int]:
-    """(1, R, A) of one sector crop: the kept forward range bins x the widest sector's angle
-    columns (the dataset pads the narrower sectors to this width)."""
-    ob = profile.obstacle
-    cols = sector_columns(angle_grid_deg(ob.angle_max_deg, ob.angle_res_deg))
-    return (1, int(range_bins(profile).size), max(c.stop - c.start for c in cols))
 
 
 def flow_model(profile: Profile, path: Path | None = None) -> FlowModel:

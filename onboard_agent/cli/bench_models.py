@@ -55,7 +55,8 @@ def models_command(
     """p50 / p99 single-sample latency per model and the speed-up over a plain session."""
     import onnxruntime as ort
 
-    from onboard_agent.inference import collision_input_shape, load_model
+    from onboard_agent.dsp.capon import collision_input_shape
+    from onboard_agent.inference import load_model
 
     names = list(profile or available_profiles())
     rng = np.random.default_rng(0)

@@ -59,7 +59,7 @@ def _dry_run(profiles: list[str]) -> None:
     for name in profiles:
         p = load_profile(name)
         row(f"flow_{name}", p.model, p.heatmap_shape, False)
-    from onboard_agent.inference import collision_input_shape
+    from onboard_agent.dsp.capon import collision_input_shape
 
     crop = collision_input_shape(load_profile(COLLISION_DATA_PROFILE))
     row("collision", COLLISION_DEFAULT_ARCH, crop, True)
@@ -264,6 +264,7 @@ def evaluate_visibility_command(
     import numpy as np
 
     from onboard_agent.inference import collision_model
+    from onboard_agent.learn.evaluate import collision_probabilities
     from onboard_agent.sim.visibility import VisibilityTable, measure_visibility
 
     profile = COLLISION_DATA_PROFILE
@@ -271,15 +272,14 @@ def evaluate_visibility_command(
     arrays = measure_visibility(profile, seed, jobs, workers)
     if arrays["crops"].shape[0] == 0:
         raise UserError(f"evaluate visibility: no obstacle crop in {jobs} jobs; use more")
-    prob = np.concatenate([model.probabilities(arrays["crops"][i : i + 512])
-                           for i in range(0, arrays["crops"].shape[0], 512)])
-    table = VisibilityTable(arrays["material"], arrays["snr_db"], prob > 0.5)
+    prob = collision_probabilities(model, arrays["crops"])
+    table = VisibilityTable(arrays["material"], arrays["snr_db"], prob >= 0.5)
     out.mkdir(parents=True, exist_ok=True)
     saved = {k: v for k, v in arrays.items() if k != "crops"} | {"probability": prob}
     np.savez(out / "visibility.npz", **saved)  # type: ignore[arg-type]
     md = [f"# Collision model vs obstacle SNR ({profile}, generator seed {seed}, {jobs} jobs, "
           f"model {models / 'collision.onnx'})", "",
-          "Cells: obstacle crops in the band: share detected (p > 0.5).", "",
+          "Cells: obstacle crops in the band: share detected (p >= 0.5).", "",
           *table.markdown(), ""]
     (out / "visibility.md").write_text("\n".join(md))
     typer.echo("\n".join(table.markdown()))

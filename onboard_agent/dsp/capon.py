@@ -74,6 +74,14 @@ def range_bins(profile: Profile) -> np.ndarray:
     return np.arange(n) * dr - bias
 
 
+def collision_input_shape(profile: Profile) -> tuple[int, int, int]:
+    """(1, R, A) of one sector crop: the kept forward range bins x the widest sector's angle
+    columns (the dataset pads the narrower sectors to this width)."""
+    ob = profile.obstacle
+    cols = sector_columns(angle_grid_deg(ob.angle_max_deg, ob.angle_res_deg))
+    return (1, int(range_bins(profile).size), max(c.stop - c.start for c in cols))
+
+
 def quadratic_form_matrix(a: np.ndarray) -> np.ndarray:
     """(2 M^2, angles) real matrix: flattened float view of Hermitian ``Q`` -> ``a^H Q a``."""
     b = np.einsum("ti,tj->ijt", a.conj(), a).reshape(-1, a.shape[0])  # conj(a_i) a_j

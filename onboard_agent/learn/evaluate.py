@@ -138,13 +138,20 @@ class CollisionEvaluation:
                 for k, v in groups.items() if v.any()}
 
 
+def collision_probabilities(model: CollisionModel, crops: np.ndarray, batch: int = 256
+                            ) -> np.ndarray:
+    """p(obstacle within range) (N,) of (N, 1, R, A) crops, run ``batch`` at a time."""
+    if len(crops) == 0:
+        return np.zeros(0, np.float32)
+    return np.concatenate([model.probabilities(crops[i : i + batch])
+                           for i in range(0, len(crops), batch)])
+
+
 def evaluate_collision(
     model: CollisionModel, split: CollisionSplit, threshold: float = 0.5, batch: int = 256
 ) -> CollisionEvaluation:
     """Obstacle decision p >= threshold against the labels."""
-    p = np.concatenate(
-        [model.probabilities(split.crops[i : i + batch]) for i in range(0, len(split), batch)]
-    ) if len(split) else np.zeros(0, np.float32)
+    p = collision_probabilities(model, split.crops, batch)
     return CollisionEvaluation(correct=(p >= threshold).astype(np.int64) == split.label,
                                split=split)
 

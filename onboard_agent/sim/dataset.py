@@ -48,10 +48,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from onboard_agent.dsp.capon import CROP_LOG_RANGE, CaponProcessor
+from onboard_agent.dsp.capon import CROP_LOG_RANGE, CaponProcessor, collision_input_shape
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import UserError
-from onboard_agent.inference import collision_input_shape
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.sim import motion

@@ -26,8 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from onboard_agent.dsp.capon import CaponProcessor
-from onboard_agent.inference import collision_input_shape
+from onboard_agent.dsp.capon import CaponProcessor, collision_input_shape
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.dataset import (
     SPLIT_IDS,
@@ -110,7 +109,6 @@ def measure_visibility(profile_name: str, seed: int, jobs: int, workers: int = 2
     """:func:`visibility_job` for jobs 0 .. ``jobs - 1``, joined in job order (spawned
     single-threaded workers, so the numbers do not depend on ``workers``)."""
     args = [(profile_name, seed, j) for j in range(jobs)]
-    parts: list[dict[str, np.ndarray]] = []
     with single_thread_blas():
         ctx = mp.get_context("spawn")
         with ctx.Pool(max(1, min(workers, jobs))) as pool:
@@ -122,7 +120,7 @@ def measure_visibility(profile_name: str, seed: int, jobs: int, workers: int = 2
 @dataclass(frozen=True)
 class VisibilityTable:
     """Detection rate of obstacle crops per material and SNR band (``detected`` = model
-    probability > 0.5)."""
+    probability >= 0.5, the decision rule of ``learn.evaluate.evaluate_collision``)."""
 
     material: np.ndarray
     snr_db: np.ndarray
