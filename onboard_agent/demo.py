@@ -148,7 +148,39 @@ class FlightLog:
                 dev = np.linalg.norm(np.asarray([h[:2] for h in hold]) - ref, axis=1)
                 out["loiter_median_m"] = float(np.median(dev))
                 out["loiter_p95_m"] = float(np.percentile(dev, 95))
+                out["hover_height_m"] = float(np.median([-h[2] for h in hold]))
         return out
+
+
+@dataclass
+class EstimateDrift:
+    """PX4's position estimate against the truth over a flight, sampled together.
+
+    Both are taken at the same instants while the vehicle flies (true altitude above 0.2 m),
+    aligned at the first such sample, so jitter of either does not lengthen a path: the
+    error is ``(est - est0) - (true - true0)`` in the NE plane (m).
+    """
+
+    rows: list[tuple[float, float, float, float]] = field(default_factory=list)
+
+    def add(self, true_ne: tuple[float, float], est_ne: tuple[float, float],
+            altitude_m: float) -> None:
+        if altitude_m > 0.2:
+            self.rows.append((*true_ne, *est_ne))
+
+    def summary(self) -> dict[str, float]:
+        """True path (m), estimated path / true path, largest and final error (m), and the
+        final error as a share of the true path."""
+        if len(self.rows) < 2:
+            return {}
+        a = np.asarray(self.rows)
+        true, est = a[:, :2] - a[0, :2], a[:, 2:] - a[0, 2:]
+        path = float(np.linalg.norm(np.diff(true, axis=0), axis=1).sum())
+        path_est = float(np.linalg.norm(np.diff(est, axis=0), axis=1).sum())
+        err = np.linalg.norm(est - true, axis=1)
+        return {"true_path_m": path, "path_ratio": path_est / path if path > 0 else math.nan,
+                "max_error_m": float(err.max()), "final_error_m": float(err[-1]),
+                "drift_pct": 100.0 * float(err[-1]) / path if path > 0 else math.nan}
 
 
 class ClosedLoopWorld:

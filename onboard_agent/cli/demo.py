@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 
 from onboard_agent.errors import UserError
+from onboard_agent.flight.arming import arming_hints, readiness_hints
 
 
 def demo_command(
@@ -43,7 +44,7 @@ def demo_command(
     Ctrl-C stops everything cleanly. With --duration the run ends by itself with a summary
     (distance flown, collisions, minimum clearance, dropped updates, loiter deviation).
     """
-    from onboard_agent.demo import default_mission, start_demo
+    from onboard_agent.demo import EstimateDrift, default_mission, start_demo
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
@@ -68,10 +69,13 @@ def demo_command(
         last_print = 0.0
         hover_started: float | None = None
         hover_done = False
+        drift = EstimateDrift()
         while not stop.wait(0.2):
             ex = agent.executor
             tr = demo.world.query()
             demo.publish_truth(tr)
+            est = agent.stack.telemetry.state
+            drift.add((tr["position"][0], tr["position"][1]), (est.x, est.y), tr["altitude_m"])
             if ex is not None and ex.step == 1 and hover_started is None:
                 hover_started = tr["t"] + 2.0  # let the take-off transient settle
             if ex is not None and ex.step >= 2 and hover_started is not None and not hover_done:
@@ -111,6 +115,21 @@ def demo_command(
     if "loiter_median_m" in summary:
         typer.echo(f"loiter deviation  median {summary['loiter_median_m']:.3f} m, p95 "
                    f"{summary['loiter_p95_m']:.3f} m")
+        typer.echo(f"hover height      {summary['hover_height_m']:.3f} m (true, asked "
+                   f"{data['steps'][0]['altitude_m']:g} m)")
+    d = drift.summary()
+    if d:
+        typer.echo(f"estimate vs truth path {d['true_path_m']:.2f} m, estimate/true "
+                   f"{d['path_ratio']:.3f}, error max {d['max_error_m']:.3f} m, final "
+                   f"{d['final_error_m']:.3f} m ({d['drift_pct']:.1f} % of the path)")
+    done = agent.executor
+    if done is not None and done.state == "failed":
+        failed = done.events[-1].message if done.events else ""
+        state = agent.stack.telemetry.state
+        hints = arming_hints(state.statustext) or readiness_hints(state)
+        typer.echo(f"mission failed: {failed}")
+        for hint in hints:
+            typer.echo(f"check: {hint}")
 
 
 def evaluate_flight_command(

@@ -38,6 +38,8 @@ from onboard_agent.flight.offboard import Offboard, Setpoint
 from onboard_agent.flight.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
+HEIGHT_GAIN = 1.0  # height hold, 1/s (m/s of vz per m of height error)
+HEIGHT_HOLD_M_S = 0.3  # largest vz the height hold commands, m/s
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,8 @@ class MissionExecutor:
         self._fs_action = Action.NONE
         self._last_progress = -math.inf
         self._in_offboard = False  # True from take-off until the land step ends
+        self._px4_landing = False  # PX4 took the land step over (its own mode)
+        self._hold_m = math.nan  # height above the ground that level flight holds, m
 
     # ---- control ------------------------------------------------------------------------
     def start(self) -> MissionExecutor:
@@ -174,9 +178,7 @@ class MissionExecutor:
         if self._abort.is_set():
             raise _Land(self._abort_reason)
         action, why = self.fs.evaluate()
-        if action != self._fs_action:
-            self._fs_action = action
-            self._emit("failsafe", f"{action.name}: {'; '.join(why) or 'cleared'}")
+        self._note_failsafe(action, why)
         if action == Action.STOP:
             raise _Stop("; ".join(why))
         if action == Action.LAND:
@@ -191,10 +193,47 @@ class MissionExecutor:
             return False
         return True
 
+    def _landing_tick(self) -> None:
+        """One control period of the land step: only an abort or a lost PX4 link interrupts.
+
+        A failsafe LAND is what the step does already, the flow rule is off (the radar is
+        blind near the ground), and when PX4 takes the landing over (its own failsafe lands
+        in AUTO.LAND) the step waits for PX4's touchdown like any other landing.
+        """
+        self.clock.sleep(1.0 / self.ob.rate_hz)
+        if self._abort.is_set():
+            raise _Land(self._abort_reason)
+        action, why = self.fs.evaluate(landing=True)
+        self._note_failsafe(action, why)
+        if action == Action.STOP:
+            raise _Stop("; ".join(why))
+        s = self.tel.state
+        if (s.main_mode != px4.MAIN_OFFBOARD and s.armed and not s.landed
+                and not self._px4_landing):
+            self._px4_landing = True
+            self._emit("failsafe", f"PX4 finishes the landing in {s.mode_name}")
+
+    def _note_failsafe(self, action: Action, why: list[str]) -> None:
+        if action != self._fs_action:
+            self._fs_action = action
+            self._emit("failsafe", f"{action.name}: {'; '.join(why) or 'cleared'}")
+
     def _fly(self, sp: Setpoint) -> None:
-        """Send ``sp`` with vertical motion held inside the mission's altitude limits."""
+        """Send ``sp`` with vertical motion held inside the mission's altitude limits.
+
+        PX4 in OFFBOARD velocity control holds vertical *velocity*, so its height drifts with
+        its baro and estimate; a setpoint without vertical motion therefore holds the height
+        above the ground reached last (the take-off height, or where a climb or descent
+        ended): ``vz = HEIGHT_GAIN x (height - held)``, at most ``HEIGHT_HOLD_M_S``.
+        """
         lim = self.mission.limits
         h = self.tel.state.height_m
+        if sp.vz != 0.0 or not math.isfinite(self._hold_m):
+            self._hold_m = h
+        else:
+            most = min(HEIGHT_HOLD_M_S, self.ob.limits.max_vertical_m_s, lim.max_vertical_m_s)
+            vz = max(-most, min(most, HEIGHT_GAIN * (h - self._hold_m)))
+            sp = Setpoint(sp.vx, sp.vy, vz, sp.yaw_rate)
         if (sp.vz < 0 and h >= lim.max_altitude_m) or (sp.vz > 0 and h <= lim.min_altitude_m):
             sp = Setpoint(sp.vx, sp.vy, 0.0, sp.yaw_rate)
         self.ob.set(sp)
@@ -260,6 +299,7 @@ class MissionExecutor:
             self._in_offboard = True
             self.ob.takeoff(step.altitude_m, step.climb_m_s, tick=self._tick,
                             timeout_s=30.0 + 3.0 * step.altitude_m / step.climb_m_s)
+            self._hold_m = step.altitude_m
         elif isinstance(step, Hover | Velocity | Explore):
             sp = Setpoint()
             if isinstance(step, Velocity):
@@ -279,7 +319,7 @@ class MissionExecutor:
                     self._fly(Setpoint(vx=step.speed_m_s))
             self.ob.hold()
         elif isinstance(step, Land):
-            self.ob.land(step.descend_m_s, tick=lambda: self._tick(allow_hover=False),
+            self.ob.land(step.descend_m_s, tick=self._landing_tick,
                          timeout_s=30.0 + 3.0 * self.tel.state.height_m / step.descend_m_s)
             self._in_offboard = False
 

@@ -14,6 +14,12 @@ invalid command / setpoint      rejected with a UserError before anything is sen
 ==============================  ======================================================
 
 LAND is latched: once decided, the landing continues even if the cause clears.
+
+During a commanded landing (``evaluate(landing=True)``, the mission's land step) the flow rule
+does not act: the radar goes blind below its minimum range on every touchdown, and PX4's land
+detector needs seconds more to call it (1 s per stage, 3 s while its range is invalid, after
+the thrust has wound down), so a HOVER or an abort there would turn every normal landing
+into a failed one. Descending is already the safe action; PX4 finishes it.
 """
 
 from __future__ import annotations
@@ -67,8 +73,9 @@ class Failsafes:
         self._latched_land = ""
         self._air_t = math.inf
 
-    def evaluate(self) -> tuple[Action, list[str]]:
-        """The action to take now and why (most severe first)."""
+    def evaluate(self, landing: bool = False) -> tuple[Action, list[str]]:
+        """The action to take now and why (most severe first); ``landing``: a commanded
+        landing is under way (the flow rule is off, see the module doc)."""
         c = self.config
         now = self.clock.now()
         action, why = Action.NONE, []
@@ -87,7 +94,7 @@ class Failsafes:
                 action = max(action, Action.HOVER)
                 why.append(f"ground station lost for {age:.1f} s: hovering")
         s = self.tel.state
-        if self.flow is not None and s.in_air and s.armed:
+        if self.flow is not None and s.in_air and s.armed and not landing:
             bad = now - max(self.flow.last_good_at, self._airborne_since(now))
             if bad > c.flow_land_after_s:
                 self._latched_land = f"no valid flow for {bad:.1f} s: landing"

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -212,6 +213,8 @@ class FlowSender:
         self.last_update_at = -math.inf  # clock time of the last runtime call
         self.last_good_at = -math.inf  # clock time of the last quality > 0 sample
         self.sent = 0
+        # called with each sent range (m; None when invalid): the ground estimate of Telemetry
+        self.on_range: Callable[[float | None], None] | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -267,6 +270,8 @@ class FlowSender:
         self.link.send(dist)
         self.last = s
         self.sent += 1
+        if self.on_range is not None:
+            self.on_range(s.distance_m if s.distance_valid else None)
 
     def _keepalive(self) -> None:
         while not self.clock.wait(self._stop, 1.0 / self.rate_hz):

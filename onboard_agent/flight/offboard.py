@@ -73,6 +73,12 @@ class Setpoint:
 
 
 HOVER = Setpoint()
+# Final descent (m/s) below 0.5 m. PX4's land detector sees a commanded descent only while the
+# velocity setpoint exceeds 1.1 x LNDMC_Z_VEL_MAX (0.25 m/s by default): slower, it never calls
+# the touchdown. Faster winds PX4's thrust integrator down sooner on the floor: at 0.5 m/s PX4
+# calls "landed" about 4 s after touchdown (1 s of wind-down, then 3 x 1 s with the radar
+# blind), inside the 5 s EKF2_NOAID_TOUT that starts when the radar goes blind at 0.2 m.
+TOUCHDOWN_M_S = 0.5
 
 
 class Offboard:
@@ -188,7 +194,8 @@ class Offboard:
 
     def takeoff(self, height_m: float, climb_m_s: float = 0.5, timeout_s: float = 60.0,
                 tick: Callable[[], bool] | None = None, tolerance_m: float = 0.05) -> None:
-        """Climb (vz < 0, easing in over the last metre) until -z reaches ``height_m``; hover.
+        """Climb (vz < 0, easing in over the last metre) until the height above the ground
+        (:attr:`VehicleState.height_m`) reaches ``height_m``; hover.
 
         ``tick()`` waits one control period and returns False while the climb should hold
         (the executor's pause/failsafe hook); by default it only sleeps.
@@ -210,7 +217,8 @@ class Offboard:
 
     def land(self, descend_m_s: float = 0.5, timeout_s: float = 60.0,
              tick: Callable[[], object] | None = None) -> None:
-        """Descend (vz > 0, slower below 0.5 m) until PX4 reports on ground and disarmed."""
+        """Descend (vz > 0; below 0.5 m at max(:data:`TOUCHDOWN_M_S`, 0.6 x ``descend_m_s``))
+        until PX4 reports on ground and disarmed (its land detector, then COM_DISARM_LAND)."""
         tick = tick or self._period_tick
         end = self.clock.now() + timeout_s
         while not (self.tel.state.landed and not self.tel.state.armed):
@@ -219,7 +227,7 @@ class Offboard:
                                 f"({self.tel.state.mode_name}, {self.tel.state.height_m:.2f} m)")
             tick()
             slow = self.tel.state.height_m <= 0.5
-            self.set(Setpoint(vz=max(0.2, 0.6 * descend_m_s) if slow else descend_m_s))
+            self.set(Setpoint(vz=max(TOUCHDOWN_M_S, 0.6 * descend_m_s) if slow else descend_m_s))
         self.hold()
 
     def land_px4(self) -> CommandResult:

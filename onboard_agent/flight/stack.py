@@ -34,7 +34,7 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
     147: 1.0,  # BATTERY_STATUS
 }
 POSE_MAX_AGE_S = 0.5  # older LOCAL_POSITION_NED: no pose for the avoidance memory
-MEMORY_MIN_ALTITUDE_M = 0.5  # m above the home position
+MEMORY_MIN_ALTITUDE_M = 0.5  # m above the ground
 
 
 class FlightStack:
@@ -56,6 +56,7 @@ class FlightStack:
         self.clock = self.link.clock
         self.telemetry = Telemetry(self.link)
         self.flow = FlowSender(self.link, flow_rate_hz, mount, flow_limits)
+        self.flow.on_range = self.telemetry.observe_range
         self.offboard = Offboard(self.link, self.telemetry, setpoint_limits)
         self.avoidance = Avoidance(avoidance, self.clock, pose=self._pose)
         self.failsafes = Failsafes(self.link, self.telemetry, self.flow, gs_last_seen, failsafe)
@@ -68,7 +69,7 @@ class FlightStack:
         is fresh and the vehicle is above :data:`MEMORY_MIN_ALTITUDE_M` (lower, the forward
         radar sees the floor, which is not an obstacle)."""
         s = self.telemetry.state
-        if self.clock.now() - s.t_position > POSE_MAX_AGE_S or -s.z < MEMORY_MIN_ALTITUDE_M:
+        if self.clock.now() - s.t_position > POSE_MAX_AGE_S or s.height_m < MEMORY_MIN_ALTITUDE_M:
             return None
         return (s.x, s.y, s.yaw)
 

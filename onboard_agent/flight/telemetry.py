@@ -6,10 +6,20 @@ LOCAL_POSITION_NED (m, m/s, NED, z down), ESTIMATOR_STATUS (flags), EXTENDED_SYS
 (landed state), SYS_STATUS / BATTERY_STATUS (V, %), STATUSTEXT and COMMAND_ACK into an
 immutable snapshot. ``state`` is safe to read from any thread; ``wait_for(pred, timeout)``
 blocks until a snapshot satisfies ``pred``. ``asdict()`` gives a JSON-ready dict.
+
+Heights are above the ground, not above PX4's EKF origin: PX4's local z on the ground is
+wherever its height reference (baro) put the origin (-0.10 m in PX4 SITL), and it drifts.
+:meth:`Telemetry.observe_range` takes every range the agent sends to PX4 (the downward
+radar's slant range, m) and keeps ``ground_z``, the local z of the ground under the vehicle:
+PX4's z itself while EXTENDED_SYS_STATE says on ground, else ``z + range * cos(roll) *
+cos(pitch)`` low-passed with :data:`GROUND_TAU_S` while the range is valid (PX4's
+dist_bottom, computed the same way). Below the radar's minimum range the last ground is
+kept, so ``height_m = ground_z - z`` stays continuous through take-off and touchdown.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -20,6 +30,7 @@ from onboard_agent.flight import px4
 from onboard_agent.flight.link import MavLink
 
 LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+GROUND_TAU_S = 0.2  # time constant of the ground estimate from radar ranges, s
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,8 @@ class VehicleState:
     prearm_ok: bool = False
     statustext: tuple[str, ...] = field(default_factory=tuple)
     last_ack: tuple[int, int] | None = None  # (command, MAV_RESULT)
+    ground_z: float = math.nan  # local z (NED, m) of the ground under the vehicle; NaN: unknown
+    t_range: float = float("-inf")  # clock time of the last valid radar range
 
     @property
     def mode(self) -> px4.Px4Mode:
@@ -77,8 +90,8 @@ class VehicleState:
 
     @property
     def height_m(self) -> float:
-        """Height above the EKF origin (-z), m."""
-        return -self.z
+        """Height above the ground (m): ``ground_z - z``; ``-z`` before any ground is known."""
+        return self.ground_z - self.z if math.isfinite(self.ground_z) else -self.z
 
     def asdict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -86,6 +99,8 @@ class VehicleState:
             mode=self.mode_name,
             landed_state_name=LANDED_NAMES.get(self.landed_state, "?"),
             velocity_valid=self.velocity_valid,
+            height_m=self.height_m,
+            ground_z=self.ground_z if math.isfinite(self.ground_z) else None,
         )
         return d
 
@@ -132,6 +147,21 @@ class Telemetry:
     def _on_link(self, up: bool) -> None:
         self._set(link_up=up)
 
+    def observe_range(self, range_m: float | None) -> None:
+        """One downward range the agent sent to PX4 (slant, m), or None when it was invalid."""
+        if range_m is None or not math.isfinite(range_m):
+            return
+        s = self._state
+        now = self.clock.now()
+        if s.landed or now - s.t_position > 1.0:
+            self._set(t_range=now)
+            return
+        ground = s.z + range_m * math.cos(s.roll) * math.cos(s.pitch)
+        if math.isfinite(s.ground_z):
+            a = 1.0 - math.exp(-min(now - s.t_range, 1.0) / GROUND_TAU_S)
+            ground = s.ground_z + a * (ground - s.ground_z)
+        self._set(ground_z=ground, t_range=now)
+
     def _on_message(self, m: Any) -> None:
         t = m.get_type()
         now = self.clock.now()
@@ -151,7 +181,9 @@ class Telemetry:
                 roll_rate=m.rollspeed, pitch_rate=m.pitchspeed, yaw_rate=m.yawspeed,
             )
         elif t == "LOCAL_POSITION_NED":
-            self._set(x=m.x, y=m.y, z=m.z, vx=m.vx, vy=m.vy, vz=m.vz, t_position=now)
+            ground = m.z if self._state.landed else self._state.ground_z
+            self._set(x=m.x, y=m.y, z=m.z, vx=m.vx, vy=m.vy, vz=m.vz, t_position=now,
+                      ground_z=ground)
         elif t == "ESTIMATOR_STATUS":
             self._set(estimator_flags=int(m.flags))
         elif t == "EXTENDED_SYS_STATE":

@@ -16,11 +16,18 @@ What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours co
 - OFFBOARD needs SET_POSITION_TARGET_LOCAL_NED (frame 1 or 8, velocity not ignored) newer
   than COM_OF_LOSS_T and a valid velocity estimate; when either is lost in the air it falls
   back to AUTO.LAND (COM_OBL_RC_ACT; Hold/Return need GPS, so every choice ends in Land).
-- An estimator that fuses the OPTICAL_FLOW_RAD and DISTANCE_SENSOR it receives: IMU
-  (true acceleration + optional bias) prediction, a per-axis Kalman update from flow
-  (noise from quality as EKF2_OF_N_MIN/N_MAX, gate EKF2_OF_GATE, SENS_FLOW_MAXR/MINHGT,
-  EKF2_OF_QMIN), height from range. The controller flies the *estimate*, so biased flow
-  makes the real vehicle drift. No fused flow for EKF2_NOAID_TOUT -> velocity invalid.
+- An estimator that fuses the OPTICAL_FLOW_RAD and DISTANCE_SENSOR it receives with EKF2's
+  noise, gating and delay model, its height on a barometer whose origin is not the ground
+  (:mod:`onboard_agent.sim.vehicle_estimator`). The controller flies the *estimate*, so
+  biased or late flow makes the real vehicle drift. No fused flow for EKF2_NOAID_TOUT ->
+  local position invalid -> in the air PX4's failsafe lands *blind* (level, no horizontal
+  control: the vehicle keeps drifting with the velocity it had).
+- PX4's land detector (ground contact -> maybe landed -> landed, 1 s, or 3 s while the range
+  is invalid) on a PI vertical-velocity thrust loop (:mod:`onboard_agent.sim.vehicle_land`):
+  on touchdown "in air" stays for seconds; EXTENDED_SYS_STATE, arming, disarming and
+  COM_DISARM_LAND follow the detector, not the floor contact.
+- Arming refused while a sensor that SYS_HAS_NUM_DIST / SYS_HAS_NUM_OF require has sent
+  nothing for 1 s ("Preflight Fail: ... missing"), and while the estimate is invalid.
 - Quadrotor dynamics: velocity controller with acceleration limits, tilt from acceleration,
   first-order yaw rate, a flat floor at z = 0 (NED, z down), free fall when disarmed in air.
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET over the table in
@@ -51,9 +58,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.params import decode_param, encode_param
+from onboard_agent.sim.vehicle_estimator import Attitude, Estimator
+from onboard_agent.sim.vehicle_land import G, LandDetector, LandInputs, VerticalThrust
 from onboard_agent.sim.vehicle_params import PX4_DEFAULTS
 
-G = 9.80665
 LOOPBACK = "127.0.0.1"
 # message id -> default rate (Hz) on an onboard link; PX4's onboard defaults, thinned
 DEFAULT_STREAMS: dict[int, float] = {
@@ -88,6 +96,12 @@ class SimVehicleConfig(BaseModel):
         default=(0.02, -0.015), description="IMU bias (N, E), m/s^2: drift when flow is absent"
     )
     velocity_process_noise: float = Field(default=0.05, gt=0, description="m^2/s^3")
+    baro_offset_m: float = Field(
+        default=-0.10, ge=-5, le=5, description="local z at rest on the ground (PX4 SITL: -0.10)"
+    )
+    baro_walk_m_per_sqrt_s: float = Field(default=0.002, ge=0, le=0.1,
+                                           description="baro height random walk, m/sqrt(s)")
+    seed: int = Field(default=0, ge=0, description="the baro random walk's seed")
     battery_drain_pct_s: float = Field(default=0.05, ge=0, le=10)
 
 
@@ -126,25 +140,6 @@ class TrueState:
         return self.altitude_m / max(tilt, 0.2)
 
 
-@dataclass
-class _Estimate:
-    vn: float = 0.0
-    ve: float = 0.0
-    vd: float = 0.0
-    pn: float = 0.0
-    pe: float = 0.0
-    pd: float = 0.0
-    p_var: float = 1.0  # horizontal velocity variance, (m/s)^2
-    flow_samples: int = 0
-    t_flow_msg: float = -math.inf
-    t_flow_fused: float = -math.inf
-    t_range: float = -math.inf
-    range_m: float = math.nan
-    hagl: float = 0.0
-    started: bool = False
-    valid: bool = False
-
-
 class SimVehicle:
     """The simulated PX4; ``start()`` opens the UDP port and runs it on its own thread."""
 
@@ -176,8 +171,14 @@ class SimVehicle:
         self.yaw_rate = 0.0
         self.armed = False
         self.mode = px4.POSCTL
-        self.landed = True
-        self.est = _Estimate()
+        self.on_floor = True  # physical contact (the land detector decides "landed")
+        self.thrust = 0.0
+        c = self.config
+        self.est = Estimator(self.params, c.accel_bias_xy, c.velocity_process_noise,
+                             c.baro_offset_m, c.baro_walk_m_per_sqrt_s, c.seed)
+        self.land = LandDetector(self.params)
+        self._vthrust = VerticalThrust(self.params, c.max_accel_z)
+        self._t_dist_msg = -math.inf
         self.battery_pct = 100.0
         self._t = self.clock.now()
         self._t_armed = -math.inf
@@ -191,6 +192,11 @@ class SimVehicle:
         self._truth = self._make_truth()
 
     # ---- public -------------------------------------------------------------------------
+    @property
+    def landed(self) -> bool:
+        """PX4's land detector says landed (what EXTENDED_SYS_STATE reports)."""
+        return self.land.landed
+
     @property
     def port(self) -> int:
         """The UDP port actually bound (useful with ``listen_port = 0``)."""
@@ -401,6 +407,10 @@ class SimVehicle:
         return px4.RESULT_DENIED
 
     def _arming_denied(self) -> str:
+        if self.param("SYS_HAS_NUM_DIST") >= 1 and self._t - self._t_dist_msg > 1.0:
+            return "Preflight Fail: distance sensor 0 missing"
+        if self.param("SYS_HAS_NUM_OF") >= 1 and self._t - self.est.t_flow_msg > 1.0:
+            return "Preflight Fail: optical flow sensor missing"
         if not self.est.valid:
             return "horizontal velocity estimate invalid"
         if not self.landed:
@@ -440,58 +450,18 @@ class SimVehicle:
         self._sp = (vx, vy, vz, rate)
         self._t_sp = self._t
 
+    def _attitude(self) -> Attitude:
+        return Attitude(self._truth.roll, self._truth.pitch, self.yaw)
+
     def _flow(self, m: Any) -> None:
-        e = self.est
-        e.t_flow_msg = self._t
-        e.flow_samples += 1
         self.flow_quality_counts[m.quality > 0] += 1
-        dt = int(m.integration_time_us) * 1e-6
-        if not 0 < dt < 1.0:
-            return
-        if math.isfinite(m.distance) and m.distance >= 0 and self._t - e.t_range > 1.0:
-            e.range_m, e.hagl = m.distance, m.distance  # flow's own distance as range fallback
-        qmin = self.param("EKF2_OF_QMIN" if not self.landed else "EKF2_OF_QMIN_GND")
-        if self.param("EKF2_OF_CTRL") < 1 or m.quality < max(qmin, 1):
-            return
-        if not all(math.isfinite(g) for g in (m.integrated_xgyro, m.integrated_ygyro)):
-            gx = gy = 0.0  # PX4 would subtract its own gyro; the sim's body rates are ~0
-        else:
-            gx, gy = m.integrated_xgyro, m.integrated_ygyro
-        rate_x = (m.integrated_x - gx) / dt
-        rate_y = (m.integrated_y - gy) / dt
-        if max(abs(rate_x), abs(rate_y)) > self.param("SENS_FLOW_MAXR"):
-            return
-        hagl = e.hagl
-        if hagl < self.param("SENS_FLOW_MINHGT") or hagl > self.param("SENS_FLOW_MAXHGT"):
-            return
-        r = hagl / max(math.cos(self._truth.roll) * math.cos(self._truth.pitch), 0.2)
-        fwd, right = rate_y * r, -rate_x * r
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        mn, me = c * fwd - s * right, s * fwd + c * right
-        n_min, n_max = self.param("EKF2_OF_N_MIN"), self.param("EKF2_OF_N_MAX")
-        w = min(max((m.quality - qmin) / max(255 - qmin, 1), 0.0), 1.0)
-        sigma_v = (n_max + (n_min - n_max) * w) * r
-        var_r = sigma_v * sigma_v
-        s_var = e.p_var + var_r
-        gate = self.param("EKF2_OF_GATE")
-        outlier = max((mn - e.vn) ** 2, (me - e.ve) ** 2) > gate * gate * s_var
-        if outlier and self._t - e.t_flow_fused < 1.0:
-            return  # gated; after 1 s without fusion PX4 resets to flow instead
-        k = e.p_var / s_var
-        e.vn += k * (mn - e.vn)
-        e.ve += k * (me - e.ve)
-        e.p_var *= 1.0 - k
-        e.t_flow_fused = self._t
+        self.est.flow(m, self._t, self._attitude(), self.landed)
 
     def _range(self, m: Any) -> None:
         if m.orientation != px4.ORIENTATION_PITCH_270_DOWN:
             return
-        cur, lo, hi = m.current_distance / 100.0, m.min_distance / 100.0, m.max_distance / 100.0
-        if not lo <= cur <= hi or getattr(m, "signal_quality", 0) == 1:
-            return
-        e = self.est
-        e.range_m, e.t_range = cur, self._t
-        e.hagl = cur * math.cos(self._truth.roll) * math.cos(self._truth.pitch)
+        self._t_dist_msg = self._t
+        self.est.range(m, self._t, self._attitude())
 
     def _param(self, m: Any) -> None:
         if m.target_system != self.config.sysid:
@@ -521,36 +491,52 @@ class SimVehicle:
             name.encode(), encode_param(value, ptype), ptype, len(self.params), index))
 
     # ---- physics and estimator ----------------------------------------------------------
-    def _target(self) -> tuple[float, float, float, float]:
-        """Velocity setpoint (NED, m/s) and yaw rate the position controller tracks."""
+    def _target(self) -> tuple[float, float, float, float, bool]:
+        """Velocity setpoint (NED, m/s), yaw rate, and whether horizontal control is on."""
         if self.mode == px4.OFFBOARD:
-            return self._sp
+            return (*self._sp, True)
         if self.mode == px4.LAND:
             speed = self.param("MPC_LAND_SPEED")
-            return 0.0, 0.0, speed if self.est.hagl > 1.0 else min(speed, 0.4), 0.0
-        return 0.0, 0.0, 0.0, 0.0
+            dist = self.est.dist_bottom
+            low = not math.isfinite(dist) or dist <= 1.0
+            # blind land: no valid local position, so no horizontal control (PX4's Descend)
+            return 0.0, 0.0, min(speed, 0.4) if low else speed, 0.0, self.est.valid
+        return 0.0, 0.0, 0.0, 0.0, True
 
     def _step(self, dt: float) -> None:
         e = self.est
         cfg = self.config
+        descent_sp = math.nan
         if self.armed:
-            tn, te, td, trate = self._target()
-            if self.landed and td >= 0:
-                tn = te = 0.0  # on the ground until commanded up
-            ax = cfg.vel_gain * (tn - e.vn)
-            ay = cfg.vel_gain * (te - e.ve)
-            h = math.hypot(ax, ay)
-            if h > cfg.max_accel_xy:
-                ax, ay = ax * cfg.max_accel_xy / h, ay * cfg.max_accel_xy / h
-            az = max(-cfg.max_accel_z, min(cfg.max_accel_z, cfg.vel_gain * (td - e.vd)))
+            tn, te, td, trate, horizontal = self._target()
+            descent_sp = td
+            if horizontal:
+                ax = cfg.vel_gain * (tn - e.vn)
+                ay = cfg.vel_gain * (te - e.ve)
+                h = math.hypot(ax, ay)
+                if h > cfg.max_accel_xy:
+                    ax, ay = ax * cfg.max_accel_xy / h, ay * cfg.max_accel_xy / h
+            else:
+                ax = ay = 0.0
+            spooled = self._t - self._t_armed >= self.param("COM_SPOOLUP_TIME")
+            idle = (not self._took_off and (td >= 0 or not spooled)) or (
+                self._took_off and self.land.ground_contact.state)
+            if idle:  # PX4: no thrust before take-off or once ground contact is detected
+                self.thrust = self.param("MPC_THR_MIN")
+                self._vthrust.reset()
+            else:
+                self.thrust = self._vthrust.thrust(td, e.vd, dt)
+            az = self._vthrust.accel_down(self.thrust)
             self.yaw_rate += (trate - self.yaw_rate) * min(1.0, dt / cfg.yaw_tau_s)
         else:
+            self.thrust = 0.0
             ax = ay = 0.0
-            az = G if not self.landed else 0.0
+            az = G if not self.on_floor else 0.0
             self.yaw_rate = 0.0
-        if self.landed and az >= 0:
+        if self.on_floor and az >= 0:  # resting on the floor (within the contact band)
             ax = ay = az = 0.0
             self.v = [0.0, 0.0, 0.0]
+            self.p[2] = 0.0
             self.yaw_rate = 0.0
         self.a = [ax, ay, az]
         for i in range(3):
@@ -560,59 +546,35 @@ class SimVehicle:
                               math.cos(self.yaw + self.yaw_rate * dt))
         if self.p[2] >= 0.0:  # floor contact
             self.p[2] = 0.0
-            if self.v[2] > 0 or not self.landed:
+            if self.v[2] > 0 or not self.on_floor:
                 self.v = [0.0, 0.0, 0.0]
-            if not self.landed:
-                self.landed, self._t_landed = True, self._t
-        elif self.p[2] < -0.02 and self.landed:
-            self.landed, self._took_off = False, True
-        self._estimate(dt)
+            self.on_floor = True
+        elif self.p[2] < -0.005:
+            if self.on_floor and self.armed:
+                self._took_off = True
+            self.on_floor = False
+        was_landed = self.landed
+        e.predict(self._t, dt, (self.a[0], self.a[1], self.a[2]), self.p[2], was_landed)
+        self.land.update(LandInputs(self.armed, self.thrust, descent_sp, e.vd,
+                                    math.hypot(e.vn, e.ve), e.dist_bottom, e.range_seen),
+                         self._t)
+        if self.landed and not was_landed:
+            self._t_landed = self._t
         if self.armed:
             self.battery_pct = max(0.0, self.battery_pct - cfg.battery_drain_pct_s * dt)
         self._truth = self._make_truth()
         for handler in list(self._step_handlers):
             handler(self._truth)
 
-    def _estimate(self, dt: float) -> None:
-        e = self.est
-        bn, be = self.config.accel_bias_xy
-        if self.landed:
-            e.vn = e.ve = e.vd = 0.0  # at rest on the ground (zero-velocity fusion)
-            e.p_var = min(e.p_var, 0.01)
-        else:
-            e.vn += (self.a[0] + bn) * dt
-            e.ve += (self.a[1] + be) * dt
-            e.vd += self.a[2] * dt
-            e.p_var += self.config.velocity_process_noise * dt
-        e.pn += e.vn * dt
-        e.pe += e.ve * dt
-        # height: range when fresh (alpha-beta on z), else IMU only
-        e.pd += e.vd * dt
-        if self._t - e.t_range < 0.4 and math.isfinite(e.range_m):
-            err = -e.hagl - e.pd  # observer poles at -4, -4 rad/s
-            e.pd += 8.0 * err * dt
-            e.vd += 16.0 * err * dt
-        if self.landed:
-            e.pd = 0.0
-            e.hagl = 0.0 if self._t - e.t_range > 0.4 else e.hagl
-        # validity: PX4 starts flow aiding after > 10 samples with terrain valid or landed
-        range_ok = self._t - e.t_range < 1.0 or self.landed
-        if not e.started and e.flow_samples > 10 and range_ok and self._t - e.t_flow_msg < 1.0:
-            e.started = True
-            e.t_flow_fused = max(e.t_flow_fused, self._t)
-        at_rest_aided = self.landed and self._t - e.t_flow_msg < 1.0
-        if at_rest_aided:
-            e.t_flow_fused = self._t
-        noaid = self.param("EKF2_NOAID_TOUT") * 1e-6
-        e.valid = e.started and self._t - e.t_flow_fused < noaid
-
     def _timers(self, now: float) -> None:
         t = self._t
         if self.armed:
             if self.mode == px4.OFFBOARD and not self.landed and not self._offboard_signal():
-                why = "velocity estimate lost" if not self.est.valid else "setpoints stopped"
+                if not self.est.valid:
+                    self._text(1, "Failsafe: no local position, blind land")
+                else:
+                    self._text(1, "Failsafe: offboard lost (setpoints stopped), landing")
                 self.mode = px4.LAND
-                self._text(1, f"Failsafe: offboard lost ({why}), landing")
             if (not self._took_off
                     and t - self._t_armed > self.param("COM_DISARM_PRFLT")
                     + self.param("COM_SPOOLUP_TIME")):

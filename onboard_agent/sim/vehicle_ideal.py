@@ -3,7 +3,9 @@
 These are not radar models: they exist so a mission can fly end to end before the radar
 simulator closes the loop, and every output is labelled ideal. :class:`IdealFlowFeeder`
 turns the true body velocity into array-frame velocity (the inverse of the configured mount)
-plus the true slant range and calls ``FlowSender.send`` at the profile rate (optionally with
+plus the true slant range and calls ``FlowSender.send`` at the profile rate; like the radar's
+altimeter it is blind below ``MIN_ALTITUDE_M`` (0.2 m: no valid range, quality 0, as on every
+touchdown of a real radar) (optionally with
 a velocity bias, to show how bad flow makes the estimator drift; ``paused`` simulates a lost
 radar stream). :class:`IdealObstacles` ray-casts walls (line segments in the NE plane) in
 the three forward sectors of ARCHITECTURE 4.2 and reports p = 1 where a wall lies within the
@@ -17,6 +19,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from onboard_agent.dsp.altitude import MIN_ALTITUDE_M
 from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.flow import FlowMount, FlowSender
 from onboard_agent.sim.vehicle import SimVehicle, TrueState
@@ -72,8 +75,10 @@ class IdealFlowFeeder(_Periodic):
             return
         fwd, right, _ = truth.body_velocity
         vx, vy = self.mount.body_to_array(fwd + self.bias[0], right + self.bias[1])
-        self.sender.send(int(truth.t * 1e6), vx, vy, truth.slant_range_m, 255,
-                         int(1e6 / self.rate_hz))
+        r = truth.slant_range_m
+        blind = r < MIN_ALTITUDE_M
+        self.sender.send(int(truth.t * 1e6), vx, vy, math.nan if blind else r,
+                         0 if blind else 255, int(1e6 / self.rate_hz))
 
 
 @dataclass(frozen=True)

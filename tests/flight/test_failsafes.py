@@ -129,7 +129,7 @@ def test_px4_drops_offboard_when_flow_fusion_stops() -> None:
         run.feeder.paused = True
 
     r = run.run(_at_step(run, 1, lose_radar), timeout_s=120, linger_s=1.0)
-    assert any("Failsafe: offboard lost (velocity estimate lost)" in t
+    assert any("Failsafe: no local position, blind land" in t
                for t in run.vehicle.statustexts)
     assert r.state == "failed"
     assert "PX4 left OFFBOARD (now AUTO.LAND" in r.events[-1].message
