@@ -29,6 +29,7 @@ from onboard_agent.inference import CollisionModel, FlowModel
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
+from onboard_agent.radar.resolution import field_differences
 
 SECTORS: tuple[str, ...] = ("left", "center", "right")
 
@@ -97,15 +98,10 @@ DSP_FIELDS: tuple[str, ...] = (
 
 
 def stream_mismatch(profile: Profile, role: str, stream: RadarConfig) -> list[str]:
-    """Fields in which a radar stream differs from the profile's radar (empty = usable)."""
-    want = profile.radar(role)
-    out = []
-    for name in DSP_FIELDS:
-        a, b = getattr(want, name), getattr(stream, name)
-        same = math.isclose(a, b, rel_tol=1e-9) if isinstance(a, float) else a == b
-        if not same:
-            out.append(f"{name} {b!r} (stream) != {a!r} (profile {profile.name})")
-    return out
+    """Fields in which a radar stream differs from the profile's radar (empty = usable),
+    compared at TI's resolution (:mod:`onboard_agent.radar.resolution`)."""
+    return field_differences(profile.radar(role), stream, DSP_FIELDS, "stream",
+                             f"profile {profile.name}")
 
 
 def adopt_stream(profile: Profile, role: str, stream: RadarConfig) -> Profile:
