@@ -3,20 +3,26 @@
 Definition (the fast estimator and the plain reference compute the same thing):
 
 1. boresight beam ``b[l, n] = sum_c cube[l, c, n]`` (coherent sum of all 12 channels);
-2. static clutter handling: TX-RX leakage, radome and airframe returns sit at fixed ranges
-   below ``min_altitude_m``; the Hann window keeps their sidelobes out of the search window,
-   which starts at ``min_altitude_m``. Nothing is subtracted: the floor under a hovering
-   drone is as static as the leakage, so removing the mean over loops (the artifact's
-   choice) would remove the ground exactly when the vehicle holds position;
+2. static clutter handling: TX-RX leakage, DC, radome and airframe returns sit at fixed
+   ranges below ``min_altitude_m`` and the search window starts there. Nothing is subtracted:
+   the floor under a hovering drone is as static as the leakage, so removing the mean over
+   loops (the artifact's choice) would remove the ground exactly when the vehicle holds
+   position. Instead the leak's Hann sidelobes are masked (step 4);
 3. range profile ``p[r] = sum_l |sum_n w[n] b[l, n] exp(-2 pi j r n / N_s)|^2`` with a Hann
    window ``w``;
-4. peak search over the bins between the minimum and maximum valid altitude, parabolic
-   interpolation of ``ln p`` around the peak bin;
+4. candidates are the bins between the minimum and maximum valid altitude that are local
+   maxima of ``p`` (``p[k] > p[k-1]``, ``p[k] >= p[k+1]``: the monotonic skirt of a leak
+   below the window is never a peak) and rise above the sidelobe mask of the bins below the
+   window, ``mask[k] = SIDELOBE_MARGIN * max_j p[j] env(k - j)`` over ``j < first bin``,
+   ``env(d) = min(1, 1 / (pi d (d^2 - 1)))^2``, the envelope of the Hann window's power
+   response ``|sinc(d) / (1 - d^2)|^2`` at ``d`` bins from its peak (first sidelobe -31.5 dB
+   at 2.5 bins). The strongest candidate wins; parabolic interpolation of ``ln p`` around it;
 5. ``altitude = (k + delta) * range_resolution - range_bias`` (the SDK meaning of
    compRangeBiasAndRxChanPhase: bias = measured - true);
 6. SNR = peak power over the (upper) median power of the search window; confidence rises
-   linearly from 0 at ``min_snr_db`` to 1 at ``full_snr_db``. Valid when the SNR reaches
-   ``min_snr_db`` and the altitude lies within [min_altitude_m, max_altitude_m].
+   linearly from 0 at ``min_snr_db`` to 1 at ``full_snr_db``. Valid when a candidate exists,
+   its SNR reaches ``min_snr_db`` and the altitude lies within [min_altitude_m,
+   max_altitude_m].
 
 A radar perfectly still over a still floor therefore still measures its altitude.
 """
@@ -35,6 +41,18 @@ from onboard_agent.radar.chirp import RadarConfig
 MIN_ALTITUDE_M = 0.2
 MIN_SNR_DB = 8.0
 FULL_SNR_DB = 30.0
+# A candidate must exceed the leakage's Hann sidelobe envelope by this power ratio (6 dB):
+# it covers a leak between bins (the sampled bins under-read its peak by up to 1.4 dB) and
+# leaks that are not pure tones.
+SIDELOBE_MARGIN = 4.0
+
+
+def hann_sidelobe_envelope(d: np.ndarray) -> np.ndarray:
+    """Upper envelope of the Hann window's power response ``d`` bins from its peak (<= 1)."""
+    d = np.abs(np.asarray(d, dtype=np.float64))
+    with np.errstate(divide="ignore"):
+        amp = np.where(d > 1.0, 1.0 / (np.pi * d * (d * d - 1.0)), 1.0)
+    return np.minimum(1.0, amp) ** 2
 
 
 @dataclass(frozen=True)
@@ -88,15 +106,29 @@ class AltitudeSearch:
                 f"no range bin of {dr:.3f} m"
             )
         self.bins_needed = self.last_bin + 2  # profile bins 0 .. last_bin + 1
+        ks = np.arange(self.first_bin, self.last_bin + 1)
+        js = np.arange(self.first_bin)
+        # (first_bin, window) sidelobe weights of every bin below the window
+        self._mask_weights = SIDELOBE_MARGIN * hann_sidelobe_envelope(ks[None, :] - js[:, None])
 
     def estimate(self, power: np.ndarray) -> AltitudeEstimate:
         """Altitude from the range power profile ``power[r]`` (at least ``bins_needed`` bins)."""
-        window = power[self.first_bin : self.last_bin + 1]
-        k = self.first_bin + int(np.argmax(window))
+        lo, hi = self.first_bin, self.last_bin
+        p = power[: hi + 2].astype(np.float64)
+        window = p[lo : hi + 1]
         noise = float(np.partition(window, window.size // 2)[window.size // 2])
-        peak = float(power[k])
-        if not peak > 0.0 or not noise > 0.0:
+        if not float(window.max()) > 0.0 or not noise > 0.0:
             return invalid_altitude("no signal in the altitude range profile")
+        mask = (p[:lo, None] * self._mask_weights).max(axis=0)
+        peaks = (window > p[lo - 1 : hi]) & (window >= p[lo + 1 : hi + 2]) & (window > mask)
+        if not peaks.any():
+            return invalid_altitude(
+                f"no return between {self.limits.min_altitude_m:g} and "
+                f"{self.max_altitude_m:.2f} m rises above the sidelobes of the leakage below "
+                f"{self.limits.min_altitude_m:g} m"
+            )
+        k = lo + int(np.argmax(np.where(peaks, window, 0.0)))
+        peak = float(p[k])
         y0 = math.log(peak)
         ym = math.log(max(float(power[k - 1]), peak * 1e-12))
         yp = math.log(max(float(power[k + 1]), peak * 1e-12))

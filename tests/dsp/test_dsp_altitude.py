@@ -71,3 +71,38 @@ def test_limits_without_any_bin_are_an_error() -> None:
         AltitudeSearch(
             profile("40hz").down, AltitudeLimits(min_altitude_m=3.0, max_altitude_m=3.01)
         )
+
+
+def _leak(r1: float, a1: float, r2: float, a2: float, phase: float) -> list[Scatterer]:
+    """A static TX-to-RX leak and a weaker radome / airframe return, both below 0.2 m."""
+    return [Scatterer((0.0, 0.0, r1), (0.0, 0.0, 0.0), a1, 0.0),
+            Scatterer((0.01, 0.0, r2), (0.0, 0.0, 0.0), a2, phase)]
+
+
+@settings(max_examples=30, deadline=None)
+@given(r1=st.floats(0.005, 0.15), a1=st.floats(300.0, 30000.0), r2=st.floats(0.005, 0.15),
+       rel=st.floats(0.0, 0.5), phase=st.floats(0.0, 6.28), dc=st.floats(0.0, 2000.0))
+def test_leak_only_cube_gives_no_valid_altitude(r1: float, a1: float, r2: float, rel: float,
+                                                phase: float, dc: float) -> None:
+    """Regression (issue 22): with a strong leak and no floor return the altimeter reported
+    0.234 m, valid, at 35 dB SNR -- the Hann sidelobe of the leak at the window's edge."""
+    p = profile("40hz")
+    cube = frame_cube(p.down, _leak(r1, a1, r2, rel * a1, phase), 0, noise_std=3.0)
+    cube += np.complex64(dc * np.exp(1j * phase))  # ADC DC offset
+    alt = FlowProcessor(p).update(cube).altitude
+    assert not alt.valid, (alt.altitude_m, alt.snr_db)
+    search = AltitudeSearch(p.down, AltitudeLimits())
+    assert not search.estimate(altitude_power_profile(cube, search.bins_needed)).valid
+
+
+@pytest.mark.parametrize("h", [0.45, 0.8, 1.5, 3.0])
+@pytest.mark.parametrize("leak", [(0.03, 3000.0, 0.09, 800.0), (0.12, 10000.0, 0.05, 2000.0)])
+def test_floor_plus_leak_gives_the_floor(h: float, leak: tuple[float, float, float, float]
+                                         ) -> None:
+    p = profile("40hz")
+    cube = frame_cube(p.down, floor_patch(h, 0.0) + _leak(*leak, 1.0), 0, noise_std=3.0)
+    cube += np.complex64(500.0)
+    alt = FlowProcessor(p).update(cube).altitude
+    assert alt.valid, alt.reason
+    assert abs(alt.altitude_m - h) <= p.down.range_resolution_m
+    assert alt.snr_db > 8.0
