@@ -56,14 +56,16 @@ def agent_command(
 
 
 def replay_command(
-    capture: Annotated[Path, typer.Argument(help="capture folder (ARCHITECTURE 4.3)")],
+    capture: Annotated[str, typer.Argument(
+        help="capture folder (ARCHITECTURE 4.3), ROS bag (FILE.bag, ROS 2 bag folder) or "
+             "replay://PATH?cfg=...&topic=... (docs/radar-io.md)")],
     out: Annotated[Path, typer.Option(help="CSV to write (one row per update)")],
     profile: Annotated[
         str | None, typer.Option(help="profile name or .toml; default from capture.toml")
     ] = None,
     models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
 ) -> None:
-    """Run the agent's perception pipeline over a capture folder and write predictions.
+    """Run the agent's perception pipeline over a recording and write predictions.
 
     Role down: frame,t,vx,vy,flow_x,flow_y,altitude,quality; role front:
     frame,t,p_left,p_center,p_right. The code is exactly what the agent runs in flight.

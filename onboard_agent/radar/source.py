@@ -8,7 +8,11 @@
   ``board``, ``host`` (local address, default 192.168.33.30), ``config_port`` (local, 4096),
   ``data_port`` (4098), ``delay_us`` (25), ``frames`` (stop after N), ``timeout_s``.
 - ``replay://PATH[?realtime=1]`` — a capture folder (ARCHITECTURE 4.3), as fast as possible
-  unless ``realtime``.
+  unless ``realtime``; or a ROS bag of RadarFrameFull messages (a ROS 1 ``.bag``, a ROS 2 bag
+  folder, sqlite3 or MCAP: :mod:`onboard_agent.radar.rosbag`) with ``cfg=PATH`` or
+  ``profile=NAME&role=...`` (default: ``<bag>.cfg`` or ``radar.cfg`` beside or inside the
+  bag), ``topic=`` (needed when several topics carry RadarFrameFull) and ``role=`` (default:
+  down for 12 virtual channels, front otherwise).
 - ``sim://SCENE?profile=30hz&role=down[&frames=N&realtime=1&<scene options>]`` — a
   registered simulator scene; every frame goes through the same bytes as hardware
   (physical cube -> :meth:`CubeAssembler.to_adc` -> :func:`encode_frame` -> decode).
@@ -57,6 +61,7 @@ from onboard_agent.radar.dca1000 import (
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import cube_shape, encode_frame
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
+from onboard_agent.radar.rosbag import BagFrames, is_bag
 from onboard_agent.radar.sensor import SensorCli
 
 FrameGenerator = Callable[[int], np.ndarray]
@@ -120,6 +125,10 @@ class RadarSource:
     def stats(self) -> dict[str, int]:
         return {}
 
+    def frame_count(self) -> int | None:
+        """Frames a recording holds (for progress bars); None for live sources."""
+        return None
+
     def io_thread_ids(self) -> list[int]:
         """OS ids of the threads that receive this source's data (the agent raises their
         priority with the pipeline's); none for sources without their own threads."""
@@ -163,6 +172,57 @@ class ReplaySource(RadarSource):
 
     def stats(self) -> dict[str, int]:
         return self.reader.stats.as_dict() if self.reader.meta.iq_layout == "studio-raw" else {}
+
+    def frame_count(self) -> int:
+        return -(-self.reader.total_bytes // self.radar.bytes_per_frame)
+
+
+class BagSource(RadarSource):
+    """A ROS bag of RadarFrameFull messages, decoded with a cfg the user gives."""
+
+    def __init__(self, path: Path, radar: RadarConfig, cfg: str, role: str,
+                 profile: str | None, topic: str | None = None, realtime: bool = False,
+                 url: str = "") -> None:
+        self.radar, self.cfg_text, self.role, self.profile = radar, cfg, role, profile
+        self.realtime = realtime
+        self.url = url or f"replay://{path}"
+        self.bag = BagFrames(path, radar, topic)
+
+    def raw_frames(self) -> Iterator[RawFrame]:
+        t0 = time.monotonic()
+        for raw in self.bag:
+            if self.realtime:
+                _pace(t0, self.radar, raw.index)
+            yield raw
+
+    def stats(self) -> dict[str, int]:
+        return self.bag.stats.as_dict()
+
+    def frame_count(self) -> int:
+        return self.bag.message_count
+
+    def close(self) -> None:
+        self.bag.close()
+
+
+def _bag_source(path: Path, opts: dict[str, str], realtime: bool, url: str) -> BagSource:
+    topic = opts.pop("topic", None)
+    role_given = "role" in opts
+    if "cfg" not in opts and "profile" not in opts:
+        near = [path.with_suffix(".cfg"), path.parent / "radar.cfg", path / "radar.cfg"]
+        found = next((c for c in near if c.is_file()), None)
+        if found is None:
+            raise ConfigError(
+                f"source {url!r}: RadarFrameFull messages lack startFreq's split into idle and "
+                "ramp time, adcStartTime, the chirp TX order and the IQ swap; pass cfg=PATH "
+                "(the cfg the driver ran) or profile=NAME&role=down|front"
+            )
+        opts["cfg"] = str(found)
+    from_cfg = "cfg" in opts
+    radar, text, role, profile = _radar_from_options(opts, url)
+    if from_cfg and not role_given:
+        role = "down" if radar.num_virtual == 12 else "front"
+    return BagSource(path, radar, text, role, profile, topic, realtime, url)
 
 
 class SimSource(RadarSource):
@@ -402,7 +462,8 @@ def open_source(url: str) -> RadarSource:
     realtime = opts.pop("realtime", "0") not in ("0", "", "false", "no")
     if scheme == "replay":
         path = Path(parts.netloc + parts.path)
-        src: RadarSource = ReplaySource(path, realtime=realtime, url=url)
+        src: RadarSource = (_bag_source(path, opts, realtime, url) if is_bag(path)
+                            else ReplaySource(path, realtime=realtime, url=url))
     elif scheme == "sim":
         name = parts.netloc or parts.path.strip("/")
         frames = _int_opt(opts, "frames", url, None)

@@ -1,4 +1,7 @@
-"""``batmobility replay``: the agent's perception pipeline over a capture folder.
+"""``batmobility replay``: the agent's perception pipeline over a recording.
+
+A recording is a capture folder, a ROS bag of RadarFrameFull messages (``FILE.bag`` or a ROS 2
+bag folder) or a ``replay://...`` source string with options (``?cfg=...&topic=...``).
 
 The capture is decoded and assembled exactly as in flight (:mod:`onboard_agent.radar`), and
 each frame goes through :class:`~onboard_agent.runtime.pipeline.DownwardPipeline` or
@@ -22,7 +25,8 @@ from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
-from onboard_agent.radar.source import ReplaySource
+from onboard_agent.radar.rosbag import is_bag
+from onboard_agent.radar.source import RadarSource, ReplaySource, open_source
 from onboard_agent.runtime.pipeline import (
     DownwardPipeline,
     ForwardPipeline,
@@ -44,7 +48,7 @@ class ReplaySummary:
     gappy: int
 
 
-def capture_profile(src: ReplaySource, name: str | None) -> Profile:
+def capture_profile(src: RadarSource, name: str | None) -> Profile:
     """The profile to run: ``name``, else capture.toml's, else the one the cfg matches.
 
     The profile's radar for the capture's role is replaced by the capture's own (its
@@ -68,15 +72,30 @@ def _fmt(v: float, digits: int = 6) -> str:
     return "nan" if not math.isfinite(v) else f"{v:.{digits}f}"
 
 
-def replay_capture(path: Path, out: Path, profile: str | None = None,
+def open_recording(path: str | Path) -> RadarSource:
+    """A capture folder, a ROS bag or a ``replay://`` string (module docstring)."""
+    text = str(path)
+    if text.startswith("replay://"):
+        return open_source(text)
+    if is_bag(Path(text)):
+        return open_source(f"replay://{text}")
+    return ReplaySource(Path(text))
+
+
+def replay_capture(path: str | Path, out: Path, profile: str | None = None,
                    models_dir: Path | None = None, progress: bool = True) -> ReplaySummary:
-    """Run the pipeline over ``path`` and write the CSV to ``out``."""
+    """Run the pipeline over the recording ``path`` and write the CSV to ``out``."""
     single_threaded_blas()
-    src = ReplaySource(Path(path))
+    with open_recording(path) as src:
+        return _replay(src, out, profile, models_dir, progress)
+
+
+def _replay(src: RadarSource, out: Path, profile: str | None, models_dir: Path | None,
+            progress: bool) -> ReplaySummary:
     prof = capture_profile(src, profile)
     role = src.role
     asm = CubeAssembler(src.radar)
-    total = -(-src.reader.total_bytes // src.radar.bytes_per_frame)  # for the progress bar
+    total = src.frame_count()  # for the progress bar
     frames = valid = gappy = 0
     try:
         fh = out.open("w", newline="")
