@@ -32,7 +32,7 @@ app = typer.Typer(
 # ``register(app)``; ``train`` creates the ``evaluate`` group that ``agent`` and ``demo``
 # extend.
 COMMAND_MODULES: tuple[str, ...] = (
-    "profiles", "groundstation", "mission", "px4", "record", "sim",
+    "profiles", "groundstation", "mission", "px4", "record", "calibrate", "sim",
     "train", "agent", "demo", "bench", "bench_radar", "bench_models",
 )
 
