@@ -13,7 +13,8 @@ Definition (the fast estimator and the plain reference compute the same thing):
 4. candidates are the bins between the minimum and maximum valid altitude that are local
    maxima of ``p`` (``p[k] > p[k-1]``, ``p[k] >= p[k+1]``: the monotonic skirt of a leak
    below the window is never a peak) and rise above the sidelobe mask of the bins below the
-   window, ``mask[k] = SIDELOBE_MARGIN * max_j p[j] env(k - j)`` over ``j < first bin``,
+   window, ``mask[k] = SIDELOBE_MARGIN * max_j p[j] env(d)`` over ``j < first bin`` with
+   ``d`` the circular distance ``min(k - j, N_s - k + j)`` (the DFT wraps around),
    ``env(d) = min(1, 1 / (pi d (d^2 - 1)))^2``, the envelope of the Hann window's power
    response ``|sinc(d) / (1 - d^2)|^2`` at ``d`` bins from its peak (first sidelobe -31.5 dB
    at 2.5 bins). The strongest candidate wins; parabolic interpolation of ``ln p`` around it;
@@ -108,8 +109,11 @@ class AltitudeSearch:
         self.bins_needed = self.last_bin + 2  # profile bins 0 .. last_bin + 1
         ks = np.arange(self.first_bin, self.last_bin + 1)
         js = np.arange(self.first_bin)
-        # (first_bin, window) sidelobe weights of every bin below the window
-        self._mask_weights = SIDELOBE_MARGIN * hann_sidelobe_envelope(ks[None, :] - js[:, None])
+        # (first_bin, window) sidelobe weights of every bin below the window; the DFT is
+        # circular, so a leak near bin 0 also has sidelobes just below bin N_s (the far end)
+        d = ks[None, :] - js[:, None]
+        d = np.minimum(d, radar.samples - d)
+        self._mask_weights = SIDELOBE_MARGIN * hann_sidelobe_envelope(d)
 
     def estimate(self, power: np.ndarray) -> AltitudeEstimate:
         """Altitude from the range power profile ``power[r]`` (at least ``bins_needed`` bins)."""
