@@ -28,7 +28,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from onboard_agent.dsp import kernels
-from onboard_agent.dsp.geometry import angle_grid_deg, doppler_axis_hz
+from onboard_agent.dsp.geometry import angle_grid_deg
 from onboard_agent.dsp.resize import area_axis
 from onboard_agent.radar.profile import Profile
 
@@ -37,12 +37,10 @@ from onboard_agent.radar.profile import Profile
 class HeatmapAxes:
     """Physical coordinates of heatmap rows and columns.
 
-    ``v_r_m_s[i]``: radial velocity (m/s, receding positive) at the centre of row i;
-    ``theta_rad[j]``: angle (rad, positive toward +X/+Y) at the centre of column j. Rows and
-    columns of a resized map are area-averages of the original bins, so centre ``i`` maps to
-    original bin ``(i + 0.5) * Nd / M - 0.5`` (:func:`onboard_agent.dsp.resize.area_axis`);
-    after fftshift bin ``d`` has doppler ``(d - Nd // 2) / (Nd T_loop)`` and
-    ``v_r = f_d lambda / 2``.
+    ``v_r_m_s[i]``: radial velocity (m/s, receding positive) at the centre of row i (the
+    row edges of :meth:`Profile.doppler_row_edges_m_s`); ``theta_rad[j]``: angle (rad,
+    positive toward +X/+Y) at the centre of column j. Columns of a resized map are
+    area-averages of the original angles (:func:`onboard_agent.dsp.resize.area_axis`).
     """
 
     v_r_m_s: np.ndarray
@@ -53,9 +51,9 @@ class HeatmapAxes:
     @classmethod
     def from_profile(cls, profile: Profile) -> HeatmapAxes:
         """The axes of the DSP's heatmaps for ``profile`` (same grids as dsp.flow)."""
-        flow, down = profile.flow, profile.down
-        doppler = doppler_axis_hz(profile.fifo_loops, down.loop_time_us * 1e-6)
-        v_r = area_axis(doppler, flow.heatmap_rows) * down.wavelength_m / 2.0
+        flow = profile.flow
+        edges = profile.doppler_row_edges_m_s()
+        v_r = (edges[:-1] + edges[1:]) / 2.0
         angles = angle_grid_deg(flow.theta_max_deg, flow.theta_res_deg)
         theta = np.deg2rad(area_axis(angles, flow.heatmap_cols))
         lo, hi = flow.log_power_range

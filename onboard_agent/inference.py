@@ -106,9 +106,10 @@ class FlowModel:
         self.model = model
         self.input_shape = profile.heatmap_shape
         meta_profile = model.metadata.get("profile")
-        if meta_profile is not None and meta_profile != profile.name:
+        serving = profile.model_profile or profile.name
+        if meta_profile is not None and meta_profile != serving:
             raise ConfigError(
-                f"model was trained for profile {meta_profile!r}, not {profile.name!r}",
+                f"model was trained for profile {meta_profile!r}, not {serving!r}",
                 str(model.path),
             )
         shape = model.metadata.get("input_shape")

@@ -101,6 +101,56 @@ def profiles_check(
     typer.echo(profile_table([prof]))
 
 
+@profiles_app.command("from-cfg")
+def profiles_from_cfg(
+    file: Annotated[Path, typer.Argument(help="a TI .cfg of the downward radar")],
+    name: Annotated[str | None, typer.Option(help="profile name (default: the file's stem)")
+                    ] = None,
+    board: Annotated[
+        str | None, typer.Option(help="board of the .cfg (default: from its header/band)")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="write the profile TOML here")] = None,
+) -> None:
+    """Make a profile from a cfg (chirp, frame, calibration) and say which shipped model
+    serves it, on that model's physical grid (docs/profiles.md)."""
+    import tomli_w
+
+    from onboard_agent.radar.fromcfg import profile_for_cfg
+
+    try:
+        text = file.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror}", str(file)) from None
+    radar = radar_config_from_cfg(parse_cfg(text, str(file)), board)
+    problems = radar.problems()
+    if problems:
+        raise ConfigError(problems, str(file))
+    prof = profile_for_cfg(radar, name or file.stem)
+    d = prof.down
+    span = prof.flow.doppler_span_m_s
+    assert span is not None
+    typer.echo(f"{file}: profile {prof.name}, served by the {prof.model_profile} flow model "
+               f"({prof.model}, {prof.flow.heatmap_rows} x {prof.flow.heatmap_cols})")
+    typer.echo(f"  frame {d.frame_period_ms:g} ms ({prof.update_rate_hz:.2f} Hz), "
+               f"{d.loops_per_frame} loops of {d.loop_time_us:g} us; FIFO {prof.fifo_loops} "
+               f"loops = {prof.realised_integration_ms:.1f} ms")
+    typer.echo(f"  doppler: v_max {d.v_max_m_s:.3f} m/s, FIFO resolution "
+               f"{prof.fifo_v_res_m_s:.4f} m/s, resampled onto the model's rows "
+               f"{span[0]:.3f}..{span[1]:.3f} m/s")
+    if d.v_max_m_s < span[1]:
+        typer.echo(f"  note: radial speeds above {d.v_max_m_s:.2f} m/s alias (the model's rows "
+                   f"beyond read empty)")
+    typer.echo(f"  range resolution {d.range_resolution_m:.4f} m, usable range "
+               f"{d.usable_range_m:.2f} m (altitude limit); range bias "
+               f"{d.range_bias_m:g} m from compRangeBiasAndRxChanPhase")
+    if out is not None:
+        try:
+            out.write_text(tomli_w.dumps(prof.to_toml_dict()))
+        except OSError as exc:
+            raise ConfigError(f"cannot write: {exc.strerror}", str(out)) from None
+        typer.echo(f"wrote {out}")
+
+
 def cfg_command(
     profile: Annotated[str, typer.Argument(help="profile name (15hz, 30hz, 40hz, 50hz) or .toml")],
     radar: Annotated[str, typer.Option(help="down (xWR6843ISK-ODS) or front (IWR1843BOOST)")] = (

@@ -52,7 +52,7 @@ from onboard_agent.dsp.geometry import (
     doppler_axis_hz,
 )
 from onboard_agent.dsp.kernels import area_heatmap, beams, lag_sums, warm_up
-from onboard_agent.dsp.resize import area_axis, area_weights
+from onboard_agent.dsp.resize import area_axis, area_weights, interval_weights
 from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
 
@@ -89,6 +89,23 @@ def lag_power_matrix(angles_deg: np.ndarray, samples: int) -> np.ndarray:
     return t / samples
 
 
+def doppler_row_weights(profile: Profile) -> np.ndarray:
+    """(M, N_d) weights from the FIFO's centred doppler bins to the heatmap rows.
+
+    Default: the area resize. With ``flow.doppler_span_m_s`` the rows are that velocity span
+    cut in M equal intervals and each row is the overlap-weighted mean of the bins
+    ``[(d - N_d//2 - 1/2) dv, (d - N_d//2 + 1/2) dv)`` (dv = ``fifo_v_res_m_s``); where the
+    FIFO's +-v_max does not reach, a row's weights sum to less than 1 and the rest of the row
+    counts as the bottom of the ln-power window (0 in the heatmap).
+    """
+    n = profile.fifo_loops
+    if profile.flow.doppler_span_m_s is None:
+        return area_weights(n, profile.flow.heatmap_rows)
+    dv = profile.fifo_v_res_m_s
+    in_edges = (np.arange(n + 1) - n // 2 - 0.5) * dv
+    return interval_weights(in_edges, profile.doppler_row_edges_m_s())
+
+
 class FlowProcessor:
     """Chirp FIFO + altitude + doppler-angle heatmaps for one profile; buffers reused.
 
@@ -107,8 +124,9 @@ class FlowProcessor:
         self.samples = down.samples
         self.angles_deg = angle_grid_deg(flow.theta_max_deg, flow.theta_res_deg)
         self.doppler_hz = doppler_axis_hz(self.size, down.loop_time_us * 1e-6)
-        rows, cols = flow.heatmap_rows, flow.heatmap_cols
-        self.row_doppler_hz = area_axis(self.doppler_hz, rows)
+        cols = flow.heatmap_cols
+        edges = profile.doppler_row_edges_m_s()
+        self.row_doppler_hz = (edges[:-1] + edges[1:]) / down.wavelength_m  # v = f lambda / 2
         self.col_angles_deg = area_axis(self.angles_deg, cols)
         self.lo, self.hi = flow.log_power_range
         n, ns4 = self.size, SUBARRAY_SIZE * self.nsub
@@ -121,12 +139,16 @@ class FlowProcessor:
         self._stage = np.empty((n, 2 * SUBARRAY_SIZE, self.nsub), dtype=np.complex64)
         self._lag_power = lag_power_matrix(self.angles_deg, self.nsub).astype(np.float32)
         na = self.angles_deg.size
-        self._power = np.empty((n * 2, na), dtype=np.float32)
+        # rows: (doppler bin, X/Y) of the spectrum, then one constant row at the window's
+        # bottom that takes the weight of rows the FIFO's doppler axis does not cover
+        self._power = np.empty((n * 2 + 2, na), dtype=np.float32)
         self._spectrum_rows = self.dft.spectrum.view(np.float32).reshape(n * 2, -1)
         self._lags = np.empty((n * 2, 2 * SUBARRAY_SIZE), dtype=np.float32)
-        w_rows = area_weights(n, rows)
+        w_rows = doppler_row_weights(profile)
         centred = np.argsort(np.fft.fftshift(np.arange(n)))  # centred row of each frequency
         w_rows = w_rows[:, centred[self.dft.bins]]  # (M, spectrum rows), CSR below
+        floor = np.clip(1.0 - w_rows.sum(axis=1), 0.0, 1.0)
+        w_rows = np.hstack([w_rows, np.where(floor > 1e-12, floor, 0.0)[:, None]])
         nonzero = w_rows > 0
         self._row_ptr = np.concatenate([[0], np.cumsum(nonzero.sum(axis=1))]).astype(np.int64)
         self._row_index = np.nonzero(nonzero)[1].astype(np.int64)
@@ -191,17 +213,18 @@ class FlowProcessor:
 
     def _angle(self) -> None:
         lag_sums(self._spectrum_rows, self.nsub, self._lags)
-        np.matmul(self._lags, self._lag_power, out=self._power)
+        np.matmul(self._lags, self._lag_power, out=self._power[: 2 * self.size])
 
     def _heatmap(self) -> np.ndarray:
         """ln P clipped to the window, area-resized; the affine map to [0, 1] commutes with
         the resize (its rows sum to 1), so it runs on the small output."""
         p = self._power
+        p[2 * self.size :] = self._clip[0]
         np.clip(p, self._clip[0], self._clip[1], out=p)
         np.log(p, out=p)
         out = np.empty(self.profile.heatmap_shape, dtype=np.float32)
         area_heatmap(
-            p.reshape(self.size, -1), self._row_ptr, self._row_index, self._row_weight,
+            p.reshape(self.size + 1, -1), self._row_ptr, self._row_index, self._row_weight,
             self._cols_t, self._lo, self._scale, self._resize_row, out,
         )
         return out

@@ -18,7 +18,7 @@ from onboard_agent.dsp.altitude import (
 )
 from onboard_agent.dsp.capon import RangeAngleHeatmap, range_bins
 from onboard_agent.dsp.checks import cube_problem, values_problem
-from onboard_agent.dsp.flow import FlowHeatmap
+from onboard_agent.dsp.flow import FlowHeatmap, doppler_row_weights
 from onboard_agent.dsp.geometry import (
     DOWN_CHANNELS,
     FRONT_CHANNELS,
@@ -62,6 +62,8 @@ def doppler_angle_map(loops: np.ndarray, profile: Profile) -> np.ndarray:
         y = y - y.mean(axis=2, keepdims=True)
         power = np.mean(np.abs(y) ** 2, axis=2)
         h = np.clip((np.log(np.maximum(power, np.finfo(np.float32).tiny)) - lo) / (hi - lo), 0, 1)
+        if flow.doppler_span_m_s is not None:  # physical rows: velocity-interval weights
+            h = doppler_row_weights(profile) @ h
         maps.append(area_resize(h, flow.heatmap_rows, flow.heatmap_cols))
     return np.stack(maps).astype(np.float32)
 

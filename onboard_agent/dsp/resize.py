@@ -24,6 +24,18 @@ def area_weights(n_in: int, n_out: int) -> np.ndarray:
     return overlap / s
 
 
+def interval_weights(in_edges: np.ndarray, out_edges: np.ndarray) -> np.ndarray:
+    """Matrix ``W`` (n_out, n_in), float64: ``W[i, j]`` = the fraction of output interval
+    ``[out_edges[i], out_edges[i + 1])`` that input interval ``j`` covers (both in the same
+    physical unit, ascending). A row sums to less than 1 where the input does not cover the
+    output interval."""
+    a = np.asarray(in_edges, dtype=np.float64)
+    b = np.asarray(out_edges, dtype=np.float64)
+    lo, hi = b[:-1, None], b[1:, None]
+    overlap = np.clip(np.minimum(hi, a[None, 1:]) - np.maximum(lo, a[None, :-1]), 0.0, None)
+    return overlap / (hi - lo)
+
+
 def area_axis(values: np.ndarray, n_out: int) -> np.ndarray:
     """Coordinate at the centre of each resized pixel of a uniformly spaced axis."""
     v = np.asarray(values, dtype=np.float64)

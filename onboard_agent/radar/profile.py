@@ -18,6 +18,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from onboard_agent.errors import ConfigError
@@ -48,6 +49,11 @@ class FlowPreprocessing(BaseModel):
     log_power_range: tuple[float, float] = Field(
         default=(10.0, 25.0), description="fixed ln-power window mapped to [0, 1]"
     )
+    doppler_span_m_s: tuple[float, float] | None = Field(
+        default=None,
+        description="radial velocity span [low, high) of the M rows, m/s; None: the FIFO's "
+        "own doppler axis (+-v_max), area-resized",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> FlowPreprocessing:
@@ -60,6 +66,9 @@ class FlowPreprocessing(BaseModel):
         lo, hi = self.log_power_range
         if not lo < hi:
             raise ValueError(f"log_power_range [{lo:g}, {hi:g}] must be increasing")
+        if self.doppler_span_m_s is not None and not (
+                self.doppler_span_m_s[0] < self.doppler_span_m_s[1]):
+            raise ValueError(f"doppler_span_m_s {list(self.doppler_span_m_s)} must be increasing")
         return self
 
     @property
@@ -95,6 +104,11 @@ class Profile(BaseModel):
     description: str = ""
     update_rate_hz: float = Field(gt=0, le=200, description="f_flow: frames per second")
     model: FlowModel
+    model_profile: str | None = Field(
+        default=None,
+        description="shipped profile whose flow model (and heatmap grid) serves this one; "
+        "None: this profile's own models/flow_<name>.onnx",
+    )
     flow: FlowPreprocessing
     obstacle: ObstaclePreprocessing = Field(default_factory=ObstaclePreprocessing)
     down: RadarConfig
@@ -155,7 +169,18 @@ class Profile(BaseModel):
 
     @property
     def model_path(self) -> Path:
-        return MODELS / f"flow_{self.name}.onnx"
+        return MODELS / f"flow_{self.model_profile or self.name}.onnx"
+
+    def doppler_row_edges_m_s(self) -> np.ndarray:
+        """Radial velocity edges of the M heatmap rows (m/s, M + 1 values, ascending).
+
+        Default: the FIFO's centred bins ``(d - N//2) dv`` (each ``dv`` wide) spread evenly
+        over the M rows (the area resize); with ``flow.doppler_span_m_s``, that span."""
+        span = self.flow.doppler_span_m_s
+        if span is None:
+            n, dv = self.fifo_loops, self.fifo_v_res_m_s
+            span = ((-(n // 2) - 0.5) * dv, (n - n // 2 - 0.5) * dv)
+        return np.linspace(span[0], span[1], self.flow.heatmap_rows + 1)
 
     def radar(self, role: str) -> RadarConfig:
         if role not in ROLES:
@@ -232,8 +257,9 @@ class Profile(BaseModel):
         return self
 
     def to_toml_dict(self) -> dict[str, Any]:
-        """The profile as TOML data, with the derived frame fields left out."""
-        data = self.model_dump(mode="json")
+        """The profile as TOML data, with the derived frame fields and unset (None) optional
+        fields left out (TOML has no null)."""
+        data = self.model_dump(mode="json", exclude_none=True)
         for role in ROLES:
             data[role].pop("frame_period_ms", None)
         return data

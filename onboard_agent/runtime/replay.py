@@ -24,6 +24,7 @@ from tqdm import tqdm
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
 from onboard_agent.radar.rosbag import is_bag
 from onboard_agent.radar.source import RadarSource, ReplaySource, open_source
@@ -49,7 +50,9 @@ class ReplaySummary:
 
 
 def capture_profile(src: RadarSource, name: str | None) -> Profile:
-    """The profile to run: ``name``, else capture.toml's, else the one the cfg matches.
+    """The profile to run: ``name``, else capture.toml's, else the shipped one the cfg
+    matches, else a profile made for the cfg and served by the nearest shipped model that
+    can (:func:`onboard_agent.radar.fromcfg.profile_for_cfg`).
 
     The profile's radar for the capture's role is replaced by the capture's own (its
     calibration and range bias); chirp or frame fields that differ are an error.
@@ -59,12 +62,21 @@ def capture_profile(src: RadarSource, name: str | None) -> Profile:
     if ref is None:
         matches = [p for p in available_profiles()
                    if not stream_mismatch(load_profile(p), role, src.radar)]
-        if not matches:
+        if matches:
+            ref = matches[0]
+        elif role == "down":
+            try:
+                return profile_for_cfg(src.radar, "cfg")
+            except ConfigError as exc:
+                raise ConfigError(f"capture {src.url}: its radar.cfg matches no shipped "
+                                  f"profile and {exc}") from None
+        else:
             raise ConfigError(
                 f"capture {src.url}: its radar.cfg matches no shipped profile "
-                f"({', '.join(available_profiles())}); pass --profile with a matching .toml"
+                f"({', '.join(available_profiles())}); forward cfgs must follow a shipped "
+                "profile (the collision model's range grid); pass --profile with a matching "
+                ".toml"
             )
-        ref = matches[0]
     return adopt_stream(load_profile(ref), role, src.radar)
 
 
@@ -104,7 +116,7 @@ def _replay(src: RadarSource, out: Path, profile: str | None, models_dir: Path |
     with fh:
         w = csv.writer(fh)
         if role == "down":
-            mpath = models_dir / f"flow_{prof.name}.onnx" if models_dir else None
+            mpath = models_dir / prof.model_path.name if models_dir else None
             down = DownwardPipeline(prof, flow_model(prof, mpath))
             w.writerow(DOWN_COLUMNS)
         else:

@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from urllib.parse import parse_qsl
 
+import numpy as np
 import pytest
 
 from onboard_agent.radar.source import open_source, record
-from onboard_agent.runtime.replay import replay_capture
+from onboard_agent.runtime.replay import replay_capture, score_replay
+from onboard_agent.sim.catalog import SceneOptions, build_sim
+from onboard_agent.sim.simulator import write_truth_csv
+
+LAB_CFG = Path(__file__).parents[1] / "radar" / "data" / "6843ods_doppler_v0.cfg"
 
 
 def simulated_capture(out: Path, profile: str, frames: int) -> Path:
@@ -47,3 +53,26 @@ def test_replay_accepts_the_frame_period_ti_tools_write(tmp_path: Path) -> None:
         assert float(rb["t"]) == pytest.approx(float(ra["t"]), abs=1e-5)
         assert {k: v for k, v in ra.items() if k != "t"} == {
             k: v for k, v in rb.items() if k != "t"}
+
+
+def test_the_authors_lab_cfg_replays_end_to_end(tmp_path: Path) -> None:
+    """A capture made with xwr_raw_ros's 6843ods_doppler_v0.cfg (20 loops of 1.5 ms, 33 ms
+    frames, v_max 0.80 m/s, range bias -0.12 m) matches no profile; replay serves it with the
+    30hz model on that model's velocity rows and gets the flow of a simulated carpet."""
+    cfg = LAB_CFG.resolve()
+    query = f"cfg={cfg}&role=down&motion=steps&seed=3&seconds=2&altitude=1.2"
+    src = open_source(f"sim://carpet?{query}")
+    cap = tmp_path / "lab"
+    writer = record(src, cap, max_frames=36)
+    opts = SceneOptions.parse({k: v for k, v in parse_qsl(query) if k not in ("cfg", "role")})
+    write_truth_csv(build_sim("carpet", src.radar, "down", opts), writer.frames,
+                    cap / "truth.csv")
+    out = tmp_path / "lab.csv"
+    s = replay_capture(cap, out, progress=False)
+    assert s.profile == "cfg" and s.frames == 36 and s.valid >= 30
+    scores = score_replay(out, cap / "truth.csv")
+    # measured 0.03 / 0.08 m/s (the 30hz model on its own chirps: 0.014 / 0.014); a grid in
+    # bins instead of m/s gives 0.15 and more
+    assert scores["median_vx"] < 0.12 and scores["median_vy"] < 0.15, scores
+    altitude = [float(r["altitude"]) for r in read_rows(out) if r["altitude"] != "nan"]
+    assert abs(float(np.median(altitude)) - 1.2) < 0.1  # the cfg's range bias applied
