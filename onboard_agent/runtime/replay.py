@@ -1,4 +1,7 @@
-"""``batmobility replay``: the agent's perception pipeline over a capture folder.
+"""``batmobility replay``: the agent's perception pipeline over a recording.
+
+A recording is a capture folder, a ROS bag of RadarFrameFull messages (``FILE.bag`` or a ROS 2
+bag folder) or a ``replay://...`` source string with options (``?cfg=...&topic=...``).
 
 The capture is decoded and assembled exactly as in flight (:mod:`onboard_agent.radar`), and
 each frame goes through :class:`~onboard_agent.runtime.pipeline.DownwardPipeline` or
@@ -21,8 +24,10 @@ from tqdm import tqdm
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
-from onboard_agent.radar.source import ReplaySource
+from onboard_agent.radar.rosbag import is_bag
+from onboard_agent.radar.source import RadarSource, ReplaySource, open_source
 from onboard_agent.runtime.pipeline import (
     DownwardPipeline,
     ForwardPipeline,
@@ -44,8 +49,10 @@ class ReplaySummary:
     gappy: int
 
 
-def capture_profile(src: ReplaySource, name: str | None) -> Profile:
-    """The profile to run: ``name``, else capture.toml's, else the one the cfg matches.
+def capture_profile(src: RadarSource, name: str | None) -> Profile:
+    """The profile to run: ``name``, else capture.toml's, else the shipped one the cfg
+    matches, else a profile made for the cfg and served by the nearest shipped model that
+    can (:func:`onboard_agent.radar.fromcfg.profile_for_cfg`).
 
     The profile's radar for the capture's role is replaced by the capture's own (its
     calibration and range bias); chirp or frame fields that differ are an error.
@@ -55,12 +62,21 @@ def capture_profile(src: ReplaySource, name: str | None) -> Profile:
     if ref is None:
         matches = [p for p in available_profiles()
                    if not stream_mismatch(load_profile(p), role, src.radar)]
-        if not matches:
+        if matches:
+            ref = matches[0]
+        elif role == "down":
+            try:
+                return profile_for_cfg(src.radar, "cfg")
+            except ConfigError as exc:
+                raise ConfigError(f"capture {src.url}: its radar.cfg matches no shipped "
+                                  f"profile and {exc}") from None
+        else:
             raise ConfigError(
                 f"capture {src.url}: its radar.cfg matches no shipped profile "
-                f"({', '.join(available_profiles())}); pass --profile with a matching .toml"
+                f"({', '.join(available_profiles())}); forward cfgs must follow a shipped "
+                "profile (the collision model's range grid); pass --profile with a matching "
+                ".toml"
             )
-        ref = matches[0]
     return adopt_stream(load_profile(ref), role, src.radar)
 
 
@@ -68,15 +84,30 @@ def _fmt(v: float, digits: int = 6) -> str:
     return "nan" if not math.isfinite(v) else f"{v:.{digits}f}"
 
 
-def replay_capture(path: Path, out: Path, profile: str | None = None,
+def open_recording(path: str | Path) -> RadarSource:
+    """A capture folder, a ROS bag or a ``replay://`` string (module docstring)."""
+    text = str(path)
+    if text.startswith("replay://"):
+        return open_source(text)
+    if is_bag(Path(text)):
+        return open_source(f"replay://{text}")
+    return ReplaySource(Path(text))
+
+
+def replay_capture(path: str | Path, out: Path, profile: str | None = None,
                    models_dir: Path | None = None, progress: bool = True) -> ReplaySummary:
-    """Run the pipeline over ``path`` and write the CSV to ``out``."""
+    """Run the pipeline over the recording ``path`` and write the CSV to ``out``."""
     single_threaded_blas()
-    src = ReplaySource(Path(path))
+    with open_recording(path) as src:
+        return _replay(src, out, profile, models_dir, progress)
+
+
+def _replay(src: RadarSource, out: Path, profile: str | None, models_dir: Path | None,
+            progress: bool) -> ReplaySummary:
     prof = capture_profile(src, profile)
     role = src.role
     asm = CubeAssembler(src.radar)
-    total = -(-src.reader.total_bytes // src.radar.bytes_per_frame)  # for the progress bar
+    total = src.frame_count()  # for the progress bar
     frames = valid = gappy = 0
     try:
         fh = out.open("w", newline="")
@@ -85,7 +116,7 @@ def replay_capture(path: Path, out: Path, profile: str | None = None,
     with fh:
         w = csv.writer(fh)
         if role == "down":
-            mpath = models_dir / f"flow_{prof.name}.onnx" if models_dir else None
+            mpath = models_dir / prof.model_path.name if models_dir else None
             down = DownwardPipeline(prof, flow_model(prof, mpath))
             w.writerow(DOWN_COLUMNS)
         else:
