@@ -169,8 +169,9 @@ class EstimateDrift:
             self.rows.append((*true_ne, *est_ne))
 
     def summary(self) -> dict[str, float]:
-        """True path (m), estimated path / true path, largest and final error (m), and the
-        final error as a share of the true path."""
+        """True path (m), estimated path / true path, the estimate's scale (its 1 s
+        displacements fitted on the true ones), largest and final error (m), and the final
+        error as a share of the true path."""
         if len(self.rows) < 2:
             return {}
         a = np.asarray(self.rows)
@@ -178,7 +179,12 @@ class EstimateDrift:
         path = float(np.linalg.norm(np.diff(true, axis=0), axis=1).sum())
         path_est = float(np.linalg.norm(np.diff(est, axis=0), axis=1).sum())
         err = np.linalg.norm(est - true, axis=1)
+        # scale: least squares of the estimate's 1 s displacements on the true ones
+        dt_, de_ = true[5:] - true[:-5], est[5:] - est[:-5]
+        den = float((dt_ * dt_).sum())
+        scale = float((dt_ * de_).sum()) / den if den > 0 else math.nan
         return {"true_path_m": path, "path_ratio": path_est / path if path > 0 else math.nan,
+                "scale": scale,
                 "max_error_m": float(err.max()), "final_error_m": float(err[-1]),
                 "drift_pct": 100.0 * float(err[-1]) / path if path > 0 else math.nan}
 

@@ -120,7 +120,8 @@ def demo_command(
     d = drift.summary()
     if d:
         typer.echo(f"estimate vs truth path {d['true_path_m']:.2f} m, estimate/true "
-                   f"{d['path_ratio']:.3f}, error max {d['max_error_m']:.3f} m, final "
+                   f"{d['path_ratio']:.3f}, scale {d['scale']:.3f}, error max "
+                   f"{d['max_error_m']:.3f} m, final "
                    f"{d['final_error_m']:.3f} m ({d['drift_pct']:.1f} % of the path)")
     done = agent.executor
     if done is not None and done.state == "failed":

@@ -18,7 +18,20 @@ Definition (the fast estimator and the plain reference compute the same thing):
    ``env(d) = min(1, 1 / (pi d (d^2 - 1)))^2``, the envelope of the Hann window's power
    response ``|sinc(d) / (1 - d^2)|^2`` at ``d`` bins from its peak (first sidelobe -31.5 dB
    at 2.5 bins). The strongest candidate wins; parabolic interpolation of ``ln p`` around it;
-5. ``altitude = (k + delta) * range_resolution - range_bias`` (the SDK meaning of
+5. the floor's own extent: a rough floor seen by the wide ODS beam returns from every angle
+   out to tens of degrees, so its power lies from the vertical range ``h`` outwards and the
+   profile's peak sits at the slant range of the dominant angles, not at ``h`` (measured on
+   carpet: +4 cm at 1 m, +5-7 cm at 2-2.6 m; PX4 SITL saw the radar read 5 % long). With
+   ``q[r] = max(p[r] - noise, 0)`` over the bins ``k - 2 .. k + 4`` around the peak bin
+   ``k``, the centroid ``c`` of ``q`` is ``h`` plus the mean extent of the return and its
+   variance is the Hann kernel's variance ``v_K`` (for a point at ``c``, same bins) plus the
+   extent's; a return that decays exponentially from ``h`` has mean extent = its standard
+   deviation, so ``h = c - sqrt(max(var - v_K, 0))`` in bins. A specular floor (a point) gives
+   ``c`` itself. What is subtracted is the larger of the noise median and the leak's
+   sidelobe envelope (step 4's mask without its margin). Within 4 bins of the window's
+   start (below about 0.5 m, where the leakage skirt shares the bins) and at its far end the
+   parabolic peak ``k + delta`` (``ln p`` around ``k``) is used;
+   ``altitude = bins * range_resolution - range_bias`` (the SDK meaning of
    compRangeBiasAndRxChanPhase: bias = measured - true);
 6. SNR = peak power over the (upper) median power of the search window; confidence rises
    linearly from 0 at ``min_snr_db`` to 1 at ``full_snr_db``. Valid when a candidate exists,
@@ -46,6 +59,7 @@ FULL_SNR_DB = 30.0
 # it covers a leak between bins (the sampled bins under-read its peak by up to 1.4 dB) and
 # leaks that are not pure tones.
 SIDELOBE_MARGIN = 4.0
+SPREAD_BEFORE, SPREAD_AFTER = 2, 4  # bins before / after the peak of the extent correction
 
 
 def hann_sidelobe_envelope(d: np.ndarray) -> np.ndarray:
@@ -106,7 +120,9 @@ class AltitudeSearch:
                 f"altitude limits {limits.min_altitude_m:g}..{self.max_altitude_m:g} m contain "
                 f"no range bin of {dr:.3f} m"
             )
-        self.bins_needed = self.last_bin + 2  # profile bins 0 .. last_bin + 1
+        # profile bins 0 .. last_bin + SPREAD_AFTER (the extent correction's window)
+        self.bins_needed = min(self.last_bin + SPREAD_AFTER + 1, radar.samples)
+        self._kernel_var = hann_kernel_variance(radar.samples)
         ks = np.arange(self.first_bin, self.last_bin + 1)
         js = np.arange(self.first_bin)
         # (first_bin, window) sidelobe weights of every bin below the window; the DFT is
@@ -138,7 +154,8 @@ class AltitudeSearch:
         yp = math.log(max(float(power[k + 1]), peak * 1e-12))
         curv = ym - 2.0 * y0 + yp
         delta = 0.0 if curv >= 0.0 else min(0.5, max(-0.5, 0.5 * (ym - yp) / curv))
-        alt = (k + delta) * self.range_resolution_m - self.range_bias_m
+        bins = self._nearest_surface(power, k, np.maximum(noise, mask / SIDELOBE_MARGIN))
+        alt = (k + delta if bins is None else bins) * self.range_resolution_m - self.range_bias_m
         snr_db = 10.0 * math.log10(peak / noise)
         lim = self.limits
         conf = min(1.0, max(0.0, (snr_db - lim.min_snr_db) / (lim.full_snr_db - lim.min_snr_db)))
@@ -150,6 +167,43 @@ class AltitudeSearch:
         elif alt > self.max_altitude_m:
             reason = f"altitude {alt:.2f} m above the maximum {self.max_altitude_m:.2f} m"
         return AltitudeEstimate(alt, conf if not reason else 0.0, snr_db, not reason, reason)
+
+
+    def _nearest_surface(self, power: np.ndarray, k: int, floor: np.ndarray) -> float | None:
+        """Range (bins) of the floor's nearest surface: centroid less the extent (step 5).
+
+        ``floor``: per window bin, what is not the return (the noise median or the leak's
+        sidelobe envelope, the larger). None near the window's ends (the parabolic peak is
+        used there)."""
+        a, b = k - SPREAD_BEFORE, k + SPREAD_AFTER
+        if a < self.first_bin + SPREAD_BEFORE or b > self.last_bin:
+            return None
+        idx = np.arange(a, b + 1, dtype=np.float64)
+        q = np.clip(power[a : b + 1] - floor[a - self.first_bin : b + 1 - self.first_bin],
+                    0.0, None)
+        total = float(q.sum())
+        if not total > 0.0:
+            return None
+        c = float((q * idx).sum()) / total
+        var = float((q * (idx - c) ** 2).sum()) / total
+        v_k = float(np.interp(c - k, *self._kernel_var))
+        return c - math.sqrt(max(var - v_k, 0.0))
+
+
+def hann_kernel_variance(samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets, variances): variance (bins^2) over the bins ``-SPREAD_BEFORE ..
+    SPREAD_AFTER`` of the Hann power response of a point at each offset from the middle bin
+    (the kernel term of the extent correction), tabulated every 0.01 bin."""
+    w = range_window(samples)
+    n = np.arange(samples)
+    rel = np.arange(-SPREAD_BEFORE, SPREAD_AFTER + 1, dtype=np.float64)
+    offsets = np.round(np.arange(-SPREAD_BEFORE, SPREAD_AFTER + 0.005, 0.01), 2)
+    out = np.empty(offsets.size)
+    for i, c in enumerate(offsets):
+        resp = np.abs(np.exp(-2j * np.pi * np.outer(rel - c, n) / samples) @ w) ** 2
+        mean = float((resp * rel).sum() / resp.sum())
+        out[i] = float((resp * (rel - mean) ** 2).sum() / resp.sum())
+    return offsets, out
 
 
 class AltitudeEstimator:

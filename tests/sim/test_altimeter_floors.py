@@ -1,0 +1,38 @@
+"""The altimeter measures the vertical distance to the floor, not the slant range of a rough
+floor's oblique return (PX4 SITL saw the radar read 5 % long over carpet)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from onboard_agent.dsp import FlowProcessor
+from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.profile import load_profile
+from onboard_agent.sim.closed_loop import ClosedLoopRadars
+from onboard_agent.sim.vehicle import TrueState
+
+
+def _altitudes(floor: str, h: float, frames: int = 24, seed: int = 3) -> np.ndarray:
+    prof = load_profile("40hz")
+    world = ClosedLoopRadars(prof, floor, "open", seed=seed)
+    asm = CubeAssembler(prof.down)
+    dsp = FlowProcessor(prof)
+    period = prof.down.frame_period_ms / 1000
+    out = []
+    for k in range(frames):
+        t = k * period
+        state = TrueState(t, (0.3 * t, 0.0, -h), (0.3, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, True)
+        down, _ = world.step(state)
+        alt = dsp.update_frame(asm.frame(down, k)).altitude
+        if alt.valid:
+            out.append(alt.altitude_m)
+    return np.asarray(out)
+
+
+@pytest.mark.parametrize(("floor", "h"), [("carpet", 1.0), ("carpet", 2.0), ("asphalt", 1.5),
+                                          ("polished_floor", 1.0), ("carpet", 0.6)])
+def test_altitude_is_the_vertical_distance(floor: str, h: float) -> None:
+    alt = _altitudes(floor, h)
+    assert alt.size >= 20
+    assert abs(float(np.median(alt)) - h) < 0.02  # the peak read +4 / +5 cm over carpet
