@@ -158,7 +158,7 @@ def baseline_velocity(
 class QualityConfig(BaseModel):
     """Parameters of :func:`flow_quality` (PX4 OPTICAL_FLOW_RAD quality, 0 = invalid)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     min_altitude_m: float = Field(default=0.15, ge=0, description="below: quality 0")
     max_altitude_m: float = Field(default=4.0, gt=0, description="above: quality 0")

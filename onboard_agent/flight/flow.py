@@ -48,7 +48,7 @@ Message = Any
 class FlowMount(BaseModel):
     """How the downward radar's array frame sits on the body frame."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     yaw_deg: Literal[0, 90, 180, 270] = Field(
         default=0, description="array +X from body forward toward body right, deg"
@@ -75,7 +75,7 @@ _COS_SIN = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}
 class FlowLimits(BaseModel):
     """What counts as a usable sample; anything outside is sent as quality 0."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     min_distance_m: float = Field(default=0.1, ge=0.0, le=10, description="radar min range, m")
     max_distance_m: float = Field(default=10.0, gt=0.0, le=600, description="radar max range, m")

@@ -39,7 +39,7 @@ Handler = Callable[[Message], None]
 class LinkConfig(BaseModel):
     """Where PX4 is and who we are on the link."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     connection: str = Field(
         default="udpin:127.0.0.1:14540",

@@ -17,7 +17,8 @@ positive = clockwise from above; durations in s; altitudes in m above the take-o
 =====================  ====================================================================
 
 Rules checked by :func:`validate_mission` (every violation is listed, naming the step, the
-field, the value and the limit): all numbers finite; the first step is ``takeoff``, the last
+field, the value and the limit): all numbers finite and numbers (a string or a boolean is
+not one); the first step is ``takeoff``, the last
 is ``land`` and no step flies after a ``land``; horizontal speeds <= the speed limit =
 min(``limits.max_speed_m_s``, the profile's ``v_max_m_s``); vertical speeds and yaw rates
 within limits; the planned altitude (dead-reckoned through the steps) stays inside
@@ -37,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from onboard_agent.errors import ConfigError
 from onboard_agent.tomlio import load_model, read_toml
 
-_CFG = ConfigDict(extra="forbid", allow_inf_nan=False)
+_CFG = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)  # "0.2", true: no numbers
 Duration = Annotated[float, Field(gt=0, le=3600, description="s")]
 
 

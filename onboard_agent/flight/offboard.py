@@ -31,7 +31,7 @@ from onboard_agent.flight.telemetry import Telemetry, VehicleState
 class SetpointLimits(BaseModel):
     """Hard limits on any velocity setpoint sent to PX4."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     max_horizontal_m_s: float = Field(default=2.0, gt=0, le=10, description="|vx, vy|, m/s")
     max_vertical_m_s: float = Field(default=1.0, gt=0, le=5, description="|vz|, m/s")

@@ -74,7 +74,7 @@ MIN_REL_IMPROVEMENT = 1e-3  # a validation score must drop by 0.1 % to count as 
 class TrainConfig(BaseModel):
     """One training run. Units: seconds, learning rate per step."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     task: Literal["flow", "collision"]
     profile: str = Field(description="profile name; selects the dataset folder")

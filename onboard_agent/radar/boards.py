@@ -9,12 +9,12 @@ cube index ``t * num_rx + r`` and position ``tx_positions[tx] + rx_positions[r]`
 from __future__ import annotations
 
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from onboard_agent.errors import ConfigError
+from onboard_agent.names import is_name
 from onboard_agent.paths import BOARDS
 from onboard_agent.tomlio import load_model, read_toml
 
@@ -22,7 +22,7 @@ from onboard_agent.tomlio import load_model, read_toml
 class Board(BaseModel):
     """A TI radar evaluation board and the silicon limits that matter for chirp design."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     name: str
     description: str = ""
@@ -111,20 +111,26 @@ class Board(BaseModel):
         return s
 
 
-def board_path(name: str) -> Path:
-    return BOARDS / f"{name}.toml"
-
-
 def available_boards() -> list[str]:
-    return sorted(p.stem for p in BOARDS.glob("*.toml"))
+    """The shipped boards: the registry every board name is looked up in."""
+    return sorted(p.stem for p in BOARDS.glob("*.toml") if is_name(p.stem))
+
+
+def unknown_board(name: object) -> str:
+    """The message for a board name that is not in the registry."""
+    return f"unknown board {str(name)[:80]!r}; known boards: {', '.join(available_boards())}"
 
 
 @cache
 def load_board(name: str) -> Board:
-    """Load ``configs/boards/<name>.toml``; an unknown name lists the known ones."""
-    path = board_path(name)
-    if not path.exists():
-        raise ConfigError(f"unknown board {name!r}; known boards: {', '.join(available_boards())}")
+    """Load the shipped board ``name`` (``configs/boards/<name>.toml``).
+
+    The name is looked up in :func:`available_boards` first, so no string ever becomes a
+    path of its own (an absolute or ``..`` name is simply unknown).
+    """
+    if name not in available_boards():
+        raise ConfigError(unknown_board(name))
+    path = BOARDS / f"{name}.toml"
     board = load_model(Board, read_toml(path), str(path))
     if board.name != name:
         raise ConfigError(f"name {board.name!r} does not match the file name", str(path))

@@ -36,6 +36,8 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from onboard_agent.errors import ConfigError, UserError
+from onboard_agent.inputs import read_text, regular_file
+from onboard_agent.names import Name
 from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg, raw_streaming_problems
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame
@@ -58,11 +60,11 @@ class CaptureError(UserError):
 class CaptureMeta(BaseModel):
     """``capture.toml``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     board: str
     role: Literal["down", "front"]
-    profile: str | None = None
+    profile: Name | None = Field(default=None, description="a shipped profile's name")
     iq_layout: IqLayout = "lvds"
     start_time: dt.datetime | None = None
     notes: str = ""
@@ -189,12 +191,10 @@ class CaptureReader:
         meta_path = self.path / META_NAME
         if not meta_path.exists():
             raise CaptureError(f"{meta_path} is missing (board, role and iq_layout live there)")
+        read_text(meta_path, "capture metadata", CaptureError)  # regular, bounded, UTF-8
         self.meta = load_model(CaptureMeta, read_toml(meta_path), str(meta_path))
         cfg_path = self.path / CFG_NAME
-        try:
-            self.cfg_text = cfg_path.read_text()
-        except OSError as exc:
-            raise CaptureError(f"cannot read {cfg_path}: {exc.strerror or exc}") from None
+        self.cfg_text = read_text(cfg_path, "capture cfg", CaptureError)
         cfg = parse_cfg(self.cfg_text, str(cfg_path))
         if cfg.get("lvdsStreamCfg") is not None:  # Studio folders may carry none
             problems = raw_streaming_problems(cfg)
@@ -228,6 +228,8 @@ class CaptureReader:
             files = raw if layout == "studio-raw" else (post or raw)
         if not files:
             raise CaptureError(f"{self.path} holds no raw *.bin file for iq_layout {layout!r}")
+        if sum(regular_file(f, "raw file", CaptureError) for f in files) == 0:
+            raise CaptureError(f"{self.path}: the raw *.bin files are empty (no frame to read)")
         return files
 
     @property

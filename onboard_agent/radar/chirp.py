@@ -19,7 +19,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from onboard_agent.radar.boards import Board, load_board
+from onboard_agent.radar.boards import Board, available_boards, load_board, unknown_board
 
 C = 299_792_458.0  # speed of light, m/s
 
@@ -32,9 +32,9 @@ IDENTITY_PHASE_COMP: tuple[float, ...] = (1.0, 0.0) * 12
 class RadarConfig(BaseModel):
     """Chirp, ADC and frame design of one radar (what its .cfg configures)."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
-    board: str = Field(description="board name, a file in configs/boards/")
+    board: str = Field(description="board name, one of configs/boards/ (radar.boards registry)")
     start_freq_ghz: float = Field(description="profileCfg startFreq, GHz")
     idle_us: float = Field(ge=0, description="profileCfg idleTime, us")
     adc_start_us: float = Field(ge=0, description="profileCfg adcStartTime, us")
@@ -64,6 +64,13 @@ class RadarConfig(BaseModel):
     required_range_m: float | None = Field(
         default=None, description="range the application needs (checked against IF and fs)"
     )
+
+    @field_validator("board")
+    @classmethod
+    def _board(cls, v: str) -> str:
+        if v not in available_boards():
+            raise ValueError(unknown_board(v))
+        return v
 
     @field_validator("tx_order")
     @classmethod

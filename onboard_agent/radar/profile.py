@@ -21,6 +21,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from onboard_agent.errors import ConfigError
+from onboard_agent.names import NAME_PATTERN, is_name
 from onboard_agent.paths import MODELS, PROFILES
 from onboard_agent.radar.boards import load_board
 from onboard_agent.radar.chirp import RadarConfig
@@ -37,7 +38,7 @@ ROLES: tuple[str, ...] = ("down", "front")
 class FlowPreprocessing(BaseModel):
     """Doppler-angle heatmap parameters (the paper's Algorithm 1, Table 1)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     integration_time_ms: float = Field(gt=0, le=2000, description="T_int, ms")
     theta_res_deg: float = Field(gt=0, le=30, description="angle grid step, deg")
@@ -71,7 +72,7 @@ class FlowPreprocessing(BaseModel):
 class ObstaclePreprocessing(BaseModel):
     """Capon (MVDR) range-angle parameters of the forward radar (ARCHITECTURE 4.2)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     angle_max_deg: float = Field(default=45.0, gt=0, le=90)
     angle_res_deg: float = Field(default=1.0, gt=0, le=10)
@@ -89,9 +90,9 @@ class ObstaclePreprocessing(BaseModel):
 class Profile(BaseModel):
     """A complete update-rate profile: both radars, preprocessing and the flow model."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    name: str = Field(pattern=r"^[A-Za-z0-9_.-]{1,40}$")
+    name: str = Field(pattern=NAME_PATTERN, description="the profile's name (names.py rule)")
     description: str = ""
     update_rate_hz: float = Field(gt=0, le=200, description="f_flow: frames per second")
     model: FlowModel
@@ -254,7 +255,7 @@ def _back_to_back_loops(radar: dict[str, Any], period_ms: float) -> int:
 
 def available_profiles() -> list[str]:
     """Shipped profile names, ordered by update rate."""
-    names = [p.stem for p in PROFILES.glob("*.toml")]
+    names = [p.stem for p in PROFILES.glob("*.toml") if is_name(p.stem)]
     return sorted(names, key=lambda n: (len(n), n))
 
 
@@ -263,14 +264,33 @@ def profile_from_dict(data: dict[str, Any], source: str) -> Profile:
     return load_model(Profile, data, source).check(source)
 
 
+def shipped_profile(name: str) -> Profile:
+    """A shipped profile, looked up by name in :func:`available_profiles` only.
+
+    For names that come from files, commands or requests (capture.toml, a station's
+    profile_switch): an absolute, ``..`` or ``.toml`` name is unknown, never a path.
+    """
+    if name not in available_profiles():
+        raise ConfigError(
+            f"unknown profile {str(name)[:80]!r}; known profiles: {', '.join(available_profiles())}"
+        )
+    path = PROFILES / f"{name}.toml"
+    return profile_from_dict(read_toml(path), str(path))
+
+
+def profile_name(ref: str | None) -> str | None:
+    """The name a profile reference stands for, as capture.toml records it: a name as is, a
+    ``.toml`` path by its file name's stem (when that is a valid name), else None."""
+    if ref is None or (is_name(ref) and not ref.endswith(".toml")):
+        return ref
+    stem = Path(ref).stem
+    return stem if is_name(stem) else None
+
+
 def load_profile(name_or_path: str | Path) -> Profile:
-    """Load a shipped profile by name (``40hz``) or any profile TOML by path, validated."""
+    """A shipped profile by name (``40hz``), or the operator's own profile TOML by path (a
+    ``Path``, or a command-line string ending in ``.toml``), validated."""
+    if isinstance(name_or_path, str) and not name_or_path.endswith(".toml"):
+        return shipped_profile(name_or_path)
     path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PROFILES / f"{name_or_path}.toml"
-        if not path.exists():
-            raise ConfigError(
-                f"unknown profile {name_or_path!r}; known profiles: "
-                f"{', '.join(available_profiles())}"
-            )
     return profile_from_dict(read_toml(path), str(path))

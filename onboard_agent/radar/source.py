@@ -37,6 +37,7 @@ from urllib.parse import parse_qsl, urlsplit
 import numpy as np
 
 from onboard_agent.errors import ConfigError, UserError
+from onboard_agent.inputs import read_text
 from onboard_agent.radar.capture import CaptureMeta, CaptureReader, CaptureWriter
 from onboard_agent.radar.cfg import (
     cfg_text,
@@ -54,7 +55,7 @@ from onboard_agent.radar.dca1000 import (
     Dca1000Control,
     FpgaConfig,
 )
-from onboard_agent.radar.profile import load_profile
+from onboard_agent.radar.profile import load_profile, profile_name
 from onboard_agent.radar.raw import cube_shape, encode_frame
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
 from onboard_agent.radar.sensor import SensorCli
@@ -354,10 +355,7 @@ def _radar_from_options(opts: dict[str, str], what: str) -> RadarChoice:
     profile = opts.pop("profile", None)
     if cfg_path is not None:
         path = Path(cfg_path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ConfigError(f"{what}: cannot read cfg={cfg_path}: {exc.strerror}") from None
+        text = read_text(path, f"{what}: cfg=", ConfigError)
         ti = parse_cfg(text, str(path))
         problems = raw_streaming_problems(ti)
         if problems:
@@ -445,7 +443,8 @@ def record(
     """Record ``source`` into capture folder ``out`` until it ends, ``max_frames`` or
     ``duration_s`` of frame time; returns the closed writer (its ``frames`` count)."""
     meta = CaptureMeta.model_validate(
-        {"board": source.radar.board, "role": source.role, "profile": source.profile,
+        {"board": source.radar.board, "role": source.role,
+         "profile": profile_name(source.profile),
          "notes": notes, "source": source.url}
     )
     writer = CaptureWriter(out, source.cfg_text, meta)

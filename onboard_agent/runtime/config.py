@@ -34,14 +34,14 @@ class SourcesConfig(BaseModel):
     (they follow live profile switches); a ``replay://`` capture must match the profile.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     down: str = Field(min_length=1, description="downward radar source URL")
     front: str | None = Field(default=None, description="forward radar source URL (optional)")
 
 
 class GroundStationConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     url: str | None = Field(default=None, description="ws://host:port/api/agent, None = none")
     token_env: str = Field(default="BATMOBILITY_AGENT_TOKEN", description="env var with token")
@@ -64,7 +64,7 @@ class GroundStationConfig(BaseModel):
 class TelemetryRates(BaseModel):
     """Telemetry rate limits per stream (Hz); a stream above its rate is thinned."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     flow_hz: float = Field(default=50.0, gt=0, le=200)
     heatmap_hz: float = Field(default=10.0, gt=0, le=100)
@@ -74,7 +74,7 @@ class TelemetryRates(BaseModel):
 
 
 class RecordingConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     dir: Path = Field(default=Path("recordings"), description="where sessions are written")
     on_start: bool = Field(default=False, description="record from the start")
@@ -84,7 +84,7 @@ class RecordingConfig(BaseModel):
 class AgentConfig(BaseModel):
     """Everything the onboard agent needs."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     vehicle_id: str = Field(default="bat1", pattern=r"^[A-Za-z0-9_.-]{1,40}$")
     profile: str = Field(default="40hz", description="starting profile (name or .toml path)")

@@ -16,6 +16,7 @@ import threading
 from pathlib import Path
 
 from onboard_agent.radar.capture import CaptureError, CaptureMeta, CaptureWriter
+from onboard_agent.radar.profile import profile_name
 from onboard_agent.radar.source import RadarSource
 
 _STOP = ("", b"", False)
@@ -49,7 +50,8 @@ class Recorder:
                 if src is None:
                     continue
                 meta = CaptureMeta(board=src.radar.board, role=role,  # type: ignore[arg-type]
-                                   profile=src.profile or profile, source=src.url,
+                                   profile=profile_name(src.profile) or profile,
+                                   source=src.url,
                                    notes="recorded on board by the agent")
                 writers[role] = CaptureWriter(session / role, src.cfg_text, meta)
         except CaptureError as exc:

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 from tqdm import tqdm
@@ -21,7 +23,12 @@ from tqdm import tqdm
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
-from onboard_agent.radar.profile import Profile, available_profiles, load_profile
+from onboard_agent.radar.profile import (
+    Profile,
+    available_profiles,
+    load_profile,
+    shipped_profile,
+)
 from onboard_agent.radar.source import ReplaySource
 from onboard_agent.runtime.pipeline import (
     DownwardPipeline,
@@ -51,7 +58,14 @@ def capture_profile(src: ReplaySource, name: str | None) -> Profile:
     calibration and range bias); chirp or frame fields that differ are an error.
     """
     role = src.role
-    ref = name or src.profile
+    if name is None and src.profile is not None:  # a name, looked up among shipped ones
+        if src.profile not in available_profiles():
+            raise ConfigError(
+                f"capture {src.url}: capture.toml names profile {src.profile!r}, which is not "
+                f"shipped ({', '.join(available_profiles())}); pass --profile with its .toml"
+            )
+        return adopt_stream(shipped_profile(src.profile), role, src.radar)
+    ref = name
     if ref is None:
         matches = [p for p in available_profiles()
                    if not stream_mismatch(load_profile(p), role, src.radar)]
@@ -70,44 +84,56 @@ def _fmt(v: float, digits: int = 6) -> str:
 
 def replay_capture(path: Path, out: Path, profile: str | None = None,
                    models_dir: Path | None = None, progress: bool = True) -> ReplaySummary:
-    """Run the pipeline over ``path`` and write the CSV to ``out``."""
+    """Run the pipeline over ``path`` and write the CSV to ``out``: complete or not at all
+    (written beside it, renamed when done, removed on any error or interrupt)."""
     single_threaded_blas()
     src = ReplaySource(Path(path))
     prof = capture_profile(src, profile)
+    part = out.with_name(f".{out.name}.part")  # renamed to ``out`` once complete
+    try:
+        fh = part.open("w", newline="")
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot write: {exc.strerror or exc}") from None
+    try:
+        with fh:
+            summary = _replay_rows(src, prof, fh, models_dir, progress)
+        os.replace(part, out)
+    finally:
+        part.unlink(missing_ok=True)
+    return summary
+
+
+def _replay_rows(src: ReplaySource, prof: Profile, fh: TextIO, models_dir: Path | None,
+                 progress: bool) -> ReplaySummary:
     role = src.role
     asm = CubeAssembler(src.radar)
     total = -(-src.reader.total_bytes // src.radar.bytes_per_frame)  # for the progress bar
     frames = valid = gappy = 0
-    try:
-        fh = out.open("w", newline="")
-    except OSError as exc:
-        raise UserError(f"--out {out}: cannot write: {exc.strerror or exc}") from None
-    with fh:
-        w = csv.writer(fh)
+    w = csv.writer(fh)
+    if role == "down":
+        mpath = models_dir / f"flow_{prof.name}.onnx" if models_dir else None
+        down = DownwardPipeline(prof, flow_model(prof, mpath))
+        w.writerow(DOWN_COLUMNS)
+    else:
+        cpath = models_dir / "collision.onnx" if models_dir else COLLISION_MODEL
+        front = ForwardPipeline(prof, collision_model(cpath))
+        w.writerow(FRONT_COLUMNS)
+    bar = tqdm(src.raw_frames(), total=total, unit="frame", disable=not progress,
+               desc=f"replay {role} {prof.name}")
+    for raw in bar:
+        frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+        frames += 1
+        gappy += frame.has_gaps
         if role == "down":
-            mpath = models_dir / f"flow_{prof.name}.onnx" if models_dir else None
-            down = DownwardPipeline(prof, flow_model(prof, mpath))
-            w.writerow(DOWN_COLUMNS)
+            u = down.process(frame)
+            valid += u.valid
+            w.writerow([u.frame, _fmt(u.t), _fmt(u.vx), _fmt(u.vy), _fmt(u.flow_x),
+                        _fmt(u.flow_y), _fmt(u.altitude, 4), u.quality])
         else:
-            cpath = models_dir / "collision.onnx" if models_dir else COLLISION_MODEL
-            front = ForwardPipeline(prof, collision_model(cpath))
-            w.writerow(FRONT_COLUMNS)
-        bar = tqdm(src.raw_frames(), total=total, unit="frame", disable=not progress,
-                   desc=f"replay {role} {prof.name}")
-        for raw in bar:
-            frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
-            frames += 1
-            gappy += frame.has_gaps
-            if role == "down":
-                u = down.process(frame)
-                valid += u.valid
-                w.writerow([u.frame, _fmt(u.t), _fmt(u.vx), _fmt(u.vy), _fmt(u.flow_x),
-                            _fmt(u.flow_y), _fmt(u.altitude, 4), u.quality])
-            else:
-                f = front.process(frame)
-                valid += f.valid
-                w.writerow([f.frame, _fmt(f.t), _fmt(f.p_left, 4), _fmt(f.p_center, 4),
-                            _fmt(f.p_right, 4)])
+            f = front.process(frame)
+            valid += f.valid
+            w.writerow([f.frame, _fmt(f.t), _fmt(f.p_left, 4), _fmt(f.p_center, 4),
+                        _fmt(f.p_right, 4)])
     return ReplaySummary(role, prof.name, frames, valid, gappy)
 
 

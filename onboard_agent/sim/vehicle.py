@@ -74,7 +74,7 @@ KNOWN_MODES = {
 class SimVehicleConfig(BaseModel):
     """Ports and physics of the simulated PX4 (PX4 behaviour itself comes from parameters)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     listen_port: int = Field(default=14580, ge=0, le=65535, description="0 = any free port")
     peer_port: int = Field(default=14540, ge=1, le=65535, description="where to send first")
