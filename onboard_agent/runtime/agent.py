@@ -49,7 +49,7 @@ from onboard_agent.flight.stack import FlightStack
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
-from onboard_agent.radar.profile import Profile, load_profile, profile_from_dict
+from onboard_agent.radar.profile import Profile, load_profile, profile_from_dict, shipped_profile
 from onboard_agent.radar.source import RadarSource, open_source
 from onboard_agent.runtime import protocol as proto
 from onboard_agent.runtime.config import AgentConfig
@@ -570,9 +570,10 @@ class Agent:
 
     # ---- profiles ------------------------------------------------------------------------
     def switch_profile(self, ref: str) -> float:
-        """Switch to a shipped profile (or a .toml path); returns the stop/start time in ms."""
+        """Switch to a shipped profile, by name only (a station's profile_switch never names
+        a file); returns the stop/start time in ms."""
         try:
-            prof = self._load_profile(ref)
+            prof = shipped_profile(ref)
         except ConfigError as exc:
             raise UserError(f"profile_switch: {exc}") from None
         return self.switch_to(prof, ref)
