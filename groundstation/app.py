@@ -29,7 +29,7 @@ from onboard_agent import __version__
 def create_app(settings: Settings) -> FastAPI:
     tokens, generated = load_tokens(settings)
     if generated:
-        _announce(settings, tokens.operator, tokens.viewer, tokens.agent, generated)
+        _announce(settings, tokens.operator, tokens.viewer, generated)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -78,11 +78,12 @@ async def _method_not_allowed(request: Request, exc: Exception) -> Response:
     return JSONResponse({"detail": "Method Not Allowed"}, 405, headers=headers)
 
 
-def _announce(settings: Settings, operator: str, viewer: str, agent: str, new: list[str]) -> None:
+def _announce(settings: Settings, operator: str, viewer: str, new: list[str]) -> None:
     """Print newly generated tokens once (they are kept in <data_dir>/tokens.toml)."""
-    shown = {"operator": operator, "viewer": viewer, "agent": agent}
+    shown = {"operator": operator, "viewer": viewer}
     lines = [f"Generated ground-station tokens (kept in {settings.data_dir / 'tokens.toml'}):"]
     lines += [f"  {name:8s} {shown[name]}" for name in new]
     if "operator" in new:
         lines.append(f"Dashboard: http://{settings.host}:{settings.port}/#token={operator}")
+    lines.append("Vehicles connect with their own keys: batmobility vehicles enrol <vehicle_id>")
     print("\n".join(lines), file=sys.stderr, flush=True)

@@ -29,6 +29,7 @@ import uvicorn
 from pydantic import BaseModel
 
 from groundstation.app import create_app
+from groundstation.enrolment import VehicleKeys
 from groundstation.settings import load_settings
 from onboard_agent.runtime.gslink import GroundStationLink
 from onboard_agent.runtime.protocol import (
@@ -52,19 +53,24 @@ class Phase:
     hub_dropped: int = 0
 
 
-TOKENS = {
-    "operator_token": "bench-operator-000000",
-    "viewer_token": "bench-viewer-0000000",
-    "agent_token": "bench-agent-00000000",
-}
+TOKENS = {"operator_token": "bench-operator-000000", "viewer_token": "bench-viewer-0000000"}
+
+
+def bench_key(vehicle_id: str) -> str:
+    """The key a benchmark vehicle is enrolled with (a throw-away station, fixed keys)."""
+    return f"bench-key-{vehicle_id}-".ljust(40, "0")
 
 
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else math.nan
 
 
-def serve_station(data_dir: str, ports: mp.Queue) -> None:
-    """Station process: uvicorn on a free 127.0.0.1 port, reported through ``ports``."""
+def serve_station(data_dir: str, ports: mp.Queue, vehicles: list[str]) -> None:
+    """Station process: uvicorn on a free 127.0.0.1 port, reported through ``ports``, with
+    ``vehicles`` enrolled (keys from :func:`bench_key`)."""
+    keys = VehicleKeys.in_dir(Path(data_dir))
+    for vid in vehicles:
+        keys.enrol(vid, bench_key(vid))
     settings = load_settings(None, data_dir=Path(data_dir), viser=False, **TOKENS)
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))
@@ -138,7 +144,8 @@ def run_bench(browsers: int, seconds: float, rate_hz: float) -> list[Phase]:
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp:
         ports: mp.Queue = ctx.Queue()
-        station = ctx.Process(target=serve_station, args=(tmp, ports), daemon=True)
+        vehicles = [f"bench{n}" for n in (0, 1, browsers)]
+        station = ctx.Process(target=serve_station, args=(tmp, ports, vehicles), daemon=True)
         station.start()
         try:
             port = ports.get(timeout=30)
@@ -153,7 +160,7 @@ def _phase(ctx: Any, port: int, n: int, seconds: float, rate_hz: float) -> Phase
     vid = f"bench{n}"
     url = f"ws://127.0.0.1:{port}/api/agent"
     link = GroundStationLink(
-        url, vid, TOKENS["agent_token"], lambda c: Ack.success(c), queue_size=1024
+        url, vid, bench_key(vid), lambda c: Ack.success(c), queue_size=1024
     )
     link.start()
     deadline = time.monotonic() + 30

@@ -23,14 +23,20 @@ class MissionCheck(BaseModel):
     problems: list[str]
 
 
-def check_mission(doc: dict[str, Any], profile: Profile) -> MissionCheck:
-    """Validate ``doc`` against the flight schema with ``profile``'s v_max."""
+def check_mission(
+    doc: dict[str, Any], profile: Profile
+) -> tuple[MissionCheck, dict[str, Any] | None]:
+    """Validate ``doc`` against the flight schema with ``profile``'s v_max.
+
+    Returns the check and the validated document (the parsed mission dumped back to JSON,
+    defaults filled in: what a vehicle is sent), or None when it is invalid.
+    """
     v_max = profile.down.v_max_m_s
     try:
         mission = mission_from_dict(doc, "mission", v_max)
     except ConfigError as exc:
-        return MissionCheck(valid=False, profile=profile.name, problems=exc.problems)
-    return MissionCheck(
+        return MissionCheck(valid=False, profile=profile.name, problems=exc.problems), None
+    check = MissionCheck(
         valid=True,
         profile=profile.name,
         speed_limit_m_s=mission.speed_limit(v_max),
@@ -38,3 +44,4 @@ def check_mission(doc: dict[str, Any], profile: Profile) -> MissionCheck:
         planned_duration_s=sum(step_seconds(s) for s in mission.steps),
         problems=[],
     )
+    return check, mission.model_dump(mode="json")

@@ -7,19 +7,18 @@ the station and the agent agree on what a valid profile is.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 from pydantic import ValidationError
 
+from groundstation.files import write_atomic
 from onboard_agent.errors import ConfigError
+from onboard_agent.names import NAME_RULE, is_name
 from onboard_agent.radar.cfg import cfg_text
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
 from onboard_agent.tomlio import read_toml, validation_problems
-
-NAME_RE = re.compile(r"^[A-Za-z0-9_.-]{1,40}$")
 
 
 class ProfileNotFoundError(LookupError):
@@ -70,7 +69,7 @@ class ProfileStore:
     def custom(self) -> list[str]:
         if not self.custom_dir.exists():
             return []
-        return sorted(p.stem for p in self.custom_dir.glob("*.toml") if NAME_RE.match(p.stem))
+        return sorted(p.stem for p in self.custom_dir.glob("*.toml") if is_name(p.stem))
 
     def source(self, name: str) -> str:
         if name in self.shipped():
@@ -87,16 +86,21 @@ class ProfileStore:
         return read_toml(self.custom_dir / f"{name}.toml")
 
     def show(self, name: str) -> dict[str, Any]:
+        """The profile described; a custom file that no longer parses is listed as broken."""
         source = self.source(name)
-        profile, problems = check_profile(self.data(name))
+        try:
+            data = self.data(name)
+        except ConfigError as exc:
+            return {"name": name, "source": source, "valid": False, "problems": exc.problems}
+        profile, problems = check_profile(data)
         if profile is None:
             return {"name": name, "source": source, "valid": False, "problems": problems}
         return describe(profile, source, problems)
 
     def save(self, name: str, data: dict[str, Any]) -> dict[str, Any]:
         """Validate and write a custom profile. ValueError names the reason."""
-        if not NAME_RE.match(name):
-            raise ValueError(f"profile name {name!r}: use 1-40 of A-Z a-z 0-9 _ . -")
+        if not is_name(name):
+            raise ValueError(f"profile name {name[:80]!r}: use {NAME_RULE}")
         if name in self.shipped():
             raise ValueError(f"profile {name!r} is shipped and read-only; save under a new name")
         if data.get("name") != name:
@@ -105,8 +109,7 @@ class ProfileStore:
         if profile is None or problems:
             raise ConfigError(problems, f"profile {name}")
         self.custom_dir.mkdir(parents=True, exist_ok=True)
-        with (self.custom_dir / f"{name}.toml").open("wb") as fh:
-            tomli_w.dump(profile.to_toml_dict(), fh)
+        write_atomic(self.custom_dir / f"{name}.toml", tomli_w.dumps(profile.to_toml_dict()))
         return describe(profile, "custom", [])
 
     def delete(self, name: str) -> None:

@@ -15,7 +15,6 @@ batch, and a stopped recording is flushed and closed.
 
 from __future__ import annotations
 
-import re
 import threading
 import time
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from pathlib import Path
 import rerun as rr
 
 from groundstation.worker import Worker
+from onboard_agent.names import NAME_RULE, is_name
 from onboard_agent.runtime.protocol import (
     Avoidance,
     Event,
@@ -36,7 +36,6 @@ from onboard_agent.runtime.protocol import (
     VehicleState,
 )
 
-NAME_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 _LEVELS = {
     "debug": "DEBUG",
     "info": "INFO",
@@ -92,8 +91,8 @@ class Recorder:
     def start(self, name: str | None = None) -> str:
         """Begin a recording; returns its name. ValueError for a bad name or a busy recorder."""
         name = name or time.strftime("gs-%Y%m%d-%H%M%S")
-        if not NAME_RE.match(name):
-            raise ValueError(f"recording name {name!r}: use 1-64 of A-Z a-z 0-9 _ . -")
+        if not is_name(name):
+            raise ValueError(f"recording name {name[:80]!r}: use {NAME_RULE}")
         with self._lock:
             if self._active is not None:
                 raise ValueError(f"recording {self._active!r} is already running; stop it first")
@@ -123,8 +122,8 @@ class Recorder:
         self._worker.close()
 
     def path(self, name: str) -> Path:
-        if not NAME_RE.match(name):
-            raise ValueError(f"recording name {name!r}: use 1-64 of A-Z a-z 0-9 _ . -")
+        if not is_name(name):
+            raise ValueError(f"recording name {name[:80]!r}: use {NAME_RULE}")
         return self.directory / f"{name}.rrd"
 
     def list(self) -> list[RecordingInfo]:
@@ -132,6 +131,8 @@ class Recorder:
             return []
         out = []
         for p in sorted(self.directory.glob("*.rrd")):
+            if not is_name(p.stem):
+                continue
             st = p.stat()
             out.append(RecordingInfo(p.stem, st.st_size, st.st_mtime, p.stem == self._active))
         return out

@@ -1,32 +1,30 @@
-"""Tokens and roles: viewer (read telemetry), operator (also send commands), agent (a vehicle).
+"""Tokens and roles of people: viewer (read telemetry), operator (also send commands).
 
-Tokens are compared in constant time against all three, so the time taken does not tell
-which one (if any) nearly matched. Tokens never appear in URLs: REST uses
-``Authorization: Bearer``, browsers' WebSockets the ``bearer, <token>`` subprotocol pair,
-agents their hello message.
+Vehicles do not use these tokens: each has its own key (:mod:`groundstation.enrolment`).
+Tokens are compared in constant time against both, so the time taken does not tell which
+one (if any) nearly matched. Tokens never appear in URLs: REST uses
+``Authorization: Bearer``, browsers' WebSockets the ``bearer, <token>`` subprotocol pair.
 """
 
 from __future__ import annotations
 
 import enum
-import os
 import secrets
 from dataclasses import dataclass
-from pathlib import Path
 
 import tomli_w
 
+from groundstation.files import PRIVATE, make_private, write_atomic
 from groundstation.settings import Settings
 from onboard_agent.errors import ConfigError
 from onboard_agent.tomlio import read_toml
 
-ROLES = ("operator", "viewer", "agent")
+ROLES = ("operator", "viewer")
 
 
 class Role(enum.IntEnum):
-    """Larger values may do more; the agent role is only valid on the agent endpoint."""
+    """Larger values may do more."""
 
-    AGENT = 0
     VIEWER = 1
     OPERATOR = 2
 
@@ -35,19 +33,14 @@ class Role(enum.IntEnum):
 class Tokens:
     operator: str
     viewer: str
-    agent: str
 
     def role_of(self, token: str | None) -> Role | None:
-        """The role ``token`` grants, or None; constant time over all three."""
+        """The role ``token`` grants, or None; constant time over both."""
         if not token:
             return None
         given = token.encode()
         found = None
-        for role, value in (
-            (Role.OPERATOR, self.operator),
-            (Role.VIEWER, self.viewer),
-            (Role.AGENT, self.agent),
-        ):
+        for role, value in ((Role.OPERATOR, self.operator), (Role.VIEWER, self.viewer)):
             if secrets.compare_digest(given, value.encode()):
                 found = role
         return found
@@ -56,33 +49,32 @@ class Tokens:
 def load_tokens(settings: Settings) -> tuple[Tokens, list[str]]:
     """Tokens from the settings, else from ``<data_dir>/tokens.toml``, else newly generated.
 
-    Returns the tokens and the names of those generated now (to be printed once).
+    Returns the tokens and the names of those generated now (to be printed once). An existing
+    ``tokens.toml`` that others can read is set to 0600 first, with a logged warning.
     """
     path = settings.data_dir / "tokens.toml"
-    stored = read_toml(path) if path.exists() else {}
+    stored: dict[str, object] = {}
+    if path.exists():
+        make_private(path)
+        stored = read_toml(path)
     values: dict[str, str] = {}
     generated: list[str] = []
     for name in ROLES:
         configured = getattr(settings, f"{name}_token")
+        value = stored.get(name)
         if configured is not None:
             values[name] = configured.get_secret_value()
-        elif isinstance(stored.get(name), str) and len(stored[name]) >= 16:
-            values[name] = stored[name]
+        elif isinstance(value, str) and len(value) >= 16:
+            values[name] = value
         else:
             values[name] = secrets.token_urlsafe(24)
             generated.append(name)
     if len(set(values.values())) != len(values):
-        raise ConfigError("operator, viewer and agent tokens must all differ", str(path))
-    for name, value in values.items():
-        if len(value) < 16:
-            raise ConfigError(f"{name}_token: {len(value)} characters, at least 16 needed")
+        raise ConfigError("operator and viewer tokens must differ", str(path))
+    for name, token in values.items():
+        if len(token) < 16:
+            raise ConfigError(f"{name}_token: {len(token)} characters, at least 16 needed")
     if generated:
-        _write_private(path, {n: values[n] for n in ROLES if n in generated or n in stored})
+        kept = {n: values[n] for n in ROLES if n in generated or n in stored}
+        write_atomic(path, tomli_w.dumps(kept), PRIVATE)
     return Tokens(**values), generated
-
-
-def _write_private(path: Path, data: dict[str, str]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as fh:
-        tomli_w.dump(data, fh)

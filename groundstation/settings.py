@@ -21,7 +21,9 @@ from onboard_agent.tomlio import load_model, read_toml
 class Settings(BaseSettings):
     """Everything the station needs to start; units in the field descriptions."""
 
-    model_config = SettingsConfigDict(env_prefix="BATMOBILITY_GS_", extra="forbid")
+    model_config = SettingsConfigDict(
+        env_prefix="BATMOBILITY_GS_", extra="forbid", allow_inf_nan=False
+    )
 
     host: str = Field(default="127.0.0.1", description="HTTP bind address")
     port: int = Field(default=8000, ge=0, le=65535, description="HTTP port (0 = any free)")
@@ -31,7 +33,6 @@ class Settings(BaseSettings):
     web_dir: Path = Field(default=WEB, description="the dashboard's static files")
     operator_token: SecretStr | None = None
     viewer_token: SecretStr | None = None
-    agent_token: SecretStr | None = None
     cors_origins: list[str] = Field(
         default_factory=list, description="extra browser origins allowed (same origin always is)"
     )

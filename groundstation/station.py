@@ -1,4 +1,5 @@
-"""The ground station's state: settings, tokens, vehicles, browser hub, recorder, 3D view.
+"""The ground station's state: settings, tokens, vehicle keys, vehicles, browser hub,
+recorder, 3D view.
 
 One :class:`Station` lives on ``app.state.station`` for the app's lifetime. Agent messages
 enter through :meth:`Station.ingest_text` / :meth:`Station.ingest_heatmap` (validated by the
@@ -21,6 +22,7 @@ import time
 import uuid
 from typing import Any
 
+from groundstation.enrolment import VehicleKeys
 from groundstation.hub import TelemetryHub
 from groundstation.profiles import ProfileStore
 from groundstation.recorder import CommandRecord, Recorder
@@ -46,6 +48,7 @@ class Station:
     def __init__(self, settings: Settings, tokens: Tokens, scene: SceneView | None) -> None:
         self.settings = settings
         self.tokens = tokens
+        self.keys = VehicleKeys.in_dir(settings.data_dir)
         self.scene = scene
         self.hub = TelemetryHub(settings.browser_queue)
         self.vehicles = VehicleRegistry()

@@ -92,7 +92,7 @@ def record_frames(profile: str, seconds: float, out: Path) -> dict[str, Path]:
 
 def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int = 10,
                     record_s: float = 2.0, models_dir: Path | None = None) -> AgentBench:
-    from groundstation.bench import TOKENS, browser_clients, serve_station
+    from groundstation.bench import bench_key, browser_clients, serve_station
     from onboard_agent.demo import SimWorld
 
     res = AgentBench(profile, seconds, browsers)
@@ -101,7 +101,7 @@ def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int 
         captures = record_frames(profile, record_s, Path(tmp) / "captures")
         world = SimWorld(profile, replay=captures)
         ports: mp.Queue[int] = ctx.Queue()
-        station = ctx.Process(target=serve_station, args=(str(Path(tmp) / "gs"), ports),
+        station = ctx.Process(target=serve_station, args=(str(Path(tmp) / "gs"), ports, ["bench"]),
                               daemon=True)
         station.start()
         port = ports.get(timeout=60)
@@ -110,7 +110,7 @@ def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int 
             sources=SourcesConfig(down=world.urls["down"], front=world.urls["front"]),
             mavlink={"connection": f"udpout:127.0.0.1:{world.vehicle_port}"},  # type: ignore[arg-type]
             groundstation=GroundStationConfig(url=f"ws://127.0.0.1:{port}/api/agent",
-                                              token=TOKENS["agent_token"]),
+                                              token=bench_key("bench")),
             recording={"dir": Path(tmp) / "rec"},  # type: ignore[arg-type]
         )
         agent = Agent(cfg).start()

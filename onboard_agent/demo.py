@@ -354,7 +354,6 @@ class StationThread:
         settings = load_settings(
             None, host="127.0.0.1", port=port, data_dir=data_dir, viser=viser,
             operator_token=tokens["operator"], viewer_token=tokens["viewer"],
-            agent_token=tokens["agent"],
         )
         config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port,
                                 log_level="warning", ws_max_size=1 << 20, lifespan="on")
@@ -387,7 +386,12 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
     prof = load_profile(profile)
     world = SimWorld(profile, floor, seed, budget_ms, px4_truth=px4_truth if px4 else None)
     connection = px4 or f"udpout:127.0.0.1:{world.vehicle_port}"
-    tokens = {k: secrets.token_urlsafe(18) for k in ("operator", "viewer", "agent")}
+    tokens = {k: secrets.token_urlsafe(18) for k in ("operator", "viewer")}
+    key = None
+    if station:  # the demo vehicle is enrolled at its own station, with a fresh key
+        from groundstation.enrolment import VehicleKeys
+
+        key = VehicleKeys.in_dir(data_dir).enrol("bat1")
     gs = StationThread(port, data_dir, tokens, viser) if station else None
     cfg = AgentConfig(
         vehicle_id="bat1",
@@ -397,7 +401,7 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
         mavlink={"connection": connection},  # type: ignore[arg-type]
         groundstation=GroundStationConfig(
             url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
-            token=tokens["agent"] if station else None),
+            token=key),
         limits={"max_horizontal_m_s": 0.6, "max_vertical_m_s": 0.6},  # type: ignore[arg-type]
         recording={"dir": data_dir / "recordings"},  # type: ignore[arg-type]
     )

@@ -32,7 +32,7 @@ app = typer.Typer(
 # ``register(app)``; ``train`` creates the ``evaluate`` group that ``agent`` and ``demo``
 # extend.
 COMMAND_MODULES: tuple[str, ...] = (
-    "profiles", "groundstation", "mission", "px4", "record", "sim",
+    "profiles", "groundstation", "vehicles", "mission", "px4", "record", "sim",
     "train", "agent", "demo", "bench", "bench_radar", "bench_models",
 )
 

@@ -1,5 +1,6 @@
-"""Helpers for the ground-station tests: known tokens, settings, and a real uvicorn on
-127.0.0.1 (a unique module name, so other test folders' conftest files never shadow it)."""
+"""Helpers for the ground-station tests: known tokens, enrolled test vehicles with known keys,
+settings, and a real uvicorn on 127.0.0.1 (a unique module name, so other test folders'
+conftest files never shadow it)."""
 
 from __future__ import annotations
 
@@ -13,13 +14,20 @@ from pathlib import Path
 import uvicorn
 from fastapi import FastAPI
 
+from groundstation.enrolment import VehicleKeys
 from groundstation.settings import Settings, load_settings
 
-OPERATOR, VIEWER, AGENT = (
-    "operator-token-0123456789",
-    "viewer-token-0123456789",
-    "agent-token-0123456789",
-)
+OPERATOR, VIEWER = ("operator-token-0123456789", "viewer-token-0123456789")
+TEST_VEHICLES = ("sim1", "sim2", "v1", "v2", "v3", "v4", "fast", "v")
+"""Enrolled by :func:`make_settings`, each with the key :func:`agent_key` gives."""
+
+
+def agent_key(vehicle_id: str = "sim1") -> str:
+    """The key a test vehicle is enrolled with (fixed, so tests can say hello without I/O)."""
+    return f"test-key-{vehicle_id}-".ljust(40, "0")
+
+
+AGENT = agent_key("sim1")
 OP_HEADERS = {"Authorization": f"Bearer {OPERATOR}"}
 VIEW_HEADERS = {"Authorization": f"Bearer {VIEWER}"}
 
@@ -29,11 +37,13 @@ def make_settings(data_dir: Path, **kw: object) -> Settings:
         data_dir=data_dir,
         operator_token=OPERATOR,
         viewer_token=VIEWER,
-        agent_token=AGENT,
         viser=False,
         command_timeout_s=3.0,
     )
     base.update(kw)
+    keys = VehicleKeys.in_dir(data_dir)
+    for vid in TEST_VEHICLES:
+        keys.enrol(vid, agent_key(vid))
     return load_settings(None, **base)
 
 

@@ -47,14 +47,16 @@ def concrete(path: str) -> str:
 def test_every_route_needs_a_token(client: TestClient):
     routes = api_routes(client)
     assert len(routes) >= 20
-    bad = ({}, {"Authorization": "Bearer wrong-token-wrong-token"}, {"Authorization": OPERATOR})
+    bad = (
+        {},
+        {"Authorization": "Bearer wrong-token-wrong-token"},
+        {"Authorization": OPERATOR},
+        {"Authorization": f"Bearer {AGENT}"},  # a vehicle's key is no token for people
+    )
     for method, path in routes:
         for headers in bad:
             r = client.request(method, concrete(path), headers=headers, json={})
             assert r.status_code == 401, (method, path, headers, r.text)
-        agent = {"Authorization": f"Bearer {AGENT}"}
-        r = client.request(method, concrete(path), json={}, headers=agent)
-        assert r.status_code == 403, (method, path)
 
 
 def test_viewer_may_read_but_not_command(client: TestClient):
@@ -87,8 +89,10 @@ def test_websockets_need_tokens(client: TestClient):
 @pytest.mark.parametrize(
     "first, reason",
     [
-        (hello(token="x" * 20), "invalid agent token"),
-        (hello(token=OPERATOR), "invalid agent token"),  # operator token is not an agent token
+        (hello(token="x" * 20), "not enrolled here or wrong key"),
+        (hello(token=OPERATOR), "not enrolled here or wrong key"),  # no person's token
+        (hello(vid="v1"), "not enrolled here or wrong key"),  # sim1's key is not v1's
+        (hello(vid="ghost"), "not enrolled here or wrong key"),
         (hello().replace('"version":1', '"version":2'), "protocol version 2 not supported"),
         ('{"type": "flow"}', "flow.t"),
         ("not json", "Invalid JSON"),
@@ -222,14 +226,14 @@ def test_cors_is_closed_unless_configured(tmp_path: Path):
 
 
 def test_tokens_generated_once_and_private(tmp_path: Path, capsys):
-    settings = make_settings(tmp_path, operator_token=None, viewer_token=None, agent_token=None)
+    settings = make_settings(tmp_path, operator_token=None, viewer_token=None)
     create_app(settings)
     printed = capsys.readouterr().err
     path = tmp_path / "tokens.toml"
     stored = read_toml(path)
     assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
-    assert len({stored["operator"], stored["viewer"], stored["agent"]}) == 3
-    for name in ("operator", "viewer", "agent"):
+    assert len({stored["operator"], stored["viewer"]}) == 2
+    for name in ("operator", "viewer"):
         assert stored[name] in printed
     create_app(settings)  # second start: same tokens, nothing printed
     assert capsys.readouterr().err == ""

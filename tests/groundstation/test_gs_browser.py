@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from gs_helpers import AGENT, OPERATOR, VIEWER, LiveStation, make_settings, serve
+from gs_helpers import AGENT, OPERATOR, VIEWER, LiveStation, agent_key, make_settings, serve
 from gs_vehicle import SyntheticVehicle, connected_vehicle
 
 from groundstation.app import create_app
@@ -183,7 +183,7 @@ def test_viewer_sees_but_cannot_command(browser, live, vehicle):  # type: ignore
 
 
 def test_reconnects_after_agent_restart_and_reload(browser, live):  # type: ignore[no-untyped-def]
-    first = SyntheticVehicle(live.agent_url, AGENT, vehicle_id="sim2").start()
+    first = SyntheticVehicle(live.agent_url, agent_key("sim2"), vehicle_id="sim2").start()
     assert first.link.wait_connected(5)
     p = Page(browser, live, OPERATOR)
     pg = p.page
@@ -192,7 +192,7 @@ def test_reconnects_after_agent_restart_and_reload(browser, live):  # type: igno
         sync_api.expect(pg.locator("#link-badge")).to_have_text("sim2 connected")
         first.stop()
         sync_api.expect(pg.locator("#link-badge")).to_have_text("sim2 LOST", timeout=5000)
-        second = SyntheticVehicle(live.agent_url, AGENT, vehicle_id="sim2").start()
+        second = SyntheticVehicle(live.agent_url, agent_key("sim2"), vehicle_id="sim2").start()
         try:
             sync_api.expect(pg.locator("#link-badge")).to_have_text(
                 "sim2 connected", timeout=10_000

@@ -1,5 +1,7 @@
 """``batmobility groundstation`` as a real process: tokens printed once at first start and
-usable, and a recording survives the station being killed mid-flight."""
+usable, a vehicle enrolled with ``batmobility vehicles enrol`` while it runs connects with the
+printed key (and is closed once ``vehicles revoke`` removes it), and a recording survives the
+station being killed mid-flight."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import os
 import re
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import time
@@ -44,6 +47,11 @@ def start(data_dir: Path, port: int) -> subprocess.Popen[str]:
     )
 
 
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-c", "from onboard_agent.cli import main; main()", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+
+
 def wait_up(port: int, token: str) -> None:
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline:
@@ -67,12 +75,21 @@ def test_first_start_prints_tokens_and_a_kill_keeps_the_recording(tmp_path: Path
         assert proc.stdout is not None
         banner = "".join(proc.stdout.readline() for _ in range(5))
         tokens = read_toml(tmp_path / "tokens.toml")
-        for name in ("operator", "viewer", "agent"):
+        assert set(tokens) == {"operator", "viewer"}
+        for name in ("operator", "viewer"):
             assert re.search(rf"{name}\s+{re.escape(tokens[name])}", banner)
         assert f"http://127.0.0.1:{port}/#token={tokens['operator']}" in banner
         wait_up(port, tokens["viewer"])
         op = {"Authorization": f"Bearer {tokens['operator']}"}
-        vehicle = SyntheticVehicle(f"ws://127.0.0.1:{port}/api/agent", tokens["agent"]).start()
+        enrolled = cli("vehicles", "enrol", "sim1", "--data-dir", str(tmp_path))
+        assert enrolled.returncode == 0, enrolled.stderr
+        key = enrolled.stdout.strip().splitlines()[-1]
+        keys_file = tmp_path / "vehicle_keys.toml"
+        assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
+        assert key not in keys_file.read_text()  # only its digest is stored
+        listed = cli("vehicles", "list", "--data-dir", str(tmp_path))
+        assert listed.stdout.startswith("sim1\t")
+        vehicle = SyntheticVehicle(f"ws://127.0.0.1:{port}/api/agent", key).start()
         try:
             assert vehicle.link.wait_connected(10)
             r = httpx.post(
@@ -93,6 +110,10 @@ def test_first_start_prints_tokens_and_a_kill_keeps_the_recording(tmp_path: Path
         # second start: same tokens, nothing printed about tokens
         proc = start(tmp_path, port)
         wait_up(port, tokens["viewer"])
+        assert cli("vehicles", "revoke", "sim1", "--data-dir", str(tmp_path)).returncode == 0
+        assert cli("vehicles", "list", "--data-dir", str(tmp_path)).stdout == ""
+        again = cli("vehicles", "revoke", "sim1", "--data-dir", str(tmp_path))
+        assert again.returncode == 2 and "not enrolled" in again.stderr
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
         assert tokens["operator"] not in out and "Generated" not in out

@@ -7,7 +7,7 @@ import time
 
 import httpx
 import pytest
-from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, make_settings, serve
+from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, agent_key, make_settings, serve
 from gs_vehicle import SyntheticVehicle
 
 from groundstation.app import create_app
@@ -64,7 +64,7 @@ def test_viewer_cannot_command(live: LiveStation, vehicle: SyntheticVehicle):
         ({}, 401),
         ({"Authorization": "Bearer nope-nope-nope-nope"}, 401),
         (VIEW_HEADERS, 403),
-        ({"Authorization": f"Bearer {AGENT}"}, 403),
+        ({"Authorization": f"Bearer {AGENT}"}, 401),
     ):
         r = httpx.post(f"{live.http}/api/vehicles/sim1/land", headers=headers)
         assert r.status_code == code
@@ -84,7 +84,7 @@ def test_bad_agent_token_is_rejected(live: LiveStation):
     try:
         wait_for(lambda: link.stats()["rejected"] >= 1)
         assert not link.connected
-        assert "invalid agent token" in link.last_error
+        assert "not enrolled here or wrong key" in link.last_error
         assert "intruder" not in live.station.vehicles.sessions
     finally:
         link.stop()
@@ -94,12 +94,12 @@ def test_agent_restart_recovers(live: LiveStation):
     def handler(c: Command) -> Ack:
         return Ack.success(c)
 
-    first = GroundStationLink(live.agent_url, "v2", AGENT, handler)
+    first = GroundStationLink(live.agent_url, "v2", agent_key("v2"), handler)
     first.start()
     assert first.wait_connected(5)
     first.stop()
     wait_for(lambda: not live.station.vehicles.sessions["v2"].connected)
-    second = GroundStationLink(live.agent_url, "v2", AGENT, handler)
+    second = GroundStationLink(live.agent_url, "v2", agent_key("v2"), handler)
     second.start()
     try:
         assert second.wait_connected(5)
@@ -114,7 +114,12 @@ def test_link_reconnects_after_station_restart(tmp_path):
     gen = serve(app)
     live = next(gen)
     link = GroundStationLink(
-        live.agent_url, "v3", AGENT, lambda c: Ack.success(c), backoff_min_s=0.05, backoff_max_s=0.2
+        live.agent_url,
+        "v3",
+        agent_key("v3"),
+        lambda c: Ack.success(c),
+        backoff_min_s=0.05,
+        backoff_max_s=0.2,
     )
     link.start()
     try:
@@ -135,7 +140,7 @@ def test_link_reconnects_after_station_restart(tmp_path):
 def test_send_never_blocks_and_counts_drops():
     # no station at all: the queue fills, the oldest items are dropped and counted
     link = GroundStationLink(
-        "ws://127.0.0.1:9/api/agent", "v4", AGENT, lambda c: Ack.success(c), queue_size=8
+        "ws://127.0.0.1:9/api/agent", "v4", agent_key("v4"), lambda c: Ack.success(c), queue_size=8
     )
     link.start()
     try:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import viser
-from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, make_settings, serve
+from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, agent_key, make_settings, serve
 from gs_vehicle import SyntheticVehicle
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
@@ -56,7 +56,7 @@ def test_frozen_browser_loses_frames_others_get_all(tmp_path: Path):
     gen = serve(create_app(make_settings(tmp_path, browser_queue=16)))
     live = next(gen)
     link = GroundStationLink(
-        live.agent_url, "fast", AGENT, lambda c: Ack.success(c), queue_size=4096
+        live.agent_url, "fast", agent_key("fast"), lambda c: Ack.success(c), queue_size=4096
     )
     link.start()
     assert link.wait_connected(5)
@@ -108,7 +108,7 @@ def test_tokens_never_reach_the_access_log(tmp_path: Path, capfd):
         url = f"ws://127.0.0.1:{live.port}/api/vehicles/x/stream"
         with connect(url, subprotocols=["bearer", VIEWER]) as ws:
             ws.recv(timeout=5)
-        link = GroundStationLink(live.agent_url, "v", AGENT, lambda c: Ack.success(c))
+        link = GroundStationLink(live.agent_url, "v", agent_key("v"), lambda c: Ack.success(c))
         link.start()
         assert link.wait_connected(5)
         link.stop()

@@ -1,9 +1,12 @@
 """The agent endpoint: vehicles connect here (protocol: onboard_agent.runtime.protocol).
 
-The connection is accepted, then the first frame must be a valid hello with the agent token
-and this protocol version within ``hello_timeout_s``; otherwise a ``reject`` with the reason
-is sent and the socket closed with code 1008 (policy violation). Nothing from an
-unauthenticated connection reaches the hub, a browser or a recording.
+The connection is accepted, then the first frame must be a valid hello with this protocol
+version and the key enrolled for its ``vehicle_id`` (:mod:`groundstation.enrolment`) within
+``hello_timeout_s``; otherwise a ``reject`` with the reason is sent and the socket closed with
+code 1008 (policy violation). A refused hello never touches the connected vehicle of that id,
+and nothing from an unauthenticated connection reaches the hub, a browser or a recording.
+While connected, the key is checked again every ``KEY_RECHECK_S`` seconds, so revoking it
+closes the connection.
 """
 
 from __future__ import annotations
@@ -15,7 +18,6 @@ import time
 from fastapi import APIRouter, WebSocket, status
 
 from groundstation.api.ws import until_first
-from groundstation.security import Role
 from groundstation.station import Station
 from groundstation.vehicles import VehicleSession
 from onboard_agent.runtime.protocol import (
@@ -30,6 +32,7 @@ from onboard_agent.runtime.protocol import (
 
 router = APIRouter(tags=["agent"])
 log = logging.getLogger(__name__)
+KEY_RECHECK_S = 2.0
 
 
 @router.websocket("/api/agent")
@@ -42,15 +45,22 @@ async def agent_link(ws: WebSocket) -> None:
             await _reject(ws, hello)
         return
     session = station.connect(hello)
+    revoked = asyncio.Event()
     try:
         await ws.send_text(encode(Welcome(vehicle_id=hello.vehicle_id, server_time=time.time())))
         await until_first(
-            _commands(ws, session), _telemetry(ws, station, session), session.kicked.wait()
+            _commands(ws, session),
+            _telemetry(ws, station, session),
+            session.kicked.wait(),
+            _key_watch(station, hello, revoked),
         )
     finally:
         station.disconnect(session)
         if session.kicked.is_set():
             await ws.close(status.WS_1008_POLICY_VIOLATION, "replaced by a newer connection")
+        elif revoked.is_set():
+            log.warning("vehicle %s: key revoked, connection closed", hello.vehicle_id)
+            await ws.close(status.WS_1008_POLICY_VIOLATION, "vehicle key revoked")
 
 
 async def _hello(ws: WebSocket, station: Station) -> Hello | str | None:
@@ -74,9 +84,23 @@ async def _hello(ws: WebSocket, station: Station) -> Hello | str | None:
         return (
             f"protocol version {msg.version} not supported; this station speaks {PROTOCOL_VERSION}"
         )
-    if station.tokens.role_of(msg.token) != Role.AGENT:
-        return "invalid agent token"
+    if not station.keys.check(msg.vehicle_id, msg.token):
+        log.warning(
+            "vehicle %s: hello with a key that is not its enrolled one (enrol or re-key it "
+            "with `batmobility vehicles enrol %s`)",
+            msg.vehicle_id,
+            msg.vehicle_id,
+        )
+        return f"vehicle {msg.vehicle_id!r}: not enrolled here or wrong key"
     return msg
+
+
+async def _key_watch(station: Station, hello: Hello, revoked: asyncio.Event) -> None:
+    """Set ``revoked`` and return once the vehicle's key is no longer valid (revoked or
+    re-keyed)."""
+    while station.keys.check(hello.vehicle_id, hello.token):
+        await asyncio.sleep(KEY_RECHECK_S)
+    revoked.set()
 
 
 async def _reject(ws: WebSocket, reason: str) -> None:

@@ -20,6 +20,7 @@ from groundstation.missions import MissionCheck, check_mission
 from groundstation.profiles import ProfileNotFoundError, check_profile
 from groundstation.station import Station
 from groundstation.vehicles import VehicleUnavailableError
+from onboard_agent.names import NAME_PATTERN as MISSION_NAME
 from onboard_agent.radar.profile import Profile
 from onboard_agent.runtime.protocol import (
     NAME_PATTERN,
@@ -34,15 +35,15 @@ router = APIRouter(tags=["missions"], responses=AUTH_RESPONSES)
 
 
 class ValidateRequest(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     mission: dict[str, Any] = Field(description="the mission document (flight schema, as JSON)")
     profile: str = Field(default="40hz", pattern=NAME_PATTERN, description="for the v_max limit")
 
 
 class UploadRequest(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     mission: dict[str, Any] = Field(description="the mission document (flight schema, as JSON)")
-    mission_id: str = Field(default="mission", pattern=NAME_PATTERN)
+    mission_id: str = Field(default="mission", pattern=MISSION_NAME)
 
 
 class MissionStatus(BaseModel):
@@ -67,7 +68,7 @@ def _profile(station: Station, name: str) -> Profile:
 def validate(_: ViewerDep, station: StationDep, req: ValidateRequest) -> MissionCheck:
     """Check a mission against the flight schema (speed limit from ``profile``'s v_max)
     without sending it anywhere."""
-    return check_mission(req.mission, _profile(station, req.profile))
+    return check_mission(req.mission, _profile(station, req.profile))[0]
 
 
 @router.post(
@@ -77,20 +78,18 @@ def validate(_: ViewerDep, station: StationDep, req: ValidateRequest) -> Mission
 async def upload(
     _: OperatorDep, station: StationDep, req: UploadRequest, vehicle_id: str = VehicleId
 ) -> Ack:
-    """Validate with the vehicle's current profile, then upload; the vehicle re-validates and
-    its ack has the final word."""
+    """Validate with the vehicle's current profile, then upload the validated document (not
+    the one sent); the vehicle re-validates and its ack has the final word."""
     try:
         session = station.vehicles.get(vehicle_id)
     except VehicleUnavailableError as exc:
         raise HTTPException(exc.status, str(exc)) from None
-    check = check_mission(req.mission, _profile(station, station.vehicle_profile(session)))
-    if not check.valid:
+    check, doc = check_mission(req.mission, _profile(station, station.vehicle_profile(session)))
+    if doc is None:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, check.problems)
-    ack = await relay(
-        station, vehicle_id, MissionUpload(mission_id=req.mission_id, mission=req.mission)
-    )
+    ack = await relay(station, vehicle_id, MissionUpload(mission_id=req.mission_id, mission=doc))
     if ack.ok:
-        session.mission, session.mission_id = req.mission, req.mission_id
+        session.mission, session.mission_id = doc, req.mission_id
     return ack
 
 

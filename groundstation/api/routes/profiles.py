@@ -19,7 +19,8 @@ from groundstation.api.deps import (
 from groundstation.profiles import ProfileNotFoundError, check_profile, describe
 from groundstation.vehicles import VehicleUnavailableError
 from onboard_agent.errors import ConfigError
-from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, ProfileEdit, ProfileSwitch
+from onboard_agent.names import NAME_PATTERN
+from onboard_agent.runtime.protocol import Ack, ProfileEdit, ProfileSwitch
 
 router = APIRouter(tags=["profiles"], responses=AUTH_RESPONSES)
 ProfileName = Path(pattern=NAME_PATTERN)
@@ -42,7 +43,7 @@ class Validation(BaseModel):
 
 
 class SwitchRequest(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     profile: str = Field(pattern=NAME_PATTERN, description="shipped or custom profile name")
 
 

@@ -15,11 +15,11 @@ from groundstation.api.deps import (
     ViewerDep,
     relay,
 )
-from groundstation.recorder import NAME_RE
+from onboard_agent.names import NAME_PATTERN as NAMES
 from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, RecordingSwitch
 
 router = APIRouter(tags=["recordings"], responses=AUTH_RESPONSES)
-REC_PATTERN = NAME_RE.pattern
+REC_PATTERN = NAMES
 
 
 class Recording(BaseModel):
@@ -36,7 +36,7 @@ class Recordings(BaseModel):
 
 
 class StartRequest(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     name: str | None = Field(default=None, pattern=REC_PATTERN)
 
 
@@ -45,7 +45,7 @@ class RecordingName(BaseModel):
 
 
 class OnboardRequest(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     on: bool
 
 
