@@ -1,9 +1,12 @@
 """Assembles the ground-station app: middleware, routers, the dashboard, the lifespan.
 
 ``create_app(settings)`` loads (or generates and prints once) the tokens, then builds the
-FastAPI app. The lifespan starts the viser 3D view and the recorder and stops them again.
-CORS is closed by default (the dashboard is same-origin); ``cors_origins`` opens it to named
-origins only, for GET/POST/PUT/DELETE with the Authorization and Content-Type headers.
+FastAPI app (Swagger UI at ``/docs`` only with ``docs = true``: it loads from a CDN; the
+schema at ``/openapi.json`` is always there). Every HTTP response carries the security
+headers of :mod:`groundstation.headers`. The lifespan starts the viser 3D view and the
+recorder and stops them again. CORS is closed by default (the dashboard is same-origin);
+``cors_origins`` opens it to named origins only, for GET/POST/PUT/DELETE with the
+Authorization and Content-Type headers.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
 from groundstation.api.routes import agent, auth, missions, profiles, recordings, vehicles, viz
+from groundstation.headers import SecurityHeaders, dashboard_csp
 from groundstation.limits import BodyLimit
 from groundstation.scene import SceneView
 from groundstation.security import load_tokens
@@ -43,6 +47,8 @@ def create_app(settings: Settings) -> FastAPI:
             station.close()
 
     app = FastAPI(
+        docs_url="/docs" if settings.docs else None,
+        redoc_url=None,
         title="BatMobility ground station",
         version=__version__,
         description="Vehicles, profiles, missions and recordings of the BatMobility agents. "
@@ -50,6 +56,7 @@ def create_app(settings: Settings) -> FastAPI:
         lifespan=lifespan,
     )
     app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
+    app.add_middleware(SecurityHeaders, csp=dashboard_csp(settings.web_dir / "index.html"))
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,
@@ -84,6 +91,7 @@ def _announce(settings: Settings, operator: str, viewer: str, new: list[str]) ->
     lines = [f"Generated ground-station tokens (kept in {settings.data_dir / 'tokens.toml'}):"]
     lines += [f"  {name:8s} {shown[name]}" for name in new]
     if "operator" in new:
-        lines.append(f"Dashboard: http://{settings.host}:{settings.port}/#token={operator}")
+        scheme = "https" if settings.tls else "http"
+        lines.append(f"Dashboard: {scheme}://{settings.host}:{settings.port}/#token={operator}")
     lines.append("Vehicles connect with their own keys: batmobility vehicles enrol <vehicle_id>")
     print("\n".join(lines), file=sys.stderr, flush=True)

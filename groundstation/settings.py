@@ -8,10 +8,11 @@ at first start and kept in ``<data_dir>/tokens.toml`` (mode 0600).
 
 from __future__ import annotations
 
+import ipaddress
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from onboard_agent.paths import WEB
@@ -38,8 +39,37 @@ class Settings(BaseSettings):
     )
     max_request_bytes: int = Field(default=1 << 20, ge=1024, le=64 << 20)
     browser_queue: int = Field(default=256, ge=1, le=100_000, description="messages per browser")
+    streams_per_token: int = Field(
+        default=16, ge=1, le=1000, description="browser streams open at once with one token"
+    )
+    vehicle_expiry_s: float = Field(
+        default=3600.0, gt=0, le=30 * 86400, description="a disconnected vehicle is forgotten, s"
+    )
+    docs: bool = Field(default=False, description="serve Swagger UI at /docs (loads a CDN)")
+    certfile: Path | None = Field(default=None, description="TLS certificate (PEM)")
+    keyfile: Path | None = Field(default=None, description="TLS private key (PEM)")
     command_timeout_s: float = Field(default=10.0, gt=0, le=300)
     hello_timeout_s: float = Field(default=5.0, gt=0, le=60)
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.certfile is None) != (self.keyfile is None):
+            raise ValueError("certfile and keyfile: give both (TLS) or neither")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        return self.certfile is not None
+
+    def exposure_warning(self) -> str | None:
+        """A loud warning when the station listens beyond loopback without TLS."""
+        if self.tls or _loopback(self.host):
+            return None
+        return (
+            f"WARNING: listening on {self.host} without TLS: tokens, commands and telemetry "
+            "cross the network in clear text and anyone on it can read them. Give --certfile/"
+            "--keyfile, or bind 127.0.0.1 and reach the station through an SSH tunnel or VPN."
+        )
 
     @property
     def recordings_dir(self) -> Path:
@@ -49,6 +79,15 @@ class Settings(BaseSettings):
     def profiles_dir(self) -> Path:
         """Custom profiles saved from the dashboard."""
         return self.data_dir / "profiles"
+
+
+def _loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def load_settings(path: Path | None = None, **overrides: Any) -> Settings:

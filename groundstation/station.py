@@ -20,6 +20,7 @@ import json
 import logging
 import time
 import uuid
+from collections import Counter
 from typing import Any
 
 from groundstation.enrolment import VehicleKeys
@@ -27,7 +28,7 @@ from groundstation.hub import TelemetryHub
 from groundstation.profiles import ProfileStore
 from groundstation.recorder import CommandRecord, Recorder
 from groundstation.scene import SceneView
-from groundstation.security import Tokens
+from groundstation.security import Role, Tokens
 from groundstation.settings import Settings
 from groundstation.vehicles import VehicleRegistry, VehicleSession
 from onboard_agent.runtime.protocol import (
@@ -51,11 +52,13 @@ class Station:
         self.keys = VehicleKeys.in_dir(settings.data_dir)
         self.scene = scene
         self.hub = TelemetryHub(settings.browser_queue)
-        self.vehicles = VehicleRegistry()
+        self.vehicles = VehicleRegistry(settings.vehicle_expiry_s)
         self.recorder = Recorder(settings.recordings_dir)
         self.profiles = ProfileStore(settings.profiles_dir)
         self.started = time.time()
-        self.viz_sessions: dict[str, float] = {}  # 3D-view session key -> expiry (monotonic s)
+        # per token (role): 3D-view session key -> expiry (monotonic s)
+        self.viz_sessions: dict[Role, dict[str, float]] = {}
+        self.streams: Counter[Role] = Counter()  # browser streams open, per token (role)
 
     def close(self) -> None:
         self.recorder.close()
@@ -144,7 +147,7 @@ class Station:
     def snapshot(self, vehicle_id: str) -> list[str | bytes]:
         """What a newly connected browser gets first: link state, latest of each type,
         recent events and the last heatmap of each kind."""
-        session = self.vehicles.sessions.get(vehicle_id)
+        session = self.vehicles.current().get(vehicle_id)
         if session is None:
             return [
                 json.dumps(

@@ -2,8 +2,10 @@
 
 A vehicle is known by the ``vehicle_id`` of its hello. A second connection with the same id
 (an agent that restarted before the old socket timed out) replaces the first, whose pending
-commands fail with "vehicle reconnected". State is kept after a disconnect so the dashboard
-and REST can still show the last values, marked ``connected = false``.
+commands fail with "vehicle reconnected" (only a hello with that vehicle's own key gets this
+far, see ``api/routes/agent.py``). State is kept after a disconnect so the dashboard and REST
+can still show the last values, marked ``connected = false``, for ``expiry_s`` seconds after
+the vehicle was last heard; then it is forgotten.
 """
 
 from __future__ import annotations
@@ -82,10 +84,25 @@ class VehicleSession:
 
 @dataclass
 class VehicleRegistry:
+    expiry_s: float = 3600.0
+    """A disconnected vehicle last heard longer ago than this is forgotten (s)."""
     sessions: dict[str, VehicleSession] = field(default_factory=dict)
+
+    def expire(self) -> None:
+        """Forget disconnected vehicles not heard from for ``expiry_s``."""
+        cutoff = time.time() - self.expiry_s
+        gone = [v for v, s in self.sessions.items() if not s.connected and s.last_seen < cutoff]
+        for vid in gone:
+            del self.sessions[vid]
+
+    def current(self) -> dict[str, VehicleSession]:
+        """The sessions still remembered (connected, or disconnected for under ``expiry_s``)."""
+        self.expire()
+        return self.sessions
 
     def attach(self, hello: Hello) -> VehicleSession:
         """Register a new connection, replacing (and kicking) an older one with the same id."""
+        self.expire()
         old = self.sessions.get(hello.vehicle_id)
         if old is not None and old.connected:
             old.connected = False
@@ -99,10 +116,11 @@ class VehicleRegistry:
 
     def detach(self, session: VehicleSession) -> None:
         session.connected = False
+        session.last_seen = time.time()
         session.fail_pending("vehicle disconnected")
 
     def get(self, vehicle_id: str) -> VehicleSession:
-        session = self.sessions.get(vehicle_id)
+        session = self.current().get(vehicle_id)
         if session is None:
             known = ", ".join(sorted(self.sessions)) or "none"
             raise VehicleUnavailableError(vehicle_id, f"unknown vehicle (known: {known})", 404)

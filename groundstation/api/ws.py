@@ -34,6 +34,18 @@ async def until_disconnect(ws: WebSocket) -> None:
             return
 
 
+def same_origin(ws: WebSocket, allowed: list[str]) -> bool:
+    """True when the handshake's ``Origin`` is the station's own (scheme, host and port of
+    the request) or one of ``allowed``. A missing Origin is refused: only browsers carry
+    cookies, and browsers always send it."""
+    origin = ws.headers.get("origin")
+    if origin is None:
+        return False
+    scheme = "https" if ws.url.scheme == "wss" else "http"
+    host = ws.headers.get("host", "")
+    return origin == f"{scheme}://{host}" or origin in allowed
+
+
 async def send_frame(ws: WebSocket, frame: str | bytes) -> None:
     if isinstance(frame, bytes):
         await ws.send_bytes(frame)

@@ -26,12 +26,18 @@ def groundstation(
     ] = None,
     viser_port: Annotated[int | None, typer.Option(help="port of the viser 3D view")] = None,
     no_viser: Annotated[bool, typer.Option("--no-viser", help="run without the 3D view")] = False,
+    certfile: Annotated[
+        Path | None, typer.Option(help="TLS certificate (PEM); serve https:// and wss://")
+    ] = None,
+    keyfile: Annotated[Path | None, typer.Option(help="TLS private key (PEM)")] = None,
 ) -> None:
     """Run the ground station: REST + WebSocket API, the browser dashboard, the viser 3D
     view and rerun recordings. Agents connect to ws://HOST:PORT/api/agent.
 
     Tokens not set in the settings file or environment (BATMOBILITY_GS_OPERATOR_TOKEN,
-    ..._VIEWER_TOKEN, ..._AGENT_TOKEN) are generated at first start and printed once.
+    ..._VIEWER_TOKEN) are generated at first start and printed once. Vehicles need their own
+    keys: `batmobility vehicles enrol <vehicle_id>`. Binding beyond loopback without
+    --certfile/--keyfile prints a warning.
     """
     import uvicorn
 
@@ -45,9 +51,22 @@ def groundstation(
         data_dir=data_dir,
         viser_port=viser_port,
         viser=False if no_viser else None,
+        certfile=certfile,
+        keyfile=keyfile,
     )
+    warning = settings.exposure_warning()
+    if warning:
+        typer.echo(warning, err=True)
     app = create_app(settings)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info", ws_max_size=1 << 20)
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        ws_max_size=1 << 20,
+        ssl_certfile=settings.certfile,
+        ssl_keyfile=settings.keyfile,
+    )
 
 
 def bench_groundstation(

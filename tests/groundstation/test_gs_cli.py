@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import signal
 import socket
 import stat
@@ -29,7 +30,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start(data_dir: Path, port: int) -> subprocess.Popen[str]:
+def start(data_dir: Path, port: int, *extra: str) -> subprocess.Popen[str]:
     cmd = [
         sys.executable,
         "-c",
@@ -40,6 +41,7 @@ def start(data_dir: Path, port: int) -> subprocess.Popen[str]:
         "--data-dir",
         str(data_dir),
         "--no-viser",
+        *extra,
     ]
     env = {k: v for k, v in os.environ.items() if not k.startswith("BATMOBILITY_GS_")}
     return subprocess.Popen(
@@ -121,3 +123,40 @@ def test_first_start_prints_tokens_and_a_kill_keeps_the_recording(tmp_path: Path
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make a cert")
+def test_tls_serves_https_and_the_warning_names_plain_http(tmp_path: Path):
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
+         "-keyout", str(key), "-out", str(cert), "-subj", "/CN=127.0.0.1",
+         "-addext", "subjectAltName=IP:127.0.0.1"],
+        check=True, capture_output=True, timeout=60,
+    )  # fmt: skip
+    port = free_port()
+    proc = start(tmp_path, port, "--certfile", str(cert), "--keyfile", str(key))
+    try:
+        assert proc.stdout is not None
+        banner = "".join(proc.stdout.readline() for _ in range(4))
+        assert f"https://127.0.0.1:{port}/#token=" in banner and "WARNING" not in banner
+        token = read_toml(tmp_path / "tokens.toml")["viewer"]
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                r = httpx.get(
+                    f"https://127.0.0.1:{port}/api/auth",
+                    headers={"Authorization": f"Bearer {token}"},
+                    verify=str(cert),
+                )
+                break
+            except httpx.ConnectError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        assert r.status_code == 200 and r.json() == {"role": "viewer"}
+        with pytest.raises(httpx.HTTPError):  # plain http is not served on the TLS port
+            httpx.get(f"http://127.0.0.1:{port}/api/auth", timeout=3)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)

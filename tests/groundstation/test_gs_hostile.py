@@ -278,3 +278,185 @@ def test_a_failed_atomic_write_keeps_the_old_file(tmp_path: Path):
 def test_agent_key_on_its_own_does_not_open_rest(client: TestClient):
     r = client.get("/api/vehicles", headers={"Authorization": f"Bearer {AGENT}"})
     assert r.status_code == 401
+
+
+# ---- serving --------------------------------------------------------------------------------
+def test_dashboard_and_api_carry_security_headers(client: TestClient):
+    page = client.get("/")
+    csp = page.headers["content-security-policy"]
+    assert "default-src 'self'" in csp and "frame-ancestors 'none'" in csp
+    assert "'unsafe-inline'" not in csp and "'sha256-" in csp  # the import map, by its hash
+    for r in (page, client.get("/api/auth", headers=VIEW_HEADERS), client.get("/nope")):
+        assert r.headers["x-frame-options"] == "DENY"
+        assert r.headers["referrer-policy"] == "no-referrer"
+        assert r.headers["x-content-type-options"] == "nosniff"
+
+
+def test_import_map_hash_matches_the_page(client: TestClient):
+    import base64
+    import hashlib
+    import re
+
+    page = client.get("/").text
+    body = re.search(r'<script type="importmap">(.*?)</script>', page, re.S)
+    assert body is not None
+    digest = base64.b64encode(hashlib.sha256(body.group(1).encode()).digest()).decode()
+    assert f"'sha256-{digest}'" in client.get("/").headers["content-security-policy"]
+
+
+def test_api_docs_page_is_off_by_default(client: TestClient, tmp_path: Path):
+    assert client.get("/docs").status_code == 404
+    assert client.get("/openapi.json").status_code == 200  # the schema holds no data
+    with TestClient(create_app(make_settings(tmp_path / "d", docs=True))) as c:
+        assert c.get("/docs").status_code == 200
+
+
+def test_binding_beyond_loopback_without_tls_warns(tmp_path: Path):
+    for host in ("0.0.0.0", "192.168.1.20", "::", "gs.example"):
+        warning = make_settings(tmp_path, host=host).exposure_warning()
+        assert warning is not None and "without TLS" in warning and host in warning
+    for host in ("127.0.0.1", "127.0.0.2", "::1", "localhost"):
+        assert make_settings(tmp_path, host=host).exposure_warning() is None
+    pem = tmp_path / "c.pem"
+    tls = make_settings(tmp_path, host="0.0.0.0", certfile=pem, keyfile=pem)
+    assert tls.exposure_warning() is None
+    with pytest.raises(Exception, match="give both"):
+        make_settings(tmp_path, certfile=pem)
+
+
+def test_disconnected_vehicles_expire(tmp_path: Path):
+    from gs_helpers import serve
+
+    gen = serve(create_app(make_settings(tmp_path, vehicle_expiry_s=0.5)))
+    live = next(gen)
+    try:
+        link = GroundStationLink(live.agent_url, "v3", agent_key("v3"), Ack.success)
+        link.start()
+        assert link.wait_connected(5)
+        link.stop()
+        get = lambda path: httpx.get(f"{live.http}{path}", headers=VIEW_HEADERS)  # noqa: E731
+        wait_for(lambda: get("/api/vehicles").json()[0]["connected"] is False)
+        time.sleep(0.3)
+        assert [v["vehicle_id"] for v in get("/api/vehicles").json()] == ["v3"]  # still shown
+        wait_for(lambda: get("/api/vehicles").json() == [], 3)
+        assert get("/api/vehicles/v3").status_code == 404
+    finally:
+        gen.close()
+
+
+# ---- slow consumers, caps, 3D-view sessions -------------------------------------------------
+def frozen(port: int, vehicle: str, token: str) -> tuple[Any, bool]:
+    """A raw WebSocket client that completes the handshake (if allowed) and never reads."""
+    import base64
+    import socket
+
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect(("127.0.0.1", port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(
+        f"GET /api/vehicles/{vehicle}/stream HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+        f"Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+        f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: bearer, {token}\r\n\r\n".encode()
+    )
+    return sock, b" 101 " in sock.recv(1024).split(b"\r\n", 1)[0]
+
+
+def test_idle_streams_are_capped_per_token_and_never_delay_a_healthy_one(tmp_path: Path):
+    """40 never-reading viewer streams beside an agent sending 32 kB heatmaps: only the
+    token's cap (8) gets in, and the operator's browser still gets every frame in order."""
+    from gs_helpers import OPERATOR, VIEWER, serve
+    from websockets.sync.client import connect
+
+    from onboard_agent.runtime.protocol import Heatmap, HeatmapKind
+
+    gen = serve(create_app(make_settings(tmp_path, streams_per_token=8, browser_queue=16)))
+    live = next(gen)
+    link = GroundStationLink(
+        live.agent_url, "fast", agent_key("fast"), Ack.success, queue_size=4096
+    )
+    link.start()
+    socks = []
+    try:
+        assert link.wait_connected(5)
+        admitted = 0
+        for _ in range(40):
+            sock, ok = frozen(live.port, "fast", VIEWER)
+            socks.append(sock)
+            admitted += ok
+        assert admitted == 8
+        healthy = connect(
+            f"ws://127.0.0.1:{live.port}/api/vehicles/fast/stream",
+            subprotocols=["bearer", OPERATOR],  # type: ignore[list-item]
+            max_size=None,
+        )
+        assert json.loads(healthy.recv(timeout=5))["type"] == "link"
+        wait_for(lambda: live.station.hub.subscribers("fast") == 9)
+        import numpy as np
+
+        px = np.random.default_rng(2).integers(0, 256, (128, 256), dtype=np.uint8)
+        n, got = 300, []
+
+        def read() -> None:
+            deadline = time.monotonic() + 20
+            while len(got) < n and time.monotonic() < deadline:
+                msg = healthy.recv(timeout=20)
+                if isinstance(msg, bytes):
+                    got.append(int.from_bytes(msg[4:8], "little"))
+
+        import threading
+
+        reader = threading.Thread(target=read)
+        reader.start()
+        for k in range(n):
+            link.send(Heatmap(HeatmapKind.FRONT, k, 1.0 + k, px))
+            time.sleep(0.003)
+        reader.join(25)
+        healthy.close()
+        assert got == list(range(n)) and link.stats()["dropped"] == 0
+        assert live.station.hub.dropped("fast") > 0  # the idle ones lost frames, alone
+    finally:
+        for sock in socks:
+            sock.close()
+        link.stop()
+        gen.close()
+
+
+def test_a_closed_stream_frees_its_slot(tmp_path: Path):
+    from gs_helpers import VIEWER, serve
+
+    gen = serve(create_app(make_settings(tmp_path, streams_per_token=2)))
+    live = next(gen)
+    try:
+        a, ok_a = frozen(live.port, "x", VIEWER)
+        b, ok_b = frozen(live.port, "x", VIEWER)
+        c, ok_c = frozen(live.port, "x", VIEWER)
+        assert (ok_a, ok_b, ok_c) == (True, True, False)
+        a.close()
+        wait_for(lambda: sum(live.station.streams.values()) == 1)
+        d, ok_d = frozen(live.port, "x", VIEWER)
+        assert ok_d
+        for s in (b, c, d):
+            s.close()
+    finally:
+        gen.close()
+
+
+def test_viz_sessions_are_bounded_per_token(tmp_path: Path):
+    from gs_helpers import serve
+
+    gen = serve(create_app(make_settings(tmp_path, viser=True, viser_port=0)))
+    live = next(gen)
+    try:
+        with httpx.Client(base_url=live.http) as operator:
+            assert operator.post("/api/viz/session", headers=OP_HEADERS).status_code == 204
+            assert operator.get("/viz/").status_code == 200
+            with httpx.Client(base_url=live.http) as viewer:
+                for _ in range(300):  # a viewer trying to log everyone out
+                    assert viewer.post("/api/viz/session", headers=VIEW_HEADERS).status_code == 204
+                assert viewer.get("/viz/").status_code == 200  # its newest session lives
+            assert operator.get("/viz/").status_code == 200  # the operator's too
+        sizes = sorted(len(v) for v in live.station.viz_sessions.values())
+        assert sizes == [1, 64]
+    finally:
+        gen.close()

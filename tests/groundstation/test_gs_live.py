@@ -228,11 +228,17 @@ def test_3d_view_proxy_needs_a_session(tmp_path: Path):
             key = client.cookies["bm_viz"]
         ws_url = f"ws://127.0.0.1:{live.port}/viz"
         proto = [Subprotocol(f"viser-v{viser.__version__}")]
-        with pytest.raises(InvalidStatus), connect(ws_url, subprotocols=proto):
+        own = live.http
+        with pytest.raises(InvalidStatus), connect(ws_url, subprotocols=proto, origin=own):
             pass  # no cookie: the handshake is refused
-        with connect(
-            ws_url, subprotocols=proto, additional_headers={"Cookie": f"bm_viz={key}"}
-        ) as ws:
+        cookie = {"Cookie": f"bm_viz={key}"}
+        for origin in (None, "http://evil.example", f"http://127.0.0.1:{live.port + 1}"):
+            with (  # the cookie from another page (or no browser at all) is refused
+                pytest.raises(InvalidStatus),
+                connect(ws_url, subprotocols=proto, additional_headers=cookie, origin=origin),
+            ):
+                pass
+        with connect(ws_url, subprotocols=proto, additional_headers=cookie, origin=own) as ws:
             assert ws.subprotocol == proto[0]
             assert isinstance(ws.recv(timeout=10), bytes)  # viser's first scene messages
     finally:

@@ -33,8 +33,8 @@ STATS_PERIOD_S = 1.0
 
 @router.get("")
 def list_vehicles(_: ViewerDep, station: StationDep) -> list[dict[str, Any]]:
-    """Every vehicle seen since the station started, connected or not."""
-    sessions = station.vehicles.sessions
+    """Every vehicle connected, or seen within ``vehicle_expiry_s``."""
+    sessions = station.vehicles.current()
     return [station.vehicle_summary(sessions[vid]) for vid in sorted(sessions)]
 
 
@@ -61,7 +61,10 @@ async def stream(ws: WebSocket, vehicle_id: str) -> None:
     """Live telemetry for one vehicle: the agent's frames unchanged plus station messages.
 
     Authenticate with the WebSocket subprotocols ``["bearer", <viewer or operator token>]``;
-    the server answers with subprotocol ``bearer``.
+    the server answers with subprotocol ``bearer``. At most ``streams_per_token`` streams are
+    open per token at once; each has its own bounded drop-oldest queue (``hub.py``). The
+    token, not a cookie, authenticates, so a foreign page cannot ride on it (no Origin check
+    needed).
     """
     station: Station = ws.app.state.station
     role = browser_role(station, ws)
@@ -69,14 +72,23 @@ async def stream(ws: WebSocket, vehicle_id: str) -> None:
         raise WebSocketException(status.WS_1008_POLICY_VIOLATION, "viewer token required")
     if not _valid_id(vehicle_id):
         raise WebSocketException(status.WS_1008_POLICY_VIOLATION, "bad vehicle id")
-    await ws.accept(subprotocol="bearer")
-    sub = station.hub.subscribe(vehicle_id)
+    cap = station.settings.streams_per_token
+    if station.streams[role] >= cap:
+        raise WebSocketException(
+            status.WS_1008_POLICY_VIOLATION, f"this token already has {cap} streams open"
+        )
+    station.streams[role] += 1
     try:
-        for frame in station.snapshot(vehicle_id):
-            push(sub, frame)
-        await until_first(_send(ws, sub), _stats(sub), until_disconnect(ws))
+        await ws.accept(subprotocol="bearer")
+        sub = station.hub.subscribe(vehicle_id)
+        try:
+            for frame in station.snapshot(vehicle_id):
+                push(sub, frame)
+            await until_first(_send(ws, sub), _stats(sub), until_disconnect(ws))
+        finally:
+            station.hub.unsubscribe(sub)
     finally:
-        station.hub.unsubscribe(sub)
+        station.streams[role] -= 1
 
 
 def _valid_id(vehicle_id: str) -> bool:

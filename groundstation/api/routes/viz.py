@@ -5,7 +5,10 @@ through this reverse proxy at ``/viz/`` (HTTP and its WebSocket). A browser firs
 ``POST /api/viz/session`` with its viewer or operator token; the answer sets an HttpOnly,
 SameSite=Strict cookie scoped to ``/viz`` holding a random session key (the token itself is
 never put in a cookie or URL). Requests to ``/viz/`` without a live session key get 401 and
-never reach viser.
+never reach viser. Each token (viewer, operator) has its own ``SESSIONS_PER_TOKEN`` keys, the
+oldest forgotten beyond that, so one token's holders cannot log out another's. Because the
+cookie rides along with any request the browser makes, the WebSocket also checks ``Origin``
+(the station's own, or one of ``cors_origins``): no other page can open it with the cookie.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from pydantic import BaseModel
 from websockets.asyncio.client import connect
 
 from groundstation.api.deps import AUTH_RESPONSES, StationDep, ViewerDep
+from groundstation.api.ws import same_origin
 from groundstation.station import Station
 
 router = APIRouter(tags=["viz"])
@@ -37,7 +41,7 @@ router = APIRouter(tags=["viz"])
 COOKIE = "bm_viz"
 PREFIX = "/viz/"
 SESSION_S = 12 * 3600.0  # a viz session key lives this long
-MAX_SESSIONS = 256  # the oldest keys are forgotten beyond this
+SESSIONS_PER_TOKEN = 64  # the oldest keys of a token are forgotten beyond this
 FORWARDED = ("content-type", "cache-control", "etag", "last-modified")  # body arrives decoded
 
 
@@ -50,10 +54,12 @@ def _valid(station: Station, key: str | None) -> bool:
     if not key:
         return False
     now = time.monotonic()
-    store = station.viz_sessions
-    for k in [k for k, exp in store.items() if exp < now]:
-        del store[k]
-    return any(secrets.compare_digest(key.encode(), k.encode()) for k in store)
+    found = False
+    for store in station.viz_sessions.values():
+        for k in [k for k, exp in store.items() if exp < now]:
+            del store[k]
+        found |= any(secrets.compare_digest(key.encode(), k.encode()) for k in store)
+    return found
 
 
 def _upstream(station: Station) -> int:
@@ -74,12 +80,12 @@ DISABLED: dict[int | str, dict[str, Any]] = {404: {"description": "the 3D view i
 
 
 @router.post("/api/viz/session", responses={**AUTH_RESPONSES, **DISABLED}, status_code=204)
-def viz_session(_: ViewerDep, station: StationDep, response: Response) -> None:
+def viz_session(role: ViewerDep, station: StationDep, response: Response) -> None:
     """Open a 3D-view session: sets the ``bm_viz`` cookie (HttpOnly, SameSite=Strict, path
     /viz) that the proxy at /viz/ requires."""
     _upstream(station)
-    store = station.viz_sessions
-    while len(store) >= MAX_SESSIONS:
+    store = station.viz_sessions.setdefault(role, {})
+    while len(store) >= SESSIONS_PER_TOKEN:
         del store[min(store, key=store.__getitem__)]
     key = secrets.token_urlsafe(32)
     store[key] = time.monotonic() + SESSION_S
@@ -111,6 +117,9 @@ async def viz_http(path: str, request: Request, station: StationDep) -> Response
 async def viz_ws(ws: WebSocket) -> None:
     """viser's WebSocket, relayed both ways, for a live viz session only."""
     station: Station = ws.app.state.station
+    if not same_origin(ws, station.settings.cors_origins):
+        await ws.close(code=4403, reason="cross-origin WebSocket refused")
+        return
     if not _valid(station, ws.cookies.get(COOKIE)) or station.scene is None:
         await ws.close(code=4401, reason="no 3D-view session")
         return
