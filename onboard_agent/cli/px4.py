@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -47,6 +48,37 @@ def params(
             typer.echo(f"set {prm.name:18s} = {got:g}")
         if any(prm.reboot for prm in plist):
             typer.echo("some parameters take effect after a PX4 reboot")
+    finally:
+        link.close()
+
+
+@px4_app.command("signing-key")
+def signing_key(
+    key_file: Annotated[Path, typer.Argument(help="where to write the new key (mode 0600)")],
+    setup: Annotated[str, typer.Option(help="also send it to PX4 over this connection "
+                                            "(USB, vehicle disarmed), e.g. /dev/ttyACM0")] = "",
+    baud: Annotated[int, typer.Option(help="serial baud rate")] = 921600,
+) -> None:
+    """Make a MAVLink 2 signing key for [mavlink].signing_key_file; with --setup, provision
+    PX4 with it (SETUP_SIGNING). See docs/flight.md, "MAVLink signing"."""
+    import os
+    import secrets
+
+    if key_file.exists():
+        raise UserError(f"{key_file} exists; PX4 and the agent share one key, remove it first")
+    key = secrets.token_bytes(32)
+    fd = os.open(key_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(key.hex() + "\n")
+    typer.echo(f"wrote {key_file} (0600)")
+    if not setup:
+        return
+    link = MavLink(LinkConfig(connection=setup, baud=baud)).start()
+    try:
+        if not link.wait_up(10.0):
+            raise UserError(f"--setup {setup!r}: no PX4 heartbeat within 10 s")
+        link.provision_signing(key)
+        typer.echo(f"sent SETUP_SIGNING to system {link.target_system}; PX4 signs from now on")
     finally:
         link.close()
 

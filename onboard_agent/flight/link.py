@@ -14,17 +14,25 @@ retries run out and returns a :class:`CommandResult`; ``check=True`` raises
 
 Build outgoing messages with :attr:`MavLink.encoder` (``link.encoder.heartbeat_encode(...)``):
 a pymavlink ``MAVLink`` object used only for encoding, safe to share.
+
+MAVLink 2 signing (optional, ``signing_key_file``): every message we send carries a signature
+made with the 32-byte shared secret, and a message from PX4 without a valid signature is
+dropped (counted in :attr:`MavLink.signature_rejects`) unless its type is listed in
+``accept_unsigned``. PX4 must hold the same key (``docs/flight.md``, "MAVLink signing").
 """
 
 from __future__ import annotations
 
 import math
+import stat
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -33,6 +41,7 @@ from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock, WallClock
 
 Message = Any  # a pymavlink MAVLink_message (untyped library)
+SIGNING_EPOCH = 1420070400.0  # MAVLink signature timestamps count from 2015-01-01 (Unix s)
 Handler = Callable[[Message], None]
 
 
@@ -59,6 +68,45 @@ class LinkConfig(BaseModel):
         default=1.0, gt=0, le=30, description="wait for one COMMAND_ACK, s"
     )
     command_retries: int = Field(default=3, ge=1, le=10, description="COMMAND_LONG attempts")
+    signing_key_file: Path | None = Field(
+        default=None,
+        description="MAVLink 2 signing: file holding the 32-byte key as 64 hex digits, mode "
+        "0600 (batmobility px4 signing-key); None = unsigned",
+    )
+    signing_link_id: int = Field(default=1, ge=0, le=255, description="our signature link id")
+    accept_unsigned: list[str] = Field(
+        default_factory=list,
+        description="with signing: message types PX4 may still send unsigned (e.g. RADIO_STATUS)",
+    )
+
+    @field_validator("accept_unsigned")
+    @classmethod
+    def _known(cls, names: list[str]) -> list[str]:
+        for n in names:
+            if not hasattr(mavlink2, f"MAVLINK_MSG_ID_{n}"):
+                raise ValueError(f"{n!r} is not a MAVLink message name (e.g. RADIO_STATUS)")
+        return names
+
+
+def load_signing_key(path: Path) -> bytes:
+    """The 32-byte key in ``path`` (64 hex digits); a file others can read is refused."""
+    try:
+        st = path.stat()
+        text = path.read_text(encoding="ascii").strip() if stat.S_ISREG(st.st_mode) else ""
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"mavlink.signing_key_file {path}: cannot read ({exc})") from None
+    if st.st_mode & 0o077:
+        raise UserError(
+            f"mavlink.signing_key_file {path}: mode {stat.S_IMODE(st.st_mode):04o} lets other "
+            f"users read the key; chmod 600 {path}"
+        )
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise UserError(f"mavlink.signing_key_file {path}: must hold 64 hex digits (32 bytes)")
+    return key
 
 
 @dataclass(frozen=True)
@@ -133,10 +181,29 @@ class MavLink:
             raise UserError(
                 f"link.connection {self.config.connection!r}: cannot open ({exc})"
             ) from None
+        if self.config.signing_key_file is not None:
+            self._sign(load_signing_key(self.config.signing_key_file))
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="mavlink-io", daemon=True)
         self._thread.start()
         return self
+
+    def _sign(self, key: bytes) -> None:
+        allowed = {getattr(mavlink2, f"MAVLINK_MSG_ID_{n}") for n in self.config.accept_unsigned}
+        self._conn.setup_signing(
+            key,
+            sign_outgoing=True,
+            allow_unsigned_callback=lambda _mav, msg_id: msg_id in allowed,
+            link_id=self.config.signing_link_id,
+        )
+
+    @property
+    def signature_rejects(self) -> int:
+        """Messages dropped for a missing or wrong signature (0 without signing)."""
+        conn = self._conn
+        if conn is None or conn.mav.signing.secret_key is None:
+            return 0
+        return int(conn.mav.signing.reject_count)
 
     def close(self) -> None:
         """Stop the I/O thread and close the connection."""
@@ -231,6 +298,22 @@ class MavLink:
         if check and not res.accepted:
             raise CommandFailed(what or f"command {command}", res)
         return res
+
+    def provision_signing(self, key: bytes) -> bool:
+        """Send SETUP_SIGNING with ``key`` to PX4 (unsigned: do it over USB, disarmed) and
+        sign from now on; False when PX4 has not been heard yet."""
+        if self.target_system == 0:
+            return False
+        stamp = int((time.time() - SIGNING_EPOCH) * 1e5)  # 10 us units since 2015-01-01
+        msg = self.encoder.setup_signing_encode(
+            self.target_system, self.target_component, list(key), stamp
+        )
+        with self._lock:  # nothing unsigned may follow the key
+            if self._conn is None:
+                return False
+            self._conn.mav.send(msg)
+            self._sign(key)
+        return True
 
     def set_message_interval(self, msg_id: int, rate_hz: float) -> CommandResult:
         """MAV_CMD_SET_MESSAGE_INTERVAL: ask PX4 to stream ``msg_id`` at ``rate_hz``."""

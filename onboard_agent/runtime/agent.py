@@ -487,6 +487,7 @@ class Agent:
             values = dict(self.counters.values)
             values.update({f"gs_{k}": v for k, v in gs.stats().items()})
             values.update(self.recorder.stats())
+            values["px4_signature_rejects"] = self.stack.link.signature_rejects
             gs.send(proto.Counters(t=time.time(), values=values))
 
     def vehicle_state(self) -> proto.VehicleState:
