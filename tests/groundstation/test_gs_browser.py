@@ -12,6 +12,7 @@ import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from gs_helpers import AGENT, OPERATOR, VIEWER, LiveStation, agent_key, make_settings, serve
@@ -40,6 +41,16 @@ pytestmark = [
     ),
 ]
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
+
+
+def wait_js(pg: Any, expression: str, timeout: float = 10_000) -> None:
+    """Poll a JS expression until it is truthy (``timeout`` ms). Playwright's own
+    wait_for_function evaluates strings with eval, which the dashboard's CSP forbids."""
+    deadline = time.monotonic() + timeout / 1000
+    while not pg.evaluate(expression):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} ms waiting for: {expression}")
+        time.sleep(0.05)
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +84,7 @@ class Page:
             "response", lambda r: r.status >= 400 and self.problems.append(f"{r.status} {r.url}")
         )
         self.page.goto(f"{live.http}/#token={token}")
-        self.page.wait_for_function("document.body.dataset.ready === '1'", timeout=10_000)
+        wait_js(self.page, "document.body.dataset.ready === '1'", timeout=10_000)
 
     def frames(self, selector: str) -> int:
         return int(self.page.eval_on_selector(selector, "e => Number(e.dataset.frames || 0)"))
@@ -93,7 +104,8 @@ def page(browser, live, vehicle) -> Iterator[Page]:  # type: ignore[no-untyped-d
 def test_dashboard_shows_live_telemetry(page: Page, live: LiveStation):
     pg = page.page
     for canvas in ("#hm-down_x", "#hm-down_y", "#hm-front"):
-        pg.wait_for_function(
+        wait_js(
+            pg,
             f"Number(document.querySelector('{canvas}').dataset.frames) > 10", timeout=10_000
         )
     # the token left the URL and the heatmaps really hold pixels (not a blank canvas)
@@ -107,7 +119,8 @@ def test_dashboard_shows_live_telemetry(page: Page, live: LiveStation):
     }""")
     assert spread[:2] == [24, 24] and spread[2] > 100
     for plot in ("flow", "velocity", "altitude", "obstacles", "latency"):
-        pg.wait_for_function(
+        wait_js(
+            pg,
             f"Number(document.querySelector('#plot-{plot}').dataset.points) > 5", timeout=5000
         )
     sync_api.expect(pg.locator("#st-mode")).to_have_text("POSCTL")
@@ -174,7 +187,8 @@ def test_viewer_sees_but_cannot_command(browser, live, vehicle):  # type: ignore
         sync_api.expect(p.page.locator("#role-badge")).to_have_text("viewer")
         for sel in ("#abort-btn", "#land-btn", "#mission-upload", "#rec-start"):
             assert p.page.locator(sel).is_disabled(), sel
-        p.page.wait_for_function(
+        wait_js(
+            p.page,
             "Number(document.querySelector('#hm-down_y').dataset.frames) > 5", timeout=10_000
         )
     finally:
@@ -198,14 +212,16 @@ def test_reconnects_after_agent_restart_and_reload(browser, live):  # type: igno
                 "sim2 connected", timeout=10_000
             )
             before = p.frames("#hm-down_x")
-            pg.wait_for_function(
+            wait_js(
+            pg,
                 f"Number(document.querySelector('#hm-down_x').dataset.frames) > {before + 10}",
                 timeout=10_000,
             )
             pg.reload()
-            pg.wait_for_function("document.body.dataset.ready === '1'", timeout=10_000)
+            wait_js(pg, "document.body.dataset.ready === '1'", timeout=10_000)
             sync_api.expect(pg.locator("#link-badge")).to_have_text("sim2 connected")
-            pg.wait_for_function(
+            wait_js(
+            pg,
                 "Number(document.querySelector('#hm-front').dataset.frames) > 3", timeout=10_000
             )
         finally:
@@ -241,7 +257,7 @@ def test_wrong_token_asks_again(browser, live, vehicle):  # type: ignore[no-unty
         sync_api.expect(page.locator("#login-error")).to_have_text("token not accepted")
         page.locator("#token-input").fill(VIEWER)
         page.locator("#login-form button").click()
-        page.wait_for_function("document.body.dataset.ready === '1'", timeout=10_000)
+        wait_js(page, "document.body.dataset.ready === '1'", timeout=10_000)
         sync_api.expect(page.locator("#role-badge")).to_have_text("viewer")
     finally:
         page.close()
