@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator
 
 from onboard_agent.radar.boards import Board, available_boards, load_board, unknown_board
 
@@ -32,7 +32,10 @@ IDENTITY_PHASE_COMP: tuple[float, ...] = (1.0, 0.0) * 12
 class RadarConfig(BaseModel):
     """Chirp, ADC and frame design of one radar (what its .cfg configures)."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+    # strict: "0.5" or true is not a number (an int is a float); no NaN or Infinity
+    model_config = ConfigDict(
+        extra="forbid", validate_assignment=True, allow_inf_nan=False, strict=True
+    )
 
     board: str = Field(description="board name, one of configs/boards/ (radar.boards registry)")
     start_freq_ghz: float = Field(description="profileCfg startFreq, GHz")
@@ -57,8 +60,9 @@ class RadarConfig(BaseModel):
     frame_period_ms: float = Field(gt=0, description="frameCfg framePeriodicity, ms")
     num_frames: int = Field(default=0, ge=0, description="frameCfg numFrames, 0 = infinite")
     range_bias_m: float = Field(default=0.0, description="compRangeBiasAndRxChanPhase bias, m")
-    rx_phase_comp: tuple[float, ...] = Field(
+    rx_phase_comp: tuple[StrictFloat, ...] = Field(
         default=IDENTITY_PHASE_COMP,
+        strict=False,  # a TOML / JSON array is a list
         description="compRangeBiasAndRxChanPhase: 12 (re, im) pairs, index TXphys*4 + RXphys",
     )
     required_range_m: float | None = Field(

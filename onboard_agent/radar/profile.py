@@ -18,7 +18,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, model_validator
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.names import NAME_PATTERN, is_name
@@ -38,7 +38,7 @@ ROLES: tuple[str, ...] = ("down", "front")
 class FlowPreprocessing(BaseModel):
     """Doppler-angle heatmap parameters (the paper's Algorithm 1, Table 1)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
     integration_time_ms: float = Field(gt=0, le=2000, description="T_int, ms")
     theta_res_deg: float = Field(gt=0, le=30, description="angle grid step, deg")
@@ -46,8 +46,8 @@ class FlowPreprocessing(BaseModel):
     range_subsample: int = Field(ge=1, le=64, description="K: keep every K-th fast-time sample")
     heatmap_rows: int = Field(ge=1, le=256, description="M: doppler rows after resize")
     heatmap_cols: int = Field(ge=1, le=256, description="N: angle columns after resize")
-    log_power_range: tuple[float, float] = Field(
-        default=(10.0, 25.0), description="fixed ln-power window mapped to [0, 1]"
+    log_power_range: tuple[StrictFloat, StrictFloat] = Field(
+        default=(10.0, 25.0), strict=False, description="fixed ln-power window mapped to [0, 1]"
     )
 
     @model_validator(mode="after")
@@ -72,7 +72,7 @@ class FlowPreprocessing(BaseModel):
 class ObstaclePreprocessing(BaseModel):
     """Capon (MVDR) range-angle parameters of the forward radar (ARCHITECTURE 4.2)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
     angle_max_deg: float = Field(default=45.0, gt=0, le=90)
     angle_res_deg: float = Field(default=1.0, gt=0, le=10)
@@ -90,7 +90,7 @@ class ObstaclePreprocessing(BaseModel):
 class Profile(BaseModel):
     """A complete update-rate profile: both radars, preprocessing and the flow model."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
     name: str = Field(pattern=NAME_PATTERN, description="the profile's name (names.py rule)")
     description: str = ""

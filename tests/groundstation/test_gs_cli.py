@@ -10,6 +10,7 @@ import re
 import shutil
 import signal
 import socket
+import ssl
 import stat
 import subprocess
 import sys
@@ -147,7 +148,7 @@ def test_tls_serves_https_and_the_warning_names_plain_http(tmp_path: Path):
                 r = httpx.get(
                     f"https://127.0.0.1:{port}/api/auth",
                     headers={"Authorization": f"Bearer {token}"},
-                    verify=str(cert),
+                    verify=ssl.create_default_context(cafile=str(cert)),
                 )
                 break
             except httpx.ConnectError:
