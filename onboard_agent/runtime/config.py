@@ -44,8 +44,10 @@ class GroundStationConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     url: str | None = Field(default=None, description="ws://host:port/api/agent, None = none")
-    token_env: str = Field(default="BATMOBILITY_AGENT_TOKEN", description="env var with token")
-    token: str | None = Field(default=None, description="token (prefer token_env)")
+    token_env: str = Field(
+        default="BATMOBILITY_AGENT_TOKEN", description="env var with this vehicle's key"
+    )
+    token: str | None = Field(default=None, description="this vehicle's key (prefer token_env)")
 
     def resolved_token(self) -> str:
         token = self.token or os.environ.get(self.token_env, "")
@@ -55,8 +57,8 @@ class GroundStationConfig(BaseModel):
             )
         if self.url and not 16 <= len(token) <= 256:
             raise ConfigError(
-                f"groundstation token: {len(token)} characters, must be 16..256 (the station's "
-                "agent token, printed when the station first starts)"
+                f"groundstation token: {len(token)} characters, must be 16..256 (this vehicle's "
+                "key, printed by `batmobility vehicles enrol <vehicle_id>` at the station)"
             )
         return token
 
