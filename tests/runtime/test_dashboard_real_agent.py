@@ -12,6 +12,7 @@ import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -47,6 +48,16 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Demo]:
     d.close()
 
 
+def wait_js(page: Any, expression: str, timeout_s: float) -> None:
+    """Poll a JS expression until truthy (Playwright's wait_for_function uses eval, which
+    the dashboard's CSP forbids)."""
+    deadline = time.monotonic() + timeout_s
+    while not page.evaluate(expression):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:g} s waiting for: {expression}")
+        time.sleep(0.05)
+
+
 def test_operator_flies_the_real_agent_from_the_browser(demo: Demo) -> None:
     problems: list[str] = []
     with sync_api.sync_playwright() as p:
@@ -54,10 +65,9 @@ def test_operator_flies_the_real_agent_from_the_browser(demo: Demo) -> None:
         page = browser.new_page(viewport={"width": 1500, "height": 1300})
         page.on("pageerror", lambda e: problems.append(f"pageerror: {e}"))
         page.goto(demo.url)
-        page.wait_for_function("document.body.dataset.ready === '1'", timeout=15_000)
+        wait_js(page, "document.body.dataset.ready === '1'", 15.0)
         for canvas in ("#hm-down_x", "#hm-down_y", "#hm-front"):
-            page.wait_for_function(
-                f"Number(document.querySelector('{canvas}').dataset.frames) > 5", timeout=15_000)
+            wait_js(page, f"Number(document.querySelector('{canvas}').dataset.frames) > 5", 15.0)
         sync_api.expect(page.locator("#st-profile")).to_have_text("40hz", timeout=10_000)
         # profile switch, answered by the agent's real radar restart
         page.locator("#profile-buttons button[data-profile='50hz']").click()
