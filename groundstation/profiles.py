@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from groundstation.files import write_atomic
 from onboard_agent.errors import ConfigError
+from onboard_agent.inputs import read_text
 from onboard_agent.names import NAME_RULE, is_name
 from onboard_agent.radar.cfg import cfg_text
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
@@ -83,7 +84,9 @@ class ProfileStore:
         """The profile's TOML data as stored."""
         if self.source(name) == "shipped":
             return load_profile(name).to_toml_dict()
-        return read_toml(self.custom_dir / f"{name}.toml")
+        path = self.custom_dir / f"{name}.toml"
+        read_text(path, "custom profile", ConfigError)  # regular, bounded, UTF-8: no /dev/zero
+        return read_toml(path)
 
     def show(self, name: str) -> dict[str, Any]:
         """The profile described; a custom file that no longer parses is listed as broken."""

@@ -254,6 +254,13 @@ def test_a_broken_custom_profile_is_listed_as_broken(client: TestClient, tmp_pat
     ]
     shown = client.get("/api/profiles/bad", headers=VIEW_HEADERS).json()
     assert shown["valid"] is False and "not valid TOML" in shown["problems"][0]
+    os.symlink("/dev/zero", folder / "zero.toml")  # would be read forever
+    (folder / "binary.toml").write_bytes(b"\xff\xfe\x00name")
+    r = client.get("/api/profiles", headers=VIEW_HEADERS)
+    listed = {p["name"]: p["valid"] for p in r.json()}
+    assert listed["zero"] is False and listed["binary"] is False
+    shown = client.get("/api/profiles/zero", headers=VIEW_HEADERS).json()
+    assert "not a regular file" in shown["problems"][0]
 
 
 def test_saving_a_profile_replaces_the_file_atomically(client: TestClient, tmp_path: Path):
