@@ -12,8 +12,6 @@ from typing import Annotated
 
 from pydantic import StringConstraints
 
-from onboard_agent.errors import ConfigError
-
 NAME_PATTERN = r"^[a-z0-9][a-z0-9._-]{0,63}$"
 NAME_RE = re.compile(NAME_PATTERN)
 NAME_RULE = "1-64 of a-z 0-9 . _ -, starting with a letter or digit"
@@ -24,10 +22,3 @@ Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN)]
 
 def is_name(value: object) -> bool:
     return isinstance(value, str) and NAME_RE.fullmatch(value) is not None
-
-
-def check_name(kind: str, value: object) -> str:
-    """``value`` if it is a valid name, else a :class:`ConfigError` naming ``kind``."""
-    if isinstance(value, str) and NAME_RE.fullmatch(value) is not None:
-        return value
-    raise ConfigError(f"{kind} name {str(value)[:80]!r}: use {NAME_RULE}")
