@@ -17,9 +17,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator
 
-from onboard_agent.radar.boards import Board, load_board
+from onboard_agent.radar.boards import Board, available_boards, load_board, unknown_board
 
 C = 299_792_458.0  # speed of light, m/s
 
@@ -32,9 +32,12 @@ IDENTITY_PHASE_COMP: tuple[float, ...] = (1.0, 0.0) * 12
 class RadarConfig(BaseModel):
     """Chirp, ADC and frame design of one radar (what its .cfg configures)."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # strict: "0.5" or true is not a number (an int is a float); no NaN or Infinity
+    model_config = ConfigDict(
+        extra="forbid", validate_assignment=True, allow_inf_nan=False, strict=True
+    )
 
-    board: str = Field(description="board name, a file in configs/boards/")
+    board: str = Field(description="board name, one of configs/boards/ (radar.boards registry)")
     start_freq_ghz: float = Field(description="profileCfg startFreq, GHz")
     idle_us: float = Field(ge=0, description="profileCfg idleTime, us")
     adc_start_us: float = Field(ge=0, description="profileCfg adcStartTime, us")
@@ -57,13 +60,21 @@ class RadarConfig(BaseModel):
     frame_period_ms: float = Field(gt=0, description="frameCfg framePeriodicity, ms")
     num_frames: int = Field(default=0, ge=0, description="frameCfg numFrames, 0 = infinite")
     range_bias_m: float = Field(default=0.0, description="compRangeBiasAndRxChanPhase bias, m")
-    rx_phase_comp: tuple[float, ...] = Field(
+    rx_phase_comp: tuple[StrictFloat, ...] = Field(
         default=IDENTITY_PHASE_COMP,
+        strict=False,  # a TOML / JSON array is a list
         description="compRangeBiasAndRxChanPhase: 12 (re, im) pairs, index TXphys*4 + RXphys",
     )
     required_range_m: float | None = Field(
         default=None, description="range the application needs (checked against IF and fs)"
     )
+
+    @field_validator("board")
+    @classmethod
+    def _board(cls, v: str) -> str:
+        if v not in available_boards():
+            raise ValueError(unknown_board(v))
+        return v
 
     @field_validator("tx_order")
     @classmethod

@@ -34,18 +34,20 @@ class SourcesConfig(BaseModel):
     (they follow live profile switches); a ``replay://`` capture must match the profile.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     down: str = Field(min_length=1, description="downward radar source URL")
     front: str | None = Field(default=None, description="forward radar source URL (optional)")
 
 
 class GroundStationConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     url: str | None = Field(default=None, description="ws://host:port/api/agent, None = none")
-    token_env: str = Field(default="BATMOBILITY_AGENT_TOKEN", description="env var with token")
-    token: str | None = Field(default=None, description="token (prefer token_env)")
+    token_env: str = Field(
+        default="BATMOBILITY_AGENT_TOKEN", description="env var with this vehicle's key"
+    )
+    token: str | None = Field(default=None, description="this vehicle's key (prefer token_env)")
 
     def resolved_token(self) -> str:
         token = self.token or os.environ.get(self.token_env, "")
@@ -55,8 +57,8 @@ class GroundStationConfig(BaseModel):
             )
         if self.url and not 16 <= len(token) <= 256:
             raise ConfigError(
-                f"groundstation token: {len(token)} characters, must be 16..256 (the station's "
-                "agent token, printed when the station first starts)"
+                f"groundstation token: {len(token)} characters, must be 16..256 (this vehicle's "
+                "key, printed by `batmobility vehicles enrol <vehicle_id>` at the station)"
             )
         return token
 
@@ -64,7 +66,7 @@ class GroundStationConfig(BaseModel):
 class TelemetryRates(BaseModel):
     """Telemetry rate limits per stream (Hz); a stream above its rate is thinned."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     flow_hz: float = Field(default=50.0, gt=0, le=200)
     heatmap_hz: float = Field(default=10.0, gt=0, le=100)
@@ -74,7 +76,7 @@ class TelemetryRates(BaseModel):
 
 
 class RecordingConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     dir: Path = Field(default=Path("recordings"), description="where sessions are written")
     on_start: bool = Field(default=False, description="record from the start")
@@ -84,7 +86,7 @@ class RecordingConfig(BaseModel):
 class AgentConfig(BaseModel):
     """Everything the onboard agent needs."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     vehicle_id: str = Field(default="bat1", pattern=r"^[A-Za-z0-9_.-]{1,40}$")
     profile: str = Field(default="40hz", description="starting profile (name or .toml path)")
