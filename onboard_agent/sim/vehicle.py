@@ -28,7 +28,9 @@ What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours co
   COM_DISARM_LAND follow the detector, not the floor contact.
 - Arming refused while a sensor that SYS_HAS_NUM_DIST / SYS_HAS_NUM_OF require has sent
   nothing for 1 s ("Preflight Fail: ... missing"), and while the estimate is invalid.
-- Quadrotor dynamics: velocity controller with acceleration limits, tilt from acceleration,
+- Quadrotor dynamics: PX4's horizontal velocity PID on the *estimate* (MPC_XY_VEL_P/I/D_ACC,
+  limited to MPC_ACC_HOR), the thrust vector following the commanded acceleration with the
+  attitude loop's time constant 1 / MC_ROLL_P (tilt from the achieved acceleration),
   first-order yaw rate, a flat floor at z = 0 (NED, z down), free fall when disarmed in air.
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET over the table in
   :mod:`onboard_agent.sim.vehicle_params`; behaviour reads those values.
@@ -88,14 +90,13 @@ class SimVehicleConfig(BaseModel):
     peer_port: int = Field(default=14540, ge=1, le=65535, description="where to send first")
     sysid: int = Field(default=1, ge=1, le=255)
     physics_hz: float = Field(default=200.0, ge=50, le=2000)
-    vel_gain: float = Field(default=3.0, gt=0, le=20, description="velocity P gain, 1/s")
-    max_accel_xy: float = Field(default=4.0, gt=0, le=20, description="m/s^2")
     max_accel_z: float = Field(default=4.0, gt=0, le=20, description="m/s^2")
     yaw_tau_s: float = Field(default=0.15, gt=0, le=2, description="yaw-rate time constant")
     accel_bias_xy: tuple[float, float] = Field(
         default=(0.02, -0.015), description="IMU bias (N, E), m/s^2: drift when flow is absent"
     )
-    velocity_process_noise: float = Field(default=0.05, gt=0, description="m^2/s^3")
+    accel_noise_m_s2: float = Field(default=0.1, ge=0, le=5,
+                                    description="accelerometer white noise per sample (SIH's)")
     baro_offset_m: float = Field(
         default=-0.10, ge=-5, le=5, description="local z at rest on the ground (PX4 SITL: -0.10)"
     )
@@ -174,11 +175,13 @@ class SimVehicle:
         self.on_floor = True  # physical contact (the land detector decides "landed")
         self.thrust = 0.0
         c = self.config
-        self.est = Estimator(self.params, c.accel_bias_xy, c.velocity_process_noise,
+        self.est = Estimator(self.params, c.accel_bias_xy, c.accel_noise_m_s2,
                              c.baro_offset_m, c.baro_walk_m_per_sqrt_s, c.seed)
         self.land = LandDetector(self.params)
         self._vthrust = VerticalThrust(self.params, c.max_accel_z)
         self._t_dist_msg = -math.inf
+        self._v_int = [0.0, 0.0]  # horizontal velocity integrator, m/s^2
+        self._v_prev = (0.0, 0.0)
         self.battery_pct = 100.0
         self._t = self.clock.now()
         self._t_armed = -math.inf
@@ -503,6 +506,22 @@ class SimVehicle:
             return 0.0, 0.0, min(speed, 0.4) if low else speed, 0.0, self.est.valid
         return 0.0, 0.0, 0.0, 0.0, True
 
+    def _horizontal(self, tn: float, te: float, dt: float) -> tuple[float, float]:
+        """PX4's velocity PID (acceleration units) on the estimated NE velocity, m/s^2."""
+        e = self.est
+        p, i, d = (self.param(f"MPC_XY_VEL_{k}_ACC") for k in "PID")
+        err = (tn - e.vn, te - e.ve)
+        dv = ((e.vn - self._v_prev[0]) / dt, (e.ve - self._v_prev[1]) / dt)
+        self._v_prev = (e.vn, e.ve)
+        acc = []
+        for k in range(2):
+            self._v_int[k] = max(-2.0, min(2.0, self._v_int[k] + i * err[k] * dt))
+            acc.append(p * err[k] + self._v_int[k] - d * dv[k])
+        h, most = math.hypot(*acc), self.param("MPC_ACC_HOR")
+        if h > most:
+            acc = [a * most / h for a in acc]
+        return acc[0], acc[1]
+
     def _step(self, dt: float) -> None:
         e = self.est
         cfg = self.config
@@ -510,14 +529,9 @@ class SimVehicle:
         if self.armed:
             tn, te, td, trate, horizontal = self._target()
             descent_sp = td
-            if horizontal:
-                ax = cfg.vel_gain * (tn - e.vn)
-                ay = cfg.vel_gain * (te - e.ve)
-                h = math.hypot(ax, ay)
-                if h > cfg.max_accel_xy:
-                    ax, ay = ax * cfg.max_accel_xy / h, ay * cfg.max_accel_xy / h
-            else:
-                ax = ay = 0.0
+            if self.on_floor:
+                self._v_int = [0.0, 0.0]  # PX4 resets its integrators until airborne
+            ax, ay = self._horizontal(tn, te, dt) if horizontal else (0.0, 0.0)
             spooled = self._t - self._t_armed >= self.param("COM_SPOOLUP_TIME")
             idle = (not self._took_off and (td >= 0 or not spooled)) or (
                 self._took_off and self.land.ground_contact.state)
@@ -538,6 +552,10 @@ class SimVehicle:
             self.v = [0.0, 0.0, 0.0]
             self.p[2] = 0.0
             self.yaw_rate = 0.0
+        if not self.on_floor:  # the thrust vector tilts with the attitude loop's lag
+            lag = min(1.0, dt * self.param("MC_ROLL_P"))
+            ax = self.a[0] + (ax - self.a[0]) * lag
+            ay = self.a[1] + (ay - self.a[1]) * lag
         self.a = [ax, ay, az]
         for i in range(3):
             self.v[i] += self.a[i] * dt

@@ -2,8 +2,9 @@
 
 Not EKF2's mathematics, its observable behaviour (PX4 parameters in brackets):
 
-- Horizontal velocity: IMU prediction (true acceleration + a constant accelerometer bias,
-  variance growing with ``process_noise``), corrected by optical flow with a per-axis Kalman
+- Horizontal velocity: IMU prediction (true acceleration + a constant accelerometer bias +
+  white noise of ``accel_noise`` per sample, as SIH's IMU; variance growing with
+  EKF2_ACC_NOISE squared per second), corrected by optical flow with a per-axis Kalman
   gain. Flow noise comes from the quality as EKF2 maps it (EKF2_OF_N_MIN at 255,
   EKF2_OF_N_MAX at EKF2_OF_QMIN), innovations beyond EKF2_OF_GATE sigmas are rejected (after
   1 s without fusion EKF2 resets to the flow instead), flow faster than SENS_FLOW_MAXR or
@@ -54,11 +55,11 @@ class Estimator:
     """EKF2's behaviour over flow, range and baro (module doc). Times are sim seconds."""
 
     def __init__(self, params: dict[str, tuple[float, int]], accel_bias_xy: tuple[float, float],
-                 process_noise: float, baro_offset_m: float, baro_walk_m_per_sqrt_s: float,
+                 accel_noise: float, baro_offset_m: float, baro_walk_m_per_sqrt_s: float,
                  seed: int = 0) -> None:
         self.params = params
         self.bias = accel_bias_xy
-        self.process_noise = process_noise
+        self.accel_noise = accel_noise
         self.baro_offset_m = baro_offset_m
         self.baro_walk = baro_walk_m_per_sqrt_s
         self.rng = np.random.default_rng(seed)
@@ -112,10 +113,11 @@ class Estimator:
             self.vn = self.ve = self.vd = 0.0  # zero-velocity / fake-position fusion
             self.p_var = min(self.p_var, 0.01)
         else:
-            self.vn += (accel[0] + bn) * dt
-            self.ve += (accel[1] + be) * dt
-            self.vd += accel[2] * dt
-            self.p_var += self.process_noise * dt
+            nn, ne, nd = self.accel_noise * self.rng.standard_normal(3)
+            self.vn += (accel[0] + bn + nn) * dt
+            self.ve += (accel[1] + be + ne) * dt
+            self.vd += (accel[2] + nd) * dt
+            self.p_var += self.p("EKF2_ACC_NOISE") ** 2 * dt
         self.pn += self.vn * dt
         self.pe += self.ve * dt
         self.pd += self.vd * dt

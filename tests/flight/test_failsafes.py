@@ -112,10 +112,11 @@ def test_obstacle_stops_the_vehicle_whatever_the_mission_says() -> None:
     r = SimRun(m, 40.0, ScaledClock(SCALE), walls=room(6.0, 6.0)).run(timeout_s=120)
     assert r.state == "finished"
     north = max(t.position[0] for t in r.track)
-    # detected at 1 m (obstacle range), 3-of-5 votes at 40 Hz (~0.04 m at 0.5 m/s), then the
-    # velocity loop (gain 3/s) stops within v/k = 0.17 m: it halts ~0.8 m before the wall
-    assert 1.9 < north < 2.35
-    assert r.min_wall_distance_m > 0.6
+    # detected at 1 m (obstacle range), 3-of-5 votes at 40 Hz (~0.04 m at 0.5 m/s), then
+    # PX4's velocity loop (MPC_XY_VEL_P_ACC 1.8/s) stops within v/k = 0.28 m plus the tilt
+    # lag (1 / MC_ROLL_P = 0.25 s, 0.12 m): it halts ~0.55 m before the wall
+    assert 1.9 < north < 2.55
+    assert r.min_wall_distance_m > 0.45
 
 
 def test_px4_drops_offboard_when_flow_fusion_stops() -> None:
