@@ -98,6 +98,7 @@ class MissionExecutor:
         self._in_offboard = False  # True from take-off until the land step ends
         self._px4_landing = False  # PX4 took the land step over (its own mode)
         self._hold_m = math.nan  # height above the ground that level flight holds, m
+        self._taking_off = False  # the take-off step runs (the flow rule waits for 0.3 m)
 
     # ---- control ------------------------------------------------------------------------
     def start(self) -> MissionExecutor:
@@ -177,7 +178,7 @@ class MissionExecutor:
         self.clock.sleep(1.0 / self.ob.rate_hz)
         if self._abort.is_set():
             raise _Land(self._abort_reason)
-        action, why = self.fs.evaluate()
+        action, why = self.fs.evaluate(taking_off=self._taking_off)
         self._note_failsafe(action, why)
         if action == Action.STOP:
             raise _Stop("; ".join(why))
@@ -297,8 +298,12 @@ class MissionExecutor:
             self.ob.enter_offboard()
             self.ob.arm()
             self._in_offboard = True
-            self.ob.takeoff(step.altitude_m, step.climb_m_s, tick=self._tick,
-                            timeout_s=30.0 + 3.0 * step.altitude_m / step.climb_m_s)
+            self._taking_off = True
+            try:
+                self.ob.takeoff(step.altitude_m, step.climb_m_s, tick=self._tick,
+                                timeout_s=30.0 + 3.0 * step.altitude_m / step.climb_m_s)
+            finally:
+                self._taking_off = False
             self._hold_m = step.altitude_m
         elif isinstance(step, Hover | Velocity | Explore):
             sp = Setpoint()

@@ -19,7 +19,10 @@ During a commanded landing (``evaluate(landing=True)``, the mission's land step)
 does not act: the radar goes blind below its minimum range on every touchdown, and PX4's land
 detector needs seconds more to call it (1 s per stage, 3 s while its range is invalid, after
 the thrust has wound down), so a HOVER or an abort there would turn every normal landing
-into a failed one. Descending is already the safe action; PX4 finishes it.
+into a failed one. Descending is already the safe action; PX4 finishes it. The same holds
+on the way up (``evaluate(taking_off=True)``) below :data:`BLIND_BELOW_M` above the ground:
+PX4 ramps its thrust for MPC_TKO_RAMP_T (3 s) and reports "in air" seconds before the
+vehicle leaves the ground, so a hover there would keep it on the ground for ever.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from onboard_agent.flight.flow import FlowSender
 from onboard_agent.flight.link import MavLink
 from onboard_agent.flight.telemetry import Telemetry
+
+BLIND_BELOW_M = 0.3  # the altimeter's 0.2 m minimum plus a margin, m above the ground
 
 
 class Action(enum.IntEnum):
@@ -73,9 +78,11 @@ class Failsafes:
         self._latched_land = ""
         self._air_t = math.inf
 
-    def evaluate(self, landing: bool = False) -> tuple[Action, list[str]]:
+    def evaluate(self, landing: bool = False,
+                 taking_off: bool = False) -> tuple[Action, list[str]]:
         """The action to take now and why (most severe first); ``landing``: a commanded
-        landing is under way (the flow rule is off, see the module doc)."""
+        landing is under way, ``taking_off``: a take-off (the flow rule is off during a
+        landing and below :data:`BLIND_BELOW_M` during a take-off, see the module doc)."""
         c = self.config
         now = self.clock.now()
         action, why = Action.NONE, []
@@ -94,7 +101,8 @@ class Failsafes:
                 action = max(action, Action.HOVER)
                 why.append(f"ground station lost for {age:.1f} s: hovering")
         s = self.tel.state
-        if self.flow is not None and s.in_air and s.armed and not landing:
+        blind_climb = taking_off and s.height_m < BLIND_BELOW_M
+        if self.flow is not None and s.in_air and s.armed and not landing and not blind_climb:
             bad = now - max(self.flow.last_good_at, self._airborne_since(now))
             if bad > c.flow_land_after_s:
                 self._latched_land = f"no valid flow for {bad:.1f} s: landing"

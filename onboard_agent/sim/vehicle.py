@@ -28,6 +28,9 @@ What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours co
   COM_DISARM_LAND follow the detector, not the floor contact.
 - Arming refused while a sensor that SYS_HAS_NUM_DIST / SYS_HAS_NUM_OF require has sent
   nothing for 1 s ("Preflight Fail: ... missing"), and while the estimate is invalid.
+- PX4's smooth take-off: after COM_SPOOLUP_TIME, a climb command ramps the upward velocity
+  limit from -g / MPC_Z_VEL_P_ACC to the commanded climb over MPC_TKO_RAMP_T (3 s), so the
+  land detector says "in air" about 2.5 s before the vehicle leaves the ground.
 - Quadrotor dynamics: PX4's horizontal velocity PID on the *estimate* (MPC_XY_VEL_P/I/D_ACC,
   limited to MPC_ACC_HOR), the thrust vector following the commanded acceleration with the
   attitude loop's time constant 1 / MC_ROLL_P (tilt from the achieved acceleration),
@@ -181,6 +184,7 @@ class SimVehicle:
         self._vthrust = VerticalThrust(self.params, c.max_accel_z)
         self._t_dist_msg = -math.inf
         self._v_int = [0.0, 0.0]  # horizontal velocity integrator, m/s^2
+        self._ramp = 0.0  # progress of PX4's take-off ramp, 0..1
         self._v_prev = (0.0, 0.0)
         self.battery_pct = 100.0
         self._t = self.clock.now()
@@ -397,7 +401,7 @@ class SimVehicle:
             if why:
                 self._text(3, f"Arming denied: {why}")
                 return px4.RESULT_TEMPORARILY_REJECTED
-            self.armed, self._t_armed, self._took_off = True, self._t, False
+            self.armed, self._t_armed, self._took_off, self._ramp = True, self._t, False, 0.0
             return px4.RESULT_ACCEPTED
         if p1 == 0.0:
             if not self.armed:
@@ -529,11 +533,18 @@ class SimVehicle:
         if self.armed:
             tn, te, td, trate, horizontal = self._target()
             descent_sp = td
-            if self.on_floor:
-                self._v_int = [0.0, 0.0]  # PX4 resets its integrators until airborne
+            if self.on_floor:  # PX4's anti-windup: no integration against the floor
+                self._v_int = [0.0, 0.0]
+                if not self._took_off:
+                    self._vthrust.reset()
             ax, ay = self._horizontal(tn, te, dt) if horizontal else (0.0, 0.0)
             spooled = self._t - self._t_armed >= self.param("COM_SPOOLUP_TIME")
-            idle = (not self._took_off and (td >= 0 or not spooled)) or (
+            if self._ramp > 0.0 or (not self._took_off and spooled and td < 0):  # PX4's ramp
+                self._ramp = min(1.0, self._ramp + dt / max(self.param("MPC_TKO_RAMP_T"), dt))
+            if self._ramp < 1.0:
+                v0 = -G / self.param("MPC_Z_VEL_P_ACC")  # upward limit at the ramp's start
+                td = max(td, -(v0 + self._ramp * (max(-td, 0.0) - v0)))
+            idle = (not self._took_off and self._ramp == 0.0) or (
                 self._took_off and self.land.ground_contact.state)
             if idle:  # PX4: no thrust before take-off or once ground contact is detected
                 self.thrust = self.param("MPC_THR_MIN")

@@ -23,6 +23,7 @@ PX4_DEFAULTS: dict[str, tuple[float, int]] = {
     "MAV_FWDEXTSP": (1, PARAM_INT32),
     "MPC_LAND_SPEED": (0.7, PARAM_REAL32),
     "MPC_THR_MIN": (0.12, PARAM_REAL32),
+    "MPC_TKO_RAMP_T": (3.0, PARAM_REAL32),
     "MPC_THR_HOVER": (0.5, PARAM_REAL32),
     "MPC_Z_VEL_P_ACC": (4.0, PARAM_REAL32),
     "MPC_XY_VEL_P_ACC": (1.8, PARAM_REAL32),

@@ -48,9 +48,9 @@ def test_landing_with_the_radar_blind_near_the_ground_finishes() -> None:
     assert r.state == "finished", [e.message for e in r.events][-4:]
     assert not [e for e in r.events if e.kind == "aborted"]
     assert not [e for e in r.events if e.kind == "failsafe" and "LAND:" in e.message]
-    airborne = next(i for i, (_, landed, _) in enumerate(log) if not landed)
-    touch = next(t for t, _, alt in log[airborne:] if alt == 0.0)
-    called = next(t for t, landed, _ in log[airborne:] if landed)
+    flying = next(i for i, (_, _, alt) in enumerate(log) if alt > 0.1)
+    touch = next(t for t, _, alt in log[flying:] if alt == 0.0)
+    called = next(t for t, landed, _ in log[flying:] if landed)
     assert 3.0 <= called - touch <= 8.0
     assert r.track[-1].altitude_m == 0.0 and not r.track[-1].armed
 
@@ -131,3 +131,17 @@ def test_blind_land_keeps_the_velocity_it_had() -> None:
     assert track[j][2] - track[i][2] > 0.3  # drifted on during the blind descent
     assert run.vehicle.mode == px4.LAND or not run.vehicle.armed
     assert math.isfinite(track[-1][2])
+
+
+def test_take_off_through_px4s_ramp_with_the_radar_blind() -> None:
+    """PX4 ramps its thrust for MPC_TKO_RAMP_T and says "in air" ~2.5 s before lift-off; the
+    radar is blind below 0.2 m. The agent's flow rule must not hover the vehicle on the
+    ground (PX4 SITL: HOVER after 2.5 s, LAND after 3 s, the mission aborted on the ground)."""
+    run = SimRun(_mission({"type": "hover", "duration_s": 1}), 40.0, ScaledClock(SCALE))
+    log = _landed_log(run)
+    r = run.run(timeout_s=120)
+    assert r.state == "finished", [e.message for e in r.events][-4:]
+    assert not [e for e in r.events if e.kind == "failsafe" and e.step == 0]
+    in_air = next(t for t, landed, _ in log if not landed)
+    lift = next(t for t, _, alt in log if alt > 0.01)
+    assert lift - in_air > 1.5  # PX4's ramp: in air long before the wheels leave
