@@ -75,6 +75,8 @@ def replay_command(
     s = replay_capture(capture, out, profile, models)
     typer.echo(f"wrote {out}: {s.frames} {s.role} frames with profile {s.profile}, "
                f"{s.valid} valid updates, {s.gappy} gappy frames")
+    for kind, n in s.health.items():
+        typer.echo(f"input health: {n} frames refused for {kind} (quality 0)")
 
 
 def evaluate_replay_command(

@@ -49,6 +49,43 @@ def assemble_complex(
                     o[j + 1] = g_re * fq + g_im * fi
 
 
+@njit(cache=True)
+def health_pass(cube: np.ndarray, inv_gains: np.ndarray, lo: float, hi: float,
+                prev: np.ndarray, power: np.ndarray) -> tuple[int, bool, bool]:
+    """One pass of :class:`onboard_agent.radar.health.InputHealth` over ``cube``, float32
+    (loops, channels, 2 * samples) (the float view of complex64; real formats included).
+
+    Returns (ADC values at the rails, the cube equals ``prev``, all loops equal the first)
+    and fills ``power[l, n]`` = sum over channels of ``|x[l, c, n]|^2``. ``inv_gains``
+    (channels, 2): 1 / channel factor (re, im), the raw code of a value is
+    ``value * inv_gain``; rails: ``<= lo`` or ``>= hi``. ``prev`` is overwritten by ``cube``.
+    """
+    loops, channels, width = cube.shape
+    rails = 0
+    same_prev = True
+    same_loops = True
+    power[:, :] = 0.0
+    for lp in range(loops):
+        for c in range(channels):
+            gr, gi = inv_gains[c, 0], inv_gains[c, 1]
+            for k in range(0, width, 2):
+                re, im = cube[lp, c, k], cube[lp, c, k + 1]
+                rr = re * gr - im * gi
+                ri = re * gi + im * gr
+                if rr <= lo or rr >= hi:
+                    rails += 1
+                if ri <= lo or ri >= hi:
+                    rails += 1
+                power[lp, k // 2] += re * re + im * im
+                if same_prev and (prev[lp, c, k] != re or prev[lp, c, k + 1] != im):
+                    same_prev = False
+                if same_loops and (cube[0, c, k] != re or cube[0, c, k + 1] != im):
+                    same_loops = False
+                prev[lp, c, k] = re
+                prev[lp, c, k + 1] = im
+    return rails, same_prev, same_loops
+
+
 @functools.cache
 def warm_up() -> None:
     """Compile the kernel (or load it from the cache) for the types cube assembly uses."""
@@ -57,3 +94,5 @@ def warm_up() -> None:
     for w in (words, frozen):
         assemble_complex(w, False, 16, np.ones((1, 2), np.float32), np.zeros(1, np.intp),
                          np.empty((1, 1, 4), np.float32))
+    health_pass(np.zeros((1, 1, 4), np.float32), np.ones((1, 2), np.float32), -1.0, 1.0,
+                np.zeros((1, 1, 4), np.float32), np.zeros((1, 2), np.float64))

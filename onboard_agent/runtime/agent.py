@@ -94,8 +94,8 @@ class Counters:
 
     values: dict[str, int] = field(default_factory=lambda: dict.fromkeys(
         ("down_frames", "down_updates", "down_valid", "down_late", "down_gappy",
-         "front_frames", "front_updates", "front_late", "flow_sent", "switches",
-         "switch_failures", "commands", "commands_refused"), 0))
+         "down_unhealthy", "front_frames", "front_updates", "front_late", "front_unhealthy",
+         "flow_sent", "switches", "switch_failures", "commands", "commands_refused"), 0))
 
     def inc(self, key: str, n: int = 1) -> None:
         self.values[key] = self.values.get(key, 0) + n
@@ -176,6 +176,7 @@ class Agent:
         self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.stage_times = StageTimes(STAGE_WINDOW)
         self._last_late_report = -math.inf
+        self._last_health_report: dict[tuple[str, str], float] = {}
         self.switch_times_ms: list[float] = []
         self.events: deque[proto.Event] = deque(maxlen=500)
         self._lock = threading.RLock()
@@ -367,6 +368,9 @@ class Agent:
             up = pipe.process(frame, t_frame)
             flow.send(int(time.time() * 1e6), up.vx, up.vy, up.altitude, up.quality,
                       integration_us)
+            if up.health:
+                c.inc("down_unhealthy")
+                self._report_health("down", up.health, up.reason)
             t_sent = time.perf_counter()
             c.inc("flow_sent")
             c.inc("down_updates")
@@ -390,6 +394,19 @@ class Agent:
                            f"profile {pipe.profile.name}: first heatmap {ms:.0f} ms after the "
                            "switch command (radar restart + FIFO fill)")
             self._down_telemetry(up, t_sent)
+
+    def _report_health(self, role: str, kind: str, reason: str) -> None:
+        """A warning event for a frame refused by the input-health check (saturation,
+        interference, frozen data): at most one a second per role and kind; the
+        ``<role>_unhealthy`` counter has them all."""
+        now = time.monotonic()
+        key = (role, kind)
+        if now - self._last_health_report.get(key, -math.inf) < 1.0:
+            return
+        self._last_health_report[key] = now
+        sent = ("flow quality 0 to PX4" if role == "down"
+                else "obstacle sectors unknown (avoidance treats them as blocked)")
+        self.event("warning", role, f"{kind}: {reason}; {sent}")
 
     def _report_late(self, latency: float, period: float, stage_ms: np.ndarray) -> None:
         """A warning event saying where a late update spent its time (at most one a second;
@@ -443,6 +460,9 @@ class Agent:
             self.counters.inc("front_frames")
             self.recorder.offer("front", raw.data, frame.has_gaps)
             up = pipe.process(frame, t_frame)
+            if up.health:
+                self.counters.inc("front_unhealthy")
+                self._report_health("front", up.health, up.reason)
             self.stack.avoidance.update(ObstacleReading(self.stack.clock.now(), *up.probabilities,
                                                         up.returns))
             self.counters.inc("front_updates")

@@ -28,6 +28,7 @@ from onboard_agent.flow_quality import HeatmapAxes, QualityConfig, baseline_velo
 from onboard_agent.inference import CollisionModel, FlowModel
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import RadarFrame
+from onboard_agent.radar.health import InputHealth
 from onboard_agent.radar.profile import Profile
 from onboard_agent.radar.resolution import field_differences
 
@@ -65,6 +66,7 @@ class DownUpdate:
     heatmap: np.ndarray | None  # (2, M, N) in [0, 1], owned by this update
     baseline: tuple[float, float] | None = None  # physics-baseline velocity, m/s
     stages: dict[str, float] = field(default_factory=dict)  # perf_counter seconds
+    health: str = ""  # input-health failure (onboard_agent.radar.health), "" when healthy
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,7 @@ class FrontUpdate:
     power: np.ndarray | None  # Capon ln-power map (ranges, angles), owned by this update
     stages: dict[str, float] = field(default_factory=dict)
     returns: tuple[np.ndarray, ...] = ()  # per sector (K, 2) forward, right m (CaponProcessor)
+    health: str = ""  # input-health failure (onboard_agent.radar.health), "" when healthy
 
     @property
     def probabilities(self) -> tuple[float, float, float]:
@@ -119,9 +122,10 @@ def adopt_stream(profile: Profile, role: str, stream: RadarConfig) -> Profile:
 
 
 def _invalid_down(frame: RadarFrame, reason: str, altitude: float,
-                  stages: dict[str, float], v: tuple[float, float] = (NAN, NAN)) -> DownUpdate:
+                  stages: dict[str, float], v: tuple[float, float] = (NAN, NAN),
+                  health: str = "") -> DownUpdate:
     return DownUpdate(frame.index, frame.t_end_s, v[0], v[1], NAN, NAN, altitude, 0, False,
-                      reason, None, None, stages)
+                      reason, None, None, stages, health)
 
 
 class DownwardPipeline:
@@ -137,16 +141,23 @@ class DownwardPipeline:
         self.profile = profile
         self.model = model
         self.dsp = FlowProcessor(profile)
+        self.health = InputHealth(profile.down, "down")
         self.axes = HeatmapAxes.from_profile(profile)
         self.quality = quality or QualityConfig()
 
     def reset(self) -> None:
         """Flush the FIFO: the next update uses only frames that arrive after this call."""
         self.dsp.reset()
+        self.health.reset()
 
     def process(self, frame: RadarFrame, t_frame: float | None = None) -> DownUpdate:
-        """Run one frame through the pipeline. ``t_frame``: perf_counter when it completed."""
+        """Run one frame through the pipeline. ``t_frame``: perf_counter when it completed.
+        A frame failing the input-health check is not processed: quality 0, no altitude."""
         stages = {"frame": time.perf_counter() if t_frame is None else t_frame}
+        health = self.health.check(frame)
+        if not health.ok:
+            stages["dsp"] = time.perf_counter()
+            return _invalid_down(frame, health.reason, NAN, stages, health=health.kind)
         hm = self.dsp.update_frame(frame)
         stages["dsp"] = time.perf_counter()
         alt = hm.altitude
@@ -180,10 +191,17 @@ class ForwardPipeline:
         self.profile = profile
         self.model = model
         self.dsp = CaponProcessor(profile)
+        self.health = InputHealth(profile.front, "front")
         self.returns_far_m = profile.obstacle.obstacle_range_m + RETURNS_MARGIN_M
 
     def process(self, frame: RadarFrame, t_frame: float | None = None) -> FrontUpdate:
+        """One frame; an unhealthy one gives unknown (NaN, i.e. blocked) sectors."""
         stages = {"frame": time.perf_counter() if t_frame is None else t_frame}
+        health = self.health.check(frame)
+        if not health.ok:
+            stages["dsp"] = time.perf_counter()
+            return FrontUpdate(frame.index, frame.t_end_s, NAN, NAN, NAN, False, health.reason,
+                               None, stages, health=health.kind)
         ra = self.dsp.update_frame(frame)
         stages["dsp"] = time.perf_counter()
         if not ra.valid or ra.power is None:

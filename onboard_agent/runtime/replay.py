@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +29,10 @@ from onboard_agent.radar.profile import Profile, available_profiles, load_profil
 from onboard_agent.radar.rosbag import is_bag
 from onboard_agent.radar.source import RadarSource, ReplaySource, open_source
 from onboard_agent.runtime.pipeline import (
+    DownUpdate,
     DownwardPipeline,
     ForwardPipeline,
+    FrontUpdate,
     adopt_stream,
     single_threaded_blas,
     stream_mismatch,
@@ -47,6 +49,7 @@ class ReplaySummary:
     frames: int
     valid: int
     gappy: int
+    health: dict[str, int] = field(default_factory=dict)  # input-health failures by kind
 
 
 def capture_profile(src: RadarSource, name: str | None) -> Profile:
@@ -109,6 +112,7 @@ def _replay(src: RadarSource, out: Path, profile: str | None, models_dir: Path |
     asm = CubeAssembler(src.radar)
     total = src.frame_count()  # for the progress bar
     frames = valid = gappy = 0
+    health: dict[str, int] = {}
     try:
         fh = out.open("w", newline="")
     except OSError as exc:
@@ -129,17 +133,20 @@ def _replay(src: RadarSource, out: Path, profile: str | None, models_dir: Path |
             frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
             frames += 1
             gappy += frame.has_gaps
+            u: DownUpdate | FrontUpdate
             if role == "down":
                 u = down.process(frame)
                 valid += u.valid
                 w.writerow([u.frame, _fmt(u.t), _fmt(u.vx), _fmt(u.vy), _fmt(u.flow_x),
                             _fmt(u.flow_y), _fmt(u.altitude, 4), u.quality])
             else:
-                f = front.process(frame)
+                u = f = front.process(frame)
                 valid += f.valid
                 w.writerow([f.frame, _fmt(f.t), _fmt(f.p_left, 4), _fmt(f.p_center, 4),
                             _fmt(f.p_right, 4)])
-    return ReplaySummary(role, prof.name, frames, valid, gappy)
+            if u.health:
+                health[u.health] = health.get(u.health, 0) + 1
+    return ReplaySummary(role, prof.name, frames, valid, gappy, health)
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:

@@ -1,0 +1,61 @@
+"""The agent refuses unhealthy radar input with quality 0 to PX4, a counter and an event."""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+
+from onboard_agent.runtime.agent import Agent
+from onboard_agent.runtime.config import AgentConfig, SourcesConfig
+
+
+def received(sock: socket.socket) -> list[Any]:
+    """OPTICAL_FLOW_RAD and DISTANCE_SENSOR messages waiting on PX4's port."""
+    parser = mavutil.mavlink.MAVLink(None)
+    out: list[Any] = []
+    sock.setblocking(False)
+    while True:
+        try:
+            data = sock.recv(65536)
+        except BlockingIOError:
+            return out
+        for msg in parser.parse_buffer(data) or []:
+            if msg.get_type() in ("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR"):
+                out.append(msg)
+
+
+def test_saturated_stream_gives_an_event_and_quality_zero(tmp_path: Path) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:  # PX4's MAVLink port
+        px4.bind(("127.0.0.1", 0))
+        px4.settimeout(5.0)
+        port = px4.getsockname()[1]
+        cfg = AgentConfig(
+            vehicle_id="sat", profile="40hz", preload_profiles=[],
+            sources=SourcesConfig(down="sim://point?amplitude=32767&noise=2000&realtime=1"),
+            mavlink={"connection": f"udpout:127.0.0.1:{port}"},  # type: ignore[arg-type]
+            recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
+        )
+        agent = Agent(cfg).start(wait_px4_s=0.1)  # no PX4 answers: flow is sent regardless
+        try:
+            deadline = time.monotonic() + 20
+            while agent.counters.values["down_unhealthy"] < 5 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            values = dict(agent.counters.values)
+            last = agent.last_down
+            events = [e.text for e in agent.events if e.source == "down"]
+            msgs = received(px4)
+        finally:
+            agent.stop()
+    flows = [m for m in msgs if m.get_type() == "OPTICAL_FLOW_RAD"]
+    ranges = [m for m in msgs if m.get_type() == "DISTANCE_SENSOR"]
+    assert flows and all(m.quality == 0 for m in flows)
+    assert ranges and all(m.signal_quality == 1 for m in ranges)  # 1 = invalid: no range
+    assert values["down_unhealthy"] >= 5 and values["down_valid"] == 0
+    assert last is not None and last.health == "saturation" and last.quality == 0
+    sat = [t for t in events if t.startswith("saturation: down frame")]
+    assert sat and "flow quality 0 to PX4" in sat[0]
+    assert len(sat) <= 2  # rate-limited: at most one a second
