@@ -11,7 +11,8 @@ from tqdm import tqdm
 
 from onboard_agent.errors import UserError
 from onboard_agent.radar.capture import CaptureReader
-from onboard_agent.radar.source import open_source, record
+from onboard_agent.radar.rosbag import BagFormat
+from onboard_agent.radar.source import open_source, record, record_bag
 
 SOURCE_HELP = (
     "dca1000://IP[:PORT]?cli=/dev/ttyUSB0&cfg=radar.cfg (or profile=40hz&role=down), "
@@ -27,6 +28,10 @@ def record_command(
         float | None, typer.Option(min=0.0, help="stop after this much frame time, s")
     ] = None,
     notes: Annotated[str, typer.Option(help="free-form notes for capture.toml")] = "",
+    fmt: Annotated[str, typer.Option(
+        "--format", help="capture (folder, ARCHITECTURE 4.3) | ros1 (.bag) | ros2 (sqlite3 "
+                         "bag folder) | mcap (ROS 2 MCAP bag folder): RadarFrameFull messages")
+    ] = "capture",
 ) -> None:
     """Record a radar source into a capture folder (radar.cfg, capture.toml, raw .bin).
 
@@ -37,6 +42,17 @@ def record_command(
         "frames=" not in source
     ):
         raise UserError("--frames or --duration is needed for a live source (it never ends)")
+    bag_formats: dict[str, BagFormat] = {"ros1": "ros1", "ros2": "sqlite3", "mcap": "mcap"}
+    if fmt != "capture" and fmt not in bag_formats:
+        raise UserError(f"--format {fmt!r}: must be capture, {', '.join(bag_formats)}")
+    if fmt in bag_formats:
+        with (open_source(source) as src,
+              tqdm(total=frames, unit="frame", desc=f"recording {out}", leave=False) as bar):
+            written, skipped = record_bag(src, out, bag_formats[fmt], frames, duration,
+                                          on_frame=lambda _f: bar.update())
+        print(f"{out}: {written} RadarFrameFull messages ({skipped} frames with gaps left "
+              f"out), board {src.radar.board}, role {src.role}")
+        return
     with open_source(source) as src:
         bar = tqdm(total=frames, unit="frame", desc=f"recording {out}", leave=False)
         try:

@@ -193,35 +193,63 @@ def frame_message(store: Typestore, radar: RadarConfig, data: bytes, stamp_ns: i
     )
 
 
+class BagWriter:
+    """Writes frames of ``radar`` as RadarFrameFull messages on ``topic``: ``ros1`` a ``.bag``
+    file, ``sqlite3`` / ``mcap`` a ROS 2 bag folder. Use as a context manager."""
+
+    def __init__(self, path: Path, radar: RadarConfig, fmt: BagFormat = "ros1",
+                 topic: str = "/radar_data") -> None:
+        if fmt not in BAG_FORMATS:
+            raise UserError(f"bag format {fmt!r}: must be one of {', '.join(BAG_FORMATS)}")
+        self.path, self.radar = path, radar
+        self.ros1 = fmt == "ros1"
+        self.store = typestore(self.ros1)
+        self.frames = 0
+        if path.exists():
+            raise UserError(f"{path}: already exists; bags are never overwritten")
+        writer: Writer1 | Writer2
+        if self.ros1:
+            writer = Writer1(path)
+        else:
+            plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+            writer = Writer2(path, version=9, storage_plugin=plugin)
+        try:
+            writer.open()
+        except OSError as exc:
+            raise UserError(f"{path}: cannot write the bag: {exc.strerror or exc}") from None
+        self._writer = writer
+        self._conn = writer.add_connection(topic, MSGTYPE, typestore=self.store)
+
+    def write(self, data: bytes, stamp_ns: int, received_ns: int | None = None) -> None:
+        """One frame's raw bytes, header stamp ``stamp_ns``; the bag's record time is
+        ``received_ns`` (default: the stamp)."""
+        msg = frame_message(self.store, self.radar, data, stamp_ns, self.frames, self.ros1)
+        raw = (self.store.serialize_ros1(msg, MSGTYPE) if self.ros1
+               else self.store.serialize_cdr(msg, MSGTYPE))
+        self._writer.write(self._conn, stamp_ns if received_ns is None else received_ns, raw)
+        self.frames += 1
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def write_bag(path: Path, radar: RadarConfig, frames: Sequence[tuple[int, bytes]],
               fmt: BagFormat = "ros1", topic: str = "/radar_data",
               received_ns: Sequence[int] | None = None) -> None:
-    """Write ``(header stamp ns, frame bytes)`` pairs as RadarFrameFull messages on ``topic``:
-    ``ros1`` a ``.bag`` file, ``sqlite3`` / ``mcap`` a ROS 2 bag folder. ``received_ns``: the
-    bag's record time of each message (default: its stamp)."""
+    """Write ``(header stamp ns, frame bytes)`` pairs with :class:`BagWriter`;
+    ``received_ns``: the bag's record time of each message (default: its stamp)."""
     times = [t for t, _ in frames] if received_ns is None else list(received_ns)
     if len(times) != len(frames):
         raise ValueError(f"{len(times)} receive times for {len(frames)} frames")
-    if fmt not in BAG_FORMATS:
-        raise UserError(f"bag format {fmt!r}: must be one of {', '.join(BAG_FORMATS)}")
-    ros1 = fmt == "ros1"
-    store = typestore(ros1)
-    try:
-        if ros1:
-            with Writer1(path) as w1:
-                conn = w1.add_connection(topic, MSGTYPE, typestore=store)
-                for seq, (stamp, data) in enumerate(frames):
-                    msg = frame_message(store, radar, data, stamp, seq, ros1)
-                    w1.write(conn, times[seq], store.serialize_ros1(msg, MSGTYPE))
-            return
-        plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
-        with Writer2(path, version=9, storage_plugin=plugin) as w2:
-            conn = w2.add_connection(topic, MSGTYPE, typestore=store)
-            for seq, (stamp, data) in enumerate(frames):
-                msg = frame_message(store, radar, data, stamp, seq, ros1)
-                w2.write(conn, times[seq], store.serialize_cdr(msg, MSGTYPE))
-    except FileExistsError:
-        raise UserError(f"{path}: already exists; bags are never overwritten") from None
+    with BagWriter(path, radar, fmt, topic) as w:
+        for (stamp, data), t in zip(frames, times, strict=True):
+            w.write(data, stamp, t)
 
 
 @dataclass(order=True)

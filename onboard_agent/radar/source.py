@@ -61,7 +61,7 @@ from onboard_agent.radar.dca1000 import (
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import cube_shape, encode_frame
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
-from onboard_agent.radar.rosbag import BagFrames, is_bag
+from onboard_agent.radar.rosbag import BagFormat, BagFrames, BagWriter, is_bag
 from onboard_agent.radar.sensor import SensorCli
 
 FrameGenerator = Callable[[int], np.ndarray]
@@ -522,3 +522,40 @@ def record(
     finally:
         writer.close(source.stats())
     return writer
+
+
+def record_bag(
+    source: RadarSource,
+    out: Path,
+    fmt: BagFormat,
+    max_frames: int | None = None,
+    duration_s: float | None = None,
+    on_frame: Callable[[RawFrame], None] | None = None,
+) -> tuple[int, int]:
+    """Record ``source`` as a ROS bag of RadarFrameFull messages (:mod:`.rosbag`), header
+    stamps = start wall time + each frame's start (index x framePeriodicity), and the cfg
+    beside it (``<out>.cfg`` for ROS 1, ``radar.cfg`` inside a ROS 2 bag folder), where
+    ``replay://`` finds it. Frames with zero-filled gaps are left out (they replay as lost
+    frames). Returns (frames written, frames left out)."""
+    t0 = time.time_ns()
+    period_ns = source.radar.frame_period_ms * 1e6
+    written = skipped = 0
+    with BagWriter(out, source.radar, fmt) as bag:
+        for raw in source.raw_frames():
+            if duration_s is not None and frame_end_time_s(source.radar, raw.index) > duration_s:
+                break
+            if raw.zero_filled_bytes or not raw.complete:
+                skipped += 1
+            else:
+                bag.write(raw.data, t0 + round(raw.index * period_ns))
+                written += 1
+            if on_frame is not None:
+                on_frame(raw)
+            if max_frames is not None and written + skipped >= max_frames:
+                break
+    cfg = out.with_suffix(".cfg") if fmt == "ros1" else out / "radar.cfg"
+    try:
+        cfg.write_text(source.cfg_text)
+    except OSError as exc:
+        raise UserError(f"{cfg}: cannot write the cfg beside the bag: {exc.strerror}") from None
+    return written, skipped

@@ -7,7 +7,9 @@ import shutil
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from onboard_agent.cli import app
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.rosbag import write_bag
@@ -109,3 +111,24 @@ def test_topic_selection(capture: Path, tmp_path: Path) -> None:
     src = open_source(f"replay://{bag}?cfg={cfg}&topic=/radar_down")
     assert [raw.index for raw in src.raw_frames()] == [0, 1, 2]
     src.close()
+
+
+@pytest.mark.parametrize("fmt, name", [("ros1", "run.bag"), ("ros2", "run")])
+def test_record_format_bag_replays_like_a_capture(tmp_path: Path, fmt: str, name: str) -> None:
+    src = "sim://point?profile=30hz&role=down&velocity_m_s=0.3&range_m=1.3&noise=2"
+    runner = CliRunner()
+    res = runner.invoke(app, ["record", "--source", src, "--frames", "7", "--format", fmt,
+                              "--out", str(tmp_path / name)])
+    assert res.exit_code == 0, res.output
+    assert "7 RadarFrameFull messages (0 frames with gaps left out)" in res.output
+    res = runner.invoke(app, ["record", "--source", src, "--frames", "7",
+                              "--out", str(tmp_path / "cap")])
+    assert res.exit_code == 0, res.output
+    a, b = tmp_path / "bag.csv", tmp_path / "cap.csv"
+    replay_capture(tmp_path / name, a, progress=False)  # the cfg beside / inside the bag
+    replay_capture(tmp_path / "cap", b, progress=False)
+    assert a.read_text() == b.read_text()
+    again = runner.invoke(app, ["record", "--source", src, "--frames", "1", "--format", fmt,
+                                "--out", str(tmp_path / name)])
+    assert isinstance(again.exception, UserError)  # main() prints it as one line, exit 2
+    assert "already exists; bags are never overwritten" in str(again.exception)
