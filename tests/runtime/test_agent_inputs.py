@@ -1,4 +1,5 @@
-"""The agent refuses unhealthy radar input with quality 0 to PX4, a counter and an event."""
+"""The agent with radar input users bring: unhealthy streams are refused (quality 0 to PX4, a
+counter and an event); a profile made from a user's cfg runs with the model serving it."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
+from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, SourcesConfig
 
@@ -59,3 +62,33 @@ def test_saturated_stream_gives_an_event_and_quality_zero(tmp_path: Path) -> Non
     sat = [t for t in events if t.startswith("saturation: down frame")]
     assert sat and "flow quality 0 to PX4" in sat[0]
     assert len(sat) <= 2  # rate-limited: at most one a second
+
+
+def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path) -> None:
+    """`profiles from-cfg` output as the agent's profile: the sim radar runs the lab cfg's
+    chirps, the 30hz model serves them, flow reaches PX4 with quality > 0."""
+    import tomli_w
+
+    lab_cfg = Path(__file__).parents[1] / "radar" / "data" / "6843ods_doppler_v0.cfg"
+    prof = profile_for_cfg(radar_config_from_cfg(parse_cfg(lab_cfg.read_text())), "lab")
+    toml = tmp_path / "lab.toml"
+    toml.write_text(tomli_w.dumps(prof.to_toml_dict()))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:
+        px4.bind(("127.0.0.1", 0))
+        cfg = AgentConfig(
+            vehicle_id="lab", profile=str(toml), preload_profiles=[],
+            sources=SourcesConfig(down="sim://carpet?motion=steps&realtime=1"),
+            mavlink={"connection": f"udpout:127.0.0.1:{px4.getsockname()[1]}"},  # type: ignore[arg-type]
+            recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
+        )
+        agent = Agent(cfg).start(wait_px4_s=0.1)
+        try:
+            deadline = time.monotonic() + 20
+            while agent.counters.values["down_valid"] < 4 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            msgs = received(px4)
+            assert agent.down_pipe.profile.down.loops_per_frame == 20
+        finally:
+            agent.stop()
+    assert agent.counters.values["down_valid"] >= 4
+    assert any(m.get_type() == "OPTICAL_FLOW_RAD" and m.quality > 0 for m in msgs)
