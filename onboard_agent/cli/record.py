@@ -4,14 +4,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 from tqdm import tqdm
 
 from onboard_agent.errors import UserError
 from onboard_agent.radar.capture import CaptureReader
-from onboard_agent.radar.rosbag import BagFormat
 from onboard_agent.radar.source import open_source, record, record_bag
 
 SOURCE_HELP = (
@@ -42,7 +41,8 @@ def record_command(
         "frames=" not in source
     ):
         raise UserError("--frames or --duration is needed for a live source (it never ends)")
-    bag_formats: dict[str, BagFormat] = {"ros1": "ros1", "ros2": "sqlite3", "mcap": "mcap"}
+    bag_formats: dict[str, Literal["ros1", "sqlite3", "mcap"]] = {
+        "ros1": "ros1", "ros2": "sqlite3", "mcap": "mcap"}
     if fmt != "capture" and fmt not in bag_formats:
         raise UserError(f"--format {fmt!r}: must be capture, {', '.join(bag_formats)}")
     if fmt in bag_formats:

@@ -80,12 +80,6 @@ def typestore(ros1: bool) -> Typestore:
     return store
 
 
-def is_bag(path: Path) -> bool:
-    """A ROS 1 ``.bag`` file, a ROS 2 bag folder (``metadata.yaml``) or an ``.mcap`` file."""
-    return (path.suffix in (".bag", ".mcap") and path.is_file()) or (
-        path.is_dir() and (path / "metadata.yaml").is_file())
-
-
 def _bits(mask: int, width: int) -> list[int]:
     return [mask >> i & 1 for i in range(width)]
 

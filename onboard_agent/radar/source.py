@@ -36,6 +36,7 @@ import queue
 import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
@@ -61,8 +62,10 @@ from onboard_agent.radar.dca1000 import (
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import cube_shape, encode_frame
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
-from onboard_agent.radar.rosbag import BagFormat, BagFrames, BagWriter, is_bag
 from onboard_agent.radar.sensor import SensorCli
+
+if TYPE_CHECKING:  # rosbags is imported only when a bag is read or written (~0.2 s)
+    from onboard_agent.radar.rosbag import BagFormat
 
 FrameGenerator = Callable[[int], np.ndarray]
 """Frame index (0-based) -> physical cube (loops, virtual, samples), complex, ADC scale."""
@@ -184,6 +187,8 @@ class BagSource(RadarSource):
                  profile: str | None, topic: str | None = None, realtime: bool = False,
                  url: str = "") -> None:
         self.radar, self.cfg_text, self.role, self.profile = radar, cfg, role, profile
+        from onboard_agent.radar.rosbag import BagFrames
+
         self.realtime = realtime
         self.url = url or f"replay://{path}"
         self.bag = BagFrames(path, radar, topic)
@@ -203,6 +208,12 @@ class BagSource(RadarSource):
 
     def close(self) -> None:
         self.bag.close()
+
+
+def is_bag(path: Path) -> bool:
+    """A ROS 1 ``.bag`` file, a ROS 2 bag folder (``metadata.yaml``) or an ``.mcap`` file."""
+    return (path.suffix in (".bag", ".mcap") and path.is_file()) or (
+        path.is_dir() and (path / "metadata.yaml").is_file())
 
 
 def _bag_source(path: Path, opts: dict[str, str], realtime: bool, url: str) -> BagSource:
@@ -537,6 +548,8 @@ def record_bag(
     beside it (``<out>.cfg`` for ROS 1, ``radar.cfg`` inside a ROS 2 bag folder), where
     ``replay://`` finds it. Frames with zero-filled gaps are left out (they replay as lost
     frames). Returns (frames written, frames left out)."""
+    from onboard_agent.radar.rosbag import BagWriter
+
     t0 = time.time_ns()
     period_ns = source.radar.frame_period_ms * 1e6
     written = skipped = 0

@@ -26,8 +26,7 @@ from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
-from onboard_agent.radar.rosbag import is_bag
-from onboard_agent.radar.source import RadarSource, ReplaySource, open_source
+from onboard_agent.radar.source import RadarSource, ReplaySource, is_bag, open_source
 from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
