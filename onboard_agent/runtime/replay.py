@@ -24,7 +24,7 @@ from tqdm import tqdm
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
-from onboard_agent.radar.fromcfg import profile_for_cfg
+from onboard_agent.radar.fromcfg import nearest_profiles, profile_for_cfg
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
 from onboard_agent.radar.source import RadarSource, ReplaySource, is_bag, open_source
 from onboard_agent.runtime.pipeline import (
@@ -73,11 +73,12 @@ def capture_profile(src: RadarSource, name: str | None) -> Profile:
                 raise ConfigError(f"capture {src.url}: its radar.cfg matches no shipped "
                                   f"profile and {exc}") from None
         else:
+            nearest = nearest_profiles(src.radar)[0]
+            first = stream_mismatch(nearest, role, src.radar)[0]
             raise ConfigError(
-                f"capture {src.url}: its radar.cfg matches no shipped profile "
-                f"({', '.join(available_profiles())}); forward cfgs must follow a shipped "
-                "profile (the collision model's range grid); pass --profile with a matching "
-                ".toml"
+                f"capture {src.url}: its radar.cfg matches no shipped profile; nearest "
+                f"profile {nearest.name}: {first} (a forward cfg must follow a shipped "
+                "profile: the collision model's range grid is not resampled)"
             )
     return adopt_stream(load_profile(ref), role, src.radar)
 

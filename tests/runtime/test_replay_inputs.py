@@ -9,6 +9,7 @@ from urllib.parse import parse_qsl
 import numpy as np
 import pytest
 
+from onboard_agent.errors import ConfigError
 from onboard_agent.radar.source import open_source, record
 from onboard_agent.runtime.replay import replay_capture, score_replay
 from onboard_agent.sim.catalog import SceneOptions, build_sim
@@ -76,3 +77,16 @@ def test_the_authors_lab_cfg_replays_end_to_end(tmp_path: Path) -> None:
     assert scores["median_vx"] < 0.12 and scores["median_vy"] < 0.15, scores
     altitude = [float(r["altitude"]) for r in read_rows(out) if r["altitude"] != "nan"]
     assert abs(float(np.median(altitude)) - 1.2) < 0.1  # the cfg's range bias applied
+
+
+def test_an_unserved_forward_cfg_is_refused_naming_the_nearest_profile(tmp_path: Path) -> None:
+    """xwr_raw_ros's 1843_doppler_v0.cfg (128 samples at 4 Msps, 20 loops): the collision
+    model's range grid is fixed, so the refusal names the profile and the first field."""
+    cfg = (Path(__file__).parents[1] / "radar" / "data" / "1843_doppler_v0.cfg").resolve()
+    cap = tmp_path / "front"
+    record(open_source(f"sim://point?cfg={cfg}&role=front&frames=2"), cap, max_frames=2)
+    with pytest.raises(ConfigError) as err:
+        replay_capture(cap, tmp_path / "f.csv", progress=False)
+    msg = str(err.value)
+    assert "matches no shipped profile; nearest profile 30hz: idle_us 360 us (stream) != 16 us" \
+        in msg and "\n" not in msg
