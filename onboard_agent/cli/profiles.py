@@ -103,7 +103,7 @@ def profiles_check(
 
 @profiles_app.command("from-cfg")
 def profiles_from_cfg(
-    file: Annotated[Path, typer.Argument(help="a TI .cfg of the downward radar")],
+    file: Annotated[Path, typer.Argument(help="a TI .cfg (downward or forward radar)")],
     name: Annotated[str | None, typer.Option(help="profile name (default: the file's stem)")
                     ] = None,
     board: Annotated[
@@ -112,10 +112,15 @@ def profiles_from_cfg(
     out: Annotated[Path | None, typer.Option(help="write the profile TOML here")] = None,
 ) -> None:
     """Make a profile from a cfg (chirp, frame, calibration) and say which shipped model
-    serves it, on that model's physical grid (docs/profiles.md)."""
+    serves it, on that model's physical grid (docs/profiles.md); a 12-channel cfg is the
+    downward radar, an 8-channel one the forward radar."""
     import tomli_w
 
-    from onboard_agent.radar.fromcfg import profile_for_cfg
+    from onboard_agent.radar.fromcfg import (
+        profile_for_cfg,
+        profile_for_front_cfg,
+        window_samples,
+    )
 
     try:
         text = file.read_text()
@@ -125,7 +130,30 @@ def profiles_from_cfg(
     problems = radar.problems()
     if problems:
         raise ConfigError(problems, str(file))
-    prof = profile_for_cfg(radar, name or file.stem)
+    if radar.num_virtual == 12:
+        prof = profile_for_cfg(radar, name or file.stem)
+        _describe_down(file, prof)
+    else:
+        prof = profile_for_front_cfg(radar, name or file.stem)
+        f, rows = prof.front, prof.obstacle.range_rows
+        assert rows is not None
+        typer.echo(f"{file}: profile {prof.name}, forward radar served by the "
+                   f"{prof.model_profile} collision grid ({rows[2]} range rows of "
+                   f"{rows[1]:.4f} m, {prof.obstacle.num_angles} angles)")
+        typer.echo(f"  range resolution {f.range_resolution_m:.4f} m: the range DFT uses the "
+                   f"first {window_samples(f, rows[1])} of {f.samples} samples (the serving "
+                   f"bandwidth); ln-power offset {prof.obstacle.log_power_offset:+.3f}")
+        typer.echo(f"  {f.loops_per_frame} loops = Capon snapshots per {f.frame_period_ms:g} ms "
+                   f"frame; the downward radar is {prof.model_profile}'s, re-framed")
+    if out is not None:
+        try:
+            out.write_text(tomli_w.dumps(prof.to_toml_dict()))
+        except OSError as exc:
+            raise ConfigError(f"cannot write: {exc.strerror}", str(out)) from None
+        typer.echo(f"wrote {out}")
+
+
+def _describe_down(file: Path, prof: Profile) -> None:
     d = prof.down
     span = prof.flow.doppler_span_m_s
     assert span is not None
@@ -143,12 +171,6 @@ def profiles_from_cfg(
     typer.echo(f"  range resolution {d.range_resolution_m:.4f} m, usable range "
                f"{d.usable_range_m:.2f} m (altitude limit); range bias "
                f"{d.range_bias_m:g} m from compRangeBiasAndRxChanPhase")
-    if out is not None:
-        try:
-            out.write_text(tomli_w.dumps(prof.to_toml_dict()))
-        except OSError as exc:
-            raise ConfigError(f"cannot write: {exc.strerror}", str(out)) from None
-        typer.echo(f"wrote {out}")
 
 
 def cfg_command(

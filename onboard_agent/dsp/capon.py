@@ -31,7 +31,9 @@ from onboard_agent.dsp.geometry import (
     sector_columns,
     steering,
 )
+from onboard_agent.radar.chirp import C
 from onboard_agent.radar.cube import RadarFrame
+from onboard_agent.radar.fromcfg import window_samples
 from onboard_agent.radar.profile import Profile
 
 CAPON_STAGES: tuple[str, ...] = ("check", "range", "covariance", "inverse", "spectrum", "crops")
@@ -67,11 +69,31 @@ class RangeAngleHeatmap:
 
 
 def range_bins(profile: Profile) -> np.ndarray:
-    """Ranges (m) of the kept forward range bins: ``k dr - bias <= obstacle.max_range_m``."""
+    """Ranges (m) of the map's rows (:meth:`Profile.front_rows_m`)."""
+    return profile.front_rows_m()
+
+
+def range_dft(profile: Profile) -> np.ndarray:
+    """(rows, samples) complex128: the Hann-windowed range DFT evaluated at the map's rows.
+
+    Own bins: ``w[n] exp(-2 pi j k n / N_s)``. With ``obstacle.range_rows`` (a served cfg) the
+    window spans the first ``N_w = c f_s / (2 S step)`` samples -- the sweep whose bandwidth
+    gives the serving grid's range resolution ``step`` -- and each row is evaluated at the beat
+    frequency of its range, ``2 S (r + bias) / c`` (the cfg's bias: measured = true + bias),
+    so a surface looks as it does through the serving profile's own chirp."""
     front = profile.front
-    dr, bias = front.range_resolution_m, front.range_bias_m
-    n = min(front.samples, math.floor((profile.obstacle.max_range_m + bias) / dr + 1e-9) + 1)
-    return np.arange(n) * dr - bias
+    ns = front.samples
+    n = np.arange(ns)
+    if profile.obstacle.range_rows is None:
+        k = np.arange(range_bins(profile).size)
+        return np.exp(-2j * np.pi * np.outer(k, n) / ns) * range_window(ns)
+    step = profile.obstacle.range_rows[1]
+    n_win = window_samples(front, step)
+    slope_hz_s, fs = front.slope_mhz_us * 1e12, front.sample_rate_ksps * 1e3
+    cycles = 2.0 * slope_hz_s * (range_bins(profile) + front.range_bias_m) / C / fs
+    out = np.zeros((cycles.size, ns), dtype=np.complex128)
+    out[:, :n_win] = np.exp(-2j * np.pi * np.outer(cycles, n[:n_win])) * range_window(n_win)
+    return out
 
 
 def collision_input_shape(profile: Profile) -> tuple[int, int, int]:
@@ -107,10 +129,9 @@ class CaponProcessor:
         self.angles_deg = angle_grid_deg(obstacle.angle_max_deg, obstacle.angle_res_deg)
         self.sectors = sector_columns(self.angles_deg)
         self.loading = obstacle.diagonal_loading / FRONT_CHANNELS
+        self.offset = obstacle.log_power_offset
         nr, m = self.ranges_m.size, FRONT_CHANNELS
-        n = np.arange(self.samples)
-        dft = np.exp(-2j * np.pi * np.outer(np.arange(nr), n) / self.samples)
-        self._dft = (dft * range_window(self.samples)).astype(np.complex64)  # (bins, samples)
+        self._dft = range_dft(profile).astype(np.complex64)  # (rows, samples)
         self._spec = np.empty((nr, self.loops * m), dtype=np.complex64)
         self._spec_conj = np.empty((nr, self.loops, m), dtype=np.complex64)
         self._cov = np.empty((nr, m, m), dtype=np.complex64)
@@ -196,7 +217,7 @@ class CaponProcessor:
         power = inverse.view(np.float32).reshape(nr, -1) @ self._quad  # a^H R^-1 a
         np.log(power, out=power)
         np.negative(power, out=power)
-        power -= math.log(self.loops)  # covariance normalised by the loops: R = X X^H / L
+        power -= math.log(self.loops) - self.offset  # R = X X^H / L; a served cfg's level
         t5 = clock()
         if not np.isfinite(power).all():
             why = "front Capon spectrum is not finite (ill-conditioned covariance); skipped"

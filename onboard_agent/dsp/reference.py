@@ -16,7 +16,7 @@ from onboard_agent.dsp.altitude import (
     invalid_altitude,
     range_window,
 )
-from onboard_agent.dsp.capon import RangeAngleHeatmap, range_bins
+from onboard_agent.dsp.capon import RangeAngleHeatmap, range_bins, range_dft
 from onboard_agent.dsp.checks import cube_problem, values_problem
 from onboard_agent.dsp.flow import FlowHeatmap, doppler_row_weights
 from onboard_agent.dsp.geometry import (
@@ -132,11 +132,14 @@ def reference_range_angle(cube: np.ndarray, profile: Profile, gappy: bool = Fals
     if reason:
         return RangeAngleHeatmap(None, (), ranges, angles, False, reason)
     a = steering(front_positions(front), angles).astype(cube.dtype)
-    spectrum = np.fft.fft(cube * range_window(front.samples), axis=2)  # (loops, 8, bins)
+    if obstacle.range_rows is None:
+        spectrum = np.fft.fft(cube * range_window(front.samples), axis=2)  # (loops, 8, bins)
+    else:  # a served cfg: the serving grid's window and range frequencies
+        spectrum = np.einsum("rn,lcn->lcr", range_dft(profile), cube)
     rows = []
     for r in range(ranges.size):
         rows.append(np.log(capon_power(covariance(spectrum[:, :, r].T), a,
                                        obstacle.diagonal_loading)))
-    power = np.asarray(rows, dtype=np.float32)
+    power = (np.asarray(rows) + obstacle.log_power_offset).astype(np.float32)
     crops = tuple(power[:, cols] for cols in sector_columns(angles))
     return RangeAngleHeatmap(power, crops, ranges, angles, True, "")

@@ -89,6 +89,14 @@ class ObstaclePreprocessing(BaseModel):
     )
     max_range_m: float = Field(default=3.0, gt=0, le=20, description="range bins kept, m")
     obstacle_range_m: float = Field(default=1.0, gt=0, description="'present' within this, m")
+    range_rows: tuple[float, float, int] | None = Field(
+        default=None,
+        description="(first row's range m, row spacing m, rows) of the map when it is resampled "
+        "onto a serving model's range grid; None: the radar's own range bins",
+    )
+    log_power_offset: float = Field(
+        default=0.0, description="added to the Capon ln-power map (a served cfg's level), ln"
+    )
 
     @property
     def num_angles(self) -> int:
@@ -181,6 +189,18 @@ class Profile(BaseModel):
             n, dv = self.fifo_loops, self.fifo_v_res_m_s
             span = ((-(n // 2) - 0.5) * dv, (n - n // 2 - 0.5) * dv)
         return np.linspace(span[0], span[1], self.flow.heatmap_rows + 1)
+
+    def front_rows_m(self) -> np.ndarray:
+        """Ranges (m) of the Capon map's rows: the front radar's bins ``k dr - bias`` up to
+        ``obstacle.max_range_m``, or ``obstacle.range_rows`` (a served cfg on its model's
+        grid)."""
+        if self.obstacle.range_rows is not None:
+            first, step, n = self.obstacle.range_rows
+            return first + np.arange(n) * step
+        front = self.front
+        dr, bias = front.range_resolution_m, front.range_bias_m
+        n = math.floor((self.obstacle.max_range_m + bias) / dr + 1e-9) + 1
+        return np.arange(min(front.samples, n)) * dr - bias
 
     def radar(self, role: str) -> RadarConfig:
         if role not in ROLES:

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
-from onboard_agent.radar.fromcfg import nearest_profiles, profile_for_cfg
+from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg
 from onboard_agent.radar.profile import Profile, available_profiles, load_profile
 from onboard_agent.radar.source import RadarSource, ReplaySource, is_bag, open_source
 from onboard_agent.runtime.pipeline import (
@@ -66,20 +66,13 @@ def capture_profile(src: RadarSource, name: str | None) -> Profile:
                    if not stream_mismatch(load_profile(p), role, src.radar)]
         if matches:
             ref = matches[0]
-        elif role == "down":
+        else:
+            serve = profile_for_cfg if role == "down" else profile_for_front_cfg
             try:
-                return profile_for_cfg(src.radar, "cfg")
+                return serve(src.radar, "cfg")
             except ConfigError as exc:
                 raise ConfigError(f"capture {src.url}: its radar.cfg matches no shipped "
                                   f"profile and {exc}") from None
-        else:
-            nearest = nearest_profiles(src.radar)[0]
-            first = stream_mismatch(nearest, role, src.radar)[0]
-            raise ConfigError(
-                f"capture {src.url}: its radar.cfg matches no shipped profile; nearest "
-                f"profile {nearest.name}: {first} (a forward cfg must follow a shipped "
-                "profile: the collision model's range grid is not resampled)"
-            )
     return adopt_stream(load_profile(ref), role, src.radar)
 
 

@@ -1,5 +1,6 @@
 """Heatmaps on a model's physical grid: a cfg with other chirps (the authors' lab cfg,
-v_max 0.80 m/s, 1.5 ms loops) resampled onto the rows of the 30hz model (m/s)."""
+v_max 0.80 m/s, 1.5 ms loops) resampled onto the rows of the 30hz model (m/s); a forward cfg
+with finer range bins resampled onto the collision model's range rows (m)."""
 
 from __future__ import annotations
 
@@ -12,13 +13,13 @@ import pytest
 from conftest import profile
 from dsp_synth import at_angle, frame_cube, frames, radial_velocity
 
-from onboard_agent.dsp import FlowProcessor
+from onboard_agent.dsp import CaponProcessor, FlowProcessor
 from onboard_agent.dsp.flow import doppler_row_weights
-from onboard_agent.dsp.reference import ReferenceFlow
+from onboard_agent.dsp.reference import ReferenceFlow, reference_range_angle
 from onboard_agent.dsp.resize import area_weights
 from onboard_agent.flow_quality import HeatmapAxes
 from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
-from onboard_agent.radar.fromcfg import profile_for_cfg
+from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg
 from onboard_agent.radar.profile import Profile
 
 LAB_CFG = Path(__file__).parents[1] / "radar" / "data" / "6843ods_doppler_v0.cfg"
@@ -92,3 +93,41 @@ def test_fast_equals_reference_on_the_physical_grid() -> None:
             np.testing.assert_allclose(a.heatmap, b.heatmap, atol=2e-4)
             checked += 1
     assert checked == 3
+
+
+FRONT_CFG = Path(__file__).parents[1] / "radar" / "data" / "1843_doppler_v0.cfg"
+
+
+@cache
+def front_lab() -> Profile:
+    """xwr_raw_ros's 1843_doppler_v0.cfg (4.68 cm bins, 20 loops) on the 30hz Capon grid."""
+    return profile_for_front_cfg(radar_config_from_cfg(parse_cfg(FRONT_CFG.read_text())), "f")
+
+
+@pytest.mark.parametrize("r_m", [0.62, 1.05, 2.3])
+def test_a_reflector_lands_in_the_range_row_of_its_distance(r_m: float) -> None:
+    rows = []
+    for p in (front_lab(), profile("30hz")):
+        proc = CaponProcessor(p)
+        res = proc.update(frame_cube(p.front, [at_angle(r_m, 12.0, amplitude=50.0)], 0,
+                                     noise_std=2.0))
+        assert res.valid and res.power is not None and res.power.shape == (39, 91)
+        r, a = np.unravel_index(np.argmax(res.power), res.power.shape)
+        assert abs(res.ranges_m[r] - r_m) <= 0.04 and abs(res.angles_deg[a] - 12.0) <= 1.0
+        rows.append((int(r), float(res.power[r, a])))
+    assert rows[0][0] == rows[1][0]
+    assert abs(rows[0][1] - rows[1][1]) < 0.3  # log_power_offset: the same level (ln; 0.12)
+
+
+def test_front_fast_equals_reference_on_the_served_grid() -> None:
+    p = front_lab()
+    rng = np.random.default_rng(7)
+    scat = [radial_velocity(at_angle(1.3, -20.0, amplitude=40.0), 0.5),
+            at_angle(0.02, 0.0, amplitude=500.0)]
+    proc = CaponProcessor(p)
+    for f in range(2):
+        cube = frame_cube(p.front, scat, f, noise_std=4.0, rng=rng)
+        a, b = proc.update(cube), reference_range_angle(cube, p)
+        assert a.valid and b.valid and a.power is not None and b.power is not None
+        np.testing.assert_allclose(a.power, b.power, atol=2e-3)
+        np.testing.assert_array_equal(a.ranges_m, b.ranges_m)

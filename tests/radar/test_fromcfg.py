@@ -3,6 +3,7 @@ and one-line refusals naming the nearest profile and the parameter."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from typer.testing import CliRunner
 from onboard_agent.cli import app
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
-from onboard_agent.radar.fromcfg import profile_for_cfg
+from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg, window_samples
 from onboard_agent.radar.profile import load_profile
 
 DATA = Path(__file__).parent / "data"
@@ -63,3 +64,31 @@ def test_from_cfg_cli_writes_a_profile_that_loads(tmp_path: Path) -> None:
     p = load_profile(out)
     assert p.name == "lab" and p.model_path.name == "flow_30hz.onnx"
     assert p.flow.doppler_span_m_s == pytest.approx((-1.6353, 1.6107), abs=1e-4)
+
+
+def test_forward_lab_cfg_is_served_on_the_collision_grid(tmp_path: Path) -> None:
+    radar = radar_config_from_cfg(parse_cfg((DATA / "1843_doppler_v0.cfg").read_text()))
+    p = profile_for_front_cfg(radar, "f")
+    ref = load_profile("30hz")
+    assert p.front.samples == 128 and p.front.loops_per_frame == 20
+    assert p.obstacle.range_rows == pytest.approx((0.0, ref.front.range_resolution_m, 39))
+    assert window_samples(p.front, ref.front.range_resolution_m) == 77  # 1.92 GHz of sweep
+    assert p.obstacle.log_power_offset == pytest.approx(2 * math.log(31.5 / 38.0), abs=1e-9)
+    assert p.down.frame_period_ms == pytest.approx(33.0) and p.model_profile == "30hz"
+    out = tmp_path / "f.toml"
+    res = CliRunner().invoke(app, ["profiles", "from-cfg", str(DATA / "1843_doppler_v0.cfg"),
+                                   "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "forward radar served by the 30hz collision grid (39 range rows of 0.0781 m" \
+        in res.output and "first 77 of 128 samples" in res.output
+    assert load_profile(out).obstacle.range_rows == p.obstacle.range_rows
+
+
+def test_forward_cfg_refusal_names_the_nearest_profile_and_the_parameter() -> None:
+    radar = radar_config_from_cfg(parse_cfg((DATA / "1843_range_v0.cfg").read_text()))
+    with pytest.raises(ConfigError, match=r"nearest profile 30hz: chirpCfg TX order \[1, 4, 2\]"):
+        profile_for_front_cfg(radar, "x")
+    few = radar_config_from_cfg(parse_cfg((DATA / "1843_doppler_v0.cfg").read_text().replace(
+        "frameCfg 0 1 20 0 33 1 0", "frameCfg 0 1 4 0 33 1 0")))
+    with pytest.raises(ConfigError, match="frameCfg numLoops 4: fewer Capon snapshots"):
+        profile_for_front_cfg(few, "x")

@@ -15,7 +15,8 @@ from onboard_agent.runtime.replay import replay_capture, score_replay
 from onboard_agent.sim.catalog import SceneOptions, build_sim
 from onboard_agent.sim.simulator import write_truth_csv
 
-LAB_CFG = Path(__file__).parents[1] / "radar" / "data" / "6843ods_doppler_v0.cfg"
+DATA = Path(__file__).parents[1] / "radar" / "data"
+LAB_CFG = DATA / "6843ods_doppler_v0.cfg"
 
 
 def simulated_capture(out: Path, profile: str, frames: int) -> Path:
@@ -79,14 +80,47 @@ def test_the_authors_lab_cfg_replays_end_to_end(tmp_path: Path) -> None:
     assert abs(float(np.median(altitude)) - 1.2) < 0.1  # the cfg's range bias applied
 
 
+def forward_lab_capture(out: Path, frames: int) -> Path:
+    """A simulated wall scene through xwr_raw_ros's 1843_doppler_v0.cfg (128 samples at
+    4 Msps, 4.68 cm bins, 20 loops), with its truth.csv."""
+    cfg = (DATA / "1843_doppler_v0.cfg").resolve()
+    query = f"cfg={cfg}&role=front&motion=sweep&seed=2&seconds={frames / 30 + 0.5}"
+    src = open_source(f"sim://wall?{query}")
+    writer = record(src, out, max_frames=frames)
+    opts = SceneOptions.parse({k: v for k, v in parse_qsl(query) if k not in ("cfg", "role")})
+    write_truth_csv(build_sim("wall", src.radar, "front", opts), writer.frames,
+                    out / "truth.csv")
+    return out
+
+
+def test_the_authors_forward_cfg_replays_on_the_collision_grid(tmp_path: Path) -> None:
+    """The cfg matches no profile; replay serves it on the 30hz collision model's rows."""
+    cap = forward_lab_capture(tmp_path / "front", 6)
+    out = tmp_path / "f.csv"
+    s = replay_capture(cap, out, progress=False)
+    assert s.profile == "cfg" and s.role == "front" and s.valid == 6
+    for row in read_rows(out):
+        assert all(0.0 <= float(row[f"p_{k}"]) <= 1.0 for k in ("left", "center", "right"))
+
+
+@pytest.mark.slow
+def test_the_served_forward_cfg_finds_the_wall(tmp_path: Path) -> None:
+    cap = forward_lab_capture(tmp_path / "front", 45)
+    out = tmp_path / "f.csv"
+    replay_capture(cap, out, progress=False)
+    scores = score_replay(out, cap / "truth.csv")
+    # measured over 90 frames: 0.97 / 0.99 / 0.92 (the 30hz radar's own chirps on the same
+    # scene: 0.92 / 0.99 / 0.94)
+    assert min(scores[f"accuracy_{k}"] for k in ("left", "center", "right")) >= 0.8, scores
+
+
 def test_an_unserved_forward_cfg_is_refused_naming_the_nearest_profile(tmp_path: Path) -> None:
-    """xwr_raw_ros's 1843_doppler_v0.cfg (128 samples at 4 Msps, 20 loops): the collision
-    model's range grid is fixed, so the refusal names the profile and the first field."""
-    cfg = (Path(__file__).parents[1] / "radar" / "data" / "1843_doppler_v0.cfg").resolve()
+    """1843_range_v0.cfg chirps TX0, TX2, TX1: not the 8-element azimuth array."""
+    cfg = (DATA / "1843_range_v0.cfg").resolve()
     cap = tmp_path / "front"
     record(open_source(f"sim://point?cfg={cfg}&role=front&frames=2"), cap, max_frames=2)
     with pytest.raises(ConfigError) as err:
         replay_capture(cap, tmp_path / "f.csv", progress=False)
     msg = str(err.value)
-    assert "matches no shipped profile; nearest profile 30hz: idle_us 360 us (stream) != 16 us" \
-        in msg and "\n" not in msg
+    assert ("matches no shipped profile and the collision model cannot serve this cfg; "
+            "nearest profile 30hz: chirpCfg TX order [1, 4, 2]") in msg and "\n" not in msg
