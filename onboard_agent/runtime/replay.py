@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
@@ -26,18 +26,19 @@ from tqdm import tqdm
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.radar.cube import CubeAssembler
-from onboard_agent.radar.fromcfg import profile_for_cfg
+from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg
 from onboard_agent.radar.profile import (
     Profile,
     available_profiles,
     load_profile,
     shipped_profile,
 )
-from onboard_agent.radar.rosbag import is_bag
-from onboard_agent.radar.source import RadarSource, ReplaySource, open_source
+from onboard_agent.radar.source import RadarSource, ReplaySource, is_bag, open_source
 from onboard_agent.runtime.pipeline import (
+    DownUpdate,
     DownwardPipeline,
     ForwardPipeline,
+    FrontUpdate,
     adopt_stream,
     single_threaded_blas,
     stream_mismatch,
@@ -54,6 +55,7 @@ class ReplaySummary:
     frames: int
     valid: int
     gappy: int
+    health: dict[str, int] = field(default_factory=dict)  # input-health failures by kind
 
 
 def capture_profile(src: RadarSource, name: str | None) -> Profile:
@@ -78,19 +80,13 @@ def capture_profile(src: RadarSource, name: str | None) -> Profile:
                    if not stream_mismatch(load_profile(p), role, src.radar)]
         if matches:
             ref = matches[0]
-        elif role == "down":
+        else:
+            serve = profile_for_cfg if role == "down" else profile_for_front_cfg
             try:
-                return profile_for_cfg(src.radar, "cfg")
+                return serve(src.radar, "cfg")
             except ConfigError as exc:
                 raise ConfigError(f"capture {src.url}: its radar.cfg matches no shipped "
                                   f"profile and {exc}") from None
-        else:
-            raise ConfigError(
-                f"capture {src.url}: its radar.cfg matches no shipped profile "
-                f"({', '.join(available_profiles())}); forward cfgs must follow a shipped "
-                "profile (the collision model's range grid); pass --profile with a matching "
-                ".toml"
-            )
     return adopt_stream(load_profile(ref), role, src.radar)
 
 
@@ -141,6 +137,7 @@ def _replay_rows(src: RadarSource, prof: Profile, fh: TextIO, models_dir: Path |
     asm = CubeAssembler(src.radar)
     total = src.frame_count()  # for the progress bar
     frames = valid = gappy = 0
+    health: dict[str, int] = {}
     w = csv.writer(fh)
     if role == "down":
         mpath = models_dir / prof.model_path.name if models_dir else None
@@ -156,17 +153,20 @@ def _replay_rows(src: RadarSource, prof: Profile, fh: TextIO, models_dir: Path |
         frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
         frames += 1
         gappy += frame.has_gaps
+        u: DownUpdate | FrontUpdate
         if role == "down":
             u = down.process(frame)
             valid += u.valid
             w.writerow([u.frame, _fmt(u.t), _fmt(u.vx), _fmt(u.vy), _fmt(u.flow_x),
                         _fmt(u.flow_y), _fmt(u.altitude, 4), u.quality])
         else:
-            f = front.process(frame)
+            u = f = front.process(frame)
             valid += f.valid
             w.writerow([f.frame, _fmt(f.t), _fmt(f.p_left, 4), _fmt(f.p_center, 4),
                         _fmt(f.p_right, 4)])
-    return ReplaySummary(role, prof.name, frames, valid, gappy)
+        if u.health:
+            health[u.health] = health.get(u.health, 0) + 1
+    return ReplaySummary(role, prof.name, frames, valid, gappy, health)
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
