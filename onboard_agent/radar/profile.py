@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model_validator
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.names import NAME_PATTERN, is_name
@@ -90,8 +90,8 @@ class ObstaclePreprocessing(BaseModel):
     )
     max_range_m: float = Field(default=3.0, gt=0, le=20, description="range bins kept, m")
     obstacle_range_m: float = Field(default=1.0, gt=0, description="'present' within this, m")
-    range_rows: tuple[float, float, int] | None = Field(
-        default=None,
+    range_rows: tuple[StrictFloat, StrictFloat, StrictInt] | None = Field(
+        default=None, strict=False,
         description="(first row's range m, row spacing m, rows) of the map when it is resampled "
         "onto a serving model's range grid; None: the radar's own range bins",
     )

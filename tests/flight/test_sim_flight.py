@@ -48,7 +48,9 @@ def test_biased_flow_makes_the_vehicle_drift() -> None:
     good = SimRun(m, 40.0, ScaledClock(SCALE)).run(timeout_s=120)
     bad = SimRun(m, 40.0, ScaledClock(SCALE), flow_bias_body_m_s=(0.3, 0.0)).run(timeout_s=120)
     assert good.state == bad.state == "finished", (good.events[-3:], bad.events[-3:])
-    assert abs(good.track[-1].position[0]) < 0.05
+    # ideal flow; the last 0.2 m and the touchdown are blind (radar minimum range): IMU bias
+    # and noise carry the estimate until PX4's land detector calls it (docs/px4.md)
+    assert abs(good.track[-1].position[0]) < 0.08
     # hovering ~9 s (climb + hover + descent) on flow that claims +0.3 m/s
     assert bad.track[-1].position[0] < -1.5
     assert abs(bad.track[-1].position[1]) < 0.1
