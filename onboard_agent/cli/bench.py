@@ -90,6 +90,19 @@ def format_dsp(result: dict[str, Any]) -> str:
             verdict.append(f"{name} {path}: p99 {r['total'][1]:.0f} us (target <= "
                            f"{target:.0f}), {r['ratio_p50']:.1f}x (target >= {MIN_RATIO:g}x)"
                            f" {'ok' if ok else 'MISSED'}")
+        ego = prof.get("ego_motion")
+        if ego is not None:
+            lines.append(" Doppler ego-motion, one frame (simulated carpet, 1 m, 0.4 m/s)")
+            lines += [_row(stage, s) for stage, s in ego["stages"].items()]
+            lines.append(_row("total (ego-motion)", ego["total"]))
+            lines.append(_row("downward DSP update", ego["dsp"]))
+            lines.append(f"  {'ego-motion / DSP':<22}{ego['ratio_p50']:>9.2f}x"
+                         f"{ego['ratio_p99']:>9.2f}x")
+            lines.append(f"  valid {ego['valid_fraction']:.0%}, {ego['mean_cells']:.0f} cells "
+                         "per frame")
+            ok = ego["total"][1] <= DOWN_P99_TARGET_US
+            verdict.append(f"{name} ego-motion: p99 {ego['total'][1]:.0f} us (target <= "
+                           f"{DOWN_P99_TARGET_US:.0f}) {'ok' if ok else 'MISSED'}")
     return "\n".join([*lines, "", *verdict])
 
 

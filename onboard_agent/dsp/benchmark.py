@@ -12,6 +12,12 @@ stdout: times in microseconds, p50 and p99.
 Cubes: seeded complex Gaussian noise at ADC-code scale (sigma 20 counts per I/Q) plus a
 strong static near-range return (TX-RX leakage) and a moving point reflector. The kernels
 have no data-dependent branches, so timing does not depend on the scene.
+
+The Doppler ego-motion estimator (:mod:`onboard_agent.dsp.ego_motion`) does depend on the
+scene (its cost grows with the floor cells it fits, up to ``max_cells``), so it is timed on
+simulated frames over carpet at 1 m, 0.4 m/s diagonally (every frame fills ``max_cells``),
+interleaved with the fast downward DSP update on the same frames; its ratio is ego-motion
+time over DSP time.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from onboard_agent.dsp.capon import CAPON_STAGES, CaponProcessor
+from onboard_agent.dsp.ego_motion import EGO_STAGES, EgoMotionEstimator
 from onboard_agent.dsp.flow import FLOW_STAGES, FlowProcessor
 from onboard_agent.dsp.reference import ReferenceFlow, reference_range_angle
 from onboard_agent.radar.chirp import RadarConfig
@@ -102,6 +109,64 @@ def _summary(total: np.ndarray, stages: np.ndarray, ref_total: np.ndarray,
     return out
 
 
+EGO_HEIGHT_M = 1.0
+EGO_VELOCITY_M_S = (0.28, 0.28)
+
+
+def floor_cubes(profile: Profile, seed: int) -> list[np.ndarray]:
+    """``POOL`` simulated downward frames over carpet (byte-exact path, module docstring)."""
+    from onboard_agent.radar.cube import CubeAssembler  # the simulator only for this bench
+    from onboard_agent.sim.closed_loop import ClosedLoopRadars
+    from onboard_agent.sim.vehicle import TrueState
+
+    world = ClosedLoopRadars(profile, "carpet", "open", seed=seed)
+    asm = CubeAssembler(profile.down)
+    period = profile.down.frame_period_ms / 1000
+    (vx, vy), h = EGO_VELOCITY_M_S, EGO_HEIGHT_M
+    out = []
+    for k in range(POOL):
+        t = k * period
+        state = TrueState(t, (vx * t, vy * t, -h), (vx, vy, 0.0), 0.0, 0.0, 0.0, 0.0, True)
+        down, _ = world.step(state)
+        out.append(asm.frame(down, k).cube)
+    return out
+
+
+def bench_ego_motion(profile: Profile, updates: int, seed: int) -> dict[str, Any]:
+    """Ego-motion per frame vs the fast downward DSP update, interleaved, microseconds."""
+    cubes = floor_cubes(profile, seed)
+    flow, ego = FlowProcessor(profile), EgoMotionEstimator(profile.down)
+    for i in range(2 * POOL):
+        flow.update(cubes[i % POOL])
+        ego.estimate(cubes[i % POOL], EGO_HEIGHT_M)
+    gc.collect()
+    clock = time.perf_counter_ns
+    total, dsp = np.empty(updates), np.empty(updates)
+    stages = np.empty((updates, len(EGO_STAGES)))
+    valid = cells = 0
+    for i in range(updates):
+        cube = cubes[i % POOL]
+        t0 = clock()
+        flow.update(cube)
+        t1 = clock()
+        r = ego.estimate(cube, EGO_HEIGHT_M)
+        t2 = clock()
+        dsp[i], total[i] = (t1 - t0) / 1e3, (t2 - t1) / 1e3
+        stages[i] = ego.stage_ns / 1e3
+        valid += r.valid
+        cells += r.cells
+    out: dict[str, Any] = {
+        "stages": {n: _stats(stages[:, i]) for i, n in enumerate(EGO_STAGES)},
+        "total": _stats(total),
+        "dsp": _stats(dsp),
+        "valid_fraction": valid / updates,
+        "mean_cells": cells / updates,
+    }
+    out["ratio_p50"] = out["total"][0] / out["dsp"][0]
+    out["ratio_p99"] = out["total"][1] / out["dsp"][1]
+    return out
+
+
 def bench_profile(profile: Profile, updates: int, ref_updates: int, seed: int) -> dict[str, Any]:
     """Timings of one profile: {"down": {...}, "front": {...}}, microseconds."""
     result: dict[str, Any] = {}
@@ -124,6 +189,7 @@ def bench_profile(profile: Profile, updates: int, ref_updates: int, seed: int) -
     timed = _time_pair(capon.update, lambda c: reference_range_angle(c, profile), front,
                        updates, ref_updates, capon.stage_ns)
     result["front"] = _summary(*timed, CAPON_STAGES)
+    result["ego_motion"] = bench_ego_motion(profile, updates, seed)
     return result
 
 

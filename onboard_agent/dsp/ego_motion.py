@@ -9,11 +9,14 @@ a static point seen from a radar moving at ``v`` has ``v_r = -v . u``, which is 
 ``(v_x, v_y, v_z)`` with outlier rejection. docs/dsp.md ("Doppler ego-motion") has the
 definition, the measurements and the limits.
 
-Steps per frame (all compiled or one BLAS product each):
+Steps per frame (compiled loops, one FFT and one BLAS product):
 
-1. range DFT of every chirp with a Hann window over the samples, only the bins of the search
-   window ``[min_range_m, max_range_m]`` (one complex matrix product);
-2. doppler DFT over the frame's loops, no window (one matrix product); the Hann-windowed
+1. range DFT of every chirp with a Hann window over the samples (scipy FFT), keeping the
+   bins of the search window ``[min_range_m, max_range_m]``;
+2. doppler DFT over the frame's loops, no window: one real matrix product with the
+   ``n`` distinct cosine / sine rows of the DFT (:class:`~onboard_agent.dsp.dft.RealRows`,
+   half the multiplications of a complex product; 37 loops is prime, where an FFT is slow)
+   and one compiled pass that forms the complex spectrum; the Hann-windowed
    spectrum and the spectrum of the Hann window's time derivative are then exact
    three-bin combinations of it (``H_k = X_k / 2 - (X_{k-1} + X_{k+1}) / 4``,
    ``H'_k = (pi / N) (X_{k-1} - X_{k+1}) / 2j``);
@@ -55,9 +58,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 from numba import njit
 
 from onboard_agent.dsp.checks import cube_problem, values_problem
+from onboard_agent.dsp.dft import RealRows
 from onboard_agent.dsp.geometry import DOWN_CHANNELS
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import RadarFrame
@@ -179,6 +184,24 @@ def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 @njit(cache=True)
+def real_rows_spectrum(real: np.ndarray, half: int, mirrored: int, out: np.ndarray) -> None:
+    """The complex DFT from the products with the real rows of :class:`~onboard_agent.dsp.dft.
+    RealRows` (``real`` (n, 2 m) float32: rows ``C_0..C_half``, then ``S_1..S_mirrored``, each
+    times the interleaved float view of the data): ``out`` (n, 2 m) float32 view of the
+    spectrum in frequency order, ``Y_k = C_k x - j S_k x``, ``Y_{n-k} = C_k x + j S_k x``."""
+    n, width = out.shape
+    for k in range(half + 1):
+        for j in range(width // 2):
+            a, b = real[k, 2 * j], real[k, 2 * j + 1]
+            if 1 <= k <= mirrored:
+                c, d = real[half + k, 2 * j], real[half + k, 2 * j + 1]
+                out[k, 2 * j], out[k, 2 * j + 1] = a + d, b - c
+                out[n - k, 2 * j], out[n - k, 2 * j + 1] = a - d, b + c
+            else:
+                out[k, 2 * j], out[k, 2 * j + 1] = a, b
+
+
+@njit(cache=True)
 def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: float,
               x_a: np.ndarray, x_b: np.ndarray, y_a: np.ndarray, y_b: np.ndarray,
               pitch: float, threshold_ratio: float, max_cells: int,
@@ -189,25 +212,29 @@ def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: floa
     [-0.5, 0.5)) and range bin ``r_out[i]``; returns the number of cells (module doc, steps
     2-6). Range bins below ``min_bin`` are not candidates."""
     n_d, n_c, n_r = spec.shape
-    power = np.zeros((n_d, n_r))
+    width = n_r - min_bin
+    if width <= 0:
+        return 0
+    flat = np.zeros(n_d * width, np.float32)
     h = np.empty(n_c, np.complex128)
+    half, quarter = np.float32(0.5), np.float32(0.25)
     for d in range(n_d):
         dm, dp = (d - 1) % n_d, (d + 1) % n_d
+        row = flat[d * width:(d + 1) * width]
         for c in range(n_c):
-            for r in range(n_r):
-                v = 0.5 * spec[d, c, r] - 0.25 * (spec[dm, c, r] + spec[dp, c, r])
-                power[d, r] += v.real * v.real + v.imag * v.imag
-    flat = power[:, min_bin:].copy().ravel()
-    if flat.size == 0:
-        return 0
-    noise = np.median(flat)
-    threshold = noise * threshold_ratio
-    order = np.argsort(flat)[::-1]
-    width = n_r - min_bin
+            for r in range(width):
+                v = half * spec[d, c, r + min_bin] - quarter * (spec[dm, c, r + min_bin]
+                                                               + spec[dp, c, r + min_bin])
+                row[r] += v.real * v.real + v.imag * v.imag
+    threshold = np.median(flat) * threshold_ratio
+    k = min(max_cells, flat.size)
+    cut = max(threshold, np.partition(flat, flat.size - k)[flat.size - k])
+    cand = np.flatnonzero(flat >= cut)
+    order = cand[np.argsort(flat[cand])[::-1]]
     n = 0
-    for j in range(min(max_cells, flat.size)):
+    for j in range(min(max_cells, order.size)):
         idx = order[j]
-        p = flat[idx]
+        p = float(flat[idx])
         if not p > threshold or p <= 0.0:
             break
         d, r = idx // width, idx % width + min_bin
@@ -367,12 +394,13 @@ class EgoMotionEstimator:
         k1 = min(self.samples - 1, math.floor((max_r + bias) / self.dr))
         self.bins = np.arange(k0, k1 + 1)
         self.range_m = self.bins * self.dr - bias
-        n = np.arange(self.samples)
-        window = np.hanning(self.samples)
-        self._range_w = (window[:, None] * np.exp(-2j * np.pi * np.outer(n, self.bins)
-                                                  / self.samples)).astype(np.complex64)
-        t = np.arange(self.loops)
-        self._doppler_w = np.exp(-2j * np.pi * np.outer(t, t) / self.loops).astype(np.complex64)
+        self._window = np.hanning(self.samples).astype(np.float32)
+        channels = radar.num_virtual
+        self._windowed = np.empty((self.loops, channels, self.samples), np.complex64)
+        self._ranged = np.empty((self.loops, channels, self.bins.size), np.complex64)
+        self._rows = RealRows(self.loops)
+        self._real = np.empty((self.loops, 2 * channels * self.bins.size), np.float32)
+        self._spec = np.empty_like(self._ranged)
         positions = radar.board_spec.virtual_positions(radar.tx_order)
         keep = [s * radar.board_spec.num_rx + rx for s in range(radar.num_tx)
                 for rx in radar.rx_indices]
@@ -404,16 +432,22 @@ class EgoMotionEstimator:
         reason = cube_problem(cube, "down", DOWN_CHANNELS, self.samples,
                               (self.loops, self.loops), gappy)
         if not reason:
-            total = complex(cube.sum(dtype=np.complex128))
-            reason = values_problem("down", total, bool(np.any(cube != 0)))
+            total = float(np.sum(cube.view(np.float32)))  # NaN / inf propagate
+            reason = values_problem("down", complex(total), total != 0.0 or bool(cube.any()))
         t1 = clock()
         if reason:
             self.stage_ns[:] = (t1 - t0, 0, 0, 0)
             return _invalid(reason)
-        loops, ch, ns = cube.shape
-        rng = cube.reshape(loops * ch, ns) @ self._range_w  # (loops * ch, bins)
+        np.multiply(cube, self._window, out=self._windowed)
+        ranged = scipy.fft.fft(self._windowed, axis=2, overwrite_x=True, workers=1)
+        np.copyto(self._ranged, ranged[:, :, self.bins[0]:self.bins[-1] + 1])
         t2 = clock()
-        spec = (self._doppler_w @ rng.reshape(loops, -1)).reshape(loops, ch, -1)
+        rows = self._rows
+        np.matmul(rows.matrix, self._ranged.view(np.float32).reshape(self.loops, -1),
+                  out=self._real)
+        spec = self._spec
+        real_rows_spectrum(self._real, rows.half, rows.mirrored,
+                           spec.view(np.float32).reshape(self.loops, -1))
         min_bin = 0
         if altitude_m is not None and math.isfinite(altitude_m):
             below = int(np.searchsorted(self.range_m, altitude_m - cfg.floor_margin_bins * self.dr))
@@ -480,5 +514,6 @@ def warm_up() -> None:
     idx = np.zeros(1, np.int64)
     u, f, r = np.empty((2, 3)), np.empty(2), np.empty(2, np.int64)
     ego_cells(spec, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r)
+    real_rows_spectrum(np.zeros((3, 4), np.float32), 1, 1, np.empty((3, 4), np.float32))
     robust_fit(np.eye(3), np.ones(3), 2, 0.01, 0.1, np.empty(3), np.empty(9))
     _WARM[0] = True
