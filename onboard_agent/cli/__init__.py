@@ -33,7 +33,7 @@ app = typer.Typer(
 # extend.
 COMMAND_MODULES: tuple[str, ...] = (
     "profiles", "groundstation", "mission", "px4", "record", "calibrate", "sim",
-    "train", "agent", "demo", "bench", "bench_radar", "bench_models",
+    "train", "agent", "demo", "evaluate_ego", "bench", "bench_radar", "bench_models",
 )
 
 

@@ -197,10 +197,32 @@ def test_bad_input_is_invalid_never_raises() -> None:
     assert est.estimate_frame(RadarFrame(good, 0, 0.0), 1.0).valid
 
 
-def test_beyond_doppler_ambiguity_is_not_confident() -> None:
-    """At 2.4 m/s (v_max 1.84 m/s) oblique floor cells alias: the estimate must not be a
-    confident value near the truth's alias; it is invalid or flagged by its residual."""
+def test_doppler_ambiguity() -> None:
+    """1.5 m/s (below v_max = 1.84 m/s at 40hz) is measured; at 2.4 m/s oblique floor cells
+    alias and the estimate is refused (never a confident wrong value)."""
     est = estimator()
+    assert est.v_max_m_s == pytest.approx(1.844, abs=0.01)
+    for c in simulated_cubes("carpet", (1.5, 0.0), 1.0, 4, 2):
+        r = est.estimate(c, 1.0)
+        assert r.valid and abs(r.vx - 1.5) < 0.03 and abs(r.vy) < 0.03, r.reason
     for c in simulated_cubes("carpet", (2.4, 0.0), 1.0, 4, 2):
         r = est.estimate(c, 1.0)
-        assert not r.valid or abs(r.vx - 2.4) < 0.1, r
+        assert not r.valid and math.isnan(r.vx) and "ambiguity" in r.reason, r
+
+
+def test_evaluate_ego_motion_command_scores_all_three(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``batmobility evaluate ego-motion`` on a reduced grid (one run): every estimator scored
+    on the same frames, the table has its rows, and the ego-motion estimate is close."""
+    import onboard_agent.cli.evaluate_ego as ev
+
+    monkeypatch.setattr(ev, "FLOORS", {"rough": ("carpet",)})
+    monkeypatch.setattr(ev, "SPEEDS_M_S", (0.3,))
+    monkeypatch.setattr(ev, "HEIGHTS_M", (1.0,))
+    monkeypatch.setattr(ev, "DIRECTIONS_DEG", (90.0,))
+    tables = ev.evaluate_ego_motion("40hz", 2, 1, progress=False)
+    cell = tables["speed"]["rough|0.3"]
+    assert cell.frames == 2 and all(len(cell.err[k]) == 2 for k in ev.ESTIMATORS)
+    s = cell.summary()
+    assert s["ego_err"] < 0.03 and abs(s["ego_scale"] - 1) < 0.05 and s["ego_valid"] == 1.0
+    text = ev.format_tables(tables)
+    assert "| rough | 0.3 |" in text and "| rough | 1.0 |" in text
