@@ -29,7 +29,8 @@ FLOORS: dict[str, tuple[str, ...]] = {
 }
 SPEEDS_M_S = (0.15, 0.3, 0.5)
 HEIGHTS_M = (0.5, 1.0, 2.0)
-DIRECTIONS_DEG = (0.0, 90.0, 135.0)  # +X, +Y, diagonal (-X, +Y); array frame = NED here
+DIRECTIONS_DEG = (0.0, 90.0, 135.0, 30.0)  # +X, +Y, (-X, +Y) diagonal, 30 deg off +X
+# (array frame = NED here)
 ESTIMATORS = ("model", "baseline", "ego")
 
 
