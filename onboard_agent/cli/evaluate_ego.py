@@ -60,9 +60,9 @@ class Cell:
 
 
 def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
-                        progress: bool = True) -> dict[str, dict[str, Cell]]:
+                        progress: bool = True, refine: int = 0) -> dict[str, dict[str, Cell]]:
     """Run every (floor, speed, height, direction, seed); cells keyed by table and row."""
-    from onboard_agent.dsp.ego_motion import EgoMotionEstimator
+    from onboard_agent.dsp.ego_motion import EgoMotionConfig, EgoMotionEstimator
     from onboard_agent.inference import flow_model
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.profile import load_profile
@@ -73,7 +73,7 @@ def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
     single_threaded_blas()
     prof = load_profile(profile_name)
     model = flow_model(prof)
-    ego = EgoMotionEstimator(prof.down)
+    ego = EgoMotionEstimator(prof.down, EgoMotionConfig(refine_iterations=refine))
     period = prof.down.frame_period_ms / 1000
     skip = math.ceil(prof.fifo_loops / prof.down.loops_per_frame)
     tables: dict[str, dict[str, Cell]] = {"speed": {}, "height": {}}
@@ -141,13 +141,15 @@ def ego_motion_command(
     seeds: Annotated[int, typer.Option(min=1, help="scenes per (floor, speed, height, "
                                        "direction)")] = 1,
     out: Annotated[Path | None, typer.Option(help="also write the medians as JSON")] = None,
+    refine: Annotated[int, typer.Option(min=0, help="EgoMotionConfig.refine_iterations "
+                                        "(experimental peak refinement; 0 = off)")] = 0,
 ) -> None:
     """Learned flow model vs heatmap baseline vs Doppler ego-motion on the same simulated
     frames: median |velocity error| (m/s) and median scale (estimate / true along the
     motion) per floor class (rough: carpet, asphalt; moderate: tile, wood; smooth:
     polished_floor, metal) x speed (0.15, 0.3, 0.5 m/s) and x height (0.5, 1, 2 m); runs
     along +X, +Y and the (-X, +Y) diagonal."""
-    tables = evaluate_ego_motion(profile, frames, seeds)
+    tables = evaluate_ego_motion(profile, frames, seeds, refine=refine)
     typer.echo(format_tables(tables))
     if out is not None:
         data = {t: {k: c.summary() for k, c in rows.items()} for t, rows in tables.items()}

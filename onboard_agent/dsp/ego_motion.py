@@ -81,7 +81,11 @@ class EgoMotionConfig:
     ``pitch_half_wavelengths``: element pitch of the virtual array in half wavelengths at the
     carrier (the board file's grid is nominally lambda / 2: 1.0; the simulator's ODS antenna
     is designed at 62 GHz, so at the 40hz profile's 61.57 GHz carrier its pitch is 0.993 and
-    1.0 over-reads speed by 0.7 %). ``min_scale_m_s`` is added to the robust residual scale
+    1.0 over-reads speed by 0.7 %). ``refine_iterations`` > 0 (experimental, off by default):
+each cell's direction is refined by that many Newton steps to the peak of its 12-channel
+Bartlett power and its frequency re-measured in the beam toward that peak (docs/dsp.md:
+less axis bias on carpet, worse on tile at 0.5 m and one confident wrong value on a polished
+floor at 2.5 m). ``min_scale_m_s`` is added to the robust residual scale
 of the weights and floors the residual of the standard error.
     """
 
@@ -100,6 +104,7 @@ of the weights and floors the residual of the standard error.
     iterations: int = 12
     pitch_half_wavelengths: float = 1.0
     floor_margin_bins: int = 2
+    refine_iterations: int = 0
 
 
 @dataclass(frozen=True)
@@ -202,10 +207,53 @@ def real_rows_spectrum(real: np.ndarray, half: int, mirrored: int, out: np.ndarr
 
 
 @njit(cache=True)
+def peak_refine(z: np.ndarray, cols: np.ndarray, rows: np.ndarray, pitch: float, ux: float,
+                uy: float, iterations: int) -> tuple[float, float]:
+    """Newton ascent of the 12-channel Bartlett power ``P(u) = |sum_c z_c exp(j pi d (col_c
+    u_x + row_c u_y))|^2`` from ``(ux, uy)``; a step that does not raise ``P`` ends it."""
+    best = -1.0
+    ux_prev, uy_prev = ux, uy
+    for it in range(iterations + 1):
+        s = 0j
+        s0 = 0j
+        s1 = 0j
+        s00 = 0j
+        s01 = 0j
+        s11 = 0j
+        for c in range(z.size):
+            g0, g1 = math.pi * pitch * cols[c], math.pi * pitch * rows[c]
+            e = z[c] * complex(math.cos(g0 * ux + g1 * uy), math.sin(g0 * ux + g1 * uy))
+            s += e
+            s0 += g0 * e
+            s1 += g1 * e
+            s00 += g0 * g0 * e
+            s01 += g0 * g1 * e
+            s11 += g1 * g1 * e
+        p = s.real * s.real + s.imag * s.imag
+        if p <= best:
+            return ux_prev, uy_prev
+        best, ux_prev, uy_prev = p, ux, uy
+        if it == iterations:
+            break
+        sc = np.conj(s)
+        d0, d1 = -2.0 * (sc * s0).imag, -2.0 * (sc * s1).imag
+        h00 = 2.0 * (np.conj(s0) * s0 - sc * s00).real
+        h01 = 2.0 * (np.conj(s1) * s0 - sc * s01).real
+        h11 = 2.0 * (np.conj(s1) * s1 - sc * s11).real
+        det = h00 * h11 - h01 * h01
+        if not (h00 < 0.0 and det > 0.0):
+            break
+        ux -= (h11 * d0 - h01 * d1) / det
+        uy -= (h00 * d1 - h01 * d0) / det
+    return ux_prev, uy_prev
+
+
+@njit(cache=True)
 def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: float,
               x_a: np.ndarray, x_b: np.ndarray, y_a: np.ndarray, y_b: np.ndarray,
               pitch: float, threshold_ratio: float, max_cells: int,
-              u_out: np.ndarray, f_out: np.ndarray, r_out: np.ndarray) -> int:
+              u_out: np.ndarray, f_out: np.ndarray, r_out: np.ndarray,
+              cols: np.ndarray, rows: np.ndarray, refine: int) -> int:
     """Cells of one frame: ``spec`` (loops, channels, range bins) complex64, the unwindowed
     doppler spectrum (bin k = k / loops cycles per loop). Writes each kept cell's direction
     ``u_out[i] = (u_x, u_y, u_z)``, reassigned frequency ``f_out[i]`` (cycles per loop, in
@@ -217,6 +265,7 @@ def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: floa
         return 0
     flat = np.zeros(n_d * width, np.float32)
     h = np.empty(n_c, np.complex128)
+    hd = np.empty(n_c, np.complex128)
     half, quarter = np.float32(0.5), np.float32(0.25)
     for d in range(n_d):
         dm, dp = (d - 1) % n_d, (d + 1) % n_d
@@ -243,8 +292,8 @@ def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: floa
         for c in range(n_c):
             a_m, a_p = spec[dm, c, r], spec[dp, c, r]
             h[c] = 0.5 * spec[d, c, r] - 0.25 * (a_m + a_p)
-            hd = (a_m - a_p) * (-0.5j * math.pi / n_d)
-            num += (hd * np.conj(h[c])).imag
+            hd[c] = (a_m - a_p) * (-0.5j * math.pi / n_d)
+            num += (hd[c] * np.conj(h[c])).imag
         fb = d / n_d
         if fb >= 0.5:
             fb -= 1.0
@@ -254,13 +303,29 @@ def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: floa
         cy = 0j
         rot = -2.0 * math.pi * f * tc_over_tl
         for c in range(n_c):
-            h[c] *= complex(math.cos(rot * slot[c]), math.sin(rot * slot[c]))
+            tdm = complex(math.cos(rot * slot[c]), math.sin(rot * slot[c]))
+            h[c] *= tdm
+            hd[c] *= tdm
         for k in range(x_a.size):
             cx += h[x_b[k]] * np.conj(h[x_a[k]])
         for k in range(y_a.size):
             cy += h[y_b[k]] * np.conj(h[y_a[k]])
         ux = -math.atan2(cx.imag, cx.real) / (math.pi * pitch)
         uy = -math.atan2(cy.imag, cy.real) / (math.pi * pitch)
+        if refine > 0:
+            ux, uy = peak_refine(h, cols, rows, pitch, ux, uy, refine)
+            # the frequency of what the beam toward the peak holds (same pairing)
+            y = 0j
+            yd = 0j
+            for c in range(n_c):
+                ph = math.pi * pitch * (cols[c] * ux + rows[c] * uy)
+                e = complex(math.cos(ph), math.sin(ph))
+                y += h[c] * e
+                yd += hd[c] * e
+            py = y.real * y.real + y.imag * y.imag
+            if py > 0.0:
+                f = fb - (yd * np.conj(y)).imag / (2.0 * math.pi * py)
+                f = (f + 0.5) % 1.0 - 0.5
         s = ux * ux + uy * uy
         if s >= 1.0:
             continue
@@ -406,6 +471,8 @@ class EgoMotionEstimator:
                 for rx in radar.rx_indices]
         positions = positions[keep]
         self._pairs = lag_pairs(positions)
+        self._pos_rows = positions[:, 0].astype(np.float64)
+        self._pos_cols = positions[:, 1].astype(np.float64)
         self._slot = (np.arange(positions.shape[0]) // radar.num_rx).astype(np.float64)
         self._tc_over_tl = radar.chirp_period_us / radar.loop_time_us
         self.v_scale = radar.wavelength_m / (2.0 * radar.loop_time_us * 1e-6)  # m/s per cyc/loop
@@ -456,7 +523,8 @@ class EgoMotionEstimator:
         xa, xb, ya, yb = self._pairs
         n = ego_cells(spec, min_bin, self._slot, self._tc_over_tl, xa, xb, ya, yb,
                       cfg.pitch_half_wavelengths, self._ratio, cfg.max_cells,
-                      self._u, self._f, self._r)
+                      self._u, self._f, self._r, self._pos_cols, self._pos_rows,
+                      cfg.refine_iterations)
         u, vr = self._u[:n], self._f[:n] * self.v_scale
         robust_fit(u, -vr, cfg.iterations, cfg.min_scale_m_s, cfg.oblique, self._w[:n],
                    self._fit)
@@ -513,7 +581,8 @@ def warm_up() -> None:
     spec[1, 0, 1] = 1.0
     idx = np.zeros(1, np.int64)
     u, f, r = np.empty((2, 3)), np.empty(2), np.empty(2, np.int64)
-    ego_cells(spec, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r)
+    ego_cells(spec, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r,
+              np.zeros(2), np.zeros(2), 2)
     real_rows_spectrum(np.zeros((3, 4), np.float32), 1, 1, np.empty((3, 4), np.float32))
     robust_fit(np.eye(3), np.ones(3), 2, 0.01, 0.1, np.empty(3), np.empty(9))
     _WARM[0] = True

@@ -28,8 +28,9 @@ RADAR = PROFILE.down
 SIM_PITCH = RADAR.center_freq_ghz / 62.0
 
 
-def estimator(pitch: float = SIM_PITCH) -> EgoMotionEstimator:
-    return EgoMotionEstimator(RADAR, EgoMotionConfig(pitch_half_wavelengths=pitch))
+def estimator(pitch: float = SIM_PITCH, refine: int = 0) -> EgoMotionEstimator:
+    return EgoMotionEstimator(RADAR, EgoMotionConfig(pitch_half_wavelengths=pitch,
+                                                     refine_iterations=refine))
 
 
 def simulated_cubes(floor: str, v: tuple[float, float], h: float, seed: int,
@@ -110,8 +111,10 @@ def point_scene(rng: np.random.Generator, n: int = 12) -> np.ndarray:
     return np.array(dirs)
 
 
+@pytest.mark.parametrize("refine", [0, 4])
 @pytest.mark.parametrize("velocity", [(0.8, 0.0, 0.0), (-0.3, 0.5, 0.1), (0.05, -0.2, 0.0)])
-def test_point_scatterers_at_known_directions(velocity: tuple[float, float, float]) -> None:
+def test_point_scatterers_at_known_directions(velocity: tuple[float, float, float],
+                                              refine: int) -> None:
     """Each cell's direction and radial velocity are those of its scatterer; the fit returns
     the velocity. At 0.8 m/s the TDM phase of slots 2 and 3 is 0.45 / 0.9 rad: without its
     correction the directions would be off by about 0.04."""
@@ -122,7 +125,7 @@ def test_point_scatterers_at_known_directions(velocity: tuple[float, float, floa
     group = Scatterers(pos, np.zeros_like(pos), amp)
     cube = synth.frame(Level(velocity), 0.0, [group])
     cube = cube + (rng.standard_normal(cube.shape) + 1j * rng.standard_normal(cube.shape)) * 2
-    res = estimator().estimate(cube.astype(np.complex64))
+    res = estimator(refine=refine).estimate(cube.astype(np.complex64))
     assert res.valid, res.reason
     ranges = np.linalg.norm(pos, axis=1)
     u_true = pos / ranges[:, None]
