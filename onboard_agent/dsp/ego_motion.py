@@ -106,6 +106,11 @@ of the weights and floors the residual of the standard error.
     floor_margin_bins: int = 2
     refine_iterations: int = 0
 
+    def __post_init__(self) -> None:
+        if self.max_cells < 3 or self.min_inliers < 3 or self.iterations < 0:
+            raise ValueError(f"EgoMotionConfig: max_cells {self.max_cells} and min_inliers "
+                             f"{self.min_inliers} must be >= 3, iterations >= 0")
+
 
 @dataclass(frozen=True)
 class EgoMotionEstimate:

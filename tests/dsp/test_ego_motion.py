@@ -179,6 +179,11 @@ def test_no_floor_is_invalid() -> None:
             assert r.reason
 
 
+def test_config_rejects_degenerate_cell_counts() -> None:
+    with pytest.raises(ValueError, match="max_cells"):
+        EgoMotionConfig(max_cells=0)
+
+
 def test_bad_input_is_invalid_never_raises() -> None:
     est = estimator()
     good = simulated_cubes("carpet", (0.3, 0.0), 1.0, 1, 1)[0]
