@@ -253,33 +253,47 @@ def peak_refine(z: np.ndarray, cols: np.ndarray, rows: np.ndarray, pitch: float,
     return ux_prev, uy_prev
 
 
+@njit(cache=True, fastmath=True)
+def cell_power(spec: np.ndarray, min_bin: int, scratch: np.ndarray, flat: np.ndarray) -> None:
+    """``flat[d * width + r] = sum_c |H[d, c, min_bin + r]|^2`` (float32), the Hann-windowed
+    power of every cell, from the float view ``spec`` (loops, channels, 2 * range bins) of
+    the unwindowed doppler spectrum (``H_d = X_d / 2 - (X_{d-1} + X_{d+1}) / 4``, circular);
+    ``scratch`` float32 (2 * width,)."""
+    n_d, n_c, w2 = spec.shape
+    lo = 2 * min_bin
+    width = (w2 - lo) // 2
+    half, quarter = np.float32(0.5), np.float32(0.25)
+    for d in range(n_d):
+        dm, dp = (d - 1) % n_d, (d + 1) % n_d
+        scratch[:] = 0.0
+        for c in range(n_c):
+            a, b, e = spec[d, c], spec[dm, c], spec[dp, c]
+            for j in range(lo, w2):
+                v = half * a[j] - quarter * (b[j] + e[j])
+                scratch[j - lo] += v * v
+        for r in range(width):
+            flat[d * width + r] = scratch[2 * r] + scratch[2 * r + 1]
+
+
 @njit(cache=True)
-def ego_cells(spec: np.ndarray, min_bin: int, slot: np.ndarray, tc_over_tl: float,
+def ego_cells(spec: np.ndarray, flat: np.ndarray, min_bin: int, slot: np.ndarray,
+              tc_over_tl: float,
               x_a: np.ndarray, x_b: np.ndarray, y_a: np.ndarray, y_b: np.ndarray,
               pitch: float, threshold_ratio: float, max_cells: int,
               u_out: np.ndarray, f_out: np.ndarray, r_out: np.ndarray,
               cols: np.ndarray, rows: np.ndarray, refine: int) -> int:
     """Cells of one frame: ``spec`` (loops, channels, range bins) complex64, the unwindowed
-    doppler spectrum (bin k = k / loops cycles per loop). Writes each kept cell's direction
+    doppler spectrum (bin k = k / loops cycles per loop), ``flat`` its cell powers from range
+    bin ``min_bin`` on (:func:`cell_power`). Writes each kept cell's direction
     ``u_out[i] = (u_x, u_y, u_z)``, reassigned frequency ``f_out[i]`` (cycles per loop, in
     [-0.5, 0.5)) and range bin ``r_out[i]``; returns the number of cells (module doc, steps
     2-6). Range bins below ``min_bin`` are not candidates."""
     n_d, n_c, n_r = spec.shape
     width = n_r - min_bin
-    if width <= 0:
+    if width <= 0 or flat.size != n_d * width:
         return 0
-    flat = np.zeros(n_d * width, np.float32)
     h = np.empty(n_c, np.complex128)
     hd = np.empty(n_c, np.complex128)
-    half, quarter = np.float32(0.5), np.float32(0.25)
-    for d in range(n_d):
-        dm, dp = (d - 1) % n_d, (d + 1) % n_d
-        row = flat[d * width:(d + 1) * width]
-        for c in range(n_c):
-            for r in range(width):
-                v = half * spec[d, c, r + min_bin] - quarter * (spec[dm, c, r + min_bin]
-                                                               + spec[dp, c, r + min_bin])
-                row[r] += v.real * v.real + v.imag * v.imag
     threshold = np.median(flat) * threshold_ratio
     k = min(max_cells, flat.size)
     cut = max(threshold, np.partition(flat, flat.size - k)[flat.size - k])
@@ -471,6 +485,8 @@ class EgoMotionEstimator:
         self._rows = RealRows(self.loops)
         self._real = np.empty((self.loops, 2 * channels * self.bins.size), np.float32)
         self._spec = np.empty_like(self._ranged)
+        self._flat = np.empty(self.loops * self.bins.size, np.float32)
+        self._scratch = np.empty(2 * self.bins.size, np.float32)
         positions = radar.board_spec.virtual_positions(radar.tx_order)
         keep = [s * radar.board_spec.num_rx + rx for s in range(radar.num_tx)
                 for rx in radar.rx_indices]
@@ -526,7 +542,10 @@ class EgoMotionEstimator:
             min_bin = min(below, self.bins.size - 1)
         t3 = clock()
         xa, xb, ya, yb = self._pairs
-        n = ego_cells(spec, min_bin, self._slot, self._tc_over_tl, xa, xb, ya, yb,
+        width = self.bins.size - min_bin
+        flat = self._flat[: self.loops * width]
+        cell_power(spec.view(np.float32), min_bin, self._scratch[: 2 * width], flat)
+        n = ego_cells(spec, flat, min_bin, self._slot, self._tc_over_tl, xa, xb, ya, yb,
                       cfg.pitch_half_wavelengths, self._ratio, cfg.max_cells,
                       self._u, self._f, self._r, self._pos_cols, self._pos_rows,
                       cfg.refine_iterations)
@@ -586,7 +605,9 @@ def warm_up() -> None:
     spec[1, 0, 1] = 1.0
     idx = np.zeros(1, np.int64)
     u, f, r = np.empty((2, 3)), np.empty(2), np.empty(2, np.int64)
-    ego_cells(spec, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r,
+    flat = np.empty(12, np.float32)
+    cell_power(spec.view(np.float32), 0, np.empty(6, np.float32), flat)
+    ego_cells(spec, flat, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r,
               np.zeros(2), np.zeros(2), 2)
     real_rows_spectrum(np.zeros((3, 4), np.float32), 1, 1, np.empty((3, 4), np.float32))
     robust_fit(np.eye(3), np.ones(3), 2, 0.01, 0.1, np.empty(3), np.empty(9))
