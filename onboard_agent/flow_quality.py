@@ -196,3 +196,13 @@ def flow_quality(
     tol = cfg.agree_tol_m_s + cfg.agree_tol_rel * float(np.linalg.norm(v))
     agree = cfg.disagree_floor + (1.0 - cfg.disagree_floor) * math.exp(-((diff / tol) ** 2))
     return round(255.0 * signal * agree)
+
+
+def ego_quality(confidence: float, altitude_m: float, config: QualityConfig | None = None) -> int:
+    """Quality 1..255 of a valid Doppler ego-motion estimate (0 outside the altitude limits):
+    its own confidence (inliers and standard error, :mod:`onboard_agent.dsp.ego_motion`)."""
+    cfg = config or QualityConfig()
+    if not (math.isfinite(altitude_m) and cfg.min_altitude_m <= altitude_m <= cfg.max_altitude_m):
+        return 0
+    c = confidence if math.isfinite(confidence) else 0.0
+    return max(1, round(255.0 * min(max(c, 0.0), 1.0)))

@@ -55,6 +55,12 @@ class FlowPreprocessing(BaseModel):
         description="radial velocity span [low, high) of the M rows, m/s; None: the FIFO's "
         "own doppler axis (+-v_max), area-resized",
     )
+    velocity: Literal["gated", "learned"] = Field(
+        default="gated",
+        description="velocity sent to PX4: 'gated' = the Doppler ego-motion (physics) of each "
+        "frame whenever it is valid, the learned model otherwise; 'learned' = the paper's "
+        "heatmap network alone (for comparison)",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> FlowPreprocessing:

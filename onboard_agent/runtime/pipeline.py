@@ -1,7 +1,10 @@
 """The per-frame perception pipelines: exactly the code the agent runs in flight.
 
 :class:`DownwardPipeline`: RadarFrame -> chirp FIFO + DSP (heatmaps, altitude) -> flow model
-(onnxruntime) -> physics baseline -> flow quality -> :class:`DownUpdate` (velocity in the
+(onnxruntime) -> physics baseline -> flow quality, and the frame's Doppler ego-motion (the
+physics estimator, :mod:`onboard_agent.dsp.ego_motion`), which with the profile's
+``flow.velocity = "gated"`` (the default) replaces the model's velocity and quality whenever
+it is valid -> :class:`DownUpdate` (velocity in the
 array frame of ARCHITECTURE 4.1, angular flow = v / altitude, quality 0..255 as sent to
 PX4). :class:`ForwardPipeline`: RadarFrame -> Capon range-angle map -> sector crops ->
 collision model -> :class:`FrontUpdate` (p_left, p_center, p_right). ``batmobility replay``
@@ -22,9 +25,16 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from onboard_agent.dsp.capon import RETURNS_MARGIN_M, RETURNS_NEAR_M, CaponProcessor
+from onboard_agent.dsp.ego_motion import EgoMotionEstimator
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import ConfigError
-from onboard_agent.flow_quality import HeatmapAxes, QualityConfig, baseline_velocity, flow_quality
+from onboard_agent.flow_quality import (
+    HeatmapAxes,
+    QualityConfig,
+    baseline_velocity,
+    ego_quality,
+    flow_quality,
+)
 from onboard_agent.inference import CollisionModel, FlowModel
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import RadarFrame
@@ -67,6 +77,7 @@ class DownUpdate:
     baseline: tuple[float, float] | None = None  # physics-baseline velocity, m/s
     stages: dict[str, float] = field(default_factory=dict)  # perf_counter seconds
     health: str = ""  # input-health failure (onboard_agent.radar.health), "" when healthy
+    source: str = ""  # which estimate vx, vy are: "ego-motion" or "model" ("" when none)
 
 
 @dataclass(frozen=True)
@@ -144,6 +155,7 @@ class DownwardPipeline:
         self.health = InputHealth(profile.down, "down")
         self.axes = HeatmapAxes.from_profile(profile)
         self.quality = quality or QualityConfig()
+        self.ego = EgoMotionEstimator(profile.down) if profile.flow.velocity == "gated" else None
 
     def reset(self) -> None:
         """Flush the FIFO: the next update uses only frames that arrive after this call."""
@@ -171,17 +183,22 @@ class DownwardPipeline:
         if not (math.isfinite(vx) and math.isfinite(vy)):
             return _invalid_down(frame, "flow model output is not finite", altitude, stages)
         base = baseline_velocity(heatmap, self.axes)
+        ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
+        source, confidence = "model", 0.0
+        if ego is not None and ego.valid:
+            vx, vy, source, confidence = ego.vx, ego.vy, "ego-motion", ego.confidence
         if not alt.valid:
             q, reason = 0, f"altitude: {alt.reason}"
             fx = fy = NAN
         else:
-            q = flow_quality((vx, vy), base, altitude, self.quality)
+            q = (ego_quality(confidence, altitude, self.quality) if source == "ego-motion"
+                 else flow_quality((vx, vy), base, altitude, self.quality))
             reason = "" if q > 0 else "flow quality 0"
             fx, fy = vx / altitude, vy / altitude
         stages["quality"] = time.perf_counter()
         bvel = (float(base.velocity[0]), float(base.velocity[1]))
         return DownUpdate(frame.index, frame.t_end_s, vx, vy, fx, fy, altitude, q, q > 0,
-                          reason, heatmap, bvel, stages)
+                          reason, heatmap, bvel, stages, source=source)
 
 
 class ForwardPipeline:
