@@ -8,7 +8,9 @@ shipped flow model and, in ``DownUpdate.baseline``, the heatmap baseline) and th
 :class:`~onboard_agent.dsp.ego_motion.EgoMotionEstimator` with the pipeline's altitude.
 Per frame: ``|v_est - v_true|`` (m/s, horizontal) and the scale ``(v_est . v_true) /
 |v_true|^2``; a table gives their medians per floor class x speed and per floor class x
-height. The first frames, before the model's FIFO is full, are skipped for all three.
+height. The first frames, before the model's FIFO is full, are skipped for all three. The
+simulator runs with a fixed floor density (``budget_ms=0``: 400 scatterers, not scaled to the
+machine's render time), so a rerun gives the same numbers.
 """
 
 from __future__ import annotations
@@ -91,8 +93,9 @@ def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
                             v = (speed * math.cos(a), speed * math.sin(a))
                             cells = [tables["speed"].setdefault(f"{klass}|{speed}", Cell()),
                                      tables["height"].setdefault(f"{klass}|{h}", Cell())]
+                            # budget 0: fixed floor density, reproducible
                             world = ClosedLoopRadars(prof, floor, "open",
-                                                     seed=1000 * run + seed)
+                                                     seed=1000 * run + seed, budget_ms=0.0)
                             pipe, asm = DownwardPipeline(prof, model), CubeAssembler(prof.down)
                             for k in range(frames + skip):
                                 t = k * period

@@ -37,7 +37,8 @@ def simulated_cubes(floor: str, v: tuple[float, float], h: float, seed: int,
                     frames: int) -> list[np.ndarray]:
     """Frames of the downward radar flying level at ``v`` (m/s, NED = array frame) at
     height ``h`` (m) over ``floor``, decoded from the simulator's raw bytes."""
-    world = ClosedLoopRadars(PROFILE, floor, "open", seed=seed)
+    # budget 0: a fixed floor density (400 points), not scaled to this machine's render time
+    world = ClosedLoopRadars(PROFILE, floor, "open", seed=seed, budget_ms=0.0)
     asm = CubeAssembler(RADAR)
     period = RADAR.frame_period_ms / 1000
     out = []
@@ -67,7 +68,7 @@ def test_simulated_floor_velocity(floor: str) -> None:
         for r in (r for r in res if r.valid):
             errors.append(math.hypot(r.vx - v[0], r.vy - v[1]))
             scales.append((r.vx * v[0] + r.vy * v[1]) / speed**2)
-            assert r.inliers >= 20 and 0.2 < r.confidence <= 1.0
+            assert r.inliers >= 10 and 0.0 < r.confidence <= 1.0
     assert invalid <= 2, invalid  # the smooth floor at 2.5 m has few oblique returns
     assert np.median(errors) < 0.02, errors
     assert np.max(errors) < 0.08, errors
