@@ -62,7 +62,7 @@ class Cell:
 
 
 def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
-                        progress: bool = True, refine: int = 0) -> dict[str, dict[str, Cell]]:
+                        progress: bool = True, refine: int = 4) -> dict[str, dict[str, Cell]]:
     """Run every (floor, speed, height, direction, seed); cells keyed by table and row."""
     from onboard_agent.dsp.ego_motion import EgoMotionConfig, EgoMotionEstimator
     from onboard_agent.inference import flow_model
@@ -145,7 +145,7 @@ def ego_motion_command(
                                        "direction)")] = 1,
     out: Annotated[Path | None, typer.Option(help="also write the medians as JSON")] = None,
     refine: Annotated[int, typer.Option(min=0, help="EgoMotionConfig.refine_iterations "
-                                        "(experimental peak refinement; 0 = off)")] = 0,
+                                        "(per-cell peak refinement; 0 = off)")] = 4,
 ) -> None:
     """Learned flow model vs heatmap baseline vs Doppler ego-motion on the same simulated
     frames: median |velocity error| (m/s) and median scale (estimate / true along the

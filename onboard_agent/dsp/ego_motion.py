@@ -37,6 +37,12 @@ Steps per frame (compiled loops, one FFT and one BLAS product):
    element pitch in half wavelengths at the carrier (steering ``exp(-j pi d (col u_x +
    row u_y))``, docs/dsp.md); ``u_z = sqrt(1 - u_x^2 - u_y^2)`` (downward radar, the floor
    is in front of the array); a cell with ``u_x^2 + u_y^2 >= 1`` is dropped;
+6b. refinement (``refine_iterations`` > 0, default 4): Newton ascent from that direction to
+   the peak of the cell's Bartlett power ``|sum_c z_c exp(j pi d (col u_x + row u_y))|^2``,
+   and the frequency re-measured by reassignment in the beam toward the peak. A cell of a
+   diffuse floor holds two patches (the range ring meets the iso-doppler line twice); with
+   unequal power the per-axis phases of step 6 put the direction off the iso-doppler line,
+   the peak sits on the stronger patch, and the beam's frequency is that patch's;
 7. robust fit of ``-v_r = v_x u_x + v_y u_y + v_z u_z``: least squares, then iteratively
    reweighted least squares with Huber then Tukey (biweight) weights on the residual scale
    ``1.4826 MAD``; inliers = cells with a non-zero final weight.
@@ -81,11 +87,11 @@ class EgoMotionConfig:
     ``pitch_half_wavelengths``: element pitch of the virtual array in half wavelengths at the
     carrier (the board file's grid is nominally lambda / 2: 1.0; the simulator's ODS antenna
     is designed at 62 GHz, so at the 40hz profile's 61.57 GHz carrier its pitch is 0.993 and
-    1.0 over-reads speed by 0.7 %). ``refine_iterations`` > 0 (experimental, off by default):
-each cell's direction is refined by that many Newton steps to the peak of its 12-channel
-Bartlett power and its frequency re-measured in the beam toward that peak (docs/dsp.md:
-less axis bias on carpet, worse on tile at 0.5 m and one confident wrong value on a polished
-floor at 2.5 m). ``min_scale_m_s`` is added to the robust residual scale
+    1.0 over-reads speed by 0.7 %). ``refine_iterations``: Newton steps from each cell's
+lag-phase direction to the peak of its 12-channel Bartlett power, the cell's frequency then
+re-measured in the beam toward that peak (step 6b of the module doc; 0 = off: then off the
+array axes the estimate is pulled toward the nearest axis, 2-5 cm/s at 0.3-0.5 m/s 30 deg
+off +X, docs/dsp.md). ``min_scale_m_s`` is added to the robust residual scale
 of the weights and floors the residual of the standard error.
     """
 
@@ -104,7 +110,7 @@ of the weights and floors the residual of the standard error.
     iterations: int = 12
     pitch_half_wavelengths: float = 1.0
     floor_margin_bins: int = 2
-    refine_iterations: int = 0
+    refine_iterations: int = 4
 
     def __post_init__(self) -> None:
         if self.max_cells < 3 or self.min_inliers < 3 or self.iterations < 0:

@@ -28,7 +28,7 @@ RADAR = PROFILE.down
 SIM_PITCH = RADAR.center_freq_ghz / 62.0
 
 
-def estimator(pitch: float = SIM_PITCH, refine: int = 0) -> EgoMotionEstimator:
+def estimator(pitch: float = SIM_PITCH, refine: int = 4) -> EgoMotionEstimator:
     return EgoMotionEstimator(RADAR, EgoMotionConfig(pitch_half_wavelengths=pitch,
                                                      refine_iterations=refine))
 
@@ -67,11 +67,13 @@ def test_simulated_floor_velocity(floor: str) -> None:
         speed = math.hypot(*v)
         for r in (r for r in res if r.valid):
             errors.append(math.hypot(r.vx - v[0], r.vy - v[1]))
+            # a frame far off must say so (polished floor at 2.5 m: 9 cm/s at confidence 0.28)
+            assert errors[-1] < 0.05 or r.confidence < 0.35, (v, h, errors[-1], r.confidence)
             scales.append((r.vx * v[0] + r.vy * v[1]) / speed**2)
             assert r.inliers >= 10 and 0.0 < r.confidence <= 1.0
     assert invalid <= 2, invalid  # the smooth floor at 2.5 m has few oblique returns
     assert np.median(errors) < 0.02, errors
-    assert np.max(errors) < 0.08, errors
+    assert np.max(errors) < 0.1, errors
     assert abs(np.median(scales) - 1.0) < 0.04, scales
 
 
@@ -235,3 +237,23 @@ def test_evaluate_ego_motion_command_scores_all_three(monkeypatch: pytest.Monkey
     assert s["ego_err"] < 0.03 and abs(s["ego_scale"] - 1) < 0.05 and s["ego_valid"] == 1.0
     text = ev.format_tables(tables)
     assert "| rough | 0.3 |" in text and "| rough | 1.0 |" in text
+
+
+@pytest.mark.parametrize("floor", ["carpet", "tile"])
+def test_low_speed_scale_and_off_axis_direction(floor: str) -> None:
+    """The two biases the refinement (step 6b) reduces, 30 deg off +X at 0.15 and 0.3 m/s:
+    the speed scale (without it 0.90 on both floors, with it 0.98-0.99) and the pull toward
+    the nearest array axis, measured as the cross-track component over the speed (without
+    -0.13 carpet / -0.18 tile, with -0.07 / -0.105: reduced, not removed)."""
+    est = estimator()
+    scales, cross = [], []
+    a = math.radians(30.0)
+    for i, (speed, h) in enumerate(((0.15, 1.0), (0.15, 2.0), (0.3, 1.0), (0.3, 0.6))):
+        v = (speed * math.cos(a), speed * math.sin(a))
+        for c in simulated_cubes(floor, v, h, 40 + i, 3):
+            r = est.estimate(c, h)
+            assert r.valid, r.reason
+            scales.append((r.vx * v[0] + r.vy * v[1]) / speed**2)
+            cross.append((-r.vx * v[1] + r.vy * v[0]) / speed**2)
+    assert abs(np.median(scales) - 1.0) < 0.035, scales
+    assert abs(np.median(cross)) < 0.115, cross
