@@ -218,12 +218,33 @@ def real_rows_spectrum(real: np.ndarray, half: int, mirrored: int, out: np.ndarr
 
 
 @njit(cache=True)
+def _steer(cols: np.ndarray, rows: np.ndarray, pitch: float, ux: float, uy: float,
+           out: np.ndarray) -> None:
+    """``out[c] = exp(j pi d (col_c u_x + row_c u_y))`` for non-negative integer grid
+    positions: products of powers of two unit phasors (two cos / sin pairs instead of one per
+    channel)."""
+    ex = complex(math.cos(math.pi * pitch * ux), math.sin(math.pi * pitch * ux))
+    ey = complex(math.cos(math.pi * pitch * uy), math.sin(math.pi * pitch * uy))
+    n = max(cols.max(), rows.max()) + 1
+    px = np.empty(n, np.complex128)
+    py = np.empty(n, np.complex128)
+    px[0] = py[0] = 1.0
+    for k in range(1, n):
+        px[k] = px[k - 1] * ex
+        py[k] = py[k - 1] * ey
+    for c in range(cols.size):
+        out[c] = px[cols[c]] * py[rows[c]]
+
+
+@njit(cache=True)
 def peak_refine(z: np.ndarray, cols: np.ndarray, rows: np.ndarray, pitch: float, ux: float,
                 uy: float, iterations: int) -> tuple[float, float]:
     """Newton ascent of the 12-channel Bartlett power ``P(u) = |sum_c z_c exp(j pi d (col_c
-    u_x + row_c u_y))|^2`` from ``(ux, uy)``; a step that does not raise ``P`` ends it."""
+    u_x + row_c u_y))|^2`` from ``(ux, uy)``; a step that does not raise ``P`` ends it.
+    ``cols``, ``rows``: int64 grid positions."""
     best = -1.0
     ux_prev, uy_prev = ux, uy
+    st = np.empty(z.size, np.complex128)
     for it in range(iterations + 1):
         s = 0j
         s0 = 0j
@@ -231,9 +252,10 @@ def peak_refine(z: np.ndarray, cols: np.ndarray, rows: np.ndarray, pitch: float,
         s00 = 0j
         s01 = 0j
         s11 = 0j
+        _steer(cols, rows, pitch, ux, uy, st)
         for c in range(z.size):
             g0, g1 = math.pi * pitch * cols[c], math.pi * pitch * rows[c]
-            e = z[c] * complex(math.cos(g0 * ux + g1 * uy), math.sin(g0 * ux + g1 * uy))
+            e = z[c] * st[c]
             s += e
             s0 += g0 * e
             s1 += g1 * e
@@ -300,6 +322,7 @@ def ego_cells(spec: np.ndarray, flat: np.ndarray, min_bin: int, slot: np.ndarray
         return 0
     h = np.empty(n_c, np.complex128)
     hd = np.empty(n_c, np.complex128)
+    st = np.empty(n_c, np.complex128)
     threshold = np.median(flat) * threshold_ratio
     k = min(max_cells, flat.size)
     cut = max(threshold, np.partition(flat, flat.size - k)[flat.size - k])
@@ -342,11 +365,10 @@ def ego_cells(spec: np.ndarray, flat: np.ndarray, min_bin: int, slot: np.ndarray
             # the frequency of what the beam toward the peak holds (same pairing)
             y = 0j
             yd = 0j
+            _steer(cols, rows, pitch, ux, uy, st)
             for c in range(n_c):
-                ph = math.pi * pitch * (cols[c] * ux + rows[c] * uy)
-                e = complex(math.cos(ph), math.sin(ph))
-                y += h[c] * e
-                yd += hd[c] * e
+                y += h[c] * st[c]
+                yd += hd[c] * st[c]
             py = y.real * y.real + y.imag * y.imag
             if py > 0.0:
                 f = fb - (yd * np.conj(y)).imag / (2.0 * math.pi * py)
@@ -498,8 +520,8 @@ class EgoMotionEstimator:
                 for rx in radar.rx_indices]
         positions = positions[keep]
         self._pairs = lag_pairs(positions)
-        self._pos_rows = positions[:, 0].astype(np.float64)
-        self._pos_cols = positions[:, 1].astype(np.float64)
+        self._pos_rows = positions[:, 0].astype(np.int64)
+        self._pos_cols = positions[:, 1].astype(np.int64)
         self._slot = (np.arange(positions.shape[0]) // radar.num_rx).astype(np.float64)
         self._tc_over_tl = radar.chirp_period_us / radar.loop_time_us
         self.v_scale = radar.wavelength_m / (2.0 * radar.loop_time_us * 1e-6)  # m/s per cyc/loop
@@ -614,7 +636,7 @@ def warm_up() -> None:
     flat = np.empty(12, np.float32)
     cell_power(spec.view(np.float32), 0, np.empty(6, np.float32), flat)
     ego_cells(spec, flat, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r,
-              np.zeros(2), np.zeros(2), 2)
+              np.zeros(2, np.int64), np.zeros(2, np.int64), 2)
     real_rows_spectrum(np.zeros((3, 4), np.float32), 1, 1, np.empty((3, 4), np.float32))
     robust_fit(np.eye(3), np.ones(3), 2, 0.01, 0.1, np.empty(3), np.empty(9))
     _WARM[0] = True
