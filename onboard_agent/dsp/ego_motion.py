@@ -37,6 +37,12 @@ Steps per frame (compiled loops, one FFT and one BLAS product):
    element pitch in half wavelengths at the carrier (steering ``exp(-j pi d (col u_x +
    row u_y))``, docs/dsp.md); ``u_z = sqrt(1 - u_x^2 - u_y^2)`` (downward radar, the floor
    is in front of the array); a cell with ``u_x^2 + u_y^2 >= 1`` is dropped;
+6b. refinement (``refine_iterations`` > 0, default 4): Newton ascent from that direction to
+   the peak of the cell's Bartlett power ``|sum_c z_c exp(j pi d (col u_x + row u_y))|^2``,
+   and the frequency re-measured by reassignment in the beam toward the peak. A cell of a
+   diffuse floor holds two patches (the range ring meets the iso-doppler line twice); with
+   unequal power the per-axis phases of step 6 put the direction off the iso-doppler line,
+   the peak sits on the stronger patch, and the beam's frequency is that patch's;
 7. robust fit of ``-v_r = v_x u_x + v_y u_y + v_z u_z``: least squares, then iteratively
    reweighted least squares with Huber then Tukey (biweight) weights on the residual scale
    ``1.4826 MAD``; inliers = cells with a non-zero final weight.
@@ -81,11 +87,11 @@ class EgoMotionConfig:
     ``pitch_half_wavelengths``: element pitch of the virtual array in half wavelengths at the
     carrier (the board file's grid is nominally lambda / 2: 1.0; the simulator's ODS antenna
     is designed at 62 GHz, so at the 40hz profile's 61.57 GHz carrier its pitch is 0.993 and
-    1.0 over-reads speed by 0.7 %). ``refine_iterations`` > 0 (experimental, off by default):
-each cell's direction is refined by that many Newton steps to the peak of its 12-channel
-Bartlett power and its frequency re-measured in the beam toward that peak (docs/dsp.md:
-less axis bias on carpet, worse on tile at 0.5 m and one confident wrong value on a polished
-floor at 2.5 m). ``min_scale_m_s`` is added to the robust residual scale
+    1.0 over-reads speed by 0.7 %). ``refine_iterations``: Newton steps from each cell's
+lag-phase direction to the peak of its 12-channel Bartlett power, the cell's frequency then
+re-measured in the beam toward that peak (step 6b of the module doc; 0 = off: then off the
+array axes the estimate is pulled toward the nearest axis, 2-5 cm/s at 0.3-0.5 m/s 30 deg
+off +X, docs/dsp.md). ``min_scale_m_s`` is added to the robust residual scale
 of the weights and floors the residual of the standard error.
     """
 
@@ -104,7 +110,7 @@ of the weights and floors the residual of the standard error.
     iterations: int = 12
     pitch_half_wavelengths: float = 1.0
     floor_margin_bins: int = 2
-    refine_iterations: int = 0
+    refine_iterations: int = 4
 
     def __post_init__(self) -> None:
         if self.max_cells < 3 or self.min_inliers < 3 or self.iterations < 0:
@@ -212,12 +218,33 @@ def real_rows_spectrum(real: np.ndarray, half: int, mirrored: int, out: np.ndarr
 
 
 @njit(cache=True)
+def _steer(cols: np.ndarray, rows: np.ndarray, pitch: float, ux: float, uy: float,
+           out: np.ndarray) -> None:
+    """``out[c] = exp(j pi d (col_c u_x + row_c u_y))`` for non-negative integer grid
+    positions: products of powers of two unit phasors (two cos / sin pairs instead of one per
+    channel)."""
+    ex = complex(math.cos(math.pi * pitch * ux), math.sin(math.pi * pitch * ux))
+    ey = complex(math.cos(math.pi * pitch * uy), math.sin(math.pi * pitch * uy))
+    n = max(cols.max(), rows.max()) + 1
+    px = np.empty(n, np.complex128)
+    py = np.empty(n, np.complex128)
+    px[0] = py[0] = 1.0
+    for k in range(1, n):
+        px[k] = px[k - 1] * ex
+        py[k] = py[k - 1] * ey
+    for c in range(cols.size):
+        out[c] = px[cols[c]] * py[rows[c]]
+
+
+@njit(cache=True)
 def peak_refine(z: np.ndarray, cols: np.ndarray, rows: np.ndarray, pitch: float, ux: float,
                 uy: float, iterations: int) -> tuple[float, float]:
     """Newton ascent of the 12-channel Bartlett power ``P(u) = |sum_c z_c exp(j pi d (col_c
-    u_x + row_c u_y))|^2`` from ``(ux, uy)``; a step that does not raise ``P`` ends it."""
+    u_x + row_c u_y))|^2`` from ``(ux, uy)``; a step that does not raise ``P`` ends it.
+    ``cols``, ``rows``: int64 grid positions."""
     best = -1.0
     ux_prev, uy_prev = ux, uy
+    st = np.empty(z.size, np.complex128)
     for it in range(iterations + 1):
         s = 0j
         s0 = 0j
@@ -225,9 +252,10 @@ def peak_refine(z: np.ndarray, cols: np.ndarray, rows: np.ndarray, pitch: float,
         s00 = 0j
         s01 = 0j
         s11 = 0j
+        _steer(cols, rows, pitch, ux, uy, st)
         for c in range(z.size):
             g0, g1 = math.pi * pitch * cols[c], math.pi * pitch * rows[c]
-            e = z[c] * complex(math.cos(g0 * ux + g1 * uy), math.sin(g0 * ux + g1 * uy))
+            e = z[c] * st[c]
             s += e
             s0 += g0 * e
             s1 += g1 * e
@@ -294,6 +322,7 @@ def ego_cells(spec: np.ndarray, flat: np.ndarray, min_bin: int, slot: np.ndarray
         return 0
     h = np.empty(n_c, np.complex128)
     hd = np.empty(n_c, np.complex128)
+    st = np.empty(n_c, np.complex128)
     threshold = np.median(flat) * threshold_ratio
     k = min(max_cells, flat.size)
     cut = max(threshold, np.partition(flat, flat.size - k)[flat.size - k])
@@ -336,11 +365,10 @@ def ego_cells(spec: np.ndarray, flat: np.ndarray, min_bin: int, slot: np.ndarray
             # the frequency of what the beam toward the peak holds (same pairing)
             y = 0j
             yd = 0j
+            _steer(cols, rows, pitch, ux, uy, st)
             for c in range(n_c):
-                ph = math.pi * pitch * (cols[c] * ux + rows[c] * uy)
-                e = complex(math.cos(ph), math.sin(ph))
-                y += h[c] * e
-                yd += hd[c] * e
+                y += h[c] * st[c]
+                yd += hd[c] * st[c]
             py = y.real * y.real + y.imag * y.imag
             if py > 0.0:
                 f = fb - (yd * np.conj(y)).imag / (2.0 * math.pi * py)
@@ -492,8 +520,8 @@ class EgoMotionEstimator:
                 for rx in radar.rx_indices]
         positions = positions[keep]
         self._pairs = lag_pairs(positions)
-        self._pos_rows = positions[:, 0].astype(np.float64)
-        self._pos_cols = positions[:, 1].astype(np.float64)
+        self._pos_rows = positions[:, 0].astype(np.int64)
+        self._pos_cols = positions[:, 1].astype(np.int64)
         self._slot = (np.arange(positions.shape[0]) // radar.num_rx).astype(np.float64)
         self._tc_over_tl = radar.chirp_period_us / radar.loop_time_us
         self.v_scale = radar.wavelength_m / (2.0 * radar.loop_time_us * 1e-6)  # m/s per cyc/loop
@@ -608,7 +636,7 @@ def warm_up() -> None:
     flat = np.empty(12, np.float32)
     cell_power(spec.view(np.float32), 0, np.empty(6, np.float32), flat)
     ego_cells(spec, flat, 0, np.zeros(2), 0.3, idx, idx, idx, idx, 1.0, 1.0, 2, u, f, r,
-              np.zeros(2), np.zeros(2), 2)
+              np.zeros(2, np.int64), np.zeros(2, np.int64), 2)
     real_rows_spectrum(np.zeros((3, 4), np.float32), 1, 1, np.empty((3, 4), np.float32))
     robust_fit(np.eye(3), np.ones(3), 2, 0.01, 0.1, np.empty(3), np.empty(9))
     _WARM[0] = True
