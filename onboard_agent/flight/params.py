@@ -67,6 +67,8 @@ def recommended_params(
         Param("EKF2_OF_QMIN", 1, i, "quality 0 = invalid, anything else may be fused"),
         Param("EKF2_OF_QMIN_GND", 0, i, "accept low quality on the ground"),
         Param("EKF2_OF_GYR_SRC", 0, i, "use the message's gyro fields (radar: 0.0)"),
+        Param("EKF2_OF_N_MIN", 0.05, f, "flow noise at quality 255, rad/s (ego-motion: ~0.01 "
+              "m/s per m of height)"),
         Param("EKF2_OF_DELAY", round(latency_ms), f, "radar pipeline + link latency, ms", True),
         Param("EKF2_RNG_DELAY", round(latency_ms), f, "same latency for the range", True),
         Param("EKF2_GPS_CTRL", 0, i, "no GNSS fusion"),
