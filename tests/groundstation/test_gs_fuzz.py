@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from gs_helpers import OPERATOR, make_settings
+from gs_helpers import authorize_as_operator, make_settings
 from hypothesis import HealthCheck, settings
 
 from groundstation.app import create_app
@@ -28,13 +28,7 @@ def station() -> Iterator[None]:
         yield
 
 
-@schema.auth()
-class OperatorAuth:
-    def get(self, case, ctx):  # type: ignore[no-untyped-def]
-        return OPERATOR
-
-    def set(self, case, data, ctx):  # type: ignore[no-untyped-def]
-        case.headers = {**(case.headers or {}), "Authorization": f"Bearer {data}"}
+authorize_as_operator(schema)
 
 
 @schema.parametrize()

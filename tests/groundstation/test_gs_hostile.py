@@ -16,8 +16,21 @@ from typing import Any
 import httpx
 import pytest
 from fastapi.testclient import TestClient
-from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, agent_key, make_settings
+from gs_helpers import (
+    AGENT,
+    OP_HEADERS,
+    OPERATOR,
+    VIEW_HEADERS,
+    VIEWER,
+    LiveStation,
+    agent_key,
+    frozen_stream,
+    make_settings,
+    relay_heatmaps,
+    serve,
+)
 from gs_vehicle import SyntheticVehicle
+from websockets.sync.client import connect
 
 from groundstation.app import create_app
 from groundstation.enrolment import VehicleKeys
@@ -332,7 +345,6 @@ def test_binding_beyond_loopback_without_tls_warns(tmp_path: Path):
 
 
 def test_disconnected_vehicles_expire(tmp_path: Path):
-    from gs_helpers import serve
 
     gen = serve(create_app(make_settings(tmp_path, vehicle_expiry_s=0.5)))
     live = next(gen)
@@ -352,31 +364,9 @@ def test_disconnected_vehicles_expire(tmp_path: Path):
 
 
 # ---- slow consumers, caps, 3D-view sessions -------------------------------------------------
-def frozen(port: int, vehicle: str, token: str) -> tuple[Any, bool]:
-    """A raw WebSocket client that completes the handshake (if allowed) and never reads."""
-    import base64
-    import socket
-
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    sock.connect(("127.0.0.1", port))
-    key = base64.b64encode(os.urandom(16)).decode()
-    sock.sendall(
-        f"GET /api/vehicles/{vehicle}/stream HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
-        f"Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
-        f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: bearer, {token}\r\n\r\n".encode()
-    )
-    return sock, b" 101 " in sock.recv(1024).split(b"\r\n", 1)[0]
-
-
 def test_idle_streams_are_capped_per_token_and_never_delay_a_healthy_one(tmp_path: Path):
     """40 never-reading viewer streams beside an agent sending 32 kB heatmaps: only the
     token's cap (8) gets in, and the operator's browser still gets every frame in order."""
-    from gs_helpers import OPERATOR, VIEWER, serve
-    from websockets.sync.client import connect
-
-    from onboard_agent.runtime.protocol import Heatmap, HeatmapKind
-
     gen = serve(create_app(make_settings(tmp_path, streams_per_token=8, browser_queue=16)))
     live = next(gen)
     link = GroundStationLink(
@@ -388,7 +378,7 @@ def test_idle_streams_are_capped_per_token_and_never_delay_a_healthy_one(tmp_pat
         assert link.wait_connected(5)
         admitted = 0
         for _ in range(40):
-            sock, ok = frozen(live.port, "fast", VIEWER)
+            sock, ok = frozen_stream(live.port, "fast", VIEWER)
             socks.append(sock)
             admitted += ok
         assert admitted == 8
@@ -399,26 +389,8 @@ def test_idle_streams_are_capped_per_token_and_never_delay_a_healthy_one(tmp_pat
         )
         assert json.loads(healthy.recv(timeout=5))["type"] == "link"
         wait_for(lambda: live.station.hub.subscribers("fast") == 9)
-        import numpy as np
-
-        px = np.random.default_rng(2).integers(0, 256, (128, 256), dtype=np.uint8)
-        n, got = 300, []
-
-        def read() -> None:
-            deadline = time.monotonic() + 20
-            while len(got) < n and time.monotonic() < deadline:
-                msg = healthy.recv(timeout=20)
-                if isinstance(msg, bytes):
-                    got.append(int.from_bytes(msg[4:8], "little"))
-
-        import threading
-
-        reader = threading.Thread(target=read)
-        reader.start()
-        for k in range(n):
-            link.send(Heatmap(HeatmapKind.FRONT, k, 1.0 + k, px))
-            time.sleep(0.003)
-        reader.join(25)
+        n = 300
+        got = relay_heatmaps(link, healthy, n, gap_s=0.003, timeout_s=20, seed=2)
         healthy.close()
         assert got == list(range(n)) and link.stats()["dropped"] == 0
         assert live.station.hub.dropped("fast") > 0  # the idle ones lost frames, alone
@@ -430,18 +402,16 @@ def test_idle_streams_are_capped_per_token_and_never_delay_a_healthy_one(tmp_pat
 
 
 def test_a_closed_stream_frees_its_slot(tmp_path: Path):
-    from gs_helpers import VIEWER, serve
-
     gen = serve(create_app(make_settings(tmp_path, streams_per_token=2)))
     live = next(gen)
     try:
-        a, ok_a = frozen(live.port, "x", VIEWER)
-        b, ok_b = frozen(live.port, "x", VIEWER)
-        c, ok_c = frozen(live.port, "x", VIEWER)
+        a, ok_a = frozen_stream(live.port, "x", VIEWER)
+        b, ok_b = frozen_stream(live.port, "x", VIEWER)
+        c, ok_c = frozen_stream(live.port, "x", VIEWER)
         assert (ok_a, ok_b, ok_c) == (True, True, False)
         a.close()
         wait_for(lambda: sum(live.station.streams.values()) == 1)
-        d, ok_d = frozen(live.port, "x", VIEWER)
+        d, ok_d = frozen_stream(live.port, "x", VIEWER)
         assert ok_d
         for s in (b, c, d):
             s.close()
@@ -450,7 +420,6 @@ def test_a_closed_stream_frees_its_slot(tmp_path: Path):
 
 
 def test_viz_sessions_are_bounded_per_token(tmp_path: Path):
-    from gs_helpers import serve
 
     gen = serve(create_app(make_settings(tmp_path, viser=True, viser_port=0)))
     live = next(gen)

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from gs_helpers import OP_HEADERS, OPERATOR, VIEW_HEADERS, make_settings
+from gs_helpers import OP_HEADERS, VIEW_HEADERS, authorize_as_operator, make_settings
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -46,13 +46,7 @@ def station() -> Iterator[TestClient]:
         yield client
 
 
-@schema.auth()
-class OperatorAuth:
-    def get(self, case, ctx):  # type: ignore[no-untyped-def]
-        return OPERATOR
-
-    def set(self, case, data, ctx):  # type: ignore[no-untyped-def]
-        case.headers = {**(case.headers or {}), "Authorization": f"Bearer {data}"}
+authorize_as_operator(schema)
 
 
 @schema.parametrize()

@@ -4,11 +4,7 @@ and survive a restart; the viser scene follows the telemetry."""
 
 from __future__ import annotations
 
-import base64
 import json
-import os
-import socket
-import threading
 import time
 from pathlib import Path
 
@@ -17,7 +13,17 @@ import numpy as np
 import pytest
 import rerun as rr
 import viser
-from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, VIEWER, agent_key, make_settings, serve
+from gs_helpers import (
+    AGENT,
+    OP_HEADERS,
+    VIEW_HEADERS,
+    VIEWER,
+    agent_key,
+    frozen_stream,
+    make_settings,
+    relay_heatmaps,
+    serve,
+)
 from gs_vehicle import SyntheticVehicle
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
@@ -37,21 +43,6 @@ def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def
         time.sleep(0.02)
 
 
-def frozen_browser(port: int, vehicle: str) -> socket.socket:
-    """A browser tab that completed the WebSocket handshake and then never reads."""
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    sock.connect(("127.0.0.1", port))
-    key = base64.b64encode(os.urandom(16)).decode()
-    sock.sendall(
-        f"GET /api/vehicles/{vehicle}/stream HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
-        f"Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
-        f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: bearer, {VIEWER}\r\n\r\n".encode()
-    )
-    assert b" 101 " in sock.recv(1024).split(b"\r\n", 1)[0]
-    return sock
-
-
 def test_frozen_browser_loses_frames_others_get_all(tmp_path: Path):
     gen = serve(create_app(make_settings(tmp_path, browser_queue=16)))
     live = next(gen)
@@ -60,7 +51,8 @@ def test_frozen_browser_loses_frames_others_get_all(tmp_path: Path):
     )
     link.start()
     assert link.wait_connected(5)
-    stuck = frozen_browser(live.port, "fast")
+    stuck, admitted = frozen_stream(live.port, "fast", VIEWER)
+    assert admitted
     healthy = connect(
         f"ws://127.0.0.1:{live.port}/api/vehicles/fast/stream",
         subprotocols=["bearer", VIEWER],
@@ -70,22 +62,7 @@ def test_frozen_browser_loses_frames_others_get_all(tmp_path: Path):
         assert json.loads(healthy.recv(timeout=5))["type"] == "link"
         wait_for(lambda: live.station.hub.subscribers("fast") == 2)
         n = 400
-        px = np.random.default_rng(1).integers(0, 256, (128, 256), dtype=np.uint8)  # 32 kB
-        frames: list[int] = []
-
-        def read() -> None:
-            deadline = time.monotonic() + 15
-            while len(frames) < n and time.monotonic() < deadline:
-                msg = healthy.recv(timeout=15)
-                if isinstance(msg, bytes):
-                    frames.append(int.from_bytes(msg[4:8], "little"))
-
-        reader = threading.Thread(target=read)
-        reader.start()
-        for k in range(n):
-            link.send(Heatmap(HeatmapKind.FRONT, k, 1.0 + k, px))
-            time.sleep(0.002)
-        reader.join(20)
+        frames = relay_heatmaps(link, healthy, n, gap_s=0.002, timeout_s=15, seed=1)
         assert frames == list(range(n))  # the healthy browser got every frame, in order
         assert link.stats()["dropped"] == 0  # the agent was never slowed into dropping
         # the frozen tab's queue is full and it lost frames once the socket buffers filled
