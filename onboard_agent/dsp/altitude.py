@@ -43,6 +43,7 @@ A radar perfectly still over a still floor therefore still measures its altitude
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -60,6 +61,7 @@ FULL_SNR_DB = 30.0
 # leaks that are not pure tones.
 SIDELOBE_MARGIN = 4.0
 SPREAD_BEFORE, SPREAD_AFTER = 2, 4  # bins before / after the peak of the extent correction
+_SPREAD_BINS = np.arange(-SPREAD_BEFORE, SPREAD_AFTER + 1, dtype=np.float64)  # from the peak
 
 
 def hann_sidelobe_envelope(d: np.ndarray) -> np.ndarray:
@@ -154,7 +156,7 @@ class AltitudeSearch:
         yp = math.log(max(float(power[k + 1]), peak * 1e-12))
         curv = ym - 2.0 * y0 + yp
         delta = 0.0 if curv >= 0.0 else min(0.5, max(-0.5, 0.5 * (ym - yp) / curv))
-        bins = self._nearest_surface(power, k, np.maximum(noise, mask / SIDELOBE_MARGIN))
+        bins = self._nearest_surface(power, k, noise, mask)
         alt = (k + delta if bins is None else bins) * self.range_resolution_m - self.range_bias_m
         snr_db = 10.0 * math.log10(peak / noise)
         lim = self.limits
@@ -169,41 +171,41 @@ class AltitudeSearch:
         return AltitudeEstimate(alt, conf if not reason else 0.0, snr_db, not reason, reason)
 
 
-    def _nearest_surface(self, power: np.ndarray, k: int, floor: np.ndarray) -> float | None:
+    def _nearest_surface(self, power: np.ndarray, k: int, noise: float,
+                         mask: np.ndarray) -> float | None:
         """Range (bins) of the floor's nearest surface: centroid less the extent (step 5).
 
-        ``floor``: per window bin, what is not the return (the noise median or the leak's
-        sidelobe envelope, the larger). None near the window's ends (the parabolic peak is
-        used there)."""
+        What is not the return: the noise median or the leak's sidelobe envelope (``mask``
+        of the window's bins without its margin), the larger. None near the window's ends
+        (the parabolic peak is used there)."""
         a, b = k - SPREAD_BEFORE, k + SPREAD_AFTER
         if a < self.first_bin + SPREAD_BEFORE or b > self.last_bin:
             return None
-        idx = np.arange(a, b + 1, dtype=np.float64)
-        q = np.clip(power[a : b + 1] - floor[a - self.first_bin : b + 1 - self.first_bin],
-                    0.0, None)
+        leak = mask[a - self.first_bin : b + 1 - self.first_bin] / SIDELOBE_MARGIN
+        q = np.clip(power[a : b + 1] - np.maximum(noise, leak), 0.0, None)
         total = float(q.sum())
         if not total > 0.0:
             return None
-        c = float((q * idx).sum()) / total
-        var = float((q * (idx - c) ** 2).sum()) / total
-        v_k = float(np.interp(c - k, *self._kernel_var))
-        return c - math.sqrt(max(var - v_k, 0.0))
+        c = float((q * _SPREAD_BINS).sum()) / total  # centroid, bins from k
+        var = float((q * (_SPREAD_BINS - c) ** 2).sum()) / total
+        v_k = float(np.interp(c, *self._kernel_var))
+        return k + c - math.sqrt(max(var - v_k, 0.0))
 
 
+@functools.cache
 def hann_kernel_variance(samples: int) -> tuple[np.ndarray, np.ndarray]:
     """(offsets, variances): variance (bins^2) over the bins ``-SPREAD_BEFORE ..
-    SPREAD_AFTER`` of the Hann power response of a point at each offset from the middle bin
-    (the kernel term of the extent correction), tabulated every 0.01 bin."""
+    SPREAD_AFTER`` of the Hann power response of a point at each offset from the peak bin
+    (the kernel term of the extent correction), tabulated every 0.01 bin; computed once per
+    sample count (a profile switch rebuilds the search)."""
     w = range_window(samples)
     n = np.arange(samples)
-    rel = np.arange(-SPREAD_BEFORE, SPREAD_AFTER + 1, dtype=np.float64)
     offsets = np.round(np.arange(-SPREAD_BEFORE, SPREAD_AFTER + 0.005, 0.01), 2)
-    out = np.empty(offsets.size)
-    for i, c in enumerate(offsets):
-        resp = np.abs(np.exp(-2j * np.pi * np.outer(rel - c, n) / samples) @ w) ** 2
-        mean = float((resp * rel).sum() / resp.sum())
-        out[i] = float((resp * (rel - mean) ** 2).sum() / resp.sum())
-    return offsets, out
+    d = _SPREAD_BINS[None, :] - offsets[:, None]  # (offsets, bins)
+    resp = np.abs(np.exp(-2j * np.pi * d[:, :, None] * n / samples) @ w) ** 2
+    resp /= resp.sum(axis=1, keepdims=True)
+    mean = (resp * _SPREAD_BINS).sum(axis=1, keepdims=True)
+    return offsets, (resp * (_SPREAD_BINS - mean) ** 2).sum(axis=1)
 
 
 class AltitudeEstimator:
