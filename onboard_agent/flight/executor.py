@@ -173,18 +173,32 @@ class MissionExecutor:
         if self.on_event is not None:
             self.on_event(ev)
 
-    def _tick(self, allow_hover: bool = True) -> bool:
-        """Wait one control period; True when the step may progress (not paused/hovering)."""
+    def _tick(self, allow_hover: bool = True, landing: bool = False) -> bool:
+        """Wait one control period; True when the step may progress (not paused/hovering).
+
+        ``landing`` (the land step): only an abort or a lost PX4 link interrupts. A failsafe
+        LAND is what the step does already, the flow rule is off (the radar is blind near
+        the ground), and when PX4 takes the landing over (its own failsafe lands in
+        AUTO.LAND) the step waits for PX4's touchdown like any other landing.
+        """
         self.clock.sleep(1.0 / self.ob.rate_hz)
         if self._abort.is_set():
             raise _Land(self._abort_reason)
-        action, why = self.fs.evaluate(taking_off=self._taking_off)
-        self._note_failsafe(action, why)
+        action, why = self.fs.evaluate(landing=landing, taking_off=self._taking_off)
+        if action != self._fs_action:
+            self._fs_action = action
+            self._emit("failsafe", f"{action.name}: {'; '.join(why) or 'cleared'}")
         if action == Action.STOP:
             raise _Stop("; ".join(why))
+        s = self.tel.state
+        if landing:
+            px4_lands = s.main_mode != px4.MAIN_OFFBOARD and s.armed and not s.landed
+            if px4_lands and not self._px4_landing:
+                self._px4_landing = True
+                self._emit("failsafe", f"PX4 finishes the landing in {s.mode_name}")
+            return True
         if action == Action.LAND:
             raise _Land("; ".join(why))
-        s = self.tel.state
         flying = self._in_offboard and not s.landed
         if flying and (s.main_mode != px4.MAIN_OFFBOARD or not s.armed):
             raise _Px4TookOver(f"PX4 left OFFBOARD (now {s.mode_name}, "
@@ -193,31 +207,6 @@ class MissionExecutor:
             self.ob.hold()
             return False
         return True
-
-    def _landing_tick(self) -> None:
-        """One control period of the land step: only an abort or a lost PX4 link interrupts.
-
-        A failsafe LAND is what the step does already, the flow rule is off (the radar is
-        blind near the ground), and when PX4 takes the landing over (its own failsafe lands
-        in AUTO.LAND) the step waits for PX4's touchdown like any other landing.
-        """
-        self.clock.sleep(1.0 / self.ob.rate_hz)
-        if self._abort.is_set():
-            raise _Land(self._abort_reason)
-        action, why = self.fs.evaluate(landing=True)
-        self._note_failsafe(action, why)
-        if action == Action.STOP:
-            raise _Stop("; ".join(why))
-        s = self.tel.state
-        if (s.main_mode != px4.MAIN_OFFBOARD and s.armed and not s.landed
-                and not self._px4_landing):
-            self._px4_landing = True
-            self._emit("failsafe", f"PX4 finishes the landing in {s.mode_name}")
-
-    def _note_failsafe(self, action: Action, why: list[str]) -> None:
-        if action != self._fs_action:
-            self._fs_action = action
-            self._emit("failsafe", f"{action.name}: {'; '.join(why) or 'cleared'}")
 
     def _fly(self, sp: Setpoint) -> None:
         """Send ``sp`` with vertical motion held inside the mission's altitude limits.
@@ -324,7 +313,7 @@ class MissionExecutor:
                     self._fly(Setpoint(vx=step.speed_m_s))
             self.ob.hold()
         elif isinstance(step, Land):
-            self.ob.land(step.descend_m_s, tick=self._landing_tick,
+            self.ob.land(step.descend_m_s, tick=lambda: self._tick(landing=True),
                          timeout_s=30.0 + 3.0 * self.tel.state.height_m / step.descend_m_s)
             self._in_offboard = False
 
