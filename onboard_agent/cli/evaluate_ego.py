@@ -73,7 +73,7 @@ def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
     from onboard_agent.sim.vehicle import TrueState
 
     single_threaded_blas()
-    prof = load_profile(profile_name)
+    prof = load_profile(profile_name).with_velocity("learned")  # the "model" column
     model = flow_model(prof)
     ego = EgoMotionEstimator(prof.down, EgoMotionConfig(refine_iterations=refine))
     period = prof.down.frame_period_ms / 1000

@@ -177,6 +177,10 @@ class Profile(BaseModel):
         """Fast-time samples kept after subsampling by K (samples 0, K, 2K, ...)."""
         return math.ceil(self.down.samples / self.flow.range_subsample)
 
+    def with_velocity(self, velocity: Literal["gated", "learned"]) -> Profile:
+        """This profile with ``flow.velocity`` set (what the downward pipeline sends)."""
+        return self.model_copy(update={"flow": self.flow.model_copy(update={"velocity": velocity})})
+
     @property
     def heatmap_shape(self) -> tuple[int, int, int]:
         """Flow model input: (2 channels X/Y, M doppler rows, N angle columns)."""

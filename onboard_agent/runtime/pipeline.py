@@ -1,11 +1,12 @@
 """The per-frame perception pipelines: exactly the code the agent runs in flight.
 
-:class:`DownwardPipeline`: RadarFrame -> chirp FIFO + DSP (heatmaps, altitude) -> flow model
-(onnxruntime) -> physics baseline -> flow quality, and the frame's Doppler ego-motion (the
-physics estimator, :mod:`onboard_agent.dsp.ego_motion`), which with the profile's
-``flow.velocity = "gated"`` (the default) replaces the model's velocity and quality whenever
-it is valid -> :class:`DownUpdate` (velocity in the
-array frame of ARCHITECTURE 4.1, angular flow = v / altitude, quality 0..255 as sent to
+:class:`DownwardPipeline`: RadarFrame -> chirp FIFO + DSP (heatmaps, altitude) -> the frame's
+Doppler ego-motion (the physics estimator, :mod:`onboard_agent.dsp.ego_motion`), which with
+the profile's ``flow.velocity = "gated"`` (the default) is the velocity and quality whenever
+it is valid; otherwise (or with "learned") the flow model (onnxruntime) with the physics
+baseline and flow quality; stage "inference" times whichever ran -> :class:`DownUpdate`
+(velocity in the array frame of ARCHITECTURE 4.1, angular flow = v / altitude, quality
+0..255 as sent to
 PX4). :class:`ForwardPipeline`: RadarFrame -> Capon range-angle map -> sector crops ->
 collision model -> :class:`FrontUpdate` (p_left, p_center, p_right). ``batmobility replay``
 and the agent runtime both use these classes; neither raises on bad frames: an update that
@@ -177,16 +178,16 @@ class DownwardPipeline:
         if not hm.valid or hm.heatmap is None:
             return _invalid_down(frame, hm.reason, altitude, stages)
         heatmap = hm.heatmap  # a fresh array per update (FlowProcessor allocates it)
-        v = self.model.predict(heatmap)
+        ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
+        if ego is not None and ego.valid:  # the model runs only where the physics is not sure
+            vx, vy, source, confidence = ego.vx, ego.vy, "ego-motion", ego.confidence
+        else:
+            v = self.model.predict(heatmap)
+            vx, vy, source, confidence = float(v[0]), float(v[1]), "model", 0.0
         stages["inference"] = time.perf_counter()
-        vx, vy = float(v[0]), float(v[1])
         if not (math.isfinite(vx) and math.isfinite(vy)):
             return _invalid_down(frame, "flow model output is not finite", altitude, stages)
         base = baseline_velocity(heatmap, self.axes)
-        ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
-        source, confidence = "model", 0.0
-        if ego is not None and ego.valid:
-            vx, vy, source, confidence = ego.vx, ego.vy, "ego-motion", ego.confidence
         if not alt.valid:
             q, reason = 0, f"altitude: {alt.reason}"
             fx = fy = NAN

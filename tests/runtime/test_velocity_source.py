@@ -21,8 +21,7 @@ from onboard_agent.sim.vehicle import TrueState
 
 
 def _updates(velocity: str, v: tuple[float, float], h: float, floor: str, seed: int):
-    prof = load_profile("40hz")
-    prof = prof.model_copy(update={"flow": prof.flow.model_copy(update={"velocity": velocity})})
+    prof = load_profile("40hz").with_velocity(velocity)
     pipe = DownwardPipeline(prof, flow_model(prof))
     world = ClosedLoopRadars(prof, floor, "open", seed=seed)
     asm = CubeAssembler(prof.down)
