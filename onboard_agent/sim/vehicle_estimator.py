@@ -71,8 +71,6 @@ class Estimator:
         self.t_flow_msg = -math.inf
         self.t_flow_fused = -math.inf
         self.t_range = -math.inf
-        self.t_range_msg = -math.inf
-        self.range_m = math.nan  # last valid range (slant), m
         self.hagl_m = math.nan  # last valid range, tilt-corrected, m
         self._t = 0.0
         self.terrain_z = math.nan  # local z of the ground, m
@@ -150,7 +148,6 @@ class Estimator:
     # ---- measurements -------------------------------------------------------------------
     def range(self, m: Any, t: float, att: Attitude) -> None:
         """DISTANCE_SENSOR (cm) arrived at ``t``: a valid downward range feeds the terrain."""
-        self.t_range_msg = t
         cur, lo, hi = m.current_distance / 100.0, m.min_distance / 100.0, m.max_distance / 100.0
         if not lo <= cur <= hi or getattr(m, "signal_quality", 0) == 1:
             return
@@ -163,7 +160,7 @@ class Estimator:
             self.terrain_z = ground
         else:
             self.terrain_z += 0.3 * (ground - self.terrain_z)
-        self.range_m, self.hagl_m, self.t_range, self.range_seen = cur, hagl, t, True
+        self.hagl_m, self.t_range, self.range_seen = hagl, t, True
 
     def flow(self, m: Any, t: float, att: Attitude, landed: bool) -> bool:
         """OPTICAL_FLOW_RAD arrived at ``t``; True when it was fused."""
