@@ -73,7 +73,7 @@ def test_take_off_height_is_above_the_ground_not_the_ekf_origin() -> None:
 
     run.vehicle.on_step(on_step)
     r = run.run(on_event, timeout_s=120)
-    assert r.state == "finished"
+    assert r.state == "finished", [e.message for e in r.events][-4:]
     assert ground_z and ground_z[0] == pytest.approx(-0.10, abs=0.03)
     hover = [tr.altitude_m for tr in heights if tr.t > heights[0].t + 1.0]
     assert len(hover) > 100
