@@ -23,7 +23,7 @@ from onboard_agent.flight.telemetry import Telemetry, VehicleState
 from onboard_agent.sim.vehicle import SimVehicle, TrueState
 from onboard_agent.sim.vehicle_run import SimRun
 
-SCALE = 5.0
+SCALE = 2.0  # slower than other flight tests: a stall of the suite stays under PX4 timeouts
 
 
 def _mission(*steps: dict):
