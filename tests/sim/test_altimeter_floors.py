@@ -13,9 +13,12 @@ from onboard_agent.sim.closed_loop import ClosedLoopRadars
 from onboard_agent.sim.vehicle import TrueState
 
 
-def _altitudes(floor: str, h: float, frames: int = 24, seed: int = 3) -> np.ndarray:
+def _altitudes(floor: str, h: float, seed: int, frames: int = 24) -> np.ndarray:
     prof = load_profile("40hz")
-    world = ClosedLoopRadars(prof, floor, "open", seed=seed)
+    # a fixed scatterer count: the default adapts it to the render time, which made the
+    # result depend on the machine's speed (CI read +3.3 cm over carpet at 2 m)
+    world = ClosedLoopRadars(prof, floor, "open", seed=seed, budget_ms=0.0,
+                             min_points=400, max_points=400)
     asm = CubeAssembler(prof.down)
     dsp = FlowProcessor(prof)
     period = prof.down.frame_period_ms / 1000
@@ -33,6 +36,6 @@ def _altitudes(floor: str, h: float, frames: int = 24, seed: int = 3) -> np.ndar
 @pytest.mark.parametrize(("floor", "h"), [("carpet", 1.0), ("carpet", 2.0), ("asphalt", 1.5),
                                           ("polished_floor", 1.0), ("carpet", 0.6)])
 def test_altitude_is_the_vertical_distance(floor: str, h: float) -> None:
-    alt = _altitudes(floor, h)
-    assert alt.size >= 20
+    alt = np.concatenate([_altitudes(floor, h, seed) for seed in range(3)])
+    assert alt.size >= 60
     assert abs(float(np.median(alt)) - h) < 0.02  # the peak read +4 / +5 cm over carpet
