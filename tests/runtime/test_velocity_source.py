@@ -23,7 +23,7 @@ from onboard_agent.sim.vehicle import TrueState
 def _updates(velocity: str, v: tuple[float, float], h: float, floor: str, seed: int):
     prof = load_profile("40hz").with_velocity(velocity)
     pipe = DownwardPipeline(prof, flow_model(prof))
-    world = ClosedLoopRadars(prof, floor, "open", seed=seed)
+    world = ClosedLoopRadars(prof, floor, "open", seed=seed, budget_ms=0.0)  # machine-independent
     asm = CubeAssembler(prof.down)
     period = prof.down.frame_period_ms / 1000
     out = []
