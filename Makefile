@@ -27,7 +27,7 @@ browser:
 	  else echo "$$missing missing and not root: those browser tests will be skipped"; fi; fi
 
 lint: $(STAMP)
-	$(BIN)/ruff check onboard_agent groundstation tests
+	$(BIN)/ruff check onboard_agent groundstation batmobility tests
 	$(BIN)/mypy
 
 test: lint browser

@@ -224,7 +224,7 @@ def test_doppler_ambiguity() -> None:
 def test_evaluate_ego_motion_command_scores_all_three(monkeypatch: pytest.MonkeyPatch) -> None:
     """``batmobility evaluate ego-motion`` on a reduced grid (one run): every estimator scored
     on the same frames, the table has its rows, and the ego-motion estimate is close."""
-    import onboard_agent.cli.evaluate_ego as ev
+    import batmobility.cli.evaluate_ego as ev
 
     monkeypatch.setattr(ev, "FLOORS", {"rough": ("carpet",)})
     monkeypatch.setattr(ev, "SPEEDS_M_S", (0.3,))

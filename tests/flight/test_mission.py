@@ -112,7 +112,7 @@ def test_cli_validate_reports_without_traceback(tmp_path: Path) -> None:
     bad.write_text('name = "x"\n[[steps]]\ntype = "takeoff"\naltitude_m = 1\n'
                    '[[steps]]\ntype = "velocity"\nvx = 9\nduration_s = 1\n'
                    '[[steps]]\ntype = "land"\n')
-    code = "from onboard_agent.cli import main; main()"
+    code = "from batmobility.cli import main; main()"
     r = subprocess.run([sys.executable, "-c", code, "mission", "validate", str(bad)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2

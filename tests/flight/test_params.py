@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from onboard_agent.cli import app
+from batmobility.cli import app
 from onboard_agent.flight.clock import WallClock
 from onboard_agent.flight.params import (
     PARAM_INT32,

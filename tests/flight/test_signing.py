@@ -152,7 +152,7 @@ def test_key_files_are_checked(tmp_path: Path) -> None:
 
 def test_cli_makes_a_private_key_once(tmp_path: Path) -> None:
     path = tmp_path / "k.hex"
-    cmd = [sys.executable, "-m", "onboard_agent", "px4", "signing-key", str(path)]
+    cmd = [sys.executable, "-m", "batmobility", "px4", "signing-key", str(path)]
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert first.returncode == 0, first.stderr
     assert (path.stat().st_mode & 0o777) == 0o600 and len(load_signing_key(path)) == 32

@@ -73,7 +73,7 @@ def test_explore_in_a_room_never_reaches_a_wall() -> None:
 
 
 def test_cli_mission_run_sim_end_to_end() -> None:
-    code = "from onboard_agent.cli import main; main()"
+    code = "from batmobility.cli import main; main()"
     r = subprocess.run(
         [sys.executable, "-c", code, "mission", "run", str(CONFIGS / "missions" / "square.toml"),
          "--sim", "--time-scale", "5"], capture_output=True, text=True, timeout=120)

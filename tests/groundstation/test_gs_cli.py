@@ -35,7 +35,7 @@ def start(data_dir: Path, port: int, *extra: str) -> subprocess.Popen[str]:
     cmd = [
         sys.executable,
         "-c",
-        "from onboard_agent.cli import main; main()",
+        "from batmobility.cli import main; main()",
         "groundstation",
         "--port",
         str(port),
@@ -51,7 +51,7 @@ def start(data_dir: Path, port: int, *extra: str) -> subprocess.Popen[str]:
 
 
 def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-c", "from onboard_agent.cli import main; main()", *args]
+    cmd = [sys.executable, "-c", "from batmobility.cli import main; main()", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
 
 

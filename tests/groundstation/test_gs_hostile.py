@@ -186,10 +186,11 @@ def test_every_input_model_refuses_nan():
 
     from pydantic import BaseModel
 
+    import batmobility
     import groundstation
     import onboard_agent
 
-    for pkg in (onboard_agent, groundstation):
+    for pkg in (onboard_agent, groundstation, batmobility):
         for mod in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
             if ".learn" in mod.name or mod.name.endswith("__main__"):
                 continue  # torch; the CLI entry point
@@ -198,7 +199,7 @@ def test_every_input_model_refuses_nan():
 
     def walk(cls: type[BaseModel]) -> None:
         for sub in cls.__subclasses__():
-            if sub.__module__.split(".")[0] in ("onboard_agent", "groundstation"):
+            if sub.__module__.split(".")[0] in ("onboard_agent", "groundstation", "batmobility"):
                 seen.append(sub)
             walk(sub)
 

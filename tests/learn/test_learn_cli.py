@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-MAIN = "from onboard_agent.cli import main; main()"
+MAIN = "from batmobility.cli import main; main()"
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:

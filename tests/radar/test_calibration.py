@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from onboard_agent.cli import app
+from batmobility.cli import app
 from onboard_agent.errors import UserError
 from onboard_agent.radar.calibration import measure
 from onboard_agent.radar.chirp import RadarConfig

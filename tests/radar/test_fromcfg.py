@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from onboard_agent.cli import app
+from batmobility.cli import app
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
 from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg, window_samples

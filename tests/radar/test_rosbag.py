@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from onboard_agent.cli import app
+from batmobility.cli import app
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.rosbag import write_bag

@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from onboard_agent.demo import Demo, StationThread, start_demo
+from batmobility.demo import Demo, StationThread, start_demo
 
 MODELS = Path(os.environ["BATMOBILITY_TEST_MODELS"]) if "BATMOBILITY_TEST_MODELS" in os.environ \
     else None

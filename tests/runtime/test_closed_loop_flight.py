@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard_agent.demo import start_demo
-from onboard_agent.evaluate_flight import FlightEvaluation, MissionResult, write_report
+from batmobility.demo import start_demo
+from batmobility.evaluate_flight import FlightEvaluation, MissionResult, write_report
 
 MODELS = Path(os.environ["BATMOBILITY_TEST_MODELS"]) if "BATMOBILITY_TEST_MODELS" in os.environ \
     else None

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from onboard_agent.demo import Demo, start_demo
+from batmobility.demo import Demo, start_demo
 
 CHROMIUM = "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"

@@ -15,7 +15,7 @@ from onboard_agent.paths import PROFILES
 
 
 def run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "onboard_agent", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "batmobility", *args], capture_output=True,
                           text=True, timeout=timeout)
 
 

@@ -74,7 +74,7 @@ def test_measure_visibility_tabulates_obstacle_crops() -> None:
 
 def test_evaluate_visibility_cli_writes_the_table(tmp_path: Path) -> None:
     out = subprocess.run(
-        [sys.executable, "-c", "from onboard_agent.cli import main; main()", "evaluate",
+        [sys.executable, "-c", "from batmobility.cli import main; main()", "evaluate",
          "visibility", "--jobs", "2", "--workers", "1", "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr

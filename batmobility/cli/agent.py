@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from onboard_agent.cli.bench import bench_group
+from batmobility.cli.bench import bench_group
 from onboard_agent.paths import CONFIGS
 
 
@@ -101,7 +101,7 @@ def bench_agent_command(
     emulators, simulated PX4, a ground station with dashboard clients. Reports late and lost
     updates, end-to-end latency p50/p99, CPU per core and memory (use --seconds 600 for the
     soak); the pipeline is compared with the plain reference DSP on the same frames."""
-    from onboard_agent.bench_agent import report, run_agent_bench
+    from batmobility.bench.agent import report, run_agent_bench
 
     typer.echo(report(run_agent_bench(profile, seconds, browsers, models_dir=models)))
 

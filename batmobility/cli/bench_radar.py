@@ -6,8 +6,8 @@ from typing import Annotated
 
 import typer
 
-from onboard_agent.cli.bench import bench_group
-from onboard_agent.radar.bench import fastest_profile_mbps, reassembly_timings, sustained
+from batmobility.bench.radar import fastest_profile_mbps, reassembly_timings, sustained
+from batmobility.cli.bench import bench_group
 from onboard_agent.radar.profile import load_profile
 
 RATE_MULTIPLES = (1.0, 4.0, 10.0, 20.0, 40.0)

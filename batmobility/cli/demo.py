@@ -1,4 +1,4 @@
-"""``batmobility demo``: fly the whole system in simulation (see :mod:`onboard_agent.demo`)."""
+"""``batmobility demo``: fly the whole system in simulation (see :mod:`batmobility.demo`)."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def demo_command(
     Ctrl-C stops everything cleanly. With --duration the run ends by itself with a summary
     (distance flown, collisions, minimum clearance, dropped updates, loiter deviation).
     """
-    from onboard_agent.demo import EstimateDrift, default_mission, start_demo
+    from batmobility.demo import EstimateDrift, default_mission, start_demo
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
@@ -145,7 +145,7 @@ def evaluate_flight_command(
     """Closed-loop flight evaluation in the simulated arena, in real time: loiter per profile,
     deviation vs update rate, seeded explore missions with avoidance, a profile switch in
     hover. Writes a markdown report with plots."""
-    from onboard_agent.evaluate_flight import evaluate_flight
+    from batmobility.evaluate_flight import evaluate_flight
 
     profiles = profile or ["15hz", "30hz", "40hz", "50hz"]
     evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo)

@@ -92,8 +92,8 @@ def record_frames(profile: str, seconds: float, out: Path) -> dict[str, Path]:
 
 def run_agent_bench(profile: str = "50hz", seconds: float = 60.0, browsers: int = 10,
                     record_s: float = 2.0, models_dir: Path | None = None) -> AgentBench:
-    from groundstation.bench import bench_key, browser_clients, serve_station
-    from onboard_agent.demo import SimWorld
+    from batmobility.bench.station import bench_key, browser_clients, serve_station
+    from batmobility.demo import SimWorld
 
     res = AgentBench(profile, seconds, browsers)
     ctx = mp.get_context("spawn")

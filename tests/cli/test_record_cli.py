@@ -13,7 +13,7 @@ from onboard_agent.radar.source import open_source
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "onboard_agent", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "batmobility", *args], capture_output=True, text=True, timeout=60
     )
 
 

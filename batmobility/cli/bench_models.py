@@ -19,7 +19,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from onboard_agent.cli.bench import bench_group
+from batmobility.cli.bench import bench_group
 from onboard_agent.paths import MODELS
 from onboard_agent.radar.profile import available_profiles, load_profile
 

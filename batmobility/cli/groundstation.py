@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from onboard_agent.cli.bench import bench_group
+from batmobility.cli.bench import bench_group
 
 
 def groundstation(
@@ -75,7 +75,7 @@ def bench_groundstation(
     rate: Annotated[float, typer.Option(min=1, max=200, help="agent update rate, Hz")] = 50.0,
 ) -> None:
     """Agent send() cost and end-to-end latency with 0, 1 and N browsers (real sockets)."""
-    from groundstation.bench import report, run_bench
+    from batmobility.bench.station import report, run_bench
 
     typer.echo(f"ground station fan-out: {rate:g} Hz telemetry, {seconds:g} s per phase")
     typer.echo(report(run_bench(browsers, seconds, rate)))

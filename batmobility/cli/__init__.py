@@ -41,7 +41,7 @@ def _register() -> None:
     import importlib
 
     for name in COMMAND_MODULES:
-        importlib.import_module(f"onboard_agent.cli.{name}").register(app)
+        importlib.import_module(f"batmobility.cli.{name}").register(app)
 
 
 _register()

@@ -6,12 +6,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "radar" / "data"
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "onboard_agent", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "batmobility", *args], capture_output=True, text=True, timeout=60
     )
 
 

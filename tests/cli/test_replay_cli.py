@@ -12,7 +12,7 @@ import pytest
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "onboard_agent", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "batmobility", *args], capture_output=True,
                           text=True, timeout=300)
 
 

@@ -13,7 +13,7 @@ from onboard_agent.dsp.ego_motion import EGO_STAGES
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "onboard_agent", "bench", "dsp", *args],
+        [sys.executable, "-m", "batmobility", "bench", "dsp", *args],
         capture_output=True, text=True, timeout=240, check=False,
     )
 

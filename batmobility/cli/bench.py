@@ -68,7 +68,7 @@ def _row(label: str, stats: list[float]) -> str:
 
 
 def format_dsp(result: dict[str, Any]) -> str:
-    """Human-readable table of a ``onboard_agent.dsp.benchmark`` result."""
+    """Human-readable table of a ``batmobility.bench.dsp`` result."""
     lines = [
         f"DSP benchmark, one core (#{result['core']}: {result['cpu']}), "
         f"{result['scheduler']}, numpy {result['numpy']}, single-threaded BLAS; "
@@ -126,7 +126,7 @@ def dsp_command(
         args += ["--profile", n]
     if realtime:
         args.append("--realtime")
-    out = run_pinned("onboard_agent.dsp.benchmark", args, default_core() if core is None
+    out = run_pinned("batmobility.bench.dsp", args, default_core() if core is None
                      else core)
     result = json.loads(out)
     print(json.dumps(result, indent=1) if as_json else format_dsp(result))

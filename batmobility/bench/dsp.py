@@ -1,6 +1,6 @@
 """DSP benchmark, run pinned to one core by ``batmobility bench dsp``.
 
-``python -m onboard_agent.dsp.benchmark --profile 40hz ...`` pins itself to ``--core``
+``python -m batmobility.bench.dsp --profile 40hz ...`` pins itself to ``--core``
 (the parent sets single-threaded BLAS through the environment before numpy loads), with
 ``--realtime`` also to SCHED_FIFO (so that other processes on a shared machine cannot
 preempt it; the kernel still keeps 5 % of the core for them), then

@@ -117,10 +117,10 @@ def bench_sim(
     loop), p50 / p99, ratio to the direct sample-by-sample reference, dataset samples/s."""
     import json
 
-    from onboard_agent.cli.bench import default_core, run_pinned
+    from batmobility.cli.bench import default_core, run_pinned
 
     load_profile(profile)
-    out = run_pinned("onboard_agent.sim.benchmark",
+    out = run_pinned("batmobility.bench.sim",
                      ["--profile", profile, "--frames", str(frames), "--ref-frames",
                       str(ref_frames), "--jobs", str(jobs)],
                      default_core() if core is None else core)
@@ -143,7 +143,7 @@ def bench_sim(
 
 
 def register(app: typer.Typer) -> None:
-    from onboard_agent.cli.bench import bench_group
+    from batmobility.cli.bench import bench_group
 
     app.command("sim")(sim)
     app.add_typer(dataset_app, name="dataset")

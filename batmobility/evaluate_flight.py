@@ -1,6 +1,6 @@
 """``batmobility evaluate flight``: closed-loop evaluation in the simulated arena.
 
-Every run is the demo's full stack (:func:`onboard_agent.demo.start_demo` without the
+Every run is the demo's full stack (:func:`batmobility.demo.start_demo` without the
 station): the simulated PX4 flies on the agent's radar flow alone, in real time.
 
 - loiter: take off to 1 m, hold ``hold_s`` seconds, land; deviation of the true position
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard_agent.demo import Demo, arena_walls, start_demo
+from batmobility.demo import Demo, arena_walls, start_demo
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
 EXPLAIN_CLEARANCE_M = 0.2
