@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from onboard_agent import protocol as proto
 from onboard_agent.flight.clock import WallClock
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
-from onboard_agent.runtime import protocol as proto
 from onboard_agent.runtime.agent import Agent, yaw_quaternion
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas

@@ -25,7 +25,7 @@ import tomli_w
 
 from groundstation.files import PRIVATE, make_private, write_atomic
 from onboard_agent.errors import ConfigError
-from onboard_agent.runtime.protocol import NAME_PATTERN
+from onboard_agent.protocol import NAME_PATTERN
 from onboard_agent.tomlio import read_toml
 
 log = logging.getLogger(__name__)

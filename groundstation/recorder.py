@@ -24,7 +24,7 @@ import rerun as rr
 
 from groundstation.worker import Worker
 from onboard_agent.names import NAME_RULE, is_name
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     Avoidance,
     Event,
     Flow,

@@ -21,7 +21,7 @@ import viser
 from matplotlib import colormaps
 
 from groundstation.worker import Worker
-from onboard_agent.runtime.protocol import Heatmap, HeatmapKind, Obstacles, Pose, Scene, Telemetry
+from onboard_agent.protocol import Heatmap, HeatmapKind, Obstacles, Pose, Scene, Telemetry
 
 SECTORS_DEG = {"left": (-45.0, -15.0), "center": (-15.0, 15.0), "right": (15.0, 45.0)}
 WEDGE_MIN_M, WEDGE_MAX_M = 0.15, 1.5

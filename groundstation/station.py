@@ -31,7 +31,7 @@ from groundstation.scene import SceneView
 from groundstation.security import Role, Tokens
 from groundstation.settings import Settings
 from groundstation.vehicles import VehicleRegistry, VehicleSession
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     Ack,
     Command,
     CommandBody,

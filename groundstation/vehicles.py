@@ -16,7 +16,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     Ack,
     Command,
     Event,

@@ -31,8 +31,7 @@ from pydantic import BaseModel
 from groundstation.app import create_app
 from groundstation.enrolment import VehicleKeys
 from groundstation.settings import load_settings
-from onboard_agent.runtime.gslink import GroundStationLink
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     Ack,
     Flow,
     Heatmap,
@@ -41,6 +40,7 @@ from onboard_agent.runtime.protocol import (
     Timings,
     quantize,
 )
+from onboard_agent.runtime.gslink import GroundStationLink
 
 
 @dataclass

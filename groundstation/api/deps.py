@@ -16,7 +16,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from groundstation.security import Role
 from groundstation.station import Station
 from groundstation.vehicles import CommandTimeoutError, VehicleUnavailableError
-from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, CommandBody
+from onboard_agent.protocol import NAME_PATTERN, Ack, CommandBody
 
 VehicleId = Path(pattern=NAME_PATTERN, description="the vehicle_id of the agent's hello")
 

@@ -36,6 +36,7 @@ from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 import numpy as np
 
 from onboard_agent import __version__
+from onboard_agent import protocol as proto
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.executor import MissionEvent, MissionExecutor
@@ -51,7 +52,6 @@ from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile, profile_from_dict, shipped_profile
 from onboard_agent.radar.source import RadarSource, open_source
-from onboard_agent.runtime import protocol as proto
 from onboard_agent.runtime.config import AgentConfig
 from onboard_agent.runtime.gslink import GroundStationLink
 from onboard_agent.runtime.pipeline import (

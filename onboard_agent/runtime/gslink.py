@@ -1,7 +1,7 @@
-"""The agent's side of the ground-station link (protocol: :mod:`onboard_agent.runtime.protocol`).
+"""The agent's side of the ground-station link (protocol: :mod:`onboard_agent.protocol`).
 
 :class:`GroundStationLink` connects OUT to the station's agent WebSocket, says
-:class:`~onboard_agent.runtime.protocol.Hello`, and then streams telemetry and answers
+:class:`~onboard_agent.protocol.Hello`, and then streams telemetry and answers
 commands. It runs on its own thread with its own asyncio loop, so nothing the flight-critical
 pipeline does ever waits on the network:
 
@@ -10,7 +10,7 @@ pipeline does ever waits on the network:
   old telemetry, never delays new telemetry or the caller. Telemetry queued while the link is
   down is discarded (and counted) on reconnect, since it is stale by then.
 - Commands are validated, then handed one at a time, in arrival order, to the ``handler``
-  callback on a worker thread; the :class:`~onboard_agent.runtime.protocol.Ack` it returns is
+  callback on a worker thread; the :class:`~onboard_agent.protocol.Ack` it returns is
   sent back ahead of queued telemetry. A handler that raises produces a failure ack with the
   exception text; a command that does not parse is refused with the parse error when its id
   can be read, and counted either way.
@@ -39,7 +39,7 @@ from pydantic import BaseModel
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import WebSocketException
 
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     COMMAND_ID_PATTERN,
     MAX_HEATMAP_SIDE,
     MAX_TEXT_BYTES,

@@ -21,8 +21,8 @@ from fastapi import FastAPI
 
 from groundstation.enrolment import VehicleKeys
 from groundstation.settings import Settings, load_settings
+from onboard_agent.protocol import Heatmap, HeatmapKind
 from onboard_agent.runtime.gslink import GroundStationLink
-from onboard_agent.runtime.protocol import Heatmap, HeatmapKind
 
 OPERATOR, VIEWER = ("operator-token-0123456789", "viewer-token-0123456789")
 TEST_VEHICLES = ("sim1", "sim2", "v1", "v2", "v3", "v4", "fast", "v")

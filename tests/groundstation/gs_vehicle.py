@@ -21,9 +21,7 @@ import numpy as np
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.flight.mission import mission_from_dict
-from onboard_agent.radar.profile import available_profiles, load_profile, profile_from_dict
-from onboard_agent.runtime.gslink import GroundStationLink
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     Ack,
     Aiding,
     Avoidance,
@@ -45,6 +43,8 @@ from onboard_agent.runtime.protocol import (
     VehicleState,
     quantize,
 )
+from onboard_agent.radar.profile import available_profiles, load_profile, profile_from_dict
+from onboard_agent.runtime.gslink import GroundStationLink
 
 R, V, ALT = 2.0, 0.8, 1.5  # circle radius m, speed m/s, altitude m
 V_MAX = 1.7  # doppler axis half-width of the synthetic heatmaps, m/s

@@ -17,8 +17,8 @@ from starlette.websockets import WebSocketDisconnect
 from groundstation.app import create_app
 from onboard_agent.flight.mission import load_mission
 from onboard_agent.paths import CONFIGS
+from onboard_agent.protocol import Flow, Hello, encode
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.runtime.protocol import Flow, Hello, encode
 from onboard_agent.tomlio import read_toml
 
 SQUARE = read_toml(CONFIGS / "missions" / "square.toml")

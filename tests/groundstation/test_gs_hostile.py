@@ -37,9 +37,9 @@ from groundstation.enrolment import VehicleKeys
 from groundstation.files import write_atomic
 from onboard_agent.flight.mission import Mission
 from onboard_agent.paths import CONFIGS
+from onboard_agent.protocol import Ack
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.runtime.gslink import GroundStationLink
-from onboard_agent.runtime.protocol import Ack
 from onboard_agent.tomlio import read_toml
 
 SQUARE = read_toml(CONFIGS / "missions" / "square.toml")

@@ -11,8 +11,8 @@ from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, agent_key, 
 from gs_vehicle import SyntheticVehicle
 
 from groundstation.app import create_app
+from onboard_agent.protocol import Ack, Command, Event
 from onboard_agent.runtime.gslink import GroundStationLink
-from onboard_agent.runtime.protocol import Ack, Command, Event
 
 
 def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]

@@ -31,8 +31,8 @@ from websockets.typing import Subprotocol
 
 from groundstation.app import create_app
 from groundstation.scene import WEDGE_MAX_M, WEDGE_MIN_M
+from onboard_agent.protocol import Ack, Heatmap, HeatmapKind, Obstacles, Pose
 from onboard_agent.runtime.gslink import GroundStationLink
-from onboard_agent.runtime.protocol import Ack, Heatmap, HeatmapKind, Obstacles, Pose
 
 
 def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     COMMAND_KINDS,
     HEATMAP_HEADER,
     MAX_TEXT_BYTES,

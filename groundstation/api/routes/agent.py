@@ -1,4 +1,4 @@
-"""The agent endpoint: vehicles connect here (protocol: onboard_agent.runtime.protocol).
+"""The agent endpoint: vehicles connect here (protocol: onboard_agent.protocol).
 
 The connection is accepted, then the first frame must be a valid hello with this protocol
 version and the key enrolled for its ``vehicle_id`` (:mod:`groundstation.enrolment`) within
@@ -20,7 +20,7 @@ from fastapi import APIRouter, WebSocket, status
 from groundstation.api.ws import until_first
 from groundstation.station import Station
 from groundstation.vehicles import VehicleSession
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     PROTOCOL_VERSION,
     Hello,
     ProtocolError,

@@ -21,8 +21,7 @@ from groundstation.profiles import ProfileNotFoundError, check_profile
 from groundstation.station import Station
 from groundstation.vehicles import VehicleUnavailableError
 from onboard_agent.names import NAME_PATTERN as MISSION_NAME
-from onboard_agent.radar.profile import Profile
-from onboard_agent.runtime.protocol import (
+from onboard_agent.protocol import (
     NAME_PATTERN,
     Ack,
     MissionAbort,
@@ -30,6 +29,7 @@ from onboard_agent.runtime.protocol import (
     MissionStart,
     MissionUpload,
 )
+from onboard_agent.radar.profile import Profile
 
 router = APIRouter(tags=["missions"], responses=AUTH_RESPONSES)
 

@@ -20,7 +20,7 @@ from groundstation.profiles import ProfileNotFoundError, check_profile, describe
 from groundstation.vehicles import VehicleUnavailableError
 from onboard_agent.errors import ConfigError
 from onboard_agent.names import NAME_PATTERN
-from onboard_agent.runtime.protocol import Ack, ProfileEdit, ProfileSwitch
+from onboard_agent.protocol import Ack, ProfileEdit, ProfileSwitch
 
 router = APIRouter(tags=["profiles"], responses=AUTH_RESPONSES)
 ProfileName = Path(pattern=NAME_PATTERN)

@@ -16,7 +16,7 @@ from groundstation.api.deps import (
     relay,
 )
 from onboard_agent.names import NAME_PATTERN as NAMES
-from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, RecordingSwitch
+from onboard_agent.protocol import NAME_PATTERN, Ack, RecordingSwitch
 
 router = APIRouter(tags=["recordings"], responses=AUTH_RESPONSES)
 REC_PATTERN = NAMES

@@ -25,7 +25,7 @@ from groundstation.hub import Subscriber, push
 from groundstation.security import Role
 from groundstation.station import Station
 from groundstation.vehicles import VehicleUnavailableError
-from onboard_agent.runtime.protocol import NAME_PATTERN, Ack, Land
+from onboard_agent.protocol import NAME_PATTERN, Ack, Land
 
 router = APIRouter(prefix="/api/vehicles", tags=["vehicles"], responses=AUTH_RESPONSES)
 STATS_PERIOD_S = 1.0
