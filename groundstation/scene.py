@@ -22,8 +22,8 @@ from matplotlib import colormaps
 
 from groundstation.worker import Worker
 from onboard_agent.protocol import Heatmap, HeatmapKind, Obstacles, Pose, Scene, Telemetry
+from onboard_agent.sectors import SECTORS_DEG
 
-SECTORS_DEG = {"left": (-45.0, -15.0), "center": (-15.0, 15.0), "right": (15.0, 45.0)}
 WEDGE_MIN_M, WEDGE_MAX_M = 0.15, 1.5
 TRAIL_POINTS = 600
 POSE_PERIOD_S, TRAIL_PERIOD_S, IMAGE_PERIOD_S = 1 / 30, 1 / 5, 1 / 10

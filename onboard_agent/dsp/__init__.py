@@ -17,12 +17,10 @@ from onboard_agent.dsp.altitude import AltitudeEstimate, AltitudeLimits
 from onboard_agent.dsp.capon import CAPON_STAGES, CaponProcessor, RangeAngleHeatmap
 from onboard_agent.dsp.fifo import ChirpFifo
 from onboard_agent.dsp.flow import FLOW_STAGES, FlowHeatmap, FlowProcessor
-from onboard_agent.dsp.geometry import SECTOR_NAMES
 
 __all__ = [
     "CAPON_STAGES",
     "FLOW_STAGES",
-    "SECTOR_NAMES",
     "AltitudeEstimate",
     "AltitudeLimits",
     "CaponProcessor",

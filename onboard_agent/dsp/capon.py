@@ -45,9 +45,6 @@ RETURN_FLOOR_LN = 9.6
 the simulated empty crops' strongest cells within 1.2 m are below it."""
 RETURN_DROP_LN = math.log(4.0)
 """A return is kept down to 6 dB below the strongest one of its sector."""
-RETURNS_NEAR_M = 0.35
-"""Returns nearer than this are not used: there the airframe's own (8-25 cm, smeared by the
-range window) are as strong as an obstacle's."""
 RETURNS_MARGIN_M = 0.2
 """Returns are used this far beyond the obstacle label range (``obstacle.obstacle_range_m``)."""
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from onboard_agent.radar.chirp import RadarConfig
+from onboard_agent.sectors import SECTOR_EDGE_DEG
 
 # Element k of each downward sub-array is the sum of two cube channels (0-based indices of the
 # 1-based numbering in ARCHITECTURE 4.1): X = channels 1,4,5,8 + 2,3,6,7 (element k = column k),
@@ -25,9 +26,6 @@ SUBARRAY_SIZE = 4
 DOWN_CHANNELS = 12
 FRONT_CHANNELS = 8
 
-# Forward sectors (ARCHITECTURE 4.2): left [-45, -15), center [-15, 15], right (15, 45] deg.
-SECTOR_NAMES: tuple[str, str, str] = ("left", "center", "right")
-SECTOR_EDGE_DEG = 15.0
 _ANGLE_EPS = 1e-9
 
 

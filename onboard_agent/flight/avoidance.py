@@ -47,13 +47,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from onboard_agent.dsp.capon import RETURNS_NEAR_M
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.obstacle_map import ObstacleMap, Pose2D
 from onboard_agent.flight.offboard import Setpoint
+from onboard_agent.sectors import RETURNS_NEAR_M, SECTOR_NAMES
 
 log = logging.getLogger(__name__)
-SECTORS = ("left", "center", "right")
 
 
 class AvoidanceConfig(BaseModel):
@@ -142,7 +141,7 @@ class Avoidance:
         self.clock = clock or WallClock()
         self.pose = pose or (lambda: None)
         self.map = ObstacleMap(self.config.memory_s)
-        self._votes = [deque[bool](maxlen=self.config.window) for _ in SECTORS]
+        self._votes = [deque[bool](maxlen=self.config.window) for _ in SECTOR_NAMES]
         self._blocked = [False, False, False]
         self._flank_until = [-math.inf, -math.inf, -math.inf]  # (left, -, right) clock s
         self._means = [0.0, 0.0, 0.0]

@@ -32,7 +32,6 @@ from onboard_agent.errors import UserError
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 SURFACE_CLASSES: tuple[str, ...] = ("rough", "moderate", "smooth")
-SECTORS: tuple[str, ...] = ("left", "center", "right")
 DEFAULT_ROOT = Path("data")
 
 

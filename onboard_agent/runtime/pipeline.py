@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from onboard_agent.dsp.capon import RETURNS_MARGIN_M, RETURNS_NEAR_M, CaponProcessor
+from onboard_agent.dsp.capon import RETURNS_MARGIN_M, CaponProcessor
 from onboard_agent.dsp.ego_motion import EgoMotionEstimator
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import ConfigError
@@ -42,8 +42,7 @@ from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.health import InputHealth
 from onboard_agent.radar.profile import Profile
 from onboard_agent.radar.resolution import field_differences
-
-SECTORS: tuple[str, ...] = ("left", "center", "right")
+from onboard_agent.sectors import RETURNS_NEAR_M
 
 
 def single_threaded_blas() -> None:

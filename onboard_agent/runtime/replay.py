@@ -43,6 +43,7 @@ from onboard_agent.runtime.pipeline import (
     single_threaded_blas,
     stream_mismatch,
 )
+from onboard_agent.sectors import SECTOR_NAMES
 
 DOWN_COLUMNS = ("frame", "t", "vx", "vy", "flow_x", "flow_y", "altitude", "quality")
 FRONT_COLUMNS = ("frame", "t", "p_left", "p_center", "p_right")
@@ -209,7 +210,7 @@ def score_replay(pred_csv: Path, truth_csv: Path) -> dict[str, float]:
                 "median_vx": float(np.median(e[:, 2])), "median_vy": float(np.median(e[:, 3]))}
     if "present_left" not in (truth[0] if truth else {}):
         raise UserError(f"{truth_csv}: not a forward truth file (no present_left column)")
-    hits: dict[str, list[bool]] = {s: [] for s in ("left", "center", "right")}
+    hits: dict[str, list[bool]] = {s: [] for s in SECTOR_NAMES}
     for row in pred:
         t = by_frame.get(row["frame"])
         if t is None or row["p_left"] == "nan":

@@ -29,14 +29,15 @@ from typing import Protocol
 import numpy as np
 
 from onboard_agent.errors import UserError
+from onboard_agent.sectors import SECTOR_NAMES, SECTORS_DEG
 from onboard_agent.sim.fmcw import Pose, Scatterers
 from onboard_agent.sim.materials import OBSTACLE_MATERIALS, SURFACES, Material, jitter
 from onboard_agent.sim.surfaces import Plane, SampledPlane
 
 LABEL_ELEVATION_DEG = 30.0
-SECTORS: tuple[tuple[str, float, float], ...] = (
-    ("left", -45.0, -15.0), ("center", -15.0, 15.0), ("right", 15.0, 45.0),
-)
+SECTORS: tuple[tuple[str, float, float], ...] = tuple(
+    (name, *SECTORS_DEG[name]) for name in SECTOR_NAMES)
+"""(name, low deg, high deg) of each sector, from :mod:`onboard_agent.sectors`."""
 
 
 class Scene(Protocol):

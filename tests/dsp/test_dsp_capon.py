@@ -8,9 +8,10 @@ import pytest
 from conftest import PROFILES, profile
 from dsp_synth import at_angle, frame_cube, radial_velocity
 
-from onboard_agent.dsp import SECTOR_NAMES, CaponProcessor
+from onboard_agent.dsp import CaponProcessor
 from onboard_agent.dsp.geometry import front_positions, steering
 from onboard_agent.dsp.reference import bartlett_power, covariance, reference_range_angle
+from onboard_agent.sectors import SECTOR_NAMES
 
 
 def test_point_target_peaks_at_its_range_and_angle() -> None:

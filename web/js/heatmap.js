@@ -1,6 +1,8 @@
 // Heatmaps on canvases: uint8 pixels through a viridis LUT (packed RGBA), one ImageData per
-// size, CSS scales the small canvas. The forward view gets its three sectors (ARCHITECTURE
-// 4.2: left [-45,-15), center [-15,15], right (15,45] deg) and their obstacle probabilities.
+// size, CSS scales the small canvas. The forward view gets its three sectors (sectors.js,
+// generated from onboard_agent/sectors.py) and their obstacle probabilities.
+import { SECTOR_EDGE_DEG, SECTOR_LIMIT_DEG, SECTORS } from "./sectors.js";
+
 const ANCHORS = [[68,1,84],[72,24,106],[71,45,123],[66,64,134],[59,82,139],[51,99,141],[44,114,142],
   [38,130,142],[33,145,140],[31,160,136],[40,174,128],[63,188,115],[94,201,98],[132,212,75],
   [173,220,48],[216,226,25],[253,231,37]];
@@ -53,8 +55,6 @@ export class HeatmapView {
   }
 }
 
-export const SECTORS = { left: [-45, -15], center: [-15, 15], right: [15, 45] };
-
 export class SectorOverlay {
   constructor(el) {
     this.el = el;
@@ -68,7 +68,7 @@ export class SectorOverlay {
     this.range = [lo, hi];
     const pct = (deg) => `${(100 * (deg - lo)) / (hi - lo)}%`;
     this.el.replaceChildren();
-    for (const deg of [-15, 15]) {
+    for (const deg of [-SECTOR_EDGE_DEG, SECTOR_EDGE_DEG]) {
       const line = document.createElement("div");
       line.className = "edge";
       line.style.left = pct(deg);
@@ -86,7 +86,7 @@ export class SectorOverlay {
   }
 
   update(msg) {
-    if (!this.range) this.layout([-45, 45]);
+    if (!this.range) this.layout([-SECTOR_LIMIT_DEG, SECTOR_LIMIT_DEG]);
     for (const name of Object.keys(SECTORS)) {
       const p = msg[`p_${name}`];
       const label = this.labels[name];
