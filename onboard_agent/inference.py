@@ -21,10 +21,10 @@ import numpy as np
 import onnxruntime as ort
 
 from onboard_agent.errors import ConfigError, UserError
-from onboard_agent.paths import MODELS
+from onboard_agent.paths import collision_model_file
 from onboard_agent.radar.profile import Profile
 
-COLLISION_MODEL = MODELS / "collision.onnx"
+COLLISION_MODEL = collision_model_file()
 _CACHE: dict[tuple[str, str], OnnxModel] = {}
 _LOCK = threading.Lock()
 

@@ -20,7 +20,7 @@ import numpy as np
 import typer
 
 from batmobility.cli.bench import bench_group
-from onboard_agent.paths import MODELS
+from onboard_agent.paths import COLLISION_MODEL_NAME, MODELS, flow_model_name, model_file
 from onboard_agent.radar.profile import available_profiles, load_profile
 
 
@@ -66,13 +66,13 @@ def models_command(
           f"{'ref p50':>9}{'ref p99':>9}{'speed-up p50':>14}")
     with tempfile.TemporaryDirectory() as tmp:
         jobs: list[tuple[str, str, str, tuple[int, int, int], str]] = [
-            (f"flow_{n}", "flow", load_profile(n).model, load_profile(n).heatmap_shape, n)
+            (flow_model_name(n), "flow", load_profile(n).model, load_profile(n).heatmap_shape, n)
             for n in names
         ]
         crop = collision_input_shape(load_profile("40hz"))
-        jobs.append(("collision", "collision", "micro", crop, "40hz"))
+        jobs.append((COLLISION_MODEL_NAME, "collision", "micro", crop, "40hz"))
         for name, task, arch, shape, prof in jobs:
-            path = models / f"{name}.onnx"
+            path = model_file(name, models)
             weights = "trained"
             if not path.exists():
                 try:

@@ -13,7 +13,13 @@ import typer
 
 from onboard_agent.errors import UserError
 from onboard_agent.learn.data import DEFAULT_ROOT, collision_dir, flow_dir
-from onboard_agent.paths import MODELS
+from onboard_agent.paths import (
+    COLLISION_MODEL_NAME,
+    MODELS,
+    collision_model_file,
+    flow_model_file,
+    flow_model_name,
+)
 from onboard_agent.radar.profile import available_profiles, load_profile
 
 COLLISION_DATA_PROFILE = "40hz"  # the paper's flight profile; forward radar is the same in all
@@ -58,11 +64,11 @@ def _dry_run(profiles: list[str]) -> None:
 
     for name in profiles:
         p = load_profile(name)
-        row(f"flow_{name}", p.model, p.heatmap_shape, False)
+        row(flow_model_name(name), p.model, p.heatmap_shape, False)
     from onboard_agent.dsp.capon import collision_input_shape
 
     crop = collision_input_shape(load_profile(COLLISION_DATA_PROFILE))
-    row("collision", COLLISION_DEFAULT_ARCH, crop, True)
+    row(COLLISION_MODEL_NAME, COLLISION_DEFAULT_ARCH, crop, True)
     print("\nall flow architectures at 2x24x24:")
     for arch in STAGE_BLOCKS:
         row(f"  {arch}", arch, (2, 24, 24), False)
@@ -149,15 +155,15 @@ def train_command(
         if patience is not None:
             kw["patience"] = patience
         res = train(TrainConfig(**kw))
-        print(f"flow_{n}: best epoch {res.best_epoch}, val flow RMSE {res.val_metric:.4f} "
-              f"rad/s, test "
+        print(f"{flow_model_name(n)}: best epoch {res.best_epoch}, val flow RMSE "
+              f"{res.val_metric:.4f} rad/s, test "
               + ", ".join(f"{k} {v:.4f}" for k, v in res.test_metrics.items())
               + f" -> {res.run_dir}")
         if ship:
             params = parameter_count(build_flow_model(load_profile(n).model))
             ev = evaluate_flow(flow_model(load_profile(n), res.onnx_path),
                                load_flow_split(data, n, "test"))
-            dst = ship_run(res.run_dir, f"flow_{n}", params, models, flow_table_md(ev))
+            dst = ship_run(res.run_dir, flow_model_name(n), params, models, flow_table_md(ev))
             print(f"  shipped {dst}")
     if do_collision:
         ckw = dict(common)
@@ -175,7 +181,8 @@ def train_command(
             params = parameter_count(build_collision_model(cfg.arch))
             cev = evaluate_collision(collision_model(res.onnx_path),
                                      load_collision_split(data, collision_data, "test"))
-            dst = ship_run(res.run_dir, "collision", params, models, collision_table_md(cev))
+            dst = ship_run(res.run_dir, COLLISION_MODEL_NAME, params, models,
+                           collision_table_md(cev))
             print(f"  shipped {dst}")
 
 
@@ -205,7 +212,7 @@ def evaluate_command(
     flows = []
     for n in names:
         p = load_profile(n)
-        ev = evaluate_flow(flow_model(p, models / f"flow_{n}.onnx"), load_flow_split(data, n,
+        ev = evaluate_flow(flow_model(p, flow_model_file(n, models)), load_flow_split(data, n,
                                                                                      split))
         flows.append(ev)
         t = ev.table()["all"]
@@ -213,7 +220,7 @@ def evaluate_command(
               f"{t['model']['median_y']:.4f} rad/s (baseline {t['baseline']['median_x']:.4f} / "
               f"{t['baseline']['median_y']:.4f})")
     coll = None
-    cpath = models / "collision.onnx"
+    cpath = collision_model_file(models)
     if cpath.exists() and collision_dir(data, collision_data).exists():
         coll = evaluate_collision(collision_model(cpath),
                                   load_collision_split(data, collision_data, split))
@@ -268,7 +275,7 @@ def evaluate_visibility_command(
     from onboard_agent.sim.visibility import VisibilityTable, measure_visibility
 
     profile = COLLISION_DATA_PROFILE
-    model = collision_model(models / "collision.onnx")
+    model = collision_model(collision_model_file(models))
     arrays = measure_visibility(profile, seed, jobs, workers)
     if arrays["crops"].shape[0] == 0:
         raise UserError(f"evaluate visibility: no obstacle crop in {jobs} jobs; use more")
@@ -278,7 +285,7 @@ def evaluate_visibility_command(
     saved = {k: v for k, v in arrays.items() if k != "crops"} | {"probability": prob}
     np.savez(out / "visibility.npz", **saved)  # type: ignore[arg-type]
     md = [f"# Collision model vs obstacle SNR ({profile}, generator seed {seed}, {jobs} jobs, "
-          f"model {models / 'collision.onnx'})", "",
+          f"model {collision_model_file(models)})", "",
           "Cells: obstacle crops in the band: share detected (p >= 0.5).", "",
           *table.markdown(), ""]
     (out / "visibility.md").write_text("\n".join(md))

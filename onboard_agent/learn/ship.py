@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard_agent.errors import UserError
-from onboard_agent.paths import MODELS
+from onboard_agent.paths import MODELS, model_file
 
 
 def _fmt(metrics: dict[str, Any]) -> list[str]:
@@ -109,7 +109,7 @@ def ship(run_dir: Path, name: str, params: int | None = None, models: Path = MOD
     if not src.exists():
         raise UserError(f"{src}: run has no exported model")
     models.mkdir(parents=True, exist_ok=True)
-    dst = models / f"{name}.onnx"
+    dst = model_file(name, models)
     card = model_card(run_dir, name, params, evaluation)
     shutil.copyfile(src, dst)
     (models / f"{name}.md").write_text(card)

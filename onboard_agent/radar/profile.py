@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model
 
 from onboard_agent.errors import ConfigError
 from onboard_agent.names import NAME_PATTERN, is_name
-from onboard_agent.paths import MODELS, PROFILES
+from onboard_agent.paths import PROFILES, flow_model_file
 from onboard_agent.radar.boards import load_board
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.tomlio import load_model, read_toml
@@ -188,7 +188,7 @@ class Profile(BaseModel):
 
     @property
     def model_path(self) -> Path:
-        return MODELS / f"flow_{self.model_profile or self.name}.onnx"
+        return flow_model_file(self.model_profile or self.name)
 
     def doppler_row_edges_m_s(self) -> np.ndarray:
         """Radial velocity edges of the M heatmap rows (m/s, M + 1 values, ascending).

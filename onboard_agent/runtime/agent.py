@@ -48,6 +48,7 @@ from onboard_agent.flight.px4 import (
 )
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
+from onboard_agent.paths import collision_model_file, flow_model_file
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile, profile_from_dict, shipped_profile
@@ -225,7 +226,7 @@ class Agent:
     # ---- setup ---------------------------------------------------------------------------
     @property
     def _collision_path(self) -> Path:
-        return self.models_dir / "collision.onnx" if self.models_dir else COLLISION_MODEL
+        return collision_model_file(self.models_dir) if self.models_dir else COLLISION_MODEL
 
     def _load_profile(self, ref: str) -> Profile:
         if ref not in self._profiles:
@@ -235,7 +236,7 @@ class Agent:
     def _pipeline(self, profile: Profile) -> DownwardPipeline:
         key = profile.name
         if key not in self._down_pipes:
-            path = self.models_dir / f"flow_{profile.name}.onnx" if self.models_dir else None
+            path = flow_model_file(profile.name, self.models_dir) if self.models_dir else None
             self._down_pipes[key] = DownwardPipeline(
                 profile, flow_model(profile, path), self.config.quality
             )

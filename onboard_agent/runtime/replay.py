@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
+from onboard_agent.paths import collision_model_file
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg
 from onboard_agent.radar.profile import (
@@ -145,7 +146,7 @@ def _replay_rows(src: RadarSource, prof: Profile, fh: TextIO, models_dir: Path |
         down = DownwardPipeline(prof, flow_model(prof, mpath))
         w.writerow(DOWN_COLUMNS)
     else:
-        cpath = models_dir / "collision.onnx" if models_dir else COLLISION_MODEL
+        cpath = collision_model_file(models_dir) if models_dir else COLLISION_MODEL
         front = ForwardPipeline(prof, collision_model(cpath))
         w.writerow(FRONT_COLUMNS)
     bar = tqdm(src.raw_frames(), total=total, unit="frame", disable=not progress,
