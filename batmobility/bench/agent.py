@@ -163,7 +163,7 @@ def _reference_ratio(profile: str, capture: Path, agent: Agent) -> tuple[list[fl
     prof = load_profile(profile)
     reader = CaptureReader(capture)
     asm = CubeAssembler(reader.radar)
-    frames = [asm.frame(r.data, r.index) for r in reader.raw_frames()]
+    frames = [asm.frame(r) for r in reader.raw_frames()]
     pipe = agent.down_pipe
     ref = ReferenceFlow(prof)
     fast, slow = [], []

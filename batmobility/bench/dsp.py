@@ -128,7 +128,7 @@ def floor_cubes(profile: Profile, seed: int) -> list[np.ndarray]:
         t = k * period
         state = TrueState(t, (vx * t, vy * t, -h), (vx, vy, 0.0), 0.0, 0.0, 0.0, 0.0, True)
         down, _ = world.step(state)
-        out.append(asm.frame(down, k).cube)
+        out.append(asm.frame_bytes(down, k).cube)
     return out
 
 

@@ -102,7 +102,7 @@ def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
                                 state = TrueState(t, (v[0] * t, v[1] * t, -h), (*v, 0.0),
                                                   0.0, 0.0, 0.0, 0.0, True)
                                 down, _ = world.step(state)
-                                frame = asm.frame(down, k)
+                                frame = asm.frame_bytes(down, k)
                                 u = pipe.process(frame)
                                 alt = u.altitude if math.isfinite(u.altitude) else None
                                 e = ego.estimate_frame(frame, alt)

@@ -307,5 +307,5 @@ class CaptureReader:
         """Assembled frames, as fast as they can be read."""
         asm = CubeAssembler(self.radar)
         for raw in self.raw_frames():
-            yield asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            yield asm.frame(raw)
 

@@ -31,6 +31,7 @@ from onboard_agent.radar import kernels
 from onboard_agent.radar.boards import Board
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.raw import RawBytes, adc_limits, cube_shape, decode_frame, frame_words
+from onboard_agent.radar.receiver import RawFrame
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,11 @@ class CubeAssembler:
             adc = np.clip(np.rint(adc.real), lo, hi) + 1j * np.clip(np.rint(adc.imag), lo, hi)
         return adc.astype(np.complex64)
 
-    def frame(
+    def frame(self, raw: RawFrame) -> RadarFrame:
+        """Assemble one received frame (its bytes, index and completeness travel along)."""
+        return self.frame_bytes(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+
+    def frame_bytes(
         self, raw: RawBytes, index: int, zero_filled_bytes: int = 0, complete: bool = True
     ) -> RadarFrame:
         """Assemble one frame's raw bytes (exactly ``bytes_per_frame``)."""

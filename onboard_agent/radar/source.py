@@ -124,7 +124,7 @@ class RadarSource:
         """Assembled, calibrated frames (cube assembly of :mod:`onboard_agent.radar.cube`)."""
         asm = CubeAssembler(self.radar)
         for raw in self.raw_frames():
-            yield asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            yield asm.frame(raw)
 
     def stats(self) -> dict[str, int]:
         return {}

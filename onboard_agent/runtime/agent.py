@@ -360,7 +360,7 @@ class Agent:
             t_frame = raw.t_complete or t_got
             if self._stop.is_set() or src is not self._down_src:
                 break
-            frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            frame = asm.frame(raw)
             c.inc("down_frames")
             if frame.has_gaps:
                 c.inc("down_gappy")
@@ -457,7 +457,7 @@ class Agent:
             t_frame = raw.t_complete or time.perf_counter()
             if self._stop.is_set() or src is not self._front_src:
                 break
-            frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+            frame = asm.frame(raw)
             self.counters.inc("front_frames")
             self.recorder.offer("front", raw.data, frame.has_gaps)
             up = pipe.process(frame, t_frame)

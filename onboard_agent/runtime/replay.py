@@ -152,7 +152,7 @@ def _replay_rows(src: RadarSource, prof: Profile, fh: TextIO, models_dir: Path |
     bar = tqdm(src.raw_frames(), total=total, unit="frame", disable=not progress,
                desc=f"replay {role} {prof.name}")
     for raw in bar:
-        frame = asm.frame(raw.data, raw.index, raw.zero_filled_bytes, raw.complete)
+        frame = asm.frame(raw)
         frames += 1
         gappy += frame.has_gaps
         u: DownUpdate | FrontUpdate

@@ -107,7 +107,7 @@ def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int =
                                                  "altitude_radar")}
     loop_dt = down.loop_time_us * 1e-6
     for k in range(n_frames):
-        res = proc.update(asm.frame(sim.raw(k), k).cube)
+        res = proc.update(asm.frame_bytes(sim.raw(k), k).cube)
         if res.heatmap is None:
             continue
         # chirp (loop) times of the loops in the FIFO: the newest fifo_loops loops
@@ -154,7 +154,7 @@ def collision_frames(prof: Profile, sim: RadarSim) -> Iterator[tuple[int, np.nda
     asm = CubeAssembler(prof.front)
     proc = CaponProcessor(prof)
     for k in range(FRAMES_PER_COLLISION_JOB):
-        res = proc.update(asm.frame(sim.raw(k), k).cube)
+        res = proc.update(asm.frame_bytes(sim.raw(k), k).cube)
         if res.valid:
             yield k, proc.model_input(res)
 

@@ -35,7 +35,7 @@ def heatmap(surface: str, velocity: tuple[float, float, float], profile: str = "
     asm, proc = CubeAssembler(prof.down), FlowProcessor(prof)
     out = None
     for k in range(4):
-        out = proc.update(asm.frame(sim.raw(k), k).cube)
+        out = proc.update(asm.frame_bytes(sim.raw(k), k).cube)
     assert out is not None and out.heatmap is not None
     return out.heatmap
 

@@ -47,7 +47,7 @@ def simulated_cubes(floor: str, v: tuple[float, float], h: float, seed: int,
         state = TrueState(t, (v[0] * t, v[1] * t, -h), (v[0], v[1], 0.0), 0.0, 0.0, 0.0,
                           0.0, True)
         down, _ = world.step(state)
-        out.append(asm.frame(down, k).cube)
+        out.append(asm.frame_bytes(down, k).cube)
     return out
 
 

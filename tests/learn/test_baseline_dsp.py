@@ -31,7 +31,7 @@ def _heatmap_and_truth(profile_name: str, v_ned: tuple[float, float], seed: int)
     asm, proc = CubeAssembler(down), FlowProcessor(prof)
     res = None
     for k in range(frames):
-        res = proc.update(asm.frame(sim.raw(k), k).cube)
+        res = proc.update(asm.frame_bytes(sim.raw(k), k).cube)
     assert res is not None and res.heatmap is not None, res
     truth = traj.array_velocity(np.array([sim.frame_t0(frames - 1)]))[0, :2]
     return res.heatmap, truth, HeatmapAxes.from_profile(prof)

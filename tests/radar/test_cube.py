@@ -83,7 +83,7 @@ def test_physical_to_adc_round_trip(radar) -> None:
     truth = rand_cube(radar)
     adc = asm.to_adc(truth)
     assert np.array_equal(decode_frame(encode_frame(adc, radar), radar), adc)
-    frame = asm.frame(encode_frame(adc, radar), index=3)
+    frame = asm.frame_bytes(encode_frame(adc, radar), index=3)
     # only ADC rounding separates the assembled cube from the truth
     gain = np.abs(channel_gains(radar, radar.board_spec))[None, :, None]
     err = np.abs(frame.cube - truth) / gain
@@ -132,7 +132,7 @@ def test_compiled_assembly_is_decode_then_calibrate(
             # every 16-bit word, including upper bits a 12/14-bit stream leaves set
             words = rng.integers(-32768, 32768, radar.bytes_per_frame // 2).astype(np.int16)
             raw = words.tobytes()
-            fast = asm.frame(raw, 0).cube
+            fast = asm.frame_bytes(raw, 0).cube
             slow = asm.calibrate(decode_frame(raw, radar))
             assert fast.dtype == np.complex64
             if comp == base.rx_phase_comp:  # the boards' factors (+-1): bit for bit

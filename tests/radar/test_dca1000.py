@@ -111,7 +111,7 @@ def test_clean_stream_gives_identical_cubes() -> None:
     assert t0 < stamps[0] and stamps == sorted(stamps) and stamps[-1] < time.perf_counter()
     for f, raw, adc in zip(frames, raws, cubes, strict=True):
         assert f.data == raw and f.complete and f.zero_filled_bytes == 0
-        assert np.array_equal(asm.frame(f.data, f.index).cube, asm.calibrate(adc))
+        assert np.array_equal(asm.frame(f).cube, asm.calibrate(adc))
     assert rx.stats.packets == emu.counters.packets_sent
     assert rx.stats.frames_complete == 12 and rx.stats.lost_packets == 0
 

@@ -39,7 +39,7 @@ def with_burst(data: bytes, loop: int, amplitude: float) -> bytes:
 
 def checks(frames: list[bytes]) -> list[str]:
     asm, health = CubeAssembler(RADAR), InputHealth(RADAR, "down")
-    return [health.check(asm.frame(d, i)).kind for i, d in enumerate(frames)]
+    return [health.check(asm.frame_bytes(d, i)).kind for i, d in enumerate(frames)]
 
 
 def test_healthy_frames_pass() -> None:
@@ -76,7 +76,7 @@ def test_pipeline_sends_quality_zero_and_no_altitude() -> None:
     asm = CubeAssembler(RADAR)
     frames = raw_frames(6)
     frames[4] = with_burst(frames[4], 3, 20000.0)
-    ups = [pipe.process(asm.frame(d, i)) for i, d in enumerate(frames)]
+    ups = [pipe.process(asm.frame_bytes(d, i)) for i, d in enumerate(frames)]
     assert ups[3].quality > 0 and ups[5].quality > 0
     bad = ups[4]
     assert bad.health == "interference" and bad.quality == 0 and not bad.valid

@@ -32,7 +32,7 @@ def _updates(velocity: str, v: tuple[float, float], h: float, floor: str, seed: 
         state = TrueState(t, (v[0] * t, v[1] * t, -h), (v[0], v[1], 0.0), 0.0, 0.0, 0.0, 0.0,
                           True)
         down, _ = world.step(state)
-        u = pipe.process(asm.frame(down, k))
+        u = pipe.process(asm.frame_bytes(down, k))
         if k >= 10 and u.quality > 0:
             out.append(u)
     return out

@@ -27,7 +27,7 @@ def _altitudes(floor: str, h: float, seed: int, frames: int = 24) -> np.ndarray:
         t = k * period
         state = TrueState(t, (0.3 * t, 0.0, -h), (0.3, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, True)
         down, _ = world.step(state)
-        alt = dsp.update_frame(asm.frame(down, k)).altitude
+        alt = dsp.update_frame(asm.frame_bytes(down, k)).altitude
         if alt.valid:
             out.append(alt.altitude_m)
     return np.asarray(out)

@@ -29,8 +29,8 @@ def _run(velocity: tuple[float, float, float], frames: int = 4) -> tuple[np.ndar
         down, front = loop.step(state)
         assert len(down) == PROFILE.down.bytes_per_frame
         assert len(front) == PROFILE.front.bytes_per_frame
-        heat = flow.update(down_asm.frame(down, k).cube).heatmap
-        front_ok &= capon.update(front_asm.frame(front, k).cube).valid
+        heat = flow.update(down_asm.frame_bytes(down, k).cube).heatmap
+        front_ok &= capon.update(front_asm.frame_bytes(front, k).cube).valid
     assert heat is not None
     return heat, front_ok
 

@@ -32,7 +32,7 @@ def _point(role: str, rng_m: float, vr: float, u_radar: np.ndarray, noise: float
     sc = Scatterers(p[None], (vr * u_w)[None], np.array([0.05 + 0j]))
     cube = FmcwSynth(radar).frame(traj, 0.0, [sc], Impairments())
     raw = AdcStage(radar).encode(cube, noise, np.random.default_rng(seed))
-    return CubeAssembler(radar).frame(raw, 0).cube
+    return CubeAssembler(radar).frame_bytes(raw, 0).cube
 
 
 def _tdm_compensated(cube: np.ndarray, role: str, vr: float) -> np.ndarray:

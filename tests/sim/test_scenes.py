@@ -38,7 +38,7 @@ def _heatmap(surface: str, velocity: tuple[float, float, float], seed: int = 1,
     asm, proc = CubeAssembler(PROFILE.down), FlowProcessor(PROFILE)
     out = None
     for k in range(3):
-        out = proc.update(asm.frame(sim.raw(k), k).cube)
+        out = proc.update(asm.frame_bytes(sim.raw(k), k).cube)
     assert out is not None and out.heatmap is not None
     return out.heatmap
 
