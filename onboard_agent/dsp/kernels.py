@@ -197,7 +197,7 @@ def area_heatmap(
 @njit(cache=True)
 def baseline_fit(h: np.ndarray, v_r: np.ndarray, sin_t: np.ndarray, cos_t: np.ndarray,
                  scale: float, out: np.ndarray) -> None:
-    """The physics baseline of one heatmap (:func:`onboard_agent.flow_quality.
+    """The physics baseline of one heatmap (:func:`onboard_agent.dsp.flow_quality.
     baseline_velocity`, float64 as there): ``h`` (2, M, N) float32, ``v_r`` (M,), ``sin_t``
     and ``cos_t`` (N,) of the column angles, ``scale`` = sharpness * log span. Per axis c:
     ``out[c] = (a, b, contrast, residual)`` of the fit ``v_r = a sin + b cos`` to the

@@ -1,7 +1,7 @@
 """Scoring flow and collision models on held-out data, and the markdown + PNG report.
 
 Flow errors are in angular flow (rad/s, array frame): prediction ``v / h_radar`` (velocity
-from the model or the physics baseline of :mod:`onboard_agent.flow_quality`, h = the DSP's
+from the model or the physics baseline of :mod:`onboard_agent.dsp.flow_quality`, h = the DSP's
 altitude clamped to >= 0.1 m, exactly what the agent sends) against the true ``flow``. Per
 axis: mean absolute error, RMSE and median absolute error, overall, per surface class and
 per surface. Samples whose DSP altitude is invalid are left out of the flow errors (the agent
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard_agent.flow_quality import HeatmapAxes, baseline_velocity
+from onboard_agent.dsp.flow_quality import HeatmapAxes, baseline_velocity
 from onboard_agent.inference import CollisionModel, FlowModel
 from onboard_agent.learn.data import SURFACE_CLASSES, CollisionSplit, FlowSplit
 

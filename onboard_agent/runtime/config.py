@@ -6,7 +6,7 @@ Every table maps to a typed model owned by the module that uses it: ``[mavlink]`
 :class:`~onboard_agent.flight.offboard.SetpointLimits`, ``[avoidance]``
 :class:`~onboard_agent.flight.avoidance.AvoidanceConfig`, ``[failsafe]``
 :class:`~onboard_agent.flight.failsafe.FailsafeConfig`, ``[quality]``
-:class:`~onboard_agent.flow_quality.QualityConfig`. Unknown keys are errors.
+:class:`~onboard_agent.dsp.flow_quality.QualityConfig`. Unknown keys are errors.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from onboard_agent.dsp.flow_quality import QualityConfig
 from onboard_agent.errors import ConfigError
 from onboard_agent.flight.avoidance import AvoidanceConfig
 from onboard_agent.flight.failsafe import FailsafeConfig
 from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.link import LinkConfig
 from onboard_agent.flight.offboard import SetpointLimits
-from onboard_agent.flow_quality import QualityConfig
 from onboard_agent.tomlio import load_model, read_toml
 
 

@@ -28,14 +28,14 @@ from threadpoolctl import threadpool_limits
 from onboard_agent.dsp.capon import RETURNS_MARGIN_M, CaponProcessor
 from onboard_agent.dsp.ego_motion import EgoMotionEstimator
 from onboard_agent.dsp.flow import FlowProcessor
-from onboard_agent.errors import ConfigError
-from onboard_agent.flow_quality import (
+from onboard_agent.dsp.flow_quality import (
     HeatmapAxes,
     QualityConfig,
     baseline_velocity,
     ego_quality,
     flow_quality,
 )
+from onboard_agent.errors import ConfigError
 from onboard_agent.inference import CollisionModel, FlowModel
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import RadarFrame

@@ -15,9 +15,9 @@ from dsp_synth import at_angle, frame_cube, frames, radial_velocity
 
 from onboard_agent.dsp import CaponProcessor, FlowProcessor
 from onboard_agent.dsp.flow import doppler_row_weights
+from onboard_agent.dsp.flow_quality import HeatmapAxes
 from onboard_agent.dsp.reference import ReferenceFlow, reference_range_angle
 from onboard_agent.dsp.resize import area_weights
-from onboard_agent.flow_quality import HeatmapAxes
 from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
 from onboard_agent.radar.fromcfg import profile_for_cfg, profile_for_front_cfg
 from onboard_agent.radar.profile import Profile

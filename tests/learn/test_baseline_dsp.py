@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from onboard_agent.dsp.flow import FlowProcessor
-from onboard_agent.flow_quality import HeatmapAxes, baseline_velocity
+from onboard_agent.dsp.flow_quality import HeatmapAxes, baseline_velocity
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim import motion

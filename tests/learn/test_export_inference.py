@@ -94,7 +94,7 @@ def test_latency_options() -> None:
 
 
 def test_inference_module_never_imports_torch() -> None:
-    code = ("import sys; import onboard_agent.inference, onboard_agent.flow_quality, "
+    code = ("import sys; import onboard_agent.inference, onboard_agent.dsp.flow_quality, "
             "onboard_agent.learn.evaluate, onboard_agent.learn.ship, batmobility.cli; "
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -9,14 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from onboard_agent.dsp.resize import area_weights
-from onboard_agent.flow_quality import (
+from onboard_agent.dsp.flow_quality import (
     BaselineEstimate,
     HeatmapAxes,
     QualityConfig,
     baseline_velocity,
     flow_quality,
 )
+from onboard_agent.dsp.resize import area_weights
 from onboard_agent.radar.profile import available_profiles, load_profile
 
 
