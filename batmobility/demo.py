@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from onboard_agent import protocol as proto
+from onboard_agent.background import Background
 from onboard_agent.flight.clock import WallClock
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
@@ -396,8 +397,7 @@ class StationThread:
         config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port,
                                 log_level="warning", ws_max_size=1 << 20, lifespan="on")
         self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(target=self.server.run, name="groundstation",
-                                       daemon=True)
+        self.thread = Background("groundstation", self.server.run, join_timeout_s=10.0)
         self.thread.start()
         deadline = time.monotonic() + 20
         while not self.server.started and time.monotonic() < deadline:
@@ -407,7 +407,7 @@ class StationThread:
 
     def stop(self) -> None:
         self.server.should_exit = True
-        self.thread.join(10.0)
+        self.thread.stop()
 
 
 def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from groundstation.worker import Worker
+from onboard_agent.background import Worker
 from onboard_agent.names import NAME_RULE, is_name
 from onboard_agent.protocol import (
     Avoidance,

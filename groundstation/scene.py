@@ -20,7 +20,7 @@ import numpy as np
 import viser
 from matplotlib import colormaps
 
-from groundstation.worker import Worker
+from onboard_agent.background import Worker
 from onboard_agent.protocol import Heatmap, HeatmapKind, Obstacles, Pose, Scene, Telemetry
 from onboard_agent.sectors import SECTORS_DEG
 

@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from onboard_agent.background import Background
 from onboard_agent.errors import UserError
 from onboard_agent.flight import px4
 from onboard_agent.flight.avoidance import Avoidance
@@ -92,7 +93,7 @@ class MissionExecutor:
         self._abort = threading.Event()
         self._abort_reason = ""
         self._done = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = Background("mission", self._run)
         self._fs_action = Action.NONE
         self._last_progress = -math.inf
         self._in_offboard = False  # True from take-off until the land step ends
@@ -103,14 +104,13 @@ class MissionExecutor:
     # ---- control ------------------------------------------------------------------------
     def start(self) -> MissionExecutor:
         """Check the steps against the vehicle's setpoint limits, then fly on a new thread."""
-        if self._thread is not None:
+        if self._thread.running:
             raise UserError(f"mission {self.mission.name!r} already {self.state}")
         problems = self.limit_problems()
         if problems:
             raise UserError(f"mission {self.mission.name!r} exceeds the vehicle's setpoint "
                             f"limits: " + "; ".join(problems))
         self.state = "running"
-        self._thread = threading.Thread(target=self._run, name="mission", daemon=True)
         self._thread.start()
         return self
 

@@ -39,6 +39,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from onboard_agent.background import Background
 from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock
 from onboard_agent.flight.link import MavLink
@@ -216,8 +217,8 @@ class FlowSender:
         # called with each sent range (m; None when invalid): the ground estimate of Telemetry
         self.on_range: Callable[[float | None], None] | None = None
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._keeper = Background("flow-keepalive", self._keepalive)
+        self._stop = self._keeper.stopping
 
     def send(
         self,
@@ -251,18 +252,11 @@ class FlowSender:
 
     def start_keepalive(self) -> FlowSender:
         """Keep sending quality-0 flow at ``rate_hz`` whenever the radar stream is stale."""
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._keepalive, name="flow-keepalive",
-                                            daemon=True)
-            self._thread.start()
+        self._keeper.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._keeper.stop()
 
     def _emit(self, s: FlowSample) -> None:
         flow, dist = encode_flow(self.link.encoder, s, self.limits)

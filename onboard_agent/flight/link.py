@@ -36,6 +36,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from onboard_agent.background import Background
 from onboard_agent.errors import UserError
 from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock, WallClock
@@ -155,8 +156,8 @@ class MavLink:
         self._link_handlers: list[Callable[[bool], None]] = []
         self._acks: dict[int, Message] = {}
         self._ack_cv = threading.Condition()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._io = Background("mavlink-io", self._run)
+        self._stop = self._io.stopping
         self.target_system = 0
         self.target_component = 0
         self._last_px4_heartbeat = -math.inf
@@ -165,7 +166,7 @@ class MavLink:
     # ---- lifecycle ----------------------------------------------------------------------
     def start(self) -> MavLink:
         """Open the connection and start the I/O thread."""
-        if self._thread is not None:
+        if self._io.running:
             return self
         if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
             mavutil.set_dialect(mavutil.current_dialect)
@@ -183,9 +184,7 @@ class MavLink:
             ) from None
         if self.config.signing_key_file is not None:
             self._sign(load_signing_key(self.config.signing_key_file))
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="mavlink-io", daemon=True)
-        self._thread.start()
+        self._io.start()
         return self
 
     def _sign(self, key: bytes) -> None:
@@ -207,10 +206,7 @@ class MavLink:
 
     def close(self) -> None:
         """Stop the I/O thread and close the connection."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._io.stop()
         if self._conn is not None:
             with self._lock:
                 self._conn.close()

@@ -16,12 +16,12 @@ Mode changes and arming are verified by PX4's HEARTBEAT, not assumed from the AC
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from onboard_agent.background import Background
 from onboard_agent.errors import UserError
 from onboard_agent.flight import px4
 from onboard_agent.flight.link import CommandFailed, CommandResult, MavLink
@@ -103,8 +103,8 @@ class Offboard:
         self.last_sent: Setpoint | None = None
         self.sent = 0
         self._stream_since = math.inf
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._stream = Background("setpoints", self._run)
+        self._stop = self._stream.stopping
 
     # ---- stream -------------------------------------------------------------------------
     def set(self, sp: Setpoint) -> None:
@@ -116,23 +116,18 @@ class Offboard:
         return self._sp
 
     def start_stream(self) -> None:
-        if self._thread is None:
-            self._stop.clear()
+        if not self._stream.running:
             self._stream_since = self.clock.now()
-            self._thread = threading.Thread(target=self._run, name="setpoints", daemon=True)
-            self._thread.start()
+            self._stream.start()
 
     def stop_stream(self) -> None:
         """Stop commanding (PX4 falls back per COM_OBL_RC_ACT after COM_OF_LOSS_T)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._stream.stop()
         self._stream_since = math.inf
 
     @property
     def streaming(self) -> bool:
-        return self._thread is not None
+        return self._stream.running
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz

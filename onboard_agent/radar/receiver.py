@@ -25,11 +25,11 @@ import heapq
 import queue
 import socket
 import struct
-import threading
 import time
 from collections import deque
 from dataclasses import asdict, dataclass
 
+from onboard_agent.background import Background
 from onboard_agent.errors import UserError
 
 HEADER_BYTES = 10
@@ -324,13 +324,13 @@ class Dca1000Receiver:
             ) from None
         self._sock.settimeout(idle_s)
         self.rcvbuf_bytes = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._rx = Background("dca1000-rx", self._run, join_timeout_s=None)
+        self._stop = self._rx.stopping
 
     @property
     def native_thread_id(self) -> int | None:
         """The OS id of the receive thread (None before :meth:`start`)."""
-        return self._thread.native_id if self._thread is not None else None
+        return self._rx.native_id
 
     @property
     def address(self) -> tuple[str, int]:
@@ -338,16 +338,12 @@ class Dca1000Receiver:
         return str(addr[0]), int(addr[1])
 
     def start(self) -> Dca1000Receiver:
-        self._thread = threading.Thread(target=self._run, name="dca1000-rx", daemon=True)
-        self._thread.start()
+        self._rx.start()
         return self
 
     def stop(self) -> None:
         """Stop receiving; the last partial frame is emitted (flagged), then ``None``."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
+        self._rx.stop()
         self._sock.close()
 
     def _put(self, frames: list[RawFrame]) -> None:

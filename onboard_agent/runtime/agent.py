@@ -37,6 +37,7 @@ import numpy as np
 
 from onboard_agent import __version__
 from onboard_agent import protocol as proto
+from onboard_agent.background import Background
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.executor import MissionEvent, MissionExecutor
@@ -210,7 +211,7 @@ class Agent:
         self.executor: MissionExecutor | None = None
         self._down_src: RadarSource | None = None
         self._front_src: RadarSource | None = None
-        self._threads: dict[str, threading.Thread] = {}
+        self._threads: dict[str, Background] = {}
         self._gates = {
             "flow": RateGate(config.telemetry.flow_hz),
             "heatmap": RateGate(config.telemetry.heatmap_hz),
@@ -292,7 +293,7 @@ class Agent:
             if src is not None:
                 src.close()
         for t in self._threads.values():
-            t.join(5.0)
+            t.stop()
         self.recorder.stop()
         if self.gs is not None:
             self.gs.stop()
@@ -322,7 +323,7 @@ class Agent:
                 log.exception("%s thread failed", name)
                 self.event("error", "agent", f"{name} thread failed: {exc}")
 
-        t = threading.Thread(target=run, name=name, daemon=True)
+        t = Background(name, run, join_timeout_s=5.0)
         self._threads[name] = t
         t.start()
 
@@ -661,7 +662,7 @@ class Agent:
                 src.close()
             t = self._threads.pop(name, None)
             if t is not None:
-                t.join(5.0)
+                t.stop()
 
     # ---- missions ------------------------------------------------------------------------
     def upload_mission(self, mission_id: str, data: dict[str, Any]) -> dict[str, Any]:

@@ -39,6 +39,7 @@ from pydantic import BaseModel
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import WebSocketException
 
+from onboard_agent.background import Background
 from onboard_agent.protocol import (
     COMMAND_ID_PATTERN,
     MAX_HEATMAP_SIDE,
@@ -119,18 +120,16 @@ class GroundStationLink:
         self._wake: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
         self._connected = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = Background("gslink", self._run, join_timeout_s=5.0)
         self._handlers: set[asyncio.Task[None]] = set()
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gslink-cmd")
 
     # ---- caller side (any thread) -----------------------------------------------------------
     def start(self) -> None:
         """Start the link thread (returns at once; connecting happens in the background)."""
-        if self._thread is not None:
-            raise RuntimeError("GroundStationLink already started")
         ready = threading.Event()
-        self._thread = threading.Thread(target=self._run, args=(ready,), name="gslink", daemon=True)
-        self._thread.start()
+        if not self._thread.start(ready):
+            raise RuntimeError("GroundStationLink already started")
         ready.wait()
 
     def stop(self, timeout_s: float = 5.0) -> None:
@@ -139,8 +138,7 @@ class GroundStationLink:
         if loop is not None and stop is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(stop.set)
-        if self._thread is not None:
-            self._thread.join(timeout_s)
+        self._thread.stop(timeout_s)
         self._executor.shutdown(wait=False, cancel_futures=True)
 
     def send(self, item: BaseModel | Heatmap) -> bool:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import datetime as dt
 import queue
-import threading
 from pathlib import Path
 
+from onboard_agent.background import Background
 from onboard_agent.radar.capture import CaptureError, CaptureMeta, CaptureWriter
 from onboard_agent.radar.profile import profile_name
 from onboard_agent.radar.source import RadarSource
@@ -32,12 +32,12 @@ class Recorder:
         self.session: Path | None = None
         self._queue: queue.Queue[tuple[str, bytes, bool]] = queue.Queue(queue_frames)
         self._writers: dict[str, CaptureWriter] = {}
-        self._thread: threading.Thread | None = None
+        self._drainer = Background("recorder", self._drain, join_timeout_s=10.0)
         self._counts = {"rec_frames": 0, "rec_dropped": 0}
 
     @property
     def active(self) -> bool:
-        return self._thread is not None
+        return self._drainer.running
 
     def start(self, profile: str, sources: dict[str, RadarSource | None]) -> Path:
         """Open a new session folder with one capture per source; returns its path."""
@@ -63,13 +63,12 @@ class Recorder:
         self.session = session
         self._writers = writers
         self._queue = queue.Queue(self.queue_frames)
-        self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
-        self._thread.start()
+        self._drainer.start()
         return session
 
     def offer(self, role: str, data: bytes, zero_filled: bool) -> None:
         """Queue one frame if recording; never blocks."""
-        if self._thread is None or role not in self._writers:
+        if not self._drainer.running or role not in self._writers:
             return
         try:
             self._queue.put_nowait((role, data, zero_filled))
@@ -78,12 +77,10 @@ class Recorder:
 
     def stop(self) -> None:
         """Finish the session: drain what is queued, close the folders."""
-        t = self._thread
-        if t is None:
+        if not self._drainer.running:
             return
         self._queue.put(_STOP)
-        t.join(10.0)
-        self._thread = None
+        self._drainer.stop()
 
     def stats(self) -> dict[str, int]:
         return dict(self._counts)
@@ -105,4 +102,4 @@ class Recorder:
                     w.close()
                 except (CaptureError, OSError) as exc:
                     self.error = self.error or f"recording close failed: {exc}"
-            self._thread = None if self._thread is threading.current_thread() else self._thread
+            self._drainer.stop()  # from its own thread: forgets it, so offer() stops queueing

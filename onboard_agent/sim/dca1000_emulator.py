@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from onboard_agent.background import Background
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.dca1000 import (
     DEFAULT_PACKET_SIZE,
@@ -111,11 +112,11 @@ class Dca1000Emulator:
         self._ctrl.settimeout(0.05)
         self._data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._data.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
-        self._stop = threading.Event()
-        self._stream_stop = threading.Event()
+        self._ctrl_thread = Background("dca-emu-ctrl", self._serve, join_timeout_s=None)
+        self._stream_thread = Background("dca-emu-data", self._stream, join_timeout_s=None)
+        self._stop = self._ctrl_thread.stopping
+        self._stream_stop = self._stream_thread.stopping
         self._lock = threading.Lock()
-        self._ctrl_thread = threading.Thread(target=self._serve, name="dca-emu-ctrl", daemon=True)
-        self._stream_thread: threading.Thread | None = None
         self.streaming_done = threading.Event()
 
     # ---- lifecycle -----------------------------------------------------------------------
@@ -131,8 +132,7 @@ class Dca1000Emulator:
     def close(self) -> None:
         self._stop.set()
         self._stop_stream()
-        if self._ctrl_thread.is_alive():
-            self._ctrl_thread.join()
+        self._ctrl_thread.stop()
         self._ctrl.close()
         self._data.close()
 
@@ -227,22 +227,14 @@ class Dca1000Emulator:
 
     # ---- data port -----------------------------------------------------------------------
     def _start_stream(self) -> None:
-        if self._stream_thread is not None:
+        if self._stream_thread.running:
             return
         assert self._lvds is not None
-        self._stream_stop.clear()
         self.streaming_done.clear()
-        self._stream_thread = threading.Thread(
-            target=self._stream, args=(self._lvds,), name="dca-emu-data", daemon=True
-        )
-        self._stream_thread.start()
+        self._stream_thread.start(self._lvds)
 
     def _stop_stream(self) -> None:
-        self._stream_stop.set()
-        t = self._stream_thread
-        if t is not None and t is not threading.current_thread():
-            t.join()
-        self._stream_thread = None
+        self._stream_thread.stop()
 
     def _payload_size(self) -> int:
         return max(8, min(MAX_PAYLOAD, (self.packet_size - HEADER_BYTES) // 8 * 8))

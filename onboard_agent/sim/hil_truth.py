@@ -22,6 +22,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from onboard_agent.background import Background
 from onboard_agent.errors import UserError
 from onboard_agent.sim.vehicle import TrueState
 
@@ -53,16 +54,15 @@ class HilTruth:
         self._state: TrueState | None = None
         self._at = 0.0  # time.monotonic() of the newest message
         self.messages = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="hil-truth", daemon=True)
+        self._reader = Background("hil-truth", self._run)
+        self._stop = self._reader.stopping
 
     def start(self) -> HilTruth:
-        self._thread.start()
+        self._reader.start()
         return self
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
+        self._reader.stop()
         self._conn.close()
 
     def wait(self, timeout_s: float) -> bool:

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import os
 import select
-import threading
 import tty
 from collections.abc import Callable
 
+from onboard_agent.background import Background
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.cfg import (
     ARG_COUNTS,
@@ -56,17 +56,15 @@ class SensorEmulator:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="sensor-emu", daemon=True)
+        self._server = Background("sensor-emu", self._serve, join_timeout_s=None)
+        self._stop = self._server.stopping
 
     def start(self) -> SensorEmulator:
-        self._thread.start()
+        self._server.start()
         return self
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
+        self._server.stop()
         os.close(self._master)
         os.close(self._slave)
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from onboard_agent.background import Background
 from onboard_agent.errors import ConfigError
 from onboard_agent.flight.mission import mission_from_dict
 from onboard_agent.protocol import (
@@ -82,7 +83,7 @@ class SyntheticVehicle:
             backoff_min_s=0.05,
             backoff_max_s=0.5,
         )
-        self._thread = threading.Thread(target=self._run, name="synthetic-vehicle", daemon=True)
+        self._thread = Background("synthetic-vehicle", self._run, join_timeout_s=5.0)
 
     def start(self) -> SyntheticVehicle:
         self.link.start()
@@ -91,7 +92,7 @@ class SyntheticVehicle:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(5)
+        self._thread.stop()
         self.link.stop()
 
     # ---- commands ---------------------------------------------------------------------------

@@ -1,0 +1,140 @@
+"""Background threads, one implementation for the agent, the simulator and the ground station.
+
+:class:`Background`: one named daemon thread running a loop until asked to stop. The loop
+reads :attr:`Background.stopping` (a :class:`threading.Event`: ``while not
+stopping.is_set()``, or ``clock.wait(stopping, period)``); :meth:`~Background.start` and
+:meth:`~Background.stop` are idempotent, so an owner's ``start`` / ``close`` may be called
+twice, and a restart after a stop runs a fresh thread.
+
+:class:`Worker`: a thread fed by a bounded queue that never blocks the producer.
+
+No internal imports: any package may use it.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+T = TypeVar("T")
+log = logging.getLogger(__name__)
+
+
+class Background:
+    """One named daemon thread running ``target(*args)``; see the module doc."""
+
+    def __init__(self, name: str, target: Callable[..., Any], *args: Any,
+                 join_timeout_s: float | None = 2.0) -> None:
+        self.name = name
+        self.stopping = threading.Event()
+        self.join_timeout_s = join_timeout_s
+        self._target = target
+        self._args = args
+        self._thread: threading.Thread | None = None
+
+    @property
+    def running(self) -> bool:
+        """Started and not stopped (the thread may already have returned on its own)."""
+        return self._thread is not None
+
+    @property
+    def alive(self) -> bool:
+        """The thread is executing right now."""
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def native_id(self) -> int | None:
+        """The OS thread id while running (for priorities and CPU pinning)."""
+        return self._thread.native_id if self._thread is not None else None
+
+    def start(self, *args: Any) -> bool:
+        """Start the thread (``args`` replace the constructor's); False if already running."""
+        if self._thread is not None:
+            return False
+        self.stopping.clear()
+        self._thread = threading.Thread(target=self._target, args=args or self._args,
+                                        name=self.name, daemon=True)
+        self._thread.start()
+        return True
+
+    def stop(self, timeout_s: float | None = None) -> bool:
+        """Ask the loop to stop and join it (``timeout_s`` None: the constructor's); True when
+        no thread is left running. Called from the thread itself (a loop ending on its own) it
+        asks and forgets the thread without joining, so the owner counts as stopped."""
+        self.stopping.set()
+        t = self._thread
+        if t is None:
+            return True
+        if t is threading.current_thread():
+            self._thread = None
+            return False
+        t.join(self.join_timeout_s if timeout_s is None else timeout_s)
+        self._thread = None
+        return not t.is_alive()
+
+
+class Worker(Generic[T]):
+    """Runs ``handle(item)`` on its own thread for each offered item, in order.
+
+    :meth:`offer` returns at once; when ``maxlen`` items are waiting, the oldest is dropped
+    and counted in :attr:`dropped`. An exception in ``handle`` is logged, not fatal.
+    """
+
+    def __init__(self, name: str, handle: Callable[[T], None], maxlen: int = 1024) -> None:
+        self.name = name
+        self.dropped = 0
+        self._handle = handle
+        self._items: deque[T | _Barrier] = deque(maxlen=maxlen)
+        self._cond = threading.Condition()
+        self._closing = False
+        self._thread = Background(name, self._run)
+        self._thread.start()
+
+    def offer(self, item: T) -> None:
+        self._put(item)
+
+    def _put(self, item: T | _Barrier) -> None:
+        with self._cond:
+            if len(self._items) == self._items.maxlen:
+                self.dropped += 1
+            self._items.append(item)
+            self._cond.notify()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Finish the queued items, then stop the thread."""
+        with self._cond:
+            self._closing = True
+            self._cond.notify()
+        self._thread.stop(timeout_s)
+
+    def drain(self, timeout_s: float = 5.0) -> bool:
+        """Wait until every offered item has been handled (for shutdown and tests)."""
+        barrier = _Barrier()
+        self._put(barrier)
+        return barrier.done.wait(timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._items and not self._closing:
+                    self._cond.wait()
+                if not self._items:
+                    return
+                item = self._items.popleft()
+            if isinstance(item, _Barrier):
+                item.done.set()
+                continue
+            try:
+                self._handle(item)
+            except Exception:
+                log.exception("%s: handling %s failed", self.name, type(item).__name__)
+
+
+class _Barrier:
+    """Marks a point in the queue; set once everything before it was handled."""
+
+    def __init__(self) -> None:
+        self.done = threading.Event()
