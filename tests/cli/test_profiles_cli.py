@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
+
+from helpers import run_cli
 
 DATA = Path(__file__).parents[1] / "radar" / "data"
 
 
-def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "batmobility", *args], capture_output=True, text=True, timeout=60
-    )
 
 
 def test_profiles_table_lists_all_profiles() -> None:
-    res = run("profiles")
+    res = run_cli("profiles")
     assert res.returncode == 0, res.stderr
     head = res.stdout.splitlines()[0].split()
     assert head == ["15hz", "30hz", "40hz", "50hz"]
@@ -24,7 +20,7 @@ def test_profiles_table_lists_all_profiles() -> None:
 
 
 def test_cfg_prints_complete_ti_config() -> None:
-    res = run("cfg", "40hz", "--radar", "down")
+    res = run_cli("cfg", "40hz", "--radar", "down")
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
     assert "% Platform:xWR68xx" in lines
@@ -36,21 +32,21 @@ def test_check_reports_limit_without_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.cfg"
     bad.write_text((DATA / "6843ods_doppler_v0.cfg").read_text().replace(
         "profileCfg 0 60 460 7 40 0 0 100", "profileCfg 0 60 460 7 60 0 0 100"))
-    res = run("profiles", "check", str(bad))
+    res = run_cli("profiles", "check", str(bad))
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     assert "ramp end 60 us x slope 100 MHz/us = 6.00 GHz exceeds the 4 GHz band of" in res.stderr
 
 
 def test_check_accepts_valid_cfg_and_profile() -> None:
-    res = run("profiles", "check", str(DATA / "1843_doppler_v0.cfg"))
+    res = run_cli("profiles", "check", str(DATA / "1843_doppler_v0.cfg"))
     assert res.returncode == 0, res.stderr
     assert "valid for iwr1843boost" in res.stdout
-    res = run("profiles", "check", "configs/profiles/50hz.toml")
+    res = run_cli("profiles", "check", "configs/profiles/50hz.toml")
     assert res.returncode == 0, res.stderr
 
 
 def test_help_teaches() -> None:
-    res = run("--help")
+    res = run_cli("--help")
     assert res.returncode == 0
     assert "profiles" in res.stdout and "cfg" in res.stdout

@@ -2,27 +2,20 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
+from helpers import run_cli
 
 from onboard_agent.radar.source import open_source
 
 
-def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "batmobility", *args], capture_output=True, text=True, timeout=60
-    )
-
-
 def test_record_then_replay_from_the_cli(tmp_path: Path) -> None:
     src = "sim://point?profile=50hz&role=front&range_m=2.0"
-    res = run("record", "--source", src, "--out", str(tmp_path / "c"), "--frames", "7")
+    res = run_cli("record", "--source", src, "--out", str(tmp_path / "c"), "--frames", "7")
     assert res.returncode == 0, res.stderr
     assert "7 frames (0 with zero-filled gaps)" in res.stdout
-    res = run("capture", str(tmp_path / "c"))
+    res = run_cli("capture", str(tmp_path / "c"))
     assert res.returncode == 0, res.stderr
     assert "board iwr1843boost, role front, profile 50hz, iq_layout lvds" in res.stdout
     assert "7 frames" in res.stdout
@@ -32,10 +25,11 @@ def test_record_then_replay_from_the_cli(tmp_path: Path) -> None:
 
 
 def test_user_errors_are_one_line(tmp_path: Path) -> None:
-    res = run("record", "--source", "sim://point", "--out", str(tmp_path / "x"))
+    res = run_cli("record", "--source", "sim://point", "--out", str(tmp_path / "x"))
     assert res.returncode == 2 and "--frames or --duration" in res.stderr
     assert "Traceback" not in res.stderr
-    res = run("record", "--source", "tcp://1.2.3.4", "--out", str(tmp_path / "y"), "--frames", "1")
+    res = run_cli("record", "--source", "tcp://1.2.3.4", "--out", str(tmp_path / "y"),
+                  "--frames", "1")
     assert res.returncode == 2 and "scheme 'tcp'" in res.stderr
-    res = run("capture", str(tmp_path / "none"))
+    res = run_cli("capture", str(tmp_path / "none"))
     assert res.returncode == 2 and "does not exist" in res.stderr

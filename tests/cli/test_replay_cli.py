@@ -5,15 +5,15 @@ from __future__ import annotations
 import csv
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from helpers import run_cli
 
 
-def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "batmobility", *args], capture_output=True,
-                          text=True, timeout=300)
+def run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return run_cli(*args, timeout=timeout)
+
 
 
 @pytest.fixture(scope="module")

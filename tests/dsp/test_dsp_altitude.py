@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import profile
 from dsp_synth import Scatterer, frame_cube
+from helpers import profile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

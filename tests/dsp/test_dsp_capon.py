@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PROFILES, profile
 from dsp_synth import at_angle, frame_cube, radial_velocity
+from helpers import PROFILES, profile
 
 from onboard_agent.dsp import CaponProcessor
 from onboard_agent.dsp.geometry import front_positions, steering

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PROFILES, profile
 from dsp_synth import at_angle, frame_cube, frames, ground_line, radial_velocity
+from helpers import PROFILES, profile
 
 from onboard_agent.dsp import FlowProcessor
 from onboard_agent.dsp.reference import ReferenceFlow

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import profile
 from dsp_synth import at_angle, frame_cube, frames, radial_velocity
+from helpers import profile
 
 from onboard_agent.dsp import CaponProcessor, FlowProcessor
 from onboard_agent.dsp.flow import doppler_row_weights

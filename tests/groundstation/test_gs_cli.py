@@ -9,7 +9,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import ssl
 import stat
 import subprocess
@@ -21,14 +20,9 @@ import httpx
 import pytest
 import rerun as rr
 from gs_vehicle import SyntheticVehicle
+from helpers import free_port
 
 from onboard_agent.tomlio import read_toml
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def start(data_dir: Path, port: int, *extra: str) -> subprocess.Popen[str]:

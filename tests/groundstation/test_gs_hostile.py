@@ -30,6 +30,7 @@ from gs_helpers import (
     serve,
 )
 from gs_vehicle import SyntheticVehicle
+from helpers import wait_for
 from websockets.sync.client import connect
 
 from groundstation.app import create_app
@@ -58,12 +59,6 @@ def profile_data(**down: Any) -> dict[str, Any]:
     return data
 
 
-def wait_for(cond: Any, timeout: float = 8.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.02)
 
 
 # ---- names are names ------------------------------------------------------------------------

@@ -3,24 +3,15 @@ round trips, reconnect, refusal of bad tokens and malformed messages, bounded qu
 
 from __future__ import annotations
 
-import time
-
 import httpx
 import pytest
 from gs_helpers import AGENT, OP_HEADERS, VIEW_HEADERS, LiveStation, agent_key, make_settings, serve
 from gs_vehicle import SyntheticVehicle
+from helpers import wait_for
 
 from groundstation.app import create_app
 from onboard_agent.protocol import Ack, Command, Event
 from onboard_agent.runtime.gslink import GroundStationLink
-
-
-def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.02)
 
 
 def test_vehicle_telemetry_reaches_the_station(live: LiveStation, vehicle: SyntheticVehicle):

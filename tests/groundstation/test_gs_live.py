@@ -25,6 +25,7 @@ from gs_helpers import (
     serve,
 )
 from gs_vehicle import SyntheticVehicle
+from helpers import wait_for
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
@@ -33,14 +34,6 @@ from groundstation.app import create_app
 from groundstation.scene import WEDGE_MAX_M, WEDGE_MIN_M
 from onboard_agent.protocol import Ack, Heatmap, HeatmapKind, Obstacles, Pose
 from onboard_agent.runtime.gslink import GroundStationLink
-
-
-def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.02)
 
 
 def test_frozen_browser_loses_frames_others_get_all(tmp_path: Path):

@@ -9,13 +9,13 @@ server reached over HTTP and WebSocket on 127.0.0.1.
 from __future__ import annotations
 
 import os
-import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
+from helpers import free_port, wait_for
 
 from batmobility.demo import Demo, StationThread, start_demo
 
@@ -23,19 +23,8 @@ MODELS = Path(os.environ["BATMOBILITY_TEST_MODELS"]) if "BATMOBILITY_TEST_MODELS
     else None
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
-def wait_for(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")

@@ -6,15 +6,10 @@ import math
 import socket
 import time
 
+from helpers import free_port
 from pymavlink.dialects.v20 import common as mavlink
 
 from onboard_agent.sim.hil_truth import HilTruth, quaternion_to_euler
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_quaternion_to_euler_known_rotations() -> None:
@@ -26,7 +21,7 @@ def test_quaternion_to_euler_known_rotations() -> None:
 
 
 def test_states_from_the_wire() -> None:
-    port = free_port()
+    port = free_port(socket.SOCK_DGRAM)
     truth = HilTruth(f"udpin:127.0.0.1:{port}").start()
     sender = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
