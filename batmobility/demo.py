@@ -36,9 +36,10 @@ from onboard_agent.flight.clock import WallClock
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
-from onboard_agent.runtime.agent import Agent, yaw_quaternion
+from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas
+from onboard_agent.runtime.station_telemetry import yaw_quaternion
 from onboard_agent.sim.closed_loop import RadarRenderer
 from onboard_agent.sim.dca1000_emulator import EmulatedRadar, FrameBytes
 from onboard_agent.sim.hil_truth import SIH_TRUTH_CONNECTION, HilTruth

@@ -60,7 +60,7 @@ from onboard_agent.radar.dca1000 import (
     Dca1000Control,
     FpgaConfig,
 )
-from onboard_agent.radar.profile import load_profile, profile_name
+from onboard_agent.radar.profile import Profile, load_profile, profile_name
 from onboard_agent.radar.raw import cube_shape, encode_frame
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
 from onboard_agent.radar.sensor import SensorCli
@@ -416,8 +416,10 @@ SCHEMES = ("dca1000", "replay", "sim")
 RadarChoice = tuple[RadarConfig, str, str, str | None]
 
 
-def _radar_from_options(opts: dict[str, str], what: str) -> RadarChoice:
-    """-> (radar, cfg text, role, profile name) from cfg= / profile= + role= options."""
+def _radar_from_options(opts: dict[str, str], what: str,
+                        given: Profile | None = None) -> RadarChoice:
+    """-> (radar, cfg text, role, profile name) from cfg= / profile= + role= options; a
+    ``given`` Profile object stands in for the profile= name (no file is read)."""
     role = opts.pop("role", "down")
     if role not in ("down", "front"):
         raise ConfigError(f"{what}: role={role!r} must be 'down' or 'front'")
@@ -432,7 +434,7 @@ def _radar_from_options(opts: dict[str, str], what: str) -> RadarChoice:
         if problems:
             raise ConfigError(problems, str(path))
         return radar_config_from_cfg(ti, board), text, role, profile
-    prof = load_profile(profile or "30hz")
+    prof = given if given is not None else load_profile(profile or "30hz")
     radar = prof.radar(role)
     return radar, cfg_text(radar), role, prof.name
 
@@ -458,8 +460,11 @@ def _int_opt(opts: dict[str, str], key: str, what: str, default: int | None) -> 
     return value
 
 
-def open_source(url: str) -> RadarSource:
-    """Open ``dca1000://``, ``replay://`` or ``sim://`` (module docstring)."""
+def open_source(url: str, profile: Profile | None = None) -> RadarSource:
+    """Open ``dca1000://``, ``replay://`` or ``sim://`` (module docstring). ``profile``: the
+    Profile object a live source follows (the agent's current one, custom profiles
+    included); without it the URL's ``profile=`` name is loaded."""
+    given = profile
     parts = urlsplit(url)
     scheme = parts.scheme
     if scheme not in SCHEMES:
@@ -476,13 +481,13 @@ def open_source(url: str) -> RadarSource:
     elif scheme == "sim":
         name = parts.netloc or parts.path.strip("/")
         frames = _int_opt(opts, "frames", url, None)
-        radar, _, role, profile = _radar_from_options(opts, url)
+        radar, _, role, prof_name = _radar_from_options(opts, url, given)
         try:
             factory = scene_factory(name)
         except ConfigError as exc:
             raise ConfigError(exc.problems, f"source {url!r}") from None
         gen = factory(radar, role, opts)
-        src = SimSource(gen, radar, role, frames, realtime, profile, url)
+        src = SimSource(gen, radar, role, frames, realtime, prof_name, url)
     else:
         fpga = _host_port(parts.netloc, FPGA_IP, CONFIG_PORT, url)
         frames = _int_opt(opts, "frames", url, None)
@@ -495,11 +500,11 @@ def open_source(url: str) -> RadarSource:
             timeout = float(opts.pop("timeout_s", "2"))
         except ValueError:
             raise ConfigError(f"source {url!r}: delay_us / timeout_s must be numbers") from None
-        radar, text, role, profile = _radar_from_options(opts, url)
+        radar, text, role, prof_name = _radar_from_options(opts, url, given)
         assert config_port is not None and data_port is not None
         src = Dca1000Source(
             radar, text, role, fpga, host, config_port, data_port, cli, delay, frames, timeout,
-            profile, url,
+            prof_name, url,
         )
     return src
 

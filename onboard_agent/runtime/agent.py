@@ -14,7 +14,13 @@ Profile switches (:meth:`Agent.switch_profile`) run on the caller's thread: the 
 is built first (validated, model preloaded), the radar is stopped and restarted with the new
 configuration, the FIFO starts empty, and PX4 sees quality 0 (FlowSender keep-alive) until
 the first update of the new profile. If the new source cannot be opened the old profile is
-restored.
+restored. The Profile object itself goes to the source factory (a custom profile from the
+station included: no file is written or read back).
+
+The agent composes and runs; the rest lives beside it: protocol messages of its state in
+:mod:`~onboard_agent.runtime.station_telemetry`, station commands (a dispatch table) in
+:mod:`~onboard_agent.runtime.commands`, missions in :mod:`~onboard_agent.runtime.missions`,
+counters and stage times in :mod:`~onboard_agent.runtime.stats`.
 """
 
 from __future__ import annotations
@@ -28,7 +34,6 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
@@ -40,22 +45,19 @@ from onboard_agent import protocol as proto
 from onboard_agent.background import Background
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.flight.avoidance import ObstacleReading
-from onboard_agent.flight.executor import MissionEvent, MissionExecutor
-from onboard_agent.flight.mission import Mission, mission_from_dict
-from onboard_agent.flight.px4 import (
-    EST_POS_HORIZ_REL,
-    EST_POS_VERT_ABS,
-    EST_POS_VERT_AGL,
-)
+from onboard_agent.flight.executor import MissionExecutor
+from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.paths import collision_model_file, flow_model_file
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
-from onboard_agent.radar.profile import Profile, load_profile, profile_from_dict, shipped_profile
+from onboard_agent.radar.profile import Profile, load_profile, shipped_profile
 from onboard_agent.radar.source import RadarSource, open_source
+from onboard_agent.runtime.commands import CommandHandler, command_table
 from onboard_agent.runtime.config import AgentConfig
 from onboard_agent.runtime.gslink import GroundStationLink
+from onboard_agent.runtime.missions import MissionControl
 from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
@@ -64,9 +66,15 @@ from onboard_agent.runtime.pipeline import (
     stream_mismatch,
 )
 from onboard_agent.runtime.recorder import Recorder
+from onboard_agent.runtime.station_telemetry import (
+    StationTelemetry,
+    estimate_pose,
+    vehicle_state,
+)
+from onboard_agent.runtime.station_telemetry import counters as counters_message
+from onboard_agent.runtime.stats import DOWN_STAGES, Counters, StageTimes, latency_summary
 
 log = logging.getLogger("batmobility.agent")
-EST_POS_HORIZ_ABS = 16  # ESTIMATOR_STATUS_FLAGS: absolute horizontal position (GPS)
 LATENCY_WINDOW = 200_000  # updates kept for latency statistics (> 1 h at 50 Hz)
 STAGE_WINDOW = 60_000  # updates kept for stage statistics (20 min at 50 Hz, 1.4 MB)
 DOWN_NICE = -10
@@ -79,86 +87,16 @@ SourceFactory = Callable[[str, Profile], RadarSource]
 """(role "down" | "front", profile) -> an opened radar source following that profile."""
 
 
-def url_for_profile(url: str, profile: Profile, role: str, profile_ref: str) -> str:
-    """Set ``profile`` and ``role`` on a ``sim://`` or ``dca1000://`` URL."""
+def url_for_profile(url: str, profile: Profile, role: str) -> str:
+    """Set ``profile`` (its name) and ``role`` on a ``sim://`` or ``dca1000://`` URL; the
+    source gets the Profile object itself from :func:`open_source`."""
     parts = urlsplit(url)
     if parts.scheme not in ("sim", "dca1000"):
         return url
     query = dict(parse_qsl(parts.query, keep_blank_values=True))
     query.pop("cfg", None)
-    query.update(profile=profile_ref, role=role)
+    query.update(profile=profile.name, role=role)
     return urlunsplit(parts._replace(query=urlencode(query)))
-
-
-@dataclass
-class Counters:
-    """Monotonic counters of the pipelines (reported to the station)."""
-
-    values: dict[str, int] = field(default_factory=lambda: dict.fromkeys(
-        ("down_frames", "down_updates", "down_valid", "down_late", "down_gappy",
-         "down_unhealthy", "front_frames", "front_updates", "front_late", "front_unhealthy",
-         "flow_sent", "switches", "switch_failures", "commands", "commands_refused"), 0))
-
-    def inc(self, key: str, n: int = 1) -> None:
-        self.values[key] = self.values.get(key, 0) + n
-
-
-DOWN_STAGES: tuple[str, ...] = ("hand-over", "assembly+record", "dsp", "inference", "quality",
-                                "flow+send")
-"""Stages of a downward update, in order: receiver -> downward thread, cube assembly and the
-recording offer, FIFO + DSP, flow model, baseline + quality, MAVLink send."""
-
-
-class StageTimes:
-    """Stage durations (ms) of the newest ``capacity`` downward updates (preallocated, so a
-    long flight does not grow memory). A stage an update skipped (no inference while the FIFO
-    fills) is NaN and its time counts in the next stage."""
-
-    def __init__(self, capacity: int) -> None:
-        self._ms = np.full((capacity, len(DOWN_STAGES)), np.nan, dtype=np.float32)
-        self._n = 0
-
-    def add(self, t_frame: float, ends: tuple[float | None, ...]) -> np.ndarray:
-        """Record one update from its stage end stamps (perf_counter s); returns its row."""
-        row = self._ms[self._n % len(self._ms)]
-        prev = t_frame
-        for i, t in enumerate(ends):
-            if t is None:
-                row[i] = np.nan
-            else:
-                row[i] = (t - prev) * 1e3
-                prev = t
-        self._n += 1
-        return row
-
-    def percentiles(self, last: int, q: tuple[float, ...] = (50.0, 99.0)
-                    ) -> dict[str, tuple[float, ...]]:
-        """Per stage, the ``q`` percentiles (ms) over the newest ``last`` updates."""
-        n = min(last, self._n, len(self._ms))
-        if n == 0:
-            return {}
-        idx = (self._n - 1 - np.arange(n)) % len(self._ms)
-        rows = self._ms[idx]
-        out = {}
-        for i, name in enumerate(DOWN_STAGES):
-            col = rows[:, i][np.isfinite(rows[:, i])]
-            if col.size:
-                out[name] = tuple(float(v) for v in np.percentile(col, q))
-        return out
-
-
-class RateGate:
-    """Lets one item per ``1 / rate_hz`` seconds through (per stream)."""
-
-    def __init__(self, rate_hz: float) -> None:
-        self.period = 1.0 / rate_hz
-        self.next = 0.0
-
-    def ready(self, now: float) -> bool:
-        if now < self.next:
-            return False
-        self.next = max(self.next + self.period, now)
-        return True
 
 
 GIL_SWITCH_INTERVAL_S = 0.0005
@@ -186,7 +124,6 @@ class Agent:
         self._profiles: dict[str, Profile] = {}
         self._down_pipes: dict[str, DownwardPipeline] = {}
         self.profile = self._load_profile(config.profile)
-        self.profile_ref = config.profile
         self.down_pipe = self._pipeline(self.profile)
         self._preload_warnings: list[str] = []
         for name in config.preload_profiles:
@@ -206,19 +143,13 @@ class Agent:
             failsafe=config.failsafe, gs_last_seen=gs_seen,
         )
         self.recorder = Recorder(config.recording.dir, config.recording.queue_frames)
-        self.mission: Mission | None = None
-        self.mission_id: str | None = None
-        self.executor: MissionExecutor | None = None
+        self.missions = MissionControl(self.stack, self._speed_cap, self.event, None)
+        self.handle_command = CommandHandler(command_table(self, self.missions), self.counters,
+                                             self.event)
         self._down_src: RadarSource | None = None
         self._front_src: RadarSource | None = None
         self._threads: dict[str, Background] = {}
-        self._gates = {
-            "flow": RateGate(config.telemetry.flow_hz),
-            "heatmap": RateGate(config.telemetry.heatmap_hz),
-            "obstacles": RateGate(config.telemetry.obstacles_hz),
-            "front_heatmap": RateGate(config.telemetry.heatmap_hz),
-            "timings": RateGate(config.telemetry.timings_hz),
-        }
+        self.telemetry = StationTelemetry(config.telemetry)
         self.last_down: DownUpdate | None = None
         self.last_front_t = -math.inf
         self.last_down_t = -math.inf
@@ -246,7 +177,7 @@ class Agent:
     def _open_configured(self, role: str, profile: Profile) -> RadarSource:
         url = self.config.sources.down if role == "down" else self.config.sources.front
         assert url is not None
-        return open_source(url_for_profile(url, profile, role, self.profile_ref))
+        return open_source(url_for_profile(url, profile, role), profile)
 
     # ---- lifecycle -----------------------------------------------------------------------
     def start(self, wait_px4_s: float = 10.0) -> Agent:
@@ -266,6 +197,7 @@ class Agent:
                 agent_version=__version__,
             )
             self.gs.start()
+            self.missions.send = self.gs.send
         self._start_down()
         if self.front_pipe is not None:
             self._start_front()
@@ -287,8 +219,7 @@ class Agent:
     def stop(self) -> None:
         """Stop everything: the mission (vehicle left to PX4), radars, links, recording."""
         self._stop.set()
-        if self.executor is not None and self.executor.state in ("running", "paused"):
-            self.executor.abort("agent shutting down")
+        self.missions.shutdown()
         for src in (self._down_src, self._front_src):
             if src is not None:
                 src.close()
@@ -424,28 +355,8 @@ class Agent:
 
     def _down_telemetry(self, up: DownUpdate, t_sent: float) -> None:
         gs = self.gs
-        if gs is None or not gs.connected:
-            return
-        now = time.monotonic()
-        t = time.time()
-        if self._gates["flow"].ready(now):
-            alt = up.altitude if math.isfinite(up.altitude) else 0.0
-            gs.send(proto.Flow(t=t, frame=up.frame, vx=_clip(up.vx, 50), vy=_clip(up.vy, 50),
-                           flow_x=_clip(up.flow_x, 100), flow_y=_clip(up.flow_y, 100),
-                           altitude=min(max(alt, 0.0), 100.0), quality=up.quality))
-        if up.heatmap is not None and self._gates["heatmap"].ready(now):
-            axes = self.down_pipe.axes
-            rows = (float(axes.v_r_m_s[0]), float(axes.v_r_m_s[-1]))
-            cols = (float(np.rad2deg(axes.theta_rad[0])), float(np.rad2deg(axes.theta_rad[-1])))
-            for kind, ch in ((proto.HeatmapKind.DOWN_X, 0), (proto.HeatmapKind.DOWN_Y, 1)):
-                px = proto.quantize(up.heatmap[ch], 0.0, 1.0)
-                gs.send(proto.Heatmap(kind, up.frame, t, px, (0.0, 1.0), rows, cols))
-        if self._gates["timings"].ready(now):
-            s = up.stages
-            stages = {k: (s[k] - s["frame"]) * 1e3 for k in s if k != "frame"}
-            stages["total"] = (t_sent - s["frame"]) * 1e3
-            gs.send(proto.Timings(t=t, pipeline="down", frame=up.frame,
-                              stages_ms={k: min(max(v, 0.0), 10_000) for k, v in stages.items()}))
+        if gs is not None and gs.connected:
+            self.telemetry.down(gs, up, self.down_pipe.axes, t_sent)
 
     # ---- the forward pipeline ------------------------------------------------------------
     def _run_front(self) -> None:
@@ -472,20 +383,8 @@ class Agent:
                 self.counters.inc("front_late")
             self.last_front_t = time.monotonic()
             gs = self.gs
-            if gs is None or not gs.connected:
-                continue
-            now, t = time.monotonic(), time.time()
-            if self._gates["obstacles"].ready(now):
-                gs.send(proto.Obstacles(t=t, frame=up.frame, p_left=up.p_left,
-                                    p_center=up.p_center, p_right=up.p_right))
-            if up.power is not None and self._gates["front_heatmap"].ready(now):
-                d = pipe.dsp
-                lo = float(np.percentile(up.power, 5))
-                hi = max(float(up.power.max()), lo + 1e-3)
-                px = proto.quantize(up.power, lo, hi)
-                gs.send(proto.Heatmap(proto.HeatmapKind.FRONT, up.frame, t, px, (lo, hi),
-                                      (float(d.ranges_m[0]), float(d.ranges_m[-1])),
-                                      (float(d.angles_deg[0]), float(d.angles_deg[-1]))))
+            if gs is not None and gs.connected:
+                self.telemetry.front(gs, up, pipe.dsp)
 
     # ---- housekeeping --------------------------------------------------------------------
     def _gs_last_seen(self) -> float:
@@ -502,37 +401,20 @@ class Agent:
             if gs is None or not gs.connected:
                 continue
             gs.send(self.vehicle_state())
-            st = self.stack.telemetry.state
-            if math.isfinite(st.t_position):
-                gs.send(proto.Pose(t=time.time(), source="estimate", position=(st.x, st.y, st.z),
-                                   q_wxyz=yaw_quaternion(st.yaw)))
+            pose = estimate_pose(self.stack.telemetry.state)
+            if pose is not None:
+                gs.send(pose)
             values = dict(self.counters.values)
             values.update({f"gs_{k}": v for k, v in gs.stats().items()})
             values.update(self.recorder.stats())
             values["px4_signature_rejects"] = self.stack.link.signature_rejects
-            gs.send(proto.Counters(t=time.time(), values=values))
+            gs.send(counters_message(values))
 
     def vehicle_state(self) -> proto.VehicleState:
-        s = self.stack.telemetry.state
         now = time.monotonic()
-        f = s.estimator_flags
-        aiding = proto.Aiding(flow=bool(f & EST_POS_HORIZ_REL) and not f & EST_POS_HORIZ_ABS,
-                          range=bool(f & EST_POS_VERT_AGL), baro=bool(f & EST_POS_VERT_ABS),
-                          gps=bool(f & EST_POS_HORIZ_ABS))
-        link = proto.Link(
-            px4_age_s=_age(self.stack.link.heartbeat_age_s),
-            down_radar_age_s=_age(now - self.last_down_t),
-            front_radar_age_s=_age(now - self.last_front_t),
-        )
-        battery = None
-        v = s.battery_voltage_v
-        if math.isfinite(v) and v >= 0:
-            pct = s.battery_remaining_pct
-            battery = proto.Battery(voltage_v=min(v, 100.0),
-                                remaining=pct / 100 if 0 <= pct <= 100 else None)
-        return proto.VehicleState(t=time.time(), mode=s.mode_name[:40], armed=bool(s.armed),
-                              aiding=aiding, battery=battery, link=link,
-                              profile=self.profile.name, recording=self.recorder.active)
+        return vehicle_state(self.stack.telemetry.state, self.stack.link.heartbeat_age_s,
+                             now - self.last_down_t, now - self.last_front_t,
+                             self.profile.name, self.recorder.active)
 
     def event(self, level: str, source: str, text: str) -> None:
         e = proto.Event(t=time.time(), level=level, source=source, text=text[:500])  # type: ignore[arg-type]
@@ -541,47 +423,12 @@ class Agent:
         if self.gs is not None:
             self.gs.send(e)
 
-    # ---- commands ------------------------------------------------------------------------
-    def handle_command(self, cmd: proto.Command) -> proto.Ack:
-        """Apply one station command; every outcome is an ack (never an exception)."""
-        self.counters.inc("commands")
-        body = cmd.body
-        try:
-            detail = self._apply(body)
-        except UserError as exc:
-            self.counters.inc("commands_refused")
-            self.event("warning", "agent", f"{body.kind} refused: {exc}")
-            return proto.Ack.failure(cmd, str(exc))
-        return proto.Ack.success(cmd, **detail)
-
-    def _apply(self, body: Any) -> dict[str, Any]:
-        if isinstance(body, proto.ProfileSwitch):
-            return {"switch_time_ms": self.switch_profile(body.profile)}
-        if isinstance(body, proto.ProfileEdit):
-            prof = profile_from_dict(body.profile, "profile_edit")
-            return {"switch_time_ms": self.switch_to(prof, ref=None)}
-        if isinstance(body, proto.MissionUpload):
-            return self.upload_mission(body.mission_id, body.mission)
-        if isinstance(body, proto.MissionStart):
-            return self.start_mission()
-        if isinstance(body, proto.MissionPause):
-            ex = self._running_executor()
-            if ex.state == "paused":
-                ex.resume()
-                return {"state": "running"}
-            ex.pause()
-            return {"state": ex.state}
-        if isinstance(body, proto.MissionAbort):
-            self._running_executor().abort("operator abort")
-            return {"state": "aborting"}
-        if isinstance(body, proto.Land):
-            return self.land()
-        if isinstance(body, proto.RecordingSwitch):
-            if body.on:
-                return {"path": str(self.start_recording())}
-            self.recorder.stop()
-            return {}
-        raise UserError(f"command {getattr(body, 'kind', body)!r} is not supported")
+    # ---- recording ---------------------------------------------------------------------
+    def set_recording(self, on: bool) -> dict[str, Any]:
+        if on:
+            return {"path": str(self.start_recording())}
+        self.recorder.stop()
+        return {}
 
     def start_recording(self) -> Path:
         try:
@@ -599,23 +446,23 @@ class Agent:
             prof = shipped_profile(ref)
         except ConfigError as exc:
             raise UserError(f"profile_switch: {exc}") from None
-        return self.switch_to(prof, ref)
+        return self.switch_to(prof)
 
-    def switch_to(self, prof: Profile, ref: str | None) -> float:
-        """Switch the radars and pipelines to ``prof`` live; rolls back on failure."""
+    def switch_to(self, prof: Profile) -> float:
+        """Switch the radars and pipelines to ``prof`` live; rolls back on failure. The
+        Profile object itself goes to the source factory (no file in between)."""
         with self._lock:
             t0 = time.monotonic()
             try:
                 pipe = self._pipeline(prof)
             except (ConfigError, ValueError) as exc:
                 raise UserError(f"profile {prof.name}: no usable flow model: {exc}") from None
-            old = (self.profile, self.profile_ref, self.down_pipe, self.front_pipe)
+            old = (self.profile, self.down_pipe, self.front_pipe)
             front_pipe = None
             if self.front_pipe is not None:
                 front_pipe = ForwardPipeline(prof, self.front_pipe.model)
-            ref = ref or self._write_custom(prof)
             self._stop_sources()
-            self.profile, self.profile_ref, self.down_pipe = prof, ref, pipe
+            self.profile, self.down_pipe = prof, pipe
             self.front_pipe = front_pipe
             pipe.reset()
             self.stack.flow.rate_hz = prof.update_rate_hz
@@ -626,7 +473,7 @@ class Agent:
             except UserError as exc:
                 self.counters.inc("switch_failures")
                 self._stop_sources()
-                self.profile, self.profile_ref, self.down_pipe, self.front_pipe = old
+                self.profile, self.down_pipe, self.front_pipe = old
                 self.stack.flow.rate_hz = self.profile.update_rate_hz
                 self.down_pipe.reset()
                 self._start_down()
@@ -643,17 +490,6 @@ class Agent:
                                           f"(radar restarted, FIFO flushed)")
             return ms
 
-    def _write_custom(self, prof: Profile) -> str:
-        """Custom profiles are written to the recording dir so sources can load them."""
-        import tomli_w
-
-        folder = self.config.recording.dir / "profiles"
-        folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"{prof.name}.toml"
-        path.write_text(tomli_w.dumps(prof.to_toml_dict()))
-        self._profiles[str(path)] = prof
-        return str(path)
-
     def _stop_sources(self) -> None:
         for name, attr in (("down", "_down_src"), ("front", "_front_src")):
             src = getattr(self, attr)
@@ -664,75 +500,31 @@ class Agent:
             if t is not None:
                 t.stop()
 
-    # ---- missions ------------------------------------------------------------------------
+    # ---- missions (MissionControl; these keep the agent's own API) -----------------------
+    @property
+    def mission(self) -> Mission | None:
+        return self.missions.mission
+
+    @property
+    def mission_id(self) -> str | None:
+        return self.missions.mission_id
+
+    @property
+    def executor(self) -> MissionExecutor | None:
+        return self.missions.executor
+
     def upload_mission(self, mission_id: str, data: dict[str, Any]) -> dict[str, Any]:
-        if self.executor is not None and self.executor.state in ("running", "paused"):
-            raise UserError("mission_upload: a mission is running; abort it first")
-        mission = mission_from_dict(data, f"mission {mission_id}", self._speed_cap())
-        self.mission, self.mission_id = mission, mission_id
-        self._progress("uploaded", 0)
-        return {"steps": len(mission.steps)}
+        return self.missions.upload(mission_id, data)
+
+    def start_mission(self) -> dict[str, Any]:
+        return self.missions.start()
+
+    def land(self) -> dict[str, Any]:
+        return self.missions.land()
 
     def _speed_cap(self) -> float:
         return min(self.profile.down.v_max_m_s, self.config.limits.max_horizontal_m_s)
 
-    def start_mission(self) -> dict[str, Any]:
-        if self.mission is None:
-            raise UserError("mission_start: no mission uploaded")
-        if self.executor is not None and self.executor.state in ("running", "paused"):
-            raise UserError("mission_start: a mission is already running")
-        self.executor = self.stack.executor(self.mission, self._on_mission_event)
-        self.executor.start()
-        return {"state": "running"}
-
-    def _running_executor(self) -> MissionExecutor:
-        ex = self.executor
-        if ex is None or ex.state not in ("running", "paused"):
-            raise UserError("no mission is running")
-        return ex
-
-    def land(self) -> dict[str, Any]:
-        ex = self.executor
-        if ex is not None and ex.state in ("running", "paused"):
-            ex.abort("operator land")
-        res = self.stack.offboard.land_px4()
-        if not res.accepted:
-            raise UserError(f"land: PX4 answered {res.result_name}")
-        return {"result": res.result_name}
-
-    def _on_mission_event(self, ev: MissionEvent) -> None:
-        level = "warning" if ev.kind in ("failsafe", "aborted", "failed") else "info"
-        self.event(level, "mission", f"{ev.kind}: {ev.message}" if ev.message else ev.kind)
-        ex = self.executor
-        if ex is not None:
-            self._progress(ex.state, max(ex.step, 0))
-
-    def _progress(self, state: str, step: int) -> None:
-        if self.gs is None or self.mission is None:
-            return
-        names = ("idle", "uploaded", "running", "paused", "done", "aborted", "failed")
-        st = "done" if state == "finished" else state if state in names else "running"
-        self.gs.send(proto.MissionProgress(t=time.time(), state=st,  # type: ignore[arg-type]
-                                       mission_id=self.mission_id, step=step,
-                                       steps=len(self.mission.steps)))
-
     # ---- reporting -----------------------------------------------------------------------
     def latency_summary(self) -> dict[str, float]:
-        lat = np.asarray(self.latencies_ms)
-        if lat.size == 0:
-            return {}
-        return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
-                "max_ms": float(lat.max()), "updates": float(lat.size)}
-
-
-def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """Body -> NED quaternion (w, x, y, z) of a level vehicle at ``yaw`` rad."""
-    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-
-
-def _clip(v: float, limit: float) -> float:
-    return 0.0 if not math.isfinite(v) else min(max(v, -limit), limit)
-
-
-def _age(seconds: float) -> float | None:
-    return None if not math.isfinite(seconds) or seconds < 0 else min(seconds, 1e6)
+        return latency_summary(self.latencies_ms)

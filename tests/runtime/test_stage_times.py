@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from onboard_agent.runtime.agent import DOWN_STAGES, StageTimes
+from onboard_agent.runtime.stats import DOWN_STAGES, StageTimes
 
 
 def test_durations_follow_the_stamps_and_a_skipped_stage_passes_its_time_on() -> None:
