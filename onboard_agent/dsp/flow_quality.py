@@ -1,6 +1,6 @@
 """Physics baseline velocity from a doppler-angle heatmap, and the flow quality sent to PX4.
 
-Heatmap convention (the DSP's output, ARCHITECTURE 4.1 and radar.md §5.2-§5.3, §6.2): float32
+Heatmap convention (the DSP's output, docs/architecture.md 4.1, docs/dsp.md): float32
 ``(2, M, N)``, channel 0 = X sub-array, 1 = Y; rows are doppler bins from low to high (row
 ``M/2`` ~ zero doppler after fftshift), columns are angles ``-theta_max..+theta_max`` with
 positive angles toward +X (or +Y). A ground point at angle theta from nadir in the plane of

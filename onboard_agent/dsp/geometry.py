@@ -3,8 +3,8 @@
 Angle grids, the downward X / Y sub-array channel pairs, steering vectors, the forward
 radar's element positions and sector columns, and the doppler axis. Angles are in degrees,
 positive toward increasing element index (downward: +X along columns, +Y along rows;
-forward: to the vehicle's right). The steering convention is that of reference radar.md
-section 6.1: ``a_k(theta) = exp(-j pi p_k sin theta)`` for an element at ``p_k`` half
+forward: to the vehicle's right). The steering convention is that of docs/dsp.md
+(Inputs and conventions): ``a_k(theta) = exp(-j pi p_k sin theta)`` for an element at ``p_k`` half
 wavelengths, which matches the phase model of section 5.2 (an element closer to the target
 has the smaller phase).
 """
@@ -70,6 +70,7 @@ def sector_columns(angles_deg: np.ndarray) -> tuple[slice, slice, slice]:
 def doppler_axis_hz(num_bins: int, loop_time_s: float) -> np.ndarray:
     """Doppler frequency (Hz) of each row after fftshift: ``(d - N//2) / (N T_loop)``.
 
-    Negative rows (below the centre) are approaching scatterers (reference radar.md 5.2).
+    Negative rows (below the centre) are approaching scatterers (docs/dsp.md, Inputs and
+    conventions).
     """
     return (np.arange(num_bins) - num_bins // 2) / (num_bins * loop_time_s)

@@ -12,7 +12,8 @@ Array -> body (FRD) uses the configured :class:`FlowMount`: ``flip`` mirrors the
 then ``yaw_deg`` (0/90/180/270) rotates array X about body-down, measured from body forward
 toward body right. Default (0, no flip): array X = body forward, array Y = body right.
 
-PX4 convention (common.xml; ``../shared/reference/px4_mavlink.md`` 1.2-1.3, option A): a
+PX4 convention (common.xml, https://mavlink.io/en/messages/common.html#OPTICAL_FLOW_RAD;
+docs/px4.md): a
 Doppler radar measures no rotation, so the gyro integrals are sent as 0.0 and
 
     integrated_x = -v_body_y * dt / r      (moving right -> negative)

@@ -2,7 +2,7 @@
 
 :func:`recommended_params` lists what to set on an unmodified PX4 (v1.16+) so that EKF2 fuses
 our OPTICAL_FLOW_RAD + DISTANCE_SENSOR without GPS and offboard loss lands the vehicle
-(``../shared/reference/px4_mavlink.md`` 2.1, 4.5). :class:`ParamClient` writes them with
+(docs/px4.md, Parameters). :class:`ParamClient` writes them with
 PARAM_SET and confirms each by the PARAM_VALUE echo, or reads them with PARAM_REQUEST_READ.
 Integer parameters travel bytewise in the float field (PX4's convention): :func:`encode_param`.
 """

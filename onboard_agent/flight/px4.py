@@ -1,7 +1,8 @@
 """PX4 facts shared by the agent and the simulated PX4: custom modes, flags, ids.
 
 Sources: PX4 ``px4_custom_mode.h`` and MAVLink ``common.xml`` (see
-``../shared/reference/px4_mavlink.md`` sections 4-5). PX4 puts its main mode in bits 16-23 and
+docs/px4.md and https://mavlink.io/en/messages/common.html). PX4 puts its main mode in bits
+16-23 and
 its sub mode in bits 24-31 of HEARTBEAT.custom_mode; OFFBOARD does not set the AUTO base bit.
 """
 

@@ -21,7 +21,8 @@ ADC data instead of in the firmware:
    changes nothing downstream (angles and powers see relative phases only), and removing it
    makes two calibrations of one board comparable number by number.
 
-Coefficients are indexed ``TXphys * 4 + RXphys`` through the chirp order (radar.md 4.3);
+Coefficients are indexed ``TXphys * 4 + RXphys`` through the chirp order (docs/radar-io.md,
+Calibrating a board);
 channels the cfg does not enable keep 1 + 0j.
 """
 

@@ -3,7 +3,7 @@
 A :class:`RadarConfig` holds what a TI mmWave .cfg sets for the data path (profileCfg,
 chirpCfg, frameCfg, channelCfg, adcCfg, adcbufCfg, compRangeBiasAndRxChanPhase). Every
 derived quantity (range resolution, v_max, loop time, duty cycle, data rate...) is computed
-from those fields with the formulas of ``shared/reference/radar.md`` section 3.5, never typed
+from those fields with the formulas of docs/profiles.md (Design choices), never typed
 in. :meth:`RadarConfig.problems` lists every board limit the design breaks, each message naming
 the cfg field, the value and the limit.
 

@@ -1,6 +1,6 @@
 """Cube assembly: raw LVDS bytes + the .cfg's RadarConfig -> :class:`RadarFrame`.
 
-Assembly of one frame (ARCHITECTURE 2, ``shared/reference/radar.md`` 4.1 / 4.3 / 7.1):
+Assembly of one frame (docs/architecture.md 4.1, docs/radar-io.md, Cube assembly):
 
 1. :func:`onboard_agent.radar.raw.decode_frame` -> raw ADC codes, cube order
    (loops, slot * num_rx + rx, samples).

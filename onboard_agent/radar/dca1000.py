@@ -1,4 +1,4 @@
-"""DCA1000EVM FPGA control protocol on the config port (``shared/reference/radar.md`` 1.1-1.5).
+"""DCA1000EVM FPGA control protocol on the config port (docs/radar-io.md).
 
 Request: ``5A A5 | cmd u16 | size u16 | payload | AA EE``; reply: 8 bytes
 ``5A A5 | cmd u16 | status u16 | AA EE`` (status 0 = success; READ_FPGA_VERSION puts the
@@ -205,7 +205,7 @@ class Dca1000Control:
         """Take the unsolicited status packets (SYSTEM_ERROR, cmd 0x0A) waiting on the socket.
 
         Returns the new status values (also appended to ``async_status``); the meaning of the
-        bits is listed in ``shared/reference/radar.md`` 1.4 (DDR full, LVDS buffer full...).
+        bits is listed in docs/radar-io.md, The receiver (DDR full, LVDS buffer full...).
         """
         sock = self._sock
         new: list[int] = []

@@ -1,7 +1,7 @@
 """Raw ADC sample layout of the DCA1000 LVDS stream (xWR16/18/68xx, 2 lanes), both directions.
 
 One frame of raw data is int16 little-endian words in the order the radar streams them over
-LVDS with the HSI header off (``shared/reference/radar.md`` sections 2.1 / 2.2):
+LVDS with the HSI header off (docs/radar-io.md, Supported raw formats):
 loop -> TX slot (chirpCfg order) -> enabled RX (ascending) -> samples. Complex formats
 (complex1x, complex2x) send each RX block as groups of four words covering samples
 (2k, 2k+1): ``[A(2k) A(2k+1) B(2k) B(2k+1)]`` with A = Q, B = I when adcbufCfg SampleSwap is 1

@@ -1,6 +1,6 @@
 """DCA1000 raw-mode data port: packet parsing, stream reassembly into frames, UDP receiver.
 
-A data packet is ``[seq u32][byte_count u48][payload]`` (``shared/reference/radar.md`` 1.6);
+A data packet is ``[seq u32][byte_count u48][payload]`` (docs/radar-io.md, The receiver);
 ``byte_count`` is the stream position of the payload's first byte, counted from
 RECORD_START. Frame ``k`` occupies stream bytes ``[k F, (k+1) F)`` (F = bytes per frame), so
 frame boundaries come from byte counts alone and never drift after a loss.

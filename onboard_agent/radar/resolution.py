@@ -3,7 +3,7 @@
 Two values of a cfg field are the same setting when the firmware programs the same code for
 them, or when one is the other written with the three decimals TI's tools (mmWave Visualizer,
 SensingEstimator) print: ``frameCfg ... 66.667`` and ``66.66666666666667`` are one 15 Hz
-frame. Firmware codes (``shared/reference/radar.md`` 3.3), each rounded down by the CLI:
+frame. Firmware codes (docs/profiles.md, Limits checked), each rounded down by the CLI:
 
 | field | unit | LSB |
 |---|---|---|

@@ -1,4 +1,4 @@
-"""TI mmWave SDK demo CLI over the radar's serial port (``shared/reference/radar.md`` 3.1).
+"""TI mmWave SDK demo CLI over the radar's serial port (docs/radar-io.md).
 
 The device echoes each line, may print information lines, then answers ``Done`` (success),
 ``Error <code>``, ``'<cmd>' is not recognized as a CLI command`` or ``Skipped`` (comments),

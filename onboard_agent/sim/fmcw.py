@@ -1,6 +1,6 @@
 """FMCW IF-signal synthesis from point scatterers, for every chirp, TX slot, RX and sample.
 
-Signal model (``shared/reference/radar.md`` 5.1 / 5.2, complex1x after correct I/Q decoding).
+Signal model (docs/simulator.md, Physics model; complex1x after correct I/Q decoding).
 For scatterer ``s`` at range ``R_qs`` (radar array reference point to scatterer, m) at the
 centre of chirp ``q``'s ADC window and radial velocity ``v_s`` (m/s, > 0 receding):
 
@@ -15,7 +15,7 @@ antenna design frequency (element pitch lambda_d / 2), ``(col_v, row_v)`` the bo
 is evaluated at every chirp's own time, TDM slot offset included (chirp q = loop * N_tx +
 slot starts at ``q * T_c``), so doppler, the TDM motion phase and range migration all come out
 of the geometry. Approaching scatterers give negative doppler bins; the element closer to
-the scatterer has the smaller phase (radar.md 5.2).
+the scatterer has the smaller phase (docs/dsp.md, Inputs and conventions).
 
 Amplitude ``a_s = K * 10^(-backoff/20) * 10^((rxGain - 30)/20) * G(u) sqrt(sigma_s) / R^2 *
 H_hpf(f_b) * H_lpf(f_b)``: ``G`` the two-way element pattern (cos^q per array axis), ``K`` the

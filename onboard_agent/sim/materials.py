@@ -1,7 +1,7 @@
 """Scattering statistics of surfaces (floors) and obstacle materials at 60-80 GHz.
 
 Each material has a normalised RCS (m^2 per m^2 of surface) that is the sum of
-(``shared/reference/radar.md`` 5.5):
+(docs/simulator.md, Physics model):
 
 - a diffuse part ``sigma_d * cos(theta)^n`` (rough-surface scattering; sigma_d in dB), and
 - a geometric-optics (Kirchhoff) specular part ``|Gamma|^2 exp(-tan^2 theta / (2 s^2)) /

@@ -1,6 +1,6 @@
 """A TI mmWave SDK demo CLI stand-in on a pseudo-terminal.
 
-It behaves like the xwr68xx / xwr18xx demo's CLI UART (``shared/reference/radar.md`` 3.1):
+It behaves like the xwr68xx / xwr18xx demo's CLI UART (docs/radar-io.md, Hardware stand-ins):
 echoes every line, answers ``Done`` / ``Error -1`` / ``'<cmd>' is not recognized as a CLI
 command`` / ``Skipped`` and prints the ``mmwDemo:/>`` prompt, with device newlines ``\\n\\r``.
 Ordering rules are enforced (profileCfg needs dfeDataOutputMode 1 first, chirpCfg needs its

@@ -1,6 +1,6 @@
 """Synthetic radar cubes from point scatterers, for the DSP tests.
 
-The phase model is that of reference radar.md section 5.2, evaluated at every ADC sample:
+The phase model is that of docs/simulator.md (Physics model), evaluated at every ADC sample:
 ``x = a exp(j (2 pi S tau t'_n + 2 pi f0 tau - pi S tau^2))`` with the two-way delay
 ``tau = (2 |r(t)| - p_v . u(t)) / c`` of virtual channel ``v`` (far field in angle, exact in
 range and time: the TDM slot offsets, the inter-frame gaps and range migration all come out

@@ -31,7 +31,7 @@ def skewed_angle_deg(theta_deg: float, v_r: float, radar) -> float:
     """Where the 4-element X beam of a point target peaks, TDM slot offset included.
 
     Elements 0, 1 come from TX slot 0 and 2, 3 from slot 1, one chirp period later, so a
-    moving target adds 4 pi v_r T_c / lambda to elements 2, 3 (radar.md 5.2): the heatmap
+    moving target adds 4 pi v_r T_c / lambda to elements 2, 3 (docs/dsp.md): the heatmap
     keeps that skew, as the artifact does.
     """
     phi = 4 * np.pi * v_r * radar.chirp_period_us * 1e-6 / radar.wavelength_m
@@ -77,7 +77,7 @@ def test_point_scatterer_peaks_in_its_cell(name: str, sign: int) -> None:
     # Y sees the same doppler near broadside (the target lies in the X-Z plane)
     r_y, c_y = np.unravel_index(np.argmax(hm[1]), hm[1].shape)
     assert r_y == row and abs(proc.col_angles_deg[c_y]) <= 12.0
-    # approaching targets sit below the centre row, receding above (radar.md 5.2)
+    # approaching targets sit below the centre row, receding above (docs/dsp.md)
     assert (row - m // 2) * sign > 0 and np.sign(f_d) == sign
 
 

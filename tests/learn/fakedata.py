@@ -2,7 +2,8 @@
 
 Heatmaps come from a point-scatterer ground seen by the two 4-element lambda/2 sub-arrays: the
 slow-time signal of each scatterer advances by 4 pi v_r T_loop / lambda per loop with
-``v_r = -(vx ux + vy uy) + vz cos(theta)`` (radar.md §5.2-§5.3), then the artifact's chain:
+``v_r = -(vx ux + vy uy) + vz cos(theta)`` (docs/simulator.md, Physics model), then the
+artifact's chain:
 mean removal over chirps, doppler FFT, fftshift, Bartlett beams on the profile's angle grid,
 ln power, a fixed window to [0, 1] and an area resize to M x N. Surface classes differ in the
 backscatter pattern (Lambert for rough, geometric optics with small rms slope for smooth).

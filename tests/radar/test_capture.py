@@ -87,7 +87,7 @@ def test_truncated_file_keeps_earlier_frames(tmp_path: Path) -> None:
 
 
 def test_dca1000_cli_layout(tmp_path: Path) -> None:
-    # CLI reorderEnable=1 with SDK swap=1 gives s[k] = d[2k+1] + j d[2k] (radar.md 2.2)
+    # CLI reorderEnable=1 with SDK swap=1 gives s[k] = d[2k+1] + j d[2k] (docs/radar-io.md)
     cubes = adc_frames(2)
     words = []
     for c in cubes:

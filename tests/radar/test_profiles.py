@@ -42,7 +42,7 @@ def test_shipped_profiles_match_paper_table1() -> None:
 
 
 def test_derived_quantities_example_a_by_hand() -> None:
-    """xwr_raw_ros 6843ods_doppler_v0 (reference radar.md 3.5 worked numbers)."""
+    """xwr_raw_ros 6843ods_doppler_v0 (docs/profiles.md formulas, worked by hand)."""
     r = radar_config_from_cfg(parse_cfg((DATA / "6843ods_doppler_v0.cfg").read_text()))
     assert r.board == "xwr6843isk-ods"
     assert r.chirp_period_us == 500 and r.loop_time_us == 1500

@@ -25,7 +25,7 @@ def small(**kw: object):
 
 
 def test_q_first_words_match_reference_rule() -> None:
-    # SDK sampleSwap=1: s[2k] = d[4k+2] + j d[4k], s[2k+1] = d[4k+3] + j d[4k+1] (radar.md 2.2)
+    # SDK sampleSwap=1: s[2k] = d[4k+2] + j d[4k], s[2k+1] = d[4k+3] + j d[4k+1] (docs/radar-io.md)
     r = small(iq_swap=True)
     words = np.arange(r.bytes_per_frame // 2, dtype=np.int16) - 1000
     cube = decode_frame(words.tobytes(), r)
