@@ -3,7 +3,7 @@ wedges scaled and coloured by probability, heatmap textures, and (from a simulat
 pose and the scene's obstacles.
 
 World frame is local NED (viser's up direction is set to -z); sector wedges and heatmaps are
-children of the vehicle's body (FRD) frame, azimuth positive to the right (ARCHITECTURE 4.2).
+children of the vehicle's body (FRD) frame, azimuth positive to the right (architecture.md 4.2).
 Updates come through a worker thread and are rate-limited per node (viser coalesces anything
 faster than ~60 Hz anyway), so the server loop never waits on viser or image encoding.
 """

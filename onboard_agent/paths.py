@@ -1,6 +1,6 @@
 """Where the project's shipped files live (configs, models, web assets).
 
-The repository layout is fixed (ARCHITECTURE 3): ``configs/``, ``web/`` and ``models/`` sit
+The repository layout is fixed (architecture.md 3): ``configs/``, ``web/`` and ``models/`` sit
 beside the packages. ``BATMOBILITY_HOME`` points elsewhere for a relocated install.
 """
 

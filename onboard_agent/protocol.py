@@ -13,7 +13,7 @@ whose message names the field, the value and the limit.
 
 Units and frames: times ``t`` are Unix seconds (the agent's clock) when the quantity was
 measured; velocities ``vx, vy`` are m/s in the downward radar's array frame
-(ARCHITECTURE 4.1); flow is rad/s in the same frame; altitude is m above ground; quality
+(architecture.md 4.1); flow is rad/s in the same frame; altitude is m above ground; quality
 is 0..255 as sent to PX4; poses are local NED (m) with a body-to-NED quaternion (w, x, y, z);
 avoidance setpoints are body-frame FRD m/s and rad/s.
 """
@@ -107,7 +107,7 @@ class Flow(_Msg):
 
 
 class Obstacles(_Msg):
-    """One forward update: obstacle probability per sector (ARCHITECTURE 4.2)."""
+    """One forward update: obstacle probability per sector (architecture.md 4.2)."""
 
     type: Literal["obstacles"] = "obstacles"
     t: Time

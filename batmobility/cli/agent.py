@@ -57,7 +57,7 @@ def agent_command(
 
 def replay_command(
     capture: Annotated[str, typer.Argument(
-        help="capture folder (ARCHITECTURE 4.3), ROS bag (FILE.bag, ROS 2 bag folder) or "
+        help="capture folder (architecture.md 4.3), ROS bag (FILE.bag, ROS 2 bag folder) or "
              "replay://PATH?cfg=...&topic=... (docs/radar-io.md)")],
     out: Annotated[Path, typer.Option(help="CSV to write (one row per update)")],
     profile: Annotated[

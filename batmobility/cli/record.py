@@ -28,7 +28,7 @@ def record_command(
     ] = None,
     notes: Annotated[str, typer.Option(help="free-form notes for capture.toml")] = "",
     fmt: Annotated[str, typer.Option(
-        "--format", help="capture (folder, ARCHITECTURE 4.3) | ros1 (.bag) | ros2 (sqlite3 "
+        "--format", help="capture (folder, architecture.md 4.3) | ros1 (.bag) | ros2 (sqlite3 "
                          "bag folder) | mcap (ROS 2 MCAP bag folder): RadarFrameFull messages")
     ] = "capture",
 ) -> None:

@@ -27,7 +27,7 @@ def sim(
     altitude: Annotated[float | None, typer.Option(help="height above the floor, m")] = None,
     material: Annotated[str | None, typer.Option(help="front panel material")] = None,
 ) -> None:
-    """Simulate one radar over a scene and write a capture folder (ARCHITECTURE 4.3) that
+    """Simulate one radar over a scene and write a capture folder (architecture.md 4.3) that
     replays through the radar I/O path (`batmobility replay`)."""
     from urllib.parse import parse_qsl
 

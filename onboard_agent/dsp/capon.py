@@ -5,7 +5,7 @@ each chirp; for each range bin up to ``obstacle.max_range_m`` the 8x8 covariance
 frame's loops ``R = X X^H / L``, diagonal loading ``R + kappa tr(R) / 8 I``, and
 ``P(theta) = 1 / (a^H R^-1 a)`` on -angle_max..angle_max. The map is ``ln P`` (float32, rows
 = range near -> far, columns = angle left -> right); crops are its columns in the sectors of
-ARCHITECTURE 4.2 (left [-45, -15), center [-15, 15], right (15, 45] deg). The eight channels
+architecture.md 4.2 (left [-45, -15), center [-15, 15], right (15, 45] deg). The eight channels
 of one loop form one snapshot (full aperture; the small TDM motion phase between the two TX
 groups is not compensated, see docs/dsp.md).
 

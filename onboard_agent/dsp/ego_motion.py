@@ -1,6 +1,6 @@
 """Instantaneous Doppler ego-motion of the downward radar: the classical physics estimator.
 
-From ONE frame's cube (loops x 12 virtual channels x samples, calibrated, ARCHITECTURE 4.1)
+From ONE frame's cube (loops x 12 virtual channels x samples, calibrated, architecture.md 4.1)
 the radar's velocity over a static floor, by least squares over the whole virtual array
 (the formulation of Kellner et al., ITSC 2013): every strong range-doppler cell of the floor
 gives one radial velocity ``v_r`` (m/s, receding positive) and one direction of arrival
@@ -120,7 +120,7 @@ of the weights and floors the residual of the standard error.
 
 @dataclass(frozen=True)
 class EgoMotionEstimate:
-    """One frame's ego-motion. Velocities m/s in the array frame of ARCHITECTURE 4.1 (``vz``
+    """One frame's ego-motion. Velocities m/s in the array frame of architecture.md 4.1 (``vz``
     along the boresight, toward the floor positive); NaN when not ``valid``.
 
     ``residual_m_s``: weighted rms residual of the oblique inliers (m/s); ``sigma_m_s``: the

@@ -1,7 +1,7 @@
 """Doppler-angle heatmaps of the downward radar (the paper's Algorithm 1), fast path.
 
 What is computed (docs/dsp.md has the full definition, the plain version is
-:mod:`onboard_agent.dsp.reference`): for each sub-array (X, Y) of ARCHITECTURE 4.1, keep
+:mod:`onboard_agent.dsp.reference`): for each sub-array (X, Y) of architecture.md 4.1, keep
 fast-time samples 0, K, 2K, ...; remove the mean over the FIFO's loops; doppler DFT over the
 loops (centred); Bartlett angle spectrum on -theta_max..theta_max; remove the mean over the
 samples; ``P = mean_n |a^H D|^2``; ``H = clip((ln P - lo) / (hi - lo), 0, 1)``; area-resize

@@ -1,4 +1,4 @@
-"""Array conventions the DSP shares with the rest of the system (ARCHITECTURE 4.1 / 4.2).
+"""Array conventions the DSP shares with the rest of the system (architecture.md 4.1 / 4.2).
 
 Angle grids, the downward X / Y sub-array channel pairs, steering vectors, the forward
 radar's element positions and sector columns, and the doppler axis. Angles are in degrees,
@@ -17,7 +17,7 @@ from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.sectors import SECTOR_EDGE_DEG
 
 # Element k of each downward sub-array is the sum of two cube channels (0-based indices of the
-# 1-based numbering in ARCHITECTURE 4.1): X = channels 1,4,5,8 + 2,3,6,7 (element k = column k),
+# 1-based numbering in architecture.md 4.1): X = channels 1,4,5,8 + 2,3,6,7 (element k = column k),
 # Y = channels 5,6,9,10 + 8,7,12,11 (element k = row k).
 X_PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (3, 2), (4, 5), (7, 6))
 Y_PAIRS: tuple[tuple[int, int], ...] = ((4, 7), (5, 6), (8, 11), (9, 10))
@@ -49,7 +49,7 @@ def front_positions(front: RadarConfig) -> np.ndarray:
 
     The board's virtual-array columns for the configured chirp order, from 0. Cube assembly
     already mirrors ``azimuth_flip`` boards, so cube channels are in this order on every
-    board (ARCHITECTURE 4.2).
+    board (architecture.md 4.2).
     """
     cols = front.board_spec.virtual_positions(front.tx_order)[:, 1].astype(np.float64)
     return cols - cols.min()

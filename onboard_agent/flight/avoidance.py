@@ -1,7 +1,7 @@
 """Collision avoidance from forward-radar obstacle probabilities (the paper's policy).
 
 Input: :class:`ObstacleReading` — ``(p_left, p_center, p_right)`` in [0, 1] for the sectors
-of ARCHITECTURE 4.2 with the clock time ``t`` (s) of the radar frame. Each sector goes
+of architecture.md 4.2 with the clock time ``t`` (s) of the radar frame. Each sector goes
 through an N-of-M filter with hysteresis (:class:`AvoidanceConfig`): it becomes *blocked*
 when at least ``enter_votes`` of the last ``window`` readings are >= ``threshold`` and
 *clear* again only when at most ``exit_votes`` are. A non-finite probability counts as an

@@ -3,7 +3,7 @@
 The runtime calls :meth:`FlowSender.send` once per downward update with
 
 - ``vx, vy`` (m/s): the radar's velocity over the ground in the radar ARRAY frame of
-  ARCHITECTURE 4.1 (+X from channel 1 toward channel 8, +Y from channel 8 toward channel 11);
+  architecture.md 4.1 (+X from channel 1 toward channel 8, +Y from channel 8 toward channel 11);
 - ``altitude_m``: the radar's range to the ground along its boresight (body-down slant range;
   PX4 applies the tilt itself, so it is not tilt-corrected here);
 - ``quality`` 0..255 (0 = no valid flow) and ``integration_us``, the window the estimate covers.

@@ -2,7 +2,7 @@
 
 Flow networks take a doppler-angle heatmap batch ``(B, 2, M, N)`` (channel 0 = X sub-array,
 1 = Y; rows = doppler, columns = angle) and return ``(B, 2)``: the radar's ground velocity
-``(vx, vy)`` in m/s in the array frame (ARCHITECTURE 4.1).
+``(vx, vy)`` in m/s in the array frame (architecture.md 4.1).
 
 | name       | trunk                                               | features |
 |------------|-----------------------------------------------------|----------|

@@ -3,7 +3,7 @@
 Boards are TOML files in ``configs/boards/``. Positions are in units of lambda/2 as
 (row, col); the virtual channel of the chirp slot ``t`` (in ``tx_order``) and RX ``r`` has
 cube index ``t * num_rx + r`` and position ``tx_positions[tx] + rx_positions[r]``, where
-``tx`` is the physical TX the slot's chirpCfg mask selects (ARCHITECTURE 4.1 / 4.2).
+``tx`` is the physical TX the slot's chirpCfg mask selects (architecture.md 4.1 / 4.2).
 """
 
 from __future__ import annotations

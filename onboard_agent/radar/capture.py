@@ -1,4 +1,4 @@
-"""Capture folders (ARCHITECTURE 4.3): crash-safe writing and reading of all four raw layouts.
+"""Capture folders (architecture.md 4.3): crash-safe writing and reading of all four raw layouts.
 
 A folder holds ``radar.cfg`` (the TI CLI configuration the sensor ran), ``capture.toml``
 (board, role, optional profile and ``iq_layout``, start time, notes) and raw ``*.bin`` files

@@ -12,7 +12,7 @@ Assembly of one frame (docs/architecture.md 4.1, docs/radar-io.md, Cube assembly
    used as the floats written in the cfg (not Q15-rounded), like the artifact.
 4. ``azimuth_flip`` boards: mirror the virtual channels left-right (column ``c`` of the
    virtual array becomes ``c_min + c_max - c`` within the same row), so that azimuth grows to
-   the right as ARCHITECTURE 4.2 fixes.
+   the right as architecture.md 4.2 fixes.
 
 :meth:`CubeAssembler.to_adc` is the exact inverse for the simulator: a "true" physical cube
 becomes the ADC codes the board would stream, so ``assemble(encode(to_adc(x)))`` equals
@@ -39,7 +39,7 @@ class RadarFrame:
     """One assembled radar frame.
 
     ``cube``: complex64 (loops, virtual channels, samples), ADC-code scale, calibrated and in
-    the array numbering of ARCHITECTURE 4.1 / 4.2. ``index``: frame number from the start of
+    the array numbering of architecture.md 4.1 / 4.2. ``index``: frame number from the start of
     the capture (0-based). ``t_end_s``: end of the frame's last chirp, seconds from the start
     of frame 0 (``index * framePeriodicity + loops * loop time``). ``zero_filled_bytes``:
     bytes of this frame that were lost and replaced by zeros. ``complete``: False when the
@@ -59,7 +59,7 @@ class RadarFrame:
 
 
 def frame_end_time_s(radar: RadarConfig, index: int) -> float:
-    """End of frame ``index``'s last chirp, s from the start of frame 0 (ARCHITECTURE 4.3)."""
+    """End of frame ``index``'s last chirp, s from the start of frame 0 (architecture.md 4.3)."""
     return index * radar.frame_period_ms * 1e-3 + radar.loops_per_frame * radar.loop_time_us * 1e-6
 
 

@@ -13,7 +13,7 @@ Levels: the ln-power window moves with the per-bin power of a doppler-spread (fl
 ``lambda / (2 T_loop)``), so a floor seen through the cfg lands where the model expects it.
 
 A cfg is refused (one line naming the nearest profile and the parameter) when the board or
-the chirp TX order is not the model's (the sub-arrays of ARCHITECTURE 4.1 need TX0, TX1, TX2),
+the chirp TX order is not the model's (the sub-arrays of architecture.md 4.1 need TX0, TX1, TX2),
 when one frame lasts longer than T_int, or when the FIFO's doppler resolution is coarser than
 the model's rows.
 

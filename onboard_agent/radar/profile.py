@@ -85,7 +85,7 @@ class FlowPreprocessing(BaseModel):
 
 
 class ObstaclePreprocessing(BaseModel):
-    """Capon (MVDR) range-angle parameters of the forward radar (ARCHITECTURE 4.2)."""
+    """Capon (MVDR) range-angle parameters of the forward radar (architecture.md 4.2)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 

@@ -12,7 +12,7 @@ sample in time order.
 decoding sign-extends them, encoding saturates to the ``adc_bits`` range and masks.
 
 The cube order is ``(loops, num_tx * num_rx, samples)`` with virtual channel
-``slot * num_rx + rx`` (ARCHITECTURE 4.1), which is exactly the stream order, so no transpose
+``slot * num_rx + rx`` (architecture.md 4.1), which is exactly the stream order, so no transpose
 is needed besides the I/Q interleave. Values are raw ADC codes: no sign flips, no calibration
 (those are applied by :mod:`onboard_agent.radar.cube`).
 """

@@ -5,7 +5,7 @@ folders (sqlite3 or MCAP storage). One message is one frame:
 
 - ``data`` (int16[]): the frame's raw LVDS stream bytes, exactly as the DCA1000 delivers them,
   viewed as little-endian int16 (the driver's frame buffer hands out ``bytes.view(int16)``);
-  the sample layout is the cfg's (ARCHITECTURE 4.3 ``lvds``);
+  the sample layout is the cfg's (architecture.md 4.3 ``lvds``);
 - ``shape`` (uint32[3]): (chirps per frame = TX slots x loops, RX, samples);
 - ``rx`` / ``tx``: channelCfg masks as bit lists, least significant first (15 -> [1,1,1,1]);
 - ``chirp_time`` (us, idle + ramp end), ``chirp_slope`` (Hz/s), ``sample_rate`` (sps),

@@ -7,7 +7,7 @@
   sensor started after RECORD_START). Options: ``cfg=PATH`` or ``profile=NAME&role=down|front``,
   ``board``, ``host`` (local address, default 192.168.33.30), ``config_port`` (local, 4096),
   ``data_port`` (4098), ``delay_us`` (25), ``frames`` (stop after N), ``timeout_s``.
-- ``replay://PATH[?realtime=1]`` — a capture folder (ARCHITECTURE 4.3), as fast as possible
+- ``replay://PATH[?realtime=1]`` — a capture folder (architecture.md 4.3), as fast as possible
   unless ``realtime``; or a ROS bag of RadarFrameFull messages (a ROS 1 ``.bag``, a ROS 2 bag
   folder, sqlite3 or MCAP: :mod:`onboard_agent.radar.rosbag`) with ``cfg=PATH`` or
   ``profile=NAME&role=...`` (default: ``<bag>.cfg`` or ``radar.cfg`` beside or inside the
@@ -20,7 +20,7 @@
 Simulator scenes: :func:`register_scene` a :data:`SceneFactory`, a callable
 ``(radar, role, options) -> FrameGenerator`` where a :data:`FrameGenerator` maps a frame
 index to the *physical* cube (complex, (loops, virtual, samples), ADC-code scale, in the
-calibrated array numbering of ARCHITECTURE 4.1 / 4.2; board quirks and the cfg's channel
+calibrated array numbering of architecture.md 4.1 / 4.2; board quirks and the cfg's channel
 compensation are applied by the source). ``sim://`` first looks in the registry, then imports
 ``onboard_agent.sim.scenes`` once (the simulator's module registers its scenes there). The
 built-in ``point`` scene is one far-field point target at boresight (options ``range_m``,

@@ -5,7 +5,7 @@ Doppler ego-motion (the physics estimator, :mod:`onboard_agent.dsp.ego_motion`),
 the profile's ``flow.velocity = "gated"`` (the default) is the velocity and quality whenever
 it is valid; otherwise (or with "learned") the flow model (onnxruntime) with the physics
 baseline and flow quality; stage "inference" times whichever ran -> :class:`DownUpdate`
-(velocity in the array frame of ARCHITECTURE 4.1, angular flow = v / altitude, quality
+(velocity in the array frame of architecture.md 4.1, angular flow = v / altitude, quality
 0..255 as sent to
 PX4). :class:`ForwardPipeline`: RadarFrame -> Capon range-angle map -> sector crops ->
 collision model -> :class:`FrontUpdate` (p_left, p_center, p_right). ``batmobility replay``
@@ -82,7 +82,7 @@ class DownUpdate:
 
 @dataclass(frozen=True)
 class FrontUpdate:
-    """One forward update: obstacle probability per sector (ARCHITECTURE 4.2)."""
+    """One forward update: obstacle probability per sector (architecture.md 4.2)."""
 
     frame: int
     t: float

@@ -3,7 +3,7 @@
 :meth:`Recorder.offer` is called by the pipelines with each frame's raw bytes; it only
 appends to a bounded queue (frames beyond ``queue_frames`` are dropped and counted, never
 waited for). A writer thread drains the queue into one capture folder per radar
-(ARCHITECTURE 4.3) under ``<dir>/<UTC time>_<profile>/{down,front}/``, so a crash loses at
+(architecture.md 4.3) under ``<dir>/<UTC time>_<profile>/{down,front}/``, so a crash loses at
 most the frames still queued and every folder replays. Disk errors stop the recording and
 are reported through :attr:`Recorder.error`; the agent keeps flying.
 """

@@ -6,7 +6,7 @@ bag folder) or a ``replay://...`` source string with options (``?cfg=...&topic=.
 The capture is decoded and assembled exactly as in flight (:mod:`onboard_agent.radar`), and
 each frame goes through :class:`~onboard_agent.runtime.pipeline.DownwardPipeline` or
 :class:`~onboard_agent.runtime.pipeline.ForwardPipeline` -- the same objects the agent runs.
-Output: the CSV of ARCHITECTURE 4.4, one row per pipeline update (every frame), header first.
+Output: the CSV of architecture.md 4.4, one row per pipeline update (every frame), header first.
 Rows without an estimate (FIFO still filling, gappy or bad frames) carry ``nan`` velocities
 and quality 0, which is what PX4 receives as "no valid flow".
 """

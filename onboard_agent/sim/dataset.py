@@ -377,7 +377,7 @@ def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
         "positive_fraction": positives, "crop_log_range": list(CROP_LOG_RANGE),
         "sectors": [s[0] for s in SECTORS], "generator": GENERATOR_VERSION,
         "split": "train/val 80/20 by scene, test = separate scenes; balanced per split",
-        "label": "1 = an obstacle surface within 1 m in the sector (ARCHITECTURE 4.2)",
+        "label": "1 = an obstacle surface within 1 m in the sector (architecture.md 4.2)",
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2))
     shutil.rmtree(parts)

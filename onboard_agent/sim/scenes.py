@@ -11,7 +11,7 @@ rate) and an optional partial occlusion (an azimuth sector of the field of view 
 Forward (:class:`FrontScene`): obstacles (walls and panels of drywall, glass, metal,
 whiteboard, net; people; furniture) at 0.3-5 m with material- and angle-dependent returns,
 the floor seen at grazing angles, floor-bounce images of the obstacles, leakage, and the
-per-sector labels of ARCHITECTURE 4.2: a sector is "present" when an obstacle surface lies
+per-sector labels of architecture.md 4.2: a sector is "present" when an obstacle surface lies
 within ``obstacle_range_m`` (1.0 m) of the radar at an azimuth inside the sector
 (left [-45, -15), center [-15, 15], right (15, 45] deg) and an elevation within
 ``LABEL_ELEVATION_DEG`` (the forward beam's vertical extent).

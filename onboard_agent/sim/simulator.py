@@ -1,6 +1,6 @@
 """One simulated radar: scene + trajectory + hardware -> raw frames and their ground truth.
 
-Frame ``k`` covers ``[t_offset + k T_frame, ... + loops T_loop]`` (ARCHITECTURE 4.3 timing);
+Frame ``k`` covers ``[t_offset + k T_frame, ... + loops T_loop]`` (architecture.md 4.3 timing);
 its scatterers are taken from the scene at the pose of the frame's middle chirp and its
 geometry is evaluated chirp by chirp (:mod:`onboard_agent.sim.fmcw`). Raw bytes come out
 exactly as the DCA1000 would deliver them (:mod:`onboard_agent.sim.adc`), so the project's
@@ -100,7 +100,7 @@ FRONT_TRUTH_COLUMNS = ("frame", "t", "present_left", "present_center", "present_
 def write_truth_csv(sim: RadarSim, frames: int, path: Path) -> None:
     """One row per frame: down -> velocity (m/s, array frame), altitude (m) and flow (rad/s);
     front -> obstacle present per sector (0/1) and the nearest material. ``t`` is the end of
-    the frame's last chirp, as in ``batmobility replay``'s CSV (ARCHITECTURE 4.4)."""
+    the frame's last chirp, as in ``batmobility replay``'s CSV (architecture.md 4.4)."""
     front = isinstance(sim.scene, FrontScene)
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)

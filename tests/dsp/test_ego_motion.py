@@ -78,7 +78,7 @@ def test_simulated_floor_velocity(floor: str) -> None:
 
 
 def test_moving_toward_plus_x_reads_positive_vx() -> None:
-    """The sign convention of ARCHITECTURE 4.1, through the whole hardware path."""
+    """The sign convention of architecture.md 4.1, through the whole hardware path."""
     for v in ((0.4, 0.0), (-0.4, 0.0), (0.0, 0.4), (0.0, -0.4)):
         r = estimator().estimate(simulated_cubes("carpet", v, 1.0, 3, 1)[0], 1.0)
         assert r.valid
@@ -148,7 +148,7 @@ def test_point_scatterers_at_known_directions(velocity: tuple[float, float, floa
 
 
 def test_lag_pairs_of_the_ods_array() -> None:
-    """8 column pairs and 8 row pairs on the 12-channel grid of ARCHITECTURE 4.1."""
+    """8 column pairs and 8 row pairs on the 12-channel grid of architecture.md 4.1."""
     pos = RADAR.board_spec.virtual_positions(RADAR.tx_order)
     xa, xb, ya, yb = lag_pairs(pos)
     assert len(xa) == 8 and len(ya) == 8

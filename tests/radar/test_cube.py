@@ -103,7 +103,7 @@ def test_to_adc_saturates_and_rejects_zero_coefficient() -> None:
 
 
 def test_frame_end_time() -> None:
-    # ARCHITECTURE 4.3: frame k ends at k * period + loops * loop time
+    # architecture.md 4.3: frame k ends at k * period + loops * loop time
     t = frame_end_time_s(DOWN, 5)
     assert t == pytest.approx(5 * DOWN.frame_period_ms / 1e3
                               + DOWN.loops_per_frame * DOWN.loop_time_us / 1e6)
