@@ -82,9 +82,9 @@ class FlightEvaluation:
 def _fly(demo: Demo, mission: dict[str, Any], on_step: Callable[[int, float], None] | None,
          timeout_s: float) -> str:
     agent = demo.agent
-    agent.upload_mission(str(mission["name"]), mission)
-    agent.start_mission()
-    ex = agent.executor
+    agent.missions.upload(str(mission["name"]), mission)
+    agent.missions.start()
+    ex = agent.missions.executor
     assert ex is not None
     last_step = -2
     deadline = time.monotonic() + timeout_s

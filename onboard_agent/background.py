@@ -4,7 +4,9 @@
 reads :attr:`Background.stopping` (a :class:`threading.Event`: ``while not
 stopping.is_set()``, or ``clock.wait(stopping, period)``); :meth:`~Background.start` and
 :meth:`~Background.stop` are idempotent, so an owner's ``start`` / ``close`` may be called
-twice, and a restart after a stop runs a fresh thread.
+twice, and a restart after a stop runs a fresh thread. ``nice`` runs the thread above (< 0)
+or below (> 0) the default priority; with ``report`` an exception that ends the loop, or a
+priority the system refuses, is reported as ``report(level, text)`` instead of only logged.
 
 :class:`Worker`: a thread fed by a bounded queue that never blocks the producer.
 
@@ -14,6 +16,7 @@ No internal imports: any package may use it.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -23,14 +26,31 @@ T = TypeVar("T")
 log = logging.getLogger(__name__)
 
 
+Report = Callable[[str, str], None]
+"""(level "warning" | "error", text) -> None."""
+
+
+def set_nice(tid: int, nice: int) -> str | None:
+    """Set one thread's nice value; the reason when the system refuses (never raises)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, nice)
+    except OSError as exc:
+        return (f"cannot set nice {nice} ({exc}); run with CAP_SYS_NICE or LimitNICE=-10 for "
+                "the documented latency")
+    return None
+
+
 class Background:
     """One named daemon thread running ``target(*args)``; see the module doc."""
 
     def __init__(self, name: str, target: Callable[..., Any], *args: Any,
-                 join_timeout_s: float | None = 2.0) -> None:
+                 join_timeout_s: float | None = 2.0, nice: int = 0,
+                 report: Report | None = None) -> None:
         self.name = name
         self.stopping = threading.Event()
         self.join_timeout_s = join_timeout_s
+        self.nice = nice
+        self._report = report
         self._target = target
         self._args = args
         self._thread: threading.Thread | None = None
@@ -55,10 +75,24 @@ class Background:
         if self._thread is not None:
             return False
         self.stopping.clear()
-        self._thread = threading.Thread(target=self._target, args=args or self._args,
+        target = self._target if not (self.nice or self._report) else self._guarded
+        self._thread = threading.Thread(target=target, args=args or self._args,
                                         name=self.name, daemon=True)
         self._thread.start()
         return True
+
+    def _guarded(self, *args: Any) -> None:
+        if self.nice:
+            problem = set_nice(threading.get_native_id(), self.nice)
+            if problem is not None and self._report is not None:
+                self._report("warning", f"thread {self.name}: {problem}")
+        try:
+            self._target(*args)
+        except Exception as exc:  # a thread must not die silently
+            if self._report is None:
+                raise
+            log.exception("%s thread failed", self.name)
+            self._report("error", f"{self.name} thread failed: {exc}")
 
     def stop(self, timeout_s: float | None = None) -> bool:
         """Ask the loop to stop and join it (``timeout_s`` None: the constructor's); True when

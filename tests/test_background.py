@@ -45,3 +45,17 @@ def test_worker_handles_in_order_and_drains() -> None:
         w.offer(i)
     assert w.drain() and seen == list(range(50)) and w.dropped == 0
     w.close()
+
+
+def test_a_failing_loop_is_reported_not_silent() -> None:
+    reports: list[tuple[str, str]] = []
+    done = threading.Event()
+
+    def boom() -> None:
+        done.set()
+        raise RuntimeError("broken")
+
+    bg = Background("boom", boom, nice=1, report=lambda level, text: reports.append((level, text)))
+    bg.start()
+    assert done.wait(2) and bg.stop()
+    assert ("error", "boom thread failed: broken") in reports

@@ -63,15 +63,15 @@ def demo_command(
             data = default_mission(total)
         else:
             data = load_mission(mission, agent.profile.down.v_max_m_s).model_dump(mode="json")
-        agent.upload_mission("demo", data)
-        agent.start_mission()
+        agent.missions.upload("demo", data)
+        agent.missions.start()
         t0 = time.monotonic()
         last_print = 0.0
         hover_started: float | None = None
         hover_done = False
         drift = EstimateDrift()
         while not stop.wait(0.2):
-            ex = agent.executor
+            ex = agent.missions.executor
             tr = demo.world.query()
             demo.publish_truth(tr)
             est = agent.stack.telemetry.state
@@ -92,7 +92,7 @@ def demo_command(
             if ex is not None and ex.state not in ("running", "paused"):
                 break
             if duration is not None and now > duration + 30:
-                agent.land()
+                agent.missions.land()
                 break
     except UserError:
         raise
@@ -103,7 +103,8 @@ def demo_command(
         demo.close()
     typer.echo("\n=== demo summary ===")
     typer.echo(f"profile           {demo.profile.name}, floor {floor}")
-    typer.echo(f"mission           {agent.executor.state if agent.executor else 'not started'}")
+    ex = agent.missions.executor
+    typer.echo(f"mission           {ex.state if ex else 'not started'}")
     typer.echo(f"distance flown    {summary['distance_m']:.2f} m")
     typer.echo(f"collisions        {summary['collisions']:.0f}")
     typer.echo(f"min clearance     {summary['min_clearance_m']:.2f} m")
@@ -123,7 +124,7 @@ def demo_command(
                    f"{d['path_ratio']:.3f}, scale {d['scale']:.3f}, error max "
                    f"{d['max_error_m']:.3f} m, final "
                    f"{d['final_error_m']:.3f} m ({d['drift_pct']:.1f} % of the path)")
-    done = agent.executor
+    done = agent.missions.executor
     if done is not None and done.state == "failed":
         failed = done.events[-1].message if done.events else ""
         state = agent.stack.telemetry.state

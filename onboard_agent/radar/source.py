@@ -37,7 +37,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
-from urllib.parse import parse_qsl, urlsplit
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 import numpy as np
 
@@ -458,6 +458,18 @@ def _int_opt(opts: dict[str, str], key: str, what: str, default: int | None) -> 
     if value < 0 or value > 1 << 31:
         raise ConfigError(f"{what}: {key}={value} outside 0..{1 << 31}")
     return value
+
+
+def url_for_profile(url: str, profile: Profile, role: str) -> str:
+    """Set ``profile`` (its name) and ``role`` on a ``sim://`` or ``dca1000://`` URL (other
+    schemes as they are); the Profile object itself goes to :func:`open_source`."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("sim", "dca1000"):
+        return url
+    query = dict(parse_qsl(parts.query, keep_blank_values=True))
+    query.pop("cfg", None)
+    query.update(profile=profile.name, role=role)
+    return urlunsplit(parts._replace(query=urlencode(query)))
 
 
 def open_source(url: str, profile: Profile | None = None) -> RadarSource:

@@ -28,7 +28,6 @@ from __future__ import annotations
 import gc
 import logging
 import math
-import os
 import sys
 import threading
 import time
@@ -36,24 +35,23 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 import numpy as np
 
 from onboard_agent import __version__
 from onboard_agent import protocol as proto
-from onboard_agent.background import Background
+from onboard_agent.background import Background, set_nice
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.flight.avoidance import ObstacleReading
-from onboard_agent.flight.executor import MissionExecutor
-from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.paths import collision_model_file, flow_model_file
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile, shipped_profile
-from onboard_agent.radar.source import RadarSource, open_source
+from onboard_agent.radar.source import RadarSource, open_source, url_for_profile
+from onboard_agent.runtime import station_telemetry as telemetry
+from onboard_agent.runtime import stats
 from onboard_agent.runtime.commands import CommandHandler, command_table
 from onboard_agent.runtime.config import AgentConfig
 from onboard_agent.runtime.gslink import GroundStationLink
@@ -62,17 +60,10 @@ from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
     ForwardPipeline,
+    check_stream,
     single_threaded_blas,
-    stream_mismatch,
 )
 from onboard_agent.runtime.recorder import Recorder
-from onboard_agent.runtime.station_telemetry import (
-    StationTelemetry,
-    estimate_pose,
-    vehicle_state,
-)
-from onboard_agent.runtime.station_telemetry import counters as counters_message
-from onboard_agent.runtime.stats import DOWN_STAGES, Counters, StageTimes, latency_summary
 
 log = logging.getLogger("batmobility.agent")
 LATENCY_WINDOW = 200_000  # updates kept for latency statistics (> 1 h at 50 Hz)
@@ -85,20 +76,6 @@ they stay at 0 and the agent says so in an event."""
 
 SourceFactory = Callable[[str, Profile], RadarSource]
 """(role "down" | "front", profile) -> an opened radar source following that profile."""
-
-
-def url_for_profile(url: str, profile: Profile, role: str) -> str:
-    """Set ``profile`` (its name) and ``role`` on a ``sim://`` or ``dca1000://`` URL; the
-    source gets the Profile object itself from :func:`open_source`."""
-    parts = urlsplit(url)
-    if parts.scheme not in ("sim", "dca1000"):
-        return url
-    query = dict(parse_qsl(parts.query, keep_blank_values=True))
-    query.pop("cfg", None)
-    query.update(profile=profile.name, role=role)
-    return urlunsplit(parts._replace(query=urlencode(query)))
-
-
 GIL_SWITCH_INTERVAL_S = 0.0005
 
 
@@ -111,12 +88,11 @@ class Agent:
         self.config = config
         self.models_dir = config.models_dir
         self._source_factory = source_factory or self._open_configured
-        self.counters = Counters()
+        self.counters = stats.Counters()
         # frame complete -> MAVLink sent (ms) of the newest updates; bounded memory in flight
         self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
-        self.stage_times = StageTimes(STAGE_WINDOW)
-        self._last_late_report = -math.inf
-        self._last_health_report: dict[tuple[str, str], float] = {}
+        self.stage_times = stats.StageTimes(STAGE_WINDOW)
+        self._throttle = stats.Throttle(1.0)
         self.switch_times_ms: list[float] = []
         self.events: deque[proto.Event] = deque(maxlen=500)
         self._lock = threading.RLock()
@@ -149,7 +125,7 @@ class Agent:
         self._down_src: RadarSource | None = None
         self._front_src: RadarSource | None = None
         self._threads: dict[str, Background] = {}
-        self.telemetry = StationTelemetry(config.telemetry)
+        self.streams = telemetry.StationTelemetry(config.telemetry)
         self.last_down: DownUpdate | None = None
         self.last_front_t = -math.inf
         self.last_down_t = -math.inf
@@ -236,46 +212,27 @@ class Agent:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def _set_nice(self, tid: int, nice: int, name: str) -> None:
-        """Set one thread's nice value; a refused raise is reported, never fatal."""
-        try:
-            os.setpriority(os.PRIO_PROCESS, tid, nice)
-        except OSError as exc:
-            self.event("warning", "agent", f"thread {name}: cannot set nice {nice} ({exc}); "
-                       "run with CAP_SYS_NICE or LimitNICE=-10 for the documented latency")
+    def _report(self, level: str, text: str) -> None:
+        self.event(level, "agent", text)
 
     def _spawn(self, name: str, target: Callable[[], None], nice: int = 0) -> None:
-        def run() -> None:
-            if nice:  # above (< 0) or below (> 0) the default priority
-                self._set_nice(threading.get_native_id(), nice, name)
-            try:
-                target()
-            except Exception as exc:  # a thread must not die silently
-                log.exception("%s thread failed", name)
-                self.event("error", "agent", f"{name} thread failed: {exc}")
-
-        t = Background(name, run, join_timeout_s=5.0)
+        t = Background(name, target, join_timeout_s=5.0, nice=nice, report=self._report)
         self._threads[name] = t
         t.start()
 
     def _start_down(self) -> None:
         self._down_src = self._source_factory("down", self.profile)
-        self._check_source(self._down_src, self.profile, "down")
+        check_stream(self._down_src, self.profile, "down")
         for tid in self._down_src.io_thread_ids():
-            self._set_nice(tid, DOWN_NICE, "down radar receiver")
+            problem = set_nice(tid, DOWN_NICE)
+            if problem is not None:
+                self._report("warning", f"thread down radar receiver: {problem}")
         self._spawn("down", self._run_down, nice=DOWN_NICE)
 
     def _start_front(self) -> None:
         self._front_src = self._source_factory("front", self.profile)
-        self._check_source(self._front_src, self.profile, "front")
+        check_stream(self._front_src, self.profile, "front")
         self._spawn("front", self._run_front, nice=5)
-
-    @staticmethod
-    def _check_source(src: RadarSource, profile: Profile, role: str) -> None:
-        problems = stream_mismatch(profile, role, src.radar)
-        if problems:
-            src.close()
-            raise ConfigError([f"{role} source {src.url!r}: {p}" for p in problems])
 
     # ---- the downward (flight-critical) pipeline -----------------------------------------
     def _run_down(self) -> None:
@@ -326,37 +283,20 @@ class Agent:
                 self.event("info", "profile",
                            f"profile {pipe.profile.name}: first heatmap {ms:.0f} ms after the "
                            "switch command (radar restart + FIFO fill)")
-            self._down_telemetry(up, t_sent)
+            gs = self.gs
+            if gs is not None and gs.connected:
+                self.streams.down(gs, up, pipe.axes, t_sent)
 
     def _report_health(self, role: str, kind: str, reason: str) -> None:
-        """A warning event for a frame refused by the input-health check (saturation,
-        interference, frozen data): at most one a second per role and kind; the
-        ``<role>_unhealthy`` counter has them all."""
-        now = time.monotonic()
-        key = (role, kind)
-        if now - self._last_health_report.get(key, -math.inf) < 1.0:
-            return
-        self._last_health_report[key] = now
-        sent = ("flow quality 0 to PX4" if role == "down"
-                else "obstacle sectors unknown (avoidance treats them as blocked)")
-        self.event("warning", role, f"{kind}: {reason}; {sent}")
+        """A warning for a frame the input-health check refused, at most one a second per
+        role and kind (the ``<role>_unhealthy`` counter has them all)."""
+        if self._throttle.ready((role, kind)):
+            self.event("warning", role, stats.health_text(role, kind, reason))
 
     def _report_late(self, latency: float, period: float, stage_ms: np.ndarray) -> None:
-        """A warning event saying where a late update spent its time (at most one a second;
-        the counter has them all)."""
-        now = time.monotonic()
-        if now - self._last_late_report < 1.0:
-            return
-        self._last_late_report = now
-        parts = [f"{name} {ms:.1f}" for name, ms in zip(DOWN_STAGES, stage_ms, strict=True)
-                 if math.isfinite(ms)]
-        self.event("warning", "down", f"late update: {latency * 1e3:.1f} ms (period "
-                   f"{period * 1e3:.0f} ms): " + ", ".join(parts) + " ms")
-
-    def _down_telemetry(self, up: DownUpdate, t_sent: float) -> None:
-        gs = self.gs
-        if gs is not None and gs.connected:
-            self.telemetry.down(gs, up, self.down_pipe.axes, t_sent)
+        """A warning saying where a late update spent its time, at most one a second."""
+        if self._throttle.ready("late"):
+            self.event("warning", "down", stats.late_text(latency, period, stage_ms))
 
     # ---- the forward pipeline ------------------------------------------------------------
     def _run_front(self) -> None:
@@ -384,7 +324,7 @@ class Agent:
             self.last_front_t = time.monotonic()
             gs = self.gs
             if gs is not None and gs.connected:
-                self.telemetry.front(gs, up, pipe.dsp)
+                self.streams.front(gs, up, pipe.dsp)
 
     # ---- housekeeping --------------------------------------------------------------------
     def _gs_last_seen(self) -> float:
@@ -401,20 +341,20 @@ class Agent:
             if gs is None or not gs.connected:
                 continue
             gs.send(self.vehicle_state())
-            pose = estimate_pose(self.stack.telemetry.state)
+            pose = telemetry.estimate_pose(self.stack.telemetry.state)
             if pose is not None:
                 gs.send(pose)
             values = dict(self.counters.values)
             values.update({f"gs_{k}": v for k, v in gs.stats().items()})
             values.update(self.recorder.stats())
             values["px4_signature_rejects"] = self.stack.link.signature_rejects
-            gs.send(counters_message(values))
+            gs.send(telemetry.counters(values))
 
     def vehicle_state(self) -> proto.VehicleState:
-        now = time.monotonic()
-        return vehicle_state(self.stack.telemetry.state, self.stack.link.heartbeat_age_s,
-                             now - self.last_down_t, now - self.last_front_t,
-                             self.profile.name, self.recorder.active)
+        now, stack = time.monotonic(), self.stack
+        return telemetry.vehicle_state(stack.telemetry.state, stack.link.heartbeat_age_s,
+                                       now - self.last_down_t, now - self.last_front_t,
+                                       self.profile.name, self.recorder.active)
 
     def event(self, level: str, source: str, text: str) -> None:
         e = proto.Event(t=time.time(), level=level, source=source, text=text[:500])  # type: ignore[arg-type]
@@ -500,31 +440,10 @@ class Agent:
             if t is not None:
                 t.stop()
 
-    # ---- missions (MissionControl; these keep the agent's own API) -----------------------
-    @property
-    def mission(self) -> Mission | None:
-        return self.missions.mission
-
-    @property
-    def mission_id(self) -> str | None:
-        return self.missions.mission_id
-
-    @property
-    def executor(self) -> MissionExecutor | None:
-        return self.missions.executor
-
-    def upload_mission(self, mission_id: str, data: dict[str, Any]) -> dict[str, Any]:
-        return self.missions.upload(mission_id, data)
-
-    def start_mission(self) -> dict[str, Any]:
-        return self.missions.start()
-
-    def land(self) -> dict[str, Any]:
-        return self.missions.land()
-
+    # ---- missions (MissionControl holds them: agent.missions) ------------------------------
     def _speed_cap(self) -> float:
         return min(self.profile.down.v_max_m_s, self.config.limits.max_horizontal_m_s)
 
     # ---- reporting -----------------------------------------------------------------------
     def latency_summary(self) -> dict[str, float]:
-        return latency_summary(self.latencies_ms)
+        return stats.latency_summary(self.latencies_ms)

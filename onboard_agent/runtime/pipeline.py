@@ -42,6 +42,7 @@ from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.health import InputHealth
 from onboard_agent.radar.profile import Profile
 from onboard_agent.radar.resolution import field_differences
+from onboard_agent.radar.source import RadarSource
 from onboard_agent.sectors import RETURNS_NEAR_M
 
 
@@ -116,6 +117,14 @@ def stream_mismatch(profile: Profile, role: str, stream: RadarConfig) -> list[st
     compared at TI's resolution (:mod:`onboard_agent.radar.resolution`)."""
     return field_differences(profile.radar(role), stream, DSP_FIELDS, "stream",
                              f"profile {profile.name}")
+
+
+def check_stream(src: RadarSource, profile: Profile, role: str) -> None:
+    """Close ``src`` and raise a ConfigError naming each way its stream breaks ``profile``."""
+    problems = stream_mismatch(profile, role, src.radar)
+    if problems:
+        src.close()
+        raise ConfigError([f"{role} source {src.url!r}: {p}" for p in problems])
 
 
 def adopt_stream(profile: Profile, role: str, stream: RadarConfig) -> Profile:

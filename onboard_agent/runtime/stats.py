@@ -6,6 +6,9 @@ stage durations (ms) of the newest updates in preallocated memory for the latenc
 
 from __future__ import annotations
 
+import math
+import time
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,3 +78,33 @@ def latency_summary(latencies_ms: object) -> dict[str, float]:
         return {}
     return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
             "max_ms": float(lat.max()), "updates": float(lat.size)}
+
+
+class Throttle:
+    """At most one report per ``period_s`` per key (the counters have them all)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._last: dict[Hashable, float] = {}
+
+    def ready(self, key: Hashable) -> bool:
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < self.period_s:
+            return False
+        self._last[key] = now
+        return True
+
+
+def health_text(role: str, kind: str, reason: str) -> str:
+    """A frame refused by the input-health check (saturation, interference, frozen data)."""
+    sent = ("flow quality 0 to PX4" if role == "down"
+            else "obstacle sectors unknown (avoidance treats them as blocked)")
+    return f"{kind}: {reason}; {sent}"
+
+
+def late_text(latency: float, period: float, stage_ms: np.ndarray) -> str:
+    """Where a late downward update (``latency`` s > ``period`` s) spent its time."""
+    parts = [f"{name} {ms:.1f}" for name, ms in zip(DOWN_STAGES, stage_ms, strict=True)
+             if math.isfinite(ms)]
+    return (f"late update: {latency * 1e3:.1f} ms (period {period * 1e3:.0f} ms): "
+            + ", ".join(parts) + " ms")

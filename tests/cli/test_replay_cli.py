@@ -4,23 +4,18 @@ from __future__ import annotations
 
 import csv
 import math
-import subprocess
 from pathlib import Path
 
 import pytest
 from helpers import run_cli
 
 
-def run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return run_cli(*args, timeout=timeout)
-
-
-
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("cap") / "down"
-    res = run("sim", "--profile", "40hz", "--radar", "down", "--scene", "carpet",
-              "--seconds", "1", "--motion", "steps", "--seed", "4", "--out", str(out))
+    res = run_cli("sim", "--profile", "40hz", "--radar", "down", "--scene", "carpet",
+                  "--seconds", "1", "--motion", "steps", "--seed", "4", "--out", str(out),
+                  timeout=300)
     assert res.returncode == 0, res.stderr
     return out
 
@@ -28,7 +23,7 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_replay_writes_the_architecture_csv_and_scores_against_truth(capture: Path,
                                                                      tmp_path: Path) -> None:
     pred = tmp_path / "pred.csv"
-    res = run("replay", str(capture), "--out", str(pred))
+    res = run_cli("replay", str(capture), "--out", str(pred), timeout=300)
     assert res.returncode == 0, res.stderr
     rows = list(csv.DictReader(pred.open()))
     assert list(rows[0]) == ["frame", "t", "vx", "vy", "flow_x", "flow_y", "altitude",
@@ -38,7 +33,7 @@ def test_replay_writes_the_architecture_csv_and_scores_against_truth(capture: Pa
     assert [r["vx"] for r in rows[:2]] == ["nan", "nan"] and rows[1]["quality"] == "0"
     assert float(rows[-1]["t"]) == pytest.approx(39 * 0.025 + 37 * 660e-6, abs=1e-6)
     assert all(int(r["quality"]) > 0 for r in rows[2:])
-    scored = run("evaluate", "replay", str(pred), str(capture / "truth.csv"))
+    scored = run_cli("evaluate", "replay", str(pred), str(capture / "truth.csv"), timeout=300)
     assert scored.returncode == 0, scored.stderr
     values = dict(line.split() for line in scored.stdout.splitlines())
     assert float(values["scored"]) == 38
@@ -51,7 +46,8 @@ def test_replay_writes_the_architecture_csv_and_scores_against_truth(capture: Pa
 
 
 def test_mismatching_profile_is_a_clear_error(capture: Path, tmp_path: Path) -> None:
-    res = run("replay", str(capture), "--out", str(tmp_path / "p.csv"), "--profile", "30hz")
+    res = run_cli("replay", str(capture), "--out", str(tmp_path / "p.csv"), "--profile", "30hz",
+                  timeout=300)
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     assert "does not follow profile 30hz" in res.stderr and "loops_per_frame" in res.stderr

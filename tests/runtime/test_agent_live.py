@@ -134,7 +134,7 @@ def test_malformed_mission_is_refused_with_its_field(demo: Demo) -> None:
         r = client.post("/api/vehicles/bat1/mission", json={"mission_id": "bad", "mission": bad})
     assert r.status_code == 422
     assert "vx" in r.text or "speed" in r.text
-    assert demo.agent.mission is None or demo.agent.mission_id != "bad"
+    assert demo.agent.missions.mission is None or demo.agent.missions.mission_id != "bad"
 
 
 def test_downward_thread_and_its_receiver_run_above_everything_else(demo: Demo) -> None:

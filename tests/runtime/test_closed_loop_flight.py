@@ -29,9 +29,9 @@ def test_take_off_hold_explore_land_on_radar_flow(tmp_path: Path) -> None:
                          {"type": "explore", "speed_m_s": 0.3, "duration_s": 4},
                          {"type": "land"}]}
     try:
-        agent.upload_mission("ci", mission)
-        agent.start_mission()
-        ex = agent.executor
+        agent.missions.upload("ci", mission)
+        agent.missions.start()
+        ex = agent.missions.executor
         assert ex is not None
         assert ex.wait(90) == "finished", [e.message for e in ex.events]
         track = demo.world.track()

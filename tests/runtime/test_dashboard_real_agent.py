@@ -85,16 +85,17 @@ def test_operator_flies_the_real_agent_from_the_browser(demo: Demo) -> None:
         page.locator("#mission-start").click()
         sync_api.expect(page.locator("#mission-state")).to_have_attribute(
             "data-state", "running", timeout=15_000)
-        assert demo.agent.executor is not None and demo.agent.executor.state == "running"
+        ex = demo.agent.missions.executor
+        assert ex is not None and ex.state == "running"
         time.sleep(2.0)
         page.locator("#abort-btn").click()
         sync_api.expect(page.locator("#mission-result")).to_contain_text("abort",
                                                                           timeout=15_000)
         deadline = time.monotonic() + 15
-        while demo.agent.executor.state in ("running", "paused") and \
+        while demo.agent.missions.executor.state in ("running", "paused") and \
                 time.monotonic() < deadline:
             time.sleep(0.1)
-        assert demo.agent.executor.state != "running"
+        assert demo.agent.missions.executor.state != "running"
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "dashboard_real_agent.png"), full_page=True)
         browser.close()

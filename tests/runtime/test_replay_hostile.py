@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -14,15 +13,11 @@ from helpers import run_cli
 from onboard_agent.paths import PROFILES
 
 
-def run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return run_cli(*args, timeout=timeout)
-
-
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("cap") / "down"
-    res = run("sim", "--profile", "40hz", "--radar", "down", "--scene", "carpet",
-              "--seconds", "0.3", "--seed", "4", "--out", str(out))
+    res = run_cli("sim", "--profile", "40hz", "--radar", "down", "--scene", "carpet",
+                  "--seconds", "0.3", "--seed", "4", "--out", str(out), timeout=120)
     assert res.returncode == 0, res.stderr
     return out
 
@@ -36,7 +31,7 @@ def copy(capture: Path, tmp_path: Path) -> Path:
 
 def refused(folder: Path, tmp_path: Path, *words: str) -> None:
     out = tmp_path / "pred.csv"
-    res = run("replay", str(folder), "--out", str(out), timeout=30)
+    res = run_cli("replay", str(folder), "--out", str(out), timeout=30)
     assert res.returncode == 2, (res.returncode, res.stderr)
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
     for w in words:
@@ -45,7 +40,7 @@ def refused(folder: Path, tmp_path: Path, *words: str) -> None:
 
 
 def test_the_fixture_replays(copy: Path, tmp_path: Path) -> None:
-    res = run("replay", str(copy), "--out", str(tmp_path / "ok.csv"))
+    res = run_cli("replay", str(copy), "--out", str(tmp_path / "ok.csv"), timeout=120)
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cap", "ok.csv"]
 
@@ -85,8 +80,8 @@ def test_a_profile_path_in_capture_toml_is_no_path(copy: Path, tmp_path: Path) -
 def test_record_refuses_a_binary_cfg(tmp_path: Path) -> None:
     cfg = tmp_path / "bin.cfg"
     cfg.write_bytes(b"\xff\xfe\x00" * 10)
-    res = run("record", "--source", f"sim://point?cfg={cfg}", "--out", str(tmp_path / "o"),
-              "--frames", "2", timeout=60)
+    res = run_cli("record", "--source", f"sim://point?cfg={cfg}", "--out", str(tmp_path / "o"),
+                  "--frames", "2", timeout=60)
     assert res.returncode == 2 and "not UTF-8" in res.stderr, res.stderr
     assert "Traceback" not in res.stderr
     assert not (tmp_path / "o").exists()
