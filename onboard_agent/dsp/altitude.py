@@ -13,11 +13,15 @@ Definition (the fast estimator and the plain reference compute the same thing):
 4. candidates are the bins between the minimum and maximum valid altitude that are local
    maxima of ``p`` (``p[k] > p[k-1]``, ``p[k] >= p[k+1]``: the monotonic skirt of a leak
    below the window is never a peak) and rise above the sidelobe mask of the bins below the
-   window, ``mask[k] = SIDELOBE_MARGIN * max_j p[j] env(d)`` over ``j < first bin`` with
-   ``d`` the circular distance ``min(k - j, N_s - k + j)`` (the DFT wraps around),
-   ``env(d) = min(1, 1 / (pi d (d^2 - 1)))^2``, the envelope of the Hann window's power
-   response ``|sinc(d) / (1 - d^2)|^2`` at ``d`` bins from its peak (first sidelobe -31.5 dB
-   at 2.5 bins). The strongest candidate wins; parabolic interpolation of ``ln p`` around it;
+   window, ``mask[k] = SIDELOBE_MARGIN * max(max_j p[j] env(d), P env(d_0))`` over ``j <
+   first bin`` with ``d`` the circular distance ``min(k - j, N_s - k + j)`` (the DFT wraps
+   around), ``env(d) = min(1, 1 / (pi d (d^2 - 1)))^2``, the envelope of the Hann window's
+   power response ``|sinc(d) / (1 - d^2)|^2`` at ``d`` bins from its peak (first sidelobe
+   -31.5 dB at 2.5 bins); ``P`` is the total power of the bins below the window, taken as one
+   source half a bin below the window (``d_0 = min(k - first + 1/2, N_s - k - 1/2)``) within
+   its main lobe (``d_0 < 2``, else 0), since several coherent static returns can null one
+   another's sampled bins there. The strongest
+   candidate wins; parabolic interpolation of ``ln p`` around it;
 5. the floor's own extent: a rough floor seen by the wide ODS beam returns from every angle
    out to tens of degrees, so its power lies from the vertical range ``h`` outwards and the
    profile's peak sits at the slant range of the dominant angles, not at ``h`` (measured on
@@ -51,6 +55,7 @@ import numpy as np
 import scipy.fft
 
 from onboard_agent.dsp.kernels import range_power
+from onboard_agent.dsp.level import profile_noise_ln
 from onboard_agent.radar.chirp import RadarConfig
 
 MIN_ALTITUDE_M = 0.2
@@ -132,6 +137,13 @@ class AltitudeSearch:
         d = ks[None, :] - js[:, None]
         d = np.minimum(d, radar.samples - d)
         self._mask_weights = SIDELOBE_MARGIN * hann_sidelobe_envelope(d)
+        # within the main lobe (2 bins) of a source just below the window, all the power
+        # below it as one source half a bin below it: coherent leaks, DC and airframe returns
+        # can null each other's sampled bins there, so no single bin bounds their skirt
+        # (hypothesis found one reading 0.22 m, valid); beyond, the sidelobes are per bin
+        d_all = np.minimum(ks - self.first_bin + 0.5, radar.samples - ks - 0.5)
+        self._mask_all = np.where(d_all < 2.0,
+                                  SIDELOBE_MARGIN * hann_sidelobe_envelope(d_all), 0.0)
 
     def estimate(self, power: np.ndarray) -> AltitudeEstimate:
         """Altitude from the range power profile ``power[r]`` (at least ``bins_needed`` bins)."""
@@ -141,7 +153,8 @@ class AltitudeSearch:
         noise = float(np.partition(window, window.size // 2)[window.size // 2])
         if not float(window.max()) > 0.0 or not noise > 0.0:
             return invalid_altitude("no signal in the altitude range profile")
-        mask = (p[:lo, None] * self._mask_weights).max(axis=0)
+        mask = np.maximum((p[:lo, None] * self._mask_weights).max(axis=0),
+                          float(p[:lo].sum()) * self._mask_all)
         peaks = (window > p[lo - 1 : hi]) & (window >= p[lo + 1 : hi + 2]) & (window > mask)
         if not peaks.any():
             return invalid_altitude(
@@ -222,3 +235,8 @@ class AltitudeEstimator:
         spectrum = scipy.fft.fft(windowed, axis=1, overwrite_x=True)
         range_power(spectrum.view(np.float32), self._power)
         return self.search.estimate(self._power)
+
+    def noise_ln(self, loops: int) -> float:
+        """The last :meth:`estimate`'s noise floor (:func:`onboard_agent.dsp.level.profile_noise_ln`
+        of its range power profile over ``loops`` loops), ln power per loop."""
+        return profile_noise_ln(self._power, self.search.first_bin, self.search.last_bin, loops)

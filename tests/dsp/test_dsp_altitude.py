@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import profile
 from dsp_synth import Scatterer, frame_cube
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from onboard_agent.dsp import AltitudeLimits, FlowProcessor
@@ -82,6 +82,9 @@ def _leak(r1: float, a1: float, r2: float, a2: float, phase: float) -> list[Scat
 @settings(max_examples=30, deadline=None)
 @given(r1=st.floats(0.005, 0.15), a1=st.floats(300.0, 30000.0), r2=st.floats(0.005, 0.15),
        rel=st.floats(0.0, 0.5), phase=st.floats(0.0, 6.28), dc=st.floats(0.0, 2000.0))
+# found by hypothesis in a full run: the three static returns null bin 2, and bin 3 (0.234 m)
+# became a peak above the per-bin sidelobe mask (read 0.22 m, valid, 70 dB)
+@example(r1=0.0543, a1=4445.0, r2=0.1469, rel=0.357, phase=2.37, dc=1548.0)
 def test_leak_only_cube_gives_no_valid_altitude(r1: float, a1: float, r2: float, rel: float,
                                                 phase: float, dc: float) -> None:
     """Regression (issue 22): with a strong leak and no floor return the altimeter reported
