@@ -33,7 +33,8 @@ app = typer.Typer(
 # extend.
 COMMAND_MODULES: tuple[str, ...] = (
     "profiles", "groundstation", "vehicles", "mission", "px4", "record", "calibrate", "sim",
-    "train", "agent", "demo", "evaluate_ego", "bench", "bench_radar", "bench_models",
+    "train", "agent", "demo", "evaluate_ego", "evaluate_level", "bench",
+    "bench_radar", "bench_models",
 )
 
 

@@ -31,6 +31,7 @@ from onboard_agent.dsp.geometry import (
     sector_columns,
     steering,
 )
+from onboard_agent.dsp.level import FRONT_REFERENCE_COUNTS, LevelReference, map_noise_ln
 from onboard_agent.radar.chirp import C
 from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.fromcfg import window_samples
@@ -138,6 +139,20 @@ class CaponProcessor:
         a = steering(front_positions(front), self.angles_deg)
         self._quad = quadratic_form_matrix(a).astype(np.float32)
         self.stage_ns = np.zeros(len(CAPON_STAGES), dtype=np.int64)
+        self.follow_noise = False  # while the reference is measured
+        self.level_shift_ln = 0.0  # the last map's shift (dsp/level.py), ln power
+        self.level = LevelReference.measure(self._map_noise_ln,
+                                            (self.loops, FRONT_CHANNELS, self.samples),
+                                            FRONT_REFERENCE_COUNTS, front.adc_bits)
+        self.follow_noise = obstacle.level == "noise"
+        self.stage_ns[:] = 0
+
+    def _map_noise_ln(self, cube: np.ndarray) -> float:
+        """Noise floor (dsp/level.py) of the map of a valid cube, without a level shift."""
+        res = self.update(cube)
+        if res.power is None:
+            raise ValueError(f"front level reference: {res.reason}")
+        return map_noise_ln(res.power)
 
     @staticmethod
     def normalise(crop: np.ndarray) -> np.ndarray:
@@ -218,10 +233,13 @@ class CaponProcessor:
         np.log(power, out=power)
         np.negative(power, out=power)
         power -= math.log(self.loops) - self.offset  # R = X X^H / L; a served cfg's level
-        t5 = clock()
         if not np.isfinite(power).all():
             why = "front Capon spectrum is not finite (ill-conditioned covariance); skipped"
             return RangeAngleHeatmap(None, (), self.ranges_m, self.angles_deg, False, why)
+        if self.follow_noise:
+            self.level_shift_ln = self.level.shift(map_noise_ln(power))
+            power -= np.float32(self.level_shift_ln)
+        t5 = clock()
         crops = tuple(power[:, cols] for cols in self.sectors)
         t6 = clock()
         self.stage_ns[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)

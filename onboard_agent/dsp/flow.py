@@ -52,6 +52,7 @@ from onboard_agent.dsp.geometry import (
     doppler_axis_hz,
 )
 from onboard_agent.dsp.kernels import area_heatmap, beams, lag_sums, warm_up
+from onboard_agent.dsp.level import DOWN_REFERENCE_COUNTS, LevelReference
 from onboard_agent.dsp.resize import area_axis, area_weights, interval_weights
 from onboard_agent.radar.cube import RadarFrame
 from onboard_agent.radar.profile import Profile
@@ -155,12 +156,16 @@ class FlowProcessor:
         self._row_weight = w_rows[nonzero].astype(np.float32)
         self._resize_row = np.empty(2 * na, dtype=np.float32)  # area_heatmap's scratch
         self._cols_t = np.ascontiguousarray(area_weights(self.angles_deg.size, cols).T, np.float32)
-        self._clip = (np.float32(math.exp(self.lo)), np.float32(math.exp(self.hi)))
-        self._lo, self._scale = float(self.lo), 1.0 / (self.hi - self.lo)  # floats: one signature
+        self._scale = 1.0 / (self.hi - self.lo)
         self._dc_row = int(np.flatnonzero(self.dft.bins == 0)[0])
         self.altimeter = AltitudeEstimator(down, limits or AltitudeLimits())
         warm_up()  # compile the kernels now, not on the first frame in flight
         self.stage_ns = np.zeros(len(FLOW_STAGES), dtype=np.int64)
+        self.follow_noise = flow.level == "noise"
+        self.level_shift_ln = 0.0  # the last heatmap's window shift (dsp/level.py), ln power
+        self.level = LevelReference.measure(
+            self._boresight_noise_ln, (min(down.loops_per_frame, n), DOWN_CHANNELS, self.samples),
+            DOWN_REFERENCE_COUNTS, down.adc_bits)
 
     def reset(self) -> None:
         """Empty the FIFO (e.g. after a profile switch or a long gap)."""
@@ -169,6 +174,15 @@ class FlowProcessor:
     def update_frame(self, frame: RadarFrame) -> FlowHeatmap:
         """:meth:`update` on an assembled frame; frames with zero-filled bytes are gappy."""
         return self.update(frame.cube, gappy=frame.has_gaps or not frame.complete)
+
+    def _boresight_noise_ln(self, cube: np.ndarray) -> float:
+        """Noise floor (dsp/level.py) of a valid cube; the FIFO is not touched."""
+        loops = cube.shape[0]
+        bore = self._bore[:loops]
+        beams(np.ascontiguousarray(cube).view(np.float32), self._pair_a, self._pair_b, self.k,
+              self.altimeter.window, bore.view(np.float32), self._stage[:loops].view(np.float32))
+        self.altimeter.estimate(bore)
+        return self.altimeter.noise_ln(loops)
 
     def update(self, cube: np.ndarray, gappy: bool = False) -> FlowHeatmap:
         """Insert a batch of loops (complex64 (loops, 12, samples)) and compute the outputs."""
@@ -192,6 +206,8 @@ class FlowProcessor:
         self.fifo.push(self._stage[:loops].reshape(loops, 2, -1))
         t2 = clock()
         altitude = self.altimeter.estimate(bore)
+        if self.follow_noise:
+            self.level_shift_ln = self.level.shift(self.altimeter.noise_ln(loops))
         t3 = clock()
         self.stage_ns[:3] = (t1 - t0, t2 - t1, t3 - t2)
         if not self.fifo.full:
@@ -218,13 +234,15 @@ class FlowProcessor:
     def _heatmap(self) -> np.ndarray:
         """ln P clipped to the window, area-resized; the affine map to [0, 1] commutes with
         the resize (its rows sum to 1), so it runs on the small output."""
+        lo = float(self.lo + self.level_shift_ln)
+        clip_lo = np.float32(math.exp(lo))
         p = self._power
-        p[2 * self.size :] = self._clip[0]
-        np.clip(p, self._clip[0], self._clip[1], out=p)
+        p[2 * self.size :] = clip_lo
+        np.clip(p, clip_lo, np.float32(math.exp(self.hi + self.level_shift_ln)), out=p)
         np.log(p, out=p)
         out = np.empty(self.profile.heatmap_shape, dtype=np.float32)
         area_heatmap(
             p.reshape(self.size + 1, -1), self._row_ptr, self._row_index, self._row_weight,
-            self._cols_t, self._lo, self._scale, self._resize_row, out,
+            self._cols_t, lo, self._scale, self._resize_row, out,
         )
         return out

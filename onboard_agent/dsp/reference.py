@@ -29,6 +29,13 @@ from onboard_agent.dsp.geometry import (
     sector_columns,
     steering,
 )
+from onboard_agent.dsp.level import (
+    DOWN_REFERENCE_COUNTS,
+    FRONT_REFERENCE_COUNTS,
+    LevelReference,
+    map_noise_ln,
+    profile_noise_ln,
+)
 from onboard_agent.radar.profile import Profile
 
 
@@ -43,15 +50,17 @@ def area_resize(image: np.ndarray, rows: int, cols: int) -> np.ndarray:
     return np.repeat(fine, cols, axis=1).reshape(rows, cols, n_c).mean(axis=2)
 
 
-def doppler_angle_map(loops: np.ndarray, profile: Profile) -> np.ndarray:
+def doppler_angle_map(loops: np.ndarray, profile: Profile, shift_ln: float = 0.0
+                      ) -> np.ndarray:
     """Normalised, resized doppler-angle heatmaps (2, M, N) of a time-ordered FIFO.
 
-    ``loops`` is complex (fifo_loops, 12, samples), oldest loop first.
+    ``loops`` is complex (fifo_loops, 12, samples), oldest loop first; the ln-power window
+    is ``flow.log_power_range + shift_ln`` (dsp/level.py).
     """
     flow = profile.flow
     angles = angle_grid_deg(flow.theta_max_deg, flow.theta_res_deg)
     a = steering(np.arange(SUBARRAY_SIZE), angles).astype(loops.dtype)  # (angles, 4)
-    lo, hi = flow.log_power_range
+    lo, hi = (v + shift_ln for v in flow.log_power_range)
     maps = []
     for pairs in SUBARRAY_PAIRS:
         s = np.stack([loops[:, i] + loops[:, j] for i, j in pairs], axis=1)  # (loops, 4, ns)
@@ -83,6 +92,15 @@ class ReferenceFlow:
         self.size = profile.fifo_loops
         self.search = AltitudeSearch(profile.down, limits or AltitudeLimits())
         self.history = np.zeros((0, DOWN_CHANNELS, profile.down.samples), dtype=np.complex64)
+        down = profile.down
+        shape = (min(down.loops_per_frame, self.size), DOWN_CHANNELS, down.samples)
+        self.level = LevelReference.measure(self._noise_ln, shape, DOWN_REFERENCE_COUNTS,
+                                            down.adc_bits)
+
+    def _noise_ln(self, cube: np.ndarray) -> float:
+        power = altitude_power_profile(cube, self.search.bins_needed)
+        return profile_noise_ln(power, self.search.first_bin, self.search.last_bin,
+                                cube.shape[0])
 
     def update(self, cube: np.ndarray, gappy: bool = False) -> FlowHeatmap:
         samples = self.profile.down.samples
@@ -95,10 +113,13 @@ class ReferenceFlow:
         altitude: AltitudeEstimate = self.search.estimate(
             altitude_power_profile(cube, self.search.bins_needed)
         )
+        shift = 0.0
+        if self.profile.flow.level == "noise":
+            shift = self.level.shift(self._noise_ln(cube))
         if len(self.history) < self.size:
             why = f"FIFO filling: {len(self.history)} of {self.size} loops"
             return FlowHeatmap(None, altitude, False, why, len(self.history))
-        heatmap = doppler_angle_map(self.history, self.profile)
+        heatmap = doppler_angle_map(self.history, self.profile, shift)
         return FlowHeatmap(heatmap, altitude, True, "", len(self.history))
 
 
@@ -131,6 +152,23 @@ def reference_range_angle(cube: np.ndarray, profile: Profile, gappy: bool = Fals
         reason = values_problem("front", complex(cube.sum()), bool(np.any(cube)))
     if reason:
         return RangeAngleHeatmap(None, (), ranges, angles, False, reason)
+    power = capon_log_map(cube, profile)
+    if obstacle.level == "noise":
+        level = LevelReference.measure(
+            lambda c: map_noise_ln(capon_log_map(c, profile)),
+            (front.loops_per_frame, FRONT_CHANNELS, front.samples), FRONT_REFERENCE_COUNTS,
+            front.adc_bits)
+        power -= level.shift(map_noise_ln(power))
+    crops = tuple(power[:, cols] for cols in sector_columns(angles))
+    return RangeAngleHeatmap(power, crops, ranges, angles, True, "")
+
+
+def capon_log_map(cube: np.ndarray, profile: Profile) -> np.ndarray:
+    """ln Capon power (ranges, angles) of a forward cube plus ``obstacle.log_power_offset``,
+    before any level shift."""
+    front, obstacle = profile.front, profile.obstacle
+    ranges = range_bins(profile)
+    angles = angle_grid_deg(obstacle.angle_max_deg, obstacle.angle_res_deg)
     a = steering(front_positions(front), angles).astype(cube.dtype)
     if obstacle.range_rows is None:
         spectrum = np.fft.fft(cube * range_window(front.samples), axis=2)  # (loops, 8, bins)
@@ -140,6 +178,4 @@ def reference_range_angle(cube: np.ndarray, profile: Profile, gappy: bool = Fals
     for r in range(ranges.size):
         rows.append(np.log(capon_power(covariance(spectrum[:, :, r].T), a,
                                        obstacle.diagonal_loading)))
-    power = (np.asarray(rows) + obstacle.log_power_offset).astype(np.float32)
-    crops = tuple(power[:, cols] for cols in sector_columns(angles))
-    return RangeAngleHeatmap(power, crops, ranges, angles, True, "")
+    return (np.asarray(rows) + obstacle.log_power_offset).astype(np.float32)

@@ -48,7 +48,15 @@ class FlowPreprocessing(BaseModel):
     heatmap_rows: int = Field(ge=1, le=256, description="M: doppler rows after resize")
     heatmap_cols: int = Field(ge=1, le=256, description="N: angle columns after resize")
     log_power_range: tuple[StrictFloat, StrictFloat] = Field(
-        default=(10.0, 25.0), strict=False, description="fixed ln-power window mapped to [0, 1]"
+        default=(10.0, 25.0), strict=False,
+        description="ln-power window mapped to [0, 1] (where the frame's noise floor is the "
+        "reference's, see level)",
+    )
+    level: Literal["noise", "fixed"] = Field(
+        default="noise",
+        description="'noise' = the window moves with each frame's own noise floor, so the "
+        "heatmap does not depend on the absolute signal level (dsp/level.py); 'fixed' = the "
+        "paper's fixed window",
     )
     doppler_span_m_s: tuple[StrictFloat, StrictFloat] | None = Field(
         default=None, strict=False,
@@ -93,6 +101,12 @@ class ObstaclePreprocessing(BaseModel):
     angle_res_deg: float = Field(default=1.0, gt=0, le=10)
     diagonal_loading: float = Field(
         default=0.01, ge=0, le=1, description="kappa: R + kappa tr(R)/M I"
+    )
+    level: Literal["noise", "fixed"] = Field(
+        default="noise",
+        description="'noise' = the Capon map is moved so its noise floor sits at the "
+        "reference's (dsp/level.py: the collision decisions do not depend on the absolute "
+        "signal level); 'fixed' = the map as computed (plus log_power_offset)",
     )
     max_range_m: float = Field(default=3.0, gt=0, le=20, description="range bins kept, m")
     obstacle_range_m: float = Field(default=1.0, gt=0, description="'present' within this, m")

@@ -137,3 +137,13 @@ def decode_frame(raw: RawBytes, radar: RadarConfig) -> np.ndarray:
     out.real = i
     out.imag = q
     return out.reshape(shape)
+
+
+def scale_frame(raw: RawBytes, radar: RadarConfig, gain_db: float) -> bytes:
+    """The frame as the same unit would deliver it with ``gain_db`` more receive gain: every
+    I and Q code multiplied by ``10 ** (gain_db / 20)``, rounded and saturated to the
+    ``adc_bits`` range, in the same byte layout (what the level tests and ``batmobility
+    evaluate level`` feed the pipelines)."""
+    codes = _from_codes(frame_words(raw, radar), radar.adc_bits).astype(np.float32)
+    scaled = _to_codes(codes * np.float32(10.0 ** (gain_db / 20.0)), radar.adc_bits)
+    return scaled.astype("<i2").tobytes()

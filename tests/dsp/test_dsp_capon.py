@@ -84,8 +84,11 @@ def test_sector_crops() -> None:
 def test_a_mirrored_static_scene_gives_mirrored_model_input() -> None:
     """What the collision training's ``mirror`` relies on: the uniform line array maps the
     scene mirrored in azimuth to the map mirrored in angle, and the outer-side padding of the
-    crops turns a mirrored left crop into the right crop."""
+    crops turns a mirrored left crop into the right crop. The fixed level: at this test's
+    0.5-count noise (below the ADC's quantisation) the map's low quantile is the targets'
+    sidelobes, not a noise floor, and the level shift would compare two different things."""
     p = profile("40hz")
+    p = p.model_copy(update={"obstacle": p.obstacle.model_copy(update={"level": "fixed"})})
     proc = CaponProcessor(p)
 
     def batch(sign: float, seed: int) -> np.ndarray:
