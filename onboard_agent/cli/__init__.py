@@ -33,7 +33,7 @@ app = typer.Typer(
 # extend.
 COMMAND_MODULES: tuple[str, ...] = (
     "profiles", "groundstation", "vehicles", "mission", "px4", "record", "calibrate", "sim",
-    "train", "agent", "demo", "evaluate_ego", "evaluate_level", "bench",
+    "train", "agent", "demo", "evaluate_ego", "evaluate_level", "evaluate_heldout", "bench",
     "bench_radar", "bench_models",
 )
 

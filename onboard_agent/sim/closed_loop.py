@@ -7,7 +7,9 @@ extrapolated from that state (constant velocity and yaw rate, fixed roll and pit
 frame is short against the vehicle's dynamics). The world is fixed for the whole run: one
 floor surface (re-sampled around the vehicle as it travels) and one forward scene: a random
 ``layout`` placed relative to the first pose, or the ``front_scene`` given (e.g. the
-obstacles of a mission course, built from :mod:`onboard_agent.sim.scenes` parts).
+obstacles of a mission course, built from :mod:`onboard_agent.sim.scenes` parts); likewise
+a ``down_scene`` given replaces the random floor (e.g. a tilted one), and ``severity`` scales
+both radar units' channel residuals (:func:`onboard_agent.sim.adc.sample_impairments`).
 
 Live use picks scatterer counts adaptively: after every frame the render time is compared
 with ``budget_ms`` and the density of the next surface sample is scaled (within
@@ -84,11 +86,11 @@ class RadarRenderer:
 
     def __init__(self, radar: RadarConfig, role: str, scene: DownScene | FrontScene,
                  rng: np.random.Generator, min_points: int = 150,
-                 max_points: int = 2000) -> None:
+                 max_points: int = 2000, severity: float = 1.0) -> None:
         self.radar, self.role, self.scene, self.rng = radar, role, scene, rng
         self.synth = FmcwSynth(radar)
         self.adc = AdcStage(radar)
-        self.imp = sample_impairments(rng, radar)
+        self.imp = sample_impairments(rng, radar, severity)
         self.mount = motion.MOUNT_DOWN if role == "down" else motion.MOUNT_FRONT
         self.min_points, self.max_points = min_points, max_points
         self.last_ms = 0.0
@@ -121,8 +123,11 @@ class ClosedLoopRadars:
 
     def __init__(self, profile: Profile, surface: str = "carpet", layout: str = "open",
                  seed: int = 0, budget_ms: float = 6.0, min_points: int = 150,
-                 max_points: int = 2000, front_scene: FrontScene | None = None) -> None:
+                 max_points: int = 2000, front_scene: FrontScene | None = None,
+                 down_scene: DownScene | None = None, severity: float = 1.0) -> None:
         self.profile = profile
+        self.down_scene = down_scene
+        self.severity = severity
         self.rng = np.random.default_rng(seed)
         self.budget_ms = budget_ms
         self.min_points, self.max_points = min_points, max_points
@@ -141,15 +146,16 @@ class ClosedLoopRadars:
         """Raw bytes of the downward and forward frames that start at ``state.t``."""
         if self.down is None:
             p = state.position
-            scene = make_down_scene(self.surface, self.rng, self._start_points,
-                                    center=(p[0], p[1]))
+            scene = self.down_scene or make_down_scene(self.surface, self.rng,
+                                                       self._start_points, center=(p[0], p[1]))
             self.down = RadarRenderer(self.profile.down, "down", scene, self.rng,
-                                      self.min_points, self.max_points)
+                                      self.min_points, self.max_points, self.severity)
         if self.front is None:
             if self.front_scene is None:
                 start = Pose.of(Extrapolated(state, motion.MOUNT_FRONT), state.t)
                 self.front_scene = make_front_scene(self.rng, start, self.layout, n_scale=0.3)
-            self.front = RadarRenderer(self.profile.front, "front", self.front_scene, self.rng)
+            self.front = RadarRenderer(self.profile.front, "front", self.front_scene, self.rng,
+                                       severity=self.severity)
         down = self.down.render(state)
         front = self.front.render(state)
         # the down share of the budget, so that both radars together scale to meet it

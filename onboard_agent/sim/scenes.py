@@ -93,11 +93,19 @@ class DownScene:
     body: Scatterers = field(default_factory=lambda: Scatterers.empty(body=True))
     ghost_gain: float = 0.0
     occlusion: Occlusion | None = None
+    tilt_rad: float = 0.0
+    """Floor slope (rad) through the origin, rising along ``tilt_azimuth_rad`` (NED, from
+    +x toward +y); the datasets' floors are level."""
+    tilt_azimuth_rad: float = 0.0
     _patch: SampledPlane | None = None
 
     @property
     def plane(self) -> Plane:
-        return Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.surface)
+        ca, sa = math.cos(self.tilt_rad), math.sin(self.tilt_rad)
+        cp, sp = math.cos(self.tilt_azimuth_rad), math.sin(self.tilt_azimuth_rad)
+        # z down: a floor rising along the azimuth has -z growing along it
+        e1 = np.array([ca * cp, ca * sp, -sa])
+        return Plane(np.zeros(3), e1, np.array([-sp, cp, 0.0]), self.surface)
 
     def resample(self) -> None:
         """Draw a new floor sample at the next frame (e.g. after changing ``n_ground``)."""
@@ -134,14 +142,17 @@ class DownScene:
 
 
 def make_down_scene(surface: str, rng: np.random.Generator, n_ground: int = 2000,
-                    vary: bool = True, center: tuple[float, float] = (0.0, 0.0)
-                    ) -> DownScene:
+                    vary: bool = True, center: tuple[float, float] = (0.0, 0.0),
+                    clutter_objects: int | None = None) -> DownScene:
     """A random downward scene on ``surface`` (a name in SURFACES): jittered material, 0-6
-    clutter objects near ``center`` (NED x, y), airframe, ghosts, occlusion (30 %)."""
+    clutter objects (or ``clutter_objects``) near ``center`` (NED x, y), airframe, ghosts,
+    occlusion (30 %)."""
     if surface not in SURFACES:
         raise UserError(f"surface {surface!r}: unknown; known: {', '.join(SURFACES)}")
     mat = jitter(SURFACES[surface], rng) if vary else SURFACES[surface]
     k = int(rng.integers(0, 7)) if vary else 0
+    if clutter_objects is not None:
+        k = clutter_objects
     cpos = np.column_stack([
         center[0] + rng.uniform(-2.5, 2.5, k), center[1] + rng.uniform(-2.5, 2.5, k),
         -rng.uniform(0.02, 0.4, k),

@@ -1,0 +1,202 @@
+"""``batmobility evaluate held-out``: the downward estimates on physics the models were not
+trained on.
+
+Every held-out split of docs/models.md is another seed or surface of the same physics. Here
+each condition differs from the training data by construction (``CONDITIONS``: heights
+below the training range, a tilted floor, channel residuals three times the training spread,
+a cluttered floor, a floor texture outside the training jitter); every run flies the
+simulated downward radar level at a constant velocity over one held-out surface of each class
+(asphalt, foam, polished floor: the flow test split), through the byte-exact path and the
+flight pipeline: the shipped velocity (``gated``), the learned model alone (``learned``) and
+the Doppler ego-motion alone (``ego``, NaN when it declines). Per frame after the FIFO is full:
+the angular-flow error ``|v_est - v| / h`` (rad/s) and the quality the gated update sends to
+PX4. The report gives the median error per condition and floor class, and, pooled over the
+held-out conditions, the median error of the updates sent at quality >= 200 against those
+below 100.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+FLOORS: dict[str, str] = {"rough": "asphalt", "moderate": "foam", "smooth": "polished_floor"}
+SPEEDS_M_S = (0.15, 0.4)
+DIRECTIONS_DEG = (0.0, 135.0)
+ESTIMATES = ("gated", "learned", "ego")
+
+
+@dataclass(frozen=True)
+class Physics:
+    """One condition of the evaluation (units in the names)."""
+
+    description: str
+    heights_m: tuple[float, ...] = (0.6, 1.0, 2.0)
+    tilt_deg: float = 0.0
+    severity: float = 1.0
+    clutter_objects: int | None = None
+    texture_scale: float = 1.0  # Material.texture_db times this
+    exponent_scale: float = 1.0  # Material.diffuse_exp times this
+
+
+CONDITIONS: dict[str, Physics] = {
+    "nominal": Physics("as trained: level floor, 0.6 / 1 / 2 m, channel residuals 0.5 dB / 4 "
+                       "deg rms, 0-6 clutter objects, texture and exponent jitter x0.5-1.5 / "
+                       "x0.8-1.25"),
+    "low": Physics("0.3 m above the floor (training heights start at 0.4 m)", heights_m=(0.3,)),
+    "tilted": Physics("the floor tilted 10 deg (training floors are level)", tilt_deg=10.0),
+    "miscalibrated": Physics("channel residuals 3x the training spread (1.5 dB / 12 deg rms)",
+                             severity=3.0),
+    "cluttered": Physics("20 clutter objects within 2.5 m (training: 0-6)", clutter_objects=20),
+    "textured": Physics("floor texture 3x and angular exponent 0.5x the material's (outside "
+                        "the training jitter)", texture_scale=3.0, exponent_scale=0.5),
+}
+
+
+@dataclass
+class HeldOutResult:
+    """Per (condition, floor class): per-frame errors (rad/s) of each estimate, and the
+    quality sent with the gated estimate."""
+
+    errors: dict[tuple[str, str], dict[str, list[float]]] = field(default_factory=dict)
+    quality: dict[tuple[str, str], list[int]] = field(default_factory=dict)
+
+    def median(self, condition: str, estimate: str, klass: str | None = None) -> float:
+        """Median error; NaN (a declined estimate) counts as infinitely wrong."""
+        keys = [k for k in self.errors if k[0] == condition and klass in (None, k[1])]
+        e = np.concatenate([np.asarray(self.errors[k][estimate]) for k in keys])
+        return float(np.median(np.where(np.isnan(e), np.inf, e))) if e.size else math.nan
+
+    def declined(self, condition: str, estimate: str) -> float:
+        """Share of frames without an estimate."""
+        keys = [k for k in self.errors if k[0] == condition]
+        e = np.concatenate([np.asarray(self.errors[k][estimate]) for k in keys])
+        return float(np.mean(np.isnan(e)))
+
+    def by_quality(self, conditions: list[str]) -> tuple[float, float, int, int]:
+        """Median gated error at quality >= 200 and < 100 over ``conditions``, and counts."""
+        keys = [k for k in self.errors if k[0] in conditions]
+        e = np.concatenate([np.asarray(self.errors[k]["gated"]) for k in keys])
+        q = np.concatenate([np.asarray(self.quality[k]) for k in keys])
+        e = np.where(np.isnan(e), np.inf, e)
+        hi, lo = e[q >= 200], e[q < 100]
+        med = (float(np.median(hi)) if hi.size else math.nan,
+               float(np.median(lo)) if lo.size else math.nan)
+        return med[0], med[1], int(hi.size), int(lo.size)
+
+
+def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, seeds: int,
+                      progress: bool = True) -> HeldOutResult:
+    """Fly every (condition, floor, height, speed, direction, seed)."""
+    from tqdm import tqdm
+
+    from onboard_agent.dsp.ego_motion import EgoMotionEstimator
+    from onboard_agent.inference import flow_model
+    from onboard_agent.radar.cube import CubeAssembler
+    from onboard_agent.radar.profile import load_profile
+    from onboard_agent.runtime.pipeline import DownwardPipeline
+    from onboard_agent.sim.closed_loop import ClosedLoopRadars
+    from onboard_agent.sim.scenes import make_down_scene
+    from onboard_agent.sim.vehicle import TrueState
+
+    prof = load_profile(profile_name)
+    gated, learned = prof.with_velocity("gated"), prof.with_velocity("learned")
+    model = flow_model(prof)
+    period = prof.down.frame_period_ms / 1000
+    skip = math.ceil(prof.fifo_loops / prof.down.loops_per_frame)
+    runs = [(c, k, h, s, d, seed) for c in conditions for k in FLOORS
+            for h in CONDITIONS[c].heights_m for s in SPEEDS_M_S for d in DIRECTIONS_DEG
+            for seed in range(seeds)]
+    out = HeldOutResult()
+    for i, (cond, klass, h, speed, direction, seed) in enumerate(
+            tqdm(runs, desc="held-out runs", unit="run", disable=not progress)):
+        phys = CONDITIONS[cond]
+        rng = np.random.default_rng([seed, i])
+        scene = make_down_scene(FLOORS[klass], rng, 400, clutter_objects=phys.clutter_objects)
+        scene.surface = replace(scene.surface,
+                                texture_db=scene.surface.texture_db * phys.texture_scale,
+                                diffuse_exp=scene.surface.diffuse_exp * phys.exponent_scale)
+        scene.tilt_rad = math.radians(phys.tilt_deg)
+        scene.tilt_azimuth_rad = float(rng.uniform(0, 2 * math.pi))
+        world = ClosedLoopRadars(prof, FLOORS[klass], "open", seed=10_000 + i, budget_ms=0.0,
+                                 down_scene=scene, severity=phys.severity)
+        a = math.radians(direction)
+        vx, vy = speed * math.cos(a), speed * math.sin(a)
+        pipes = (DownwardPipeline(gated, model), DownwardPipeline(learned, model))
+        ego, asm = EgoMotionEstimator(prof.down), CubeAssembler(prof.down)
+        errs = out.errors.setdefault((cond, klass), {e: [] for e in ESTIMATES})
+        quality = out.quality.setdefault((cond, klass), [])
+        for k in range(frames + skip):
+            t = k * period
+            state = TrueState(t, (vx * t, vy * t, -h), (vx, vy, 0.0), 0.0, 0.0, 0.0, 0.0, True)
+            frame = asm.frame(world.step(state)[0], k)
+            ups = [p.process(frame) for p in pipes]
+            alt = ups[0].altitude if math.isfinite(ups[0].altitude) else None
+            e = ego.estimate_frame(frame, alt)
+            if k < skip:
+                continue
+            estimates = [(ups[0].vx, ups[0].vy), (ups[1].vx, ups[1].vy), (e.vx, e.vy)]
+            for name, (ex, ey) in zip(ESTIMATES, estimates, strict=True):
+                errs[name].append(math.hypot(ex - vx, ey - vy) / h)
+            quality.append(ups[0].quality)
+    return out
+
+
+def format_report(res: HeldOutResult, conditions: list[str]) -> str:
+    """Markdown: median error (rad/s) per condition and estimate, per class for gated."""
+    lines = ["| condition | gated | learned | ego | ego declined | gated rough | gated "
+             "moderate | gated smooth | learned rough | learned moderate | learned smooth |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in conditions:
+        cells = [f"{res.median(c, e):.3f}" for e in ESTIMATES]
+        cells.append(f"{res.declined(c, 'ego'):.0%}")
+        cells += [f"{res.median(c, 'gated', k):.3f}" for k in FLOORS]
+        cells += [f"{res.median(c, 'learned', k):.3f}" for k in FLOORS]
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    held = [c for c in conditions if c != "nominal"] or conditions
+    hi, lo, n_hi, n_lo = res.by_quality(held)
+    lines.append(f"\nheld-out conditions pooled: gated error {hi:.3f} rad/s at quality >= 200 "
+                 f"({n_hi} updates), {lo:.3f} below 100 ({n_lo} updates)")
+    return "\n".join(lines)
+
+
+def held_out_command(
+    profile: Annotated[str, typer.Option("--profile", "-p", help="profile name")] = "40hz",
+    condition: Annotated[list[str] | None, typer.Option(
+        "--condition", "-c", help=f"condition(s) (repeatable; default all: "
+        f"{', '.join(CONDITIONS)})")] = None,
+    frames: Annotated[int, typer.Option(min=1, help="scored frames per run")] = 8,
+    seeds: Annotated[int, typer.Option(min=1, help="scenes per run setting")] = 1,
+    out: Annotated[Path | None, typer.Option(help="also write the medians as JSON")] = None,
+) -> None:
+    """Downward angular-flow error of the shipped (gated), learned and ego-motion estimates
+    on physics never in the training data, against the nominal (trained) physics: held-out
+    surfaces (asphalt, foam, polished floor) at 0.15 and 0.4 m/s, under each condition."""
+    from onboard_agent.errors import UserError
+    from onboard_agent.runtime.pipeline import single_threaded_blas
+
+    chosen = condition or list(CONDITIONS)
+    unknown = [c for c in chosen if c not in CONDITIONS]
+    if unknown:
+        raise UserError(f"--condition {', '.join(unknown)}: unknown; known: "
+                        f"{', '.join(CONDITIONS)}")
+    single_threaded_blas()
+    res = evaluate_held_out(profile, chosen, frames, seeds)
+    for c in chosen:
+        typer.echo(f"{c}: {CONDITIONS[c].description}")
+    typer.echo(format_report(res, chosen))
+    if out is not None:
+        data = {c: {e: res.median(c, e) for e in ESTIMATES} for c in chosen}
+        out.write_text(json.dumps(data, indent=1))
+
+
+def register(app: typer.Typer) -> None:
+    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
+    assert group is not None, "the train module registers the evaluate group first"
+    group.command("held-out")(held_out_command)
