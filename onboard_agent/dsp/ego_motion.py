@@ -110,6 +110,7 @@ of the weights and floors the residual of the standard error.
     iterations: int = 12
     pitch_half_wavelengths: float = 1.0
     floor_margin_bins: int = 2
+    ghost_margin_bins: int = 2
     refine_iterations: int = 4
 
     def __post_init__(self) -> None:
@@ -490,9 +491,11 @@ class EgoMotionEstimator:
     """Doppler ego-motion of one downward radar (module docstring); buffers reused.
 
     ``estimate(cube, altitude_m=None)``: one frame (complex64 (loops, 12, samples)); with a
-    valid altitude, range bins more than ``floor_margin_bins`` below it are not candidates
-    (airframe, leakage). Never raises on a bad frame. ``stage_ns``: the duration of each
-    stage of the last call (:data:`EGO_STAGES`, ns).
+    valid altitude ``h``, range bins more than ``floor_margin_bins`` below it (airframe,
+    leakage) and beyond ``2 h`` less ``ghost_margin_bins`` (the floor-airframe-floor
+    multipath, at twice the range with twice the doppler) are not candidates. Never raises
+    on a bad frame. ``stage_ns``: the duration of each stage of the last call
+    (:data:`EGO_STAGES`, ns).
     """
 
     def __init__(self, radar: RadarConfig, config: EgoMotionConfig | None = None) -> None:
@@ -564,10 +567,11 @@ class EgoMotionEstimator:
         spec = self._spec
         real_rows_spectrum(self._real, rows.half, rows.mirrored,
                            spec.view(np.float32).reshape(self.loops, -1))
-        min_bin = 0
+        min_bin, ghost_free_m = 0, math.inf
         if altitude_m is not None and math.isfinite(altitude_m):
             below = int(np.searchsorted(self.range_m, altitude_m - cfg.floor_margin_bins * self.dr))
             min_bin = min(below, self.bins.size - 1)
+            ghost_free_m = 2.0 * altitude_m - cfg.ghost_margin_bins * self.dr
         t3 = clock()
         xa, xb, ya, yb = self._pairs
         width = self.bins.size - min_bin
@@ -578,11 +582,36 @@ class EgoMotionEstimator:
                       self._u, self._f, self._r, self._pos_cols, self._pos_rows,
                       cfg.refine_iterations)
         u, vr = self._u[:n], self._f[:n] * self.v_scale
+        ranges = self.range_m[self._r[:n]]
+        direct = self._direct_cells(u, vr, ranges, ghost_free_m)
+        if direct is not None:
+            u, vr, ranges = u[direct], vr[direct], ranges[direct]
+            n = int(direct.sum())
         robust_fit(u, -vr, cfg.iterations, cfg.min_scale_m_s, cfg.oblique, self._w[:n],
                    self._fit)
         t4 = clock()
         self.stage_ns[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3)
-        return self._result(n, u.copy(), vr.copy(), self._w[:n] > 0, self.range_m[self._r[:n]])
+        return self._result(n, u.copy(), vr.copy(), self._w[:n] > 0, ranges)
+
+    def _direct_cells(self, u: np.ndarray, vr: np.ndarray, ranges: np.ndarray,
+                      ghost_free_m: float) -> np.ndarray | None:
+        """Which cells are the floor's direct returns, not the floor-airframe-floor ghost:
+        the ghost of a floor point appears at twice its range with twice its doppler, so
+        the cells nearer than ``ghost_free_m`` (2 h less a margin) have none. A fit to those
+        predicts every cell's direct ``-v_r``; a cell beyond that is kept when its ``-v_r``
+        lies nearer the prediction than twice it. None: no cell lies beyond, or too few lie
+        nearer to fit (then all are used)."""
+        cfg = self.config
+        near = ranges <= ghost_free_m
+        if near.all() or int(near.sum()) < cfg.min_inliers:
+            return None
+        k = int(near.sum())
+        robust_fit(u[near], -vr[near], cfg.iterations, cfg.min_scale_m_s, cfg.oblique,
+                   self._w[:k], self._fit)
+        if self._fit[8] == 0.0:
+            return None
+        predicted = u @ self._fit[:3]
+        return near | (np.abs(-vr - predicted) <= np.abs(-vr - 2.0 * predicted))
 
     def _result(self, n: int, u: np.ndarray, vr: np.ndarray, inlier: np.ndarray,
                 ranges: np.ndarray) -> EgoMotionEstimate:

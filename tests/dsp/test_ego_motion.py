@@ -257,3 +257,31 @@ def test_low_speed_scale_and_off_axis_direction(floor: str) -> None:
             cross.append((-r.vx * v[1] + r.vy * v[0]) / speed**2)
     assert abs(np.median(scales) - 1.0) < 0.035, scales
     assert abs(np.median(cross)) < 0.115, cross
+
+
+def test_the_floor_airframe_ghost_does_not_inflate_the_speed_at_low_height() -> None:
+    """The floor-airframe-floor multipath appears at twice a floor point's range with twice
+    its doppler; at 0.3 m it shares the floor's range bins and, as inliers of the fit, made
+    the speed read 4.5 % fast over asphalt (median error 0.024 m/s at 0.4 m/s). Cells beyond
+    2 h that are ghosts of the near fit are dropped."""
+    from onboard_agent.sim.scenes import make_down_scene
+
+    est = estimator()
+    period = PROFILE.down.frame_period_ms / 1000
+    scales, errs = [], []
+    for seed in range(4):
+        scene = make_down_scene("asphalt", np.random.default_rng(seed), 400)
+        scene.ghost_gain = 0.4  # the training scenes draw 0.1-0.5
+        world = ClosedLoopRadars(PROFILE, "asphalt", "open", seed=seed, budget_ms=0.0,
+                                 down_scene=scene)
+        asm = CubeAssembler(RADAR)
+        for k in range(6):
+            t = k * period
+            state = TrueState(t, (0.4 * t, 0.0, -0.3), (0.4, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0,
+                              True)
+            e = est.estimate_frame(asm.frame(world.step(state)[0], k), 0.3)
+            assert e.valid, e.reason
+            scales.append(e.vx / 0.4)
+            errs.append(math.hypot(e.vx - 0.4, e.vy))
+    assert abs(np.median(scales) - 1.0) < 0.03, np.median(scales)
+    assert np.median(errs) < 0.018, np.median(errs)
