@@ -100,6 +100,8 @@ class SimVehicleConfig(BaseModel):
     )
     accel_noise_m_s2: float = Field(default=0.1, ge=0, le=5,
                                     description="accelerometer white noise per sample (SIH's)")
+    gyro_noise_rad_s: float = Field(default=0.01, ge=0, le=1,
+                                    description="gyro white noise per sample (SIH's)")
     baro_offset_m: float = Field(
         default=-0.10, ge=-5, le=5, description="local z at rest on the ground (PX4 SITL: -0.10)"
     )
@@ -179,7 +181,8 @@ class SimVehicle:
         self.thrust = 0.0
         c = self.config
         self.est = Estimator(self.params, c.accel_bias_xy, c.accel_noise_m_s2,
-                             c.baro_offset_m, c.baro_walk_m_per_sqrt_s, c.seed)
+                             c.baro_offset_m, c.baro_walk_m_per_sqrt_s, c.seed,
+                             c.gyro_noise_rad_s)
         self.land = LandDetector(self.params)
         self._vthrust = VerticalThrust(self.params, c.max_accel_z)
         self._t_dist_msg = -math.inf

@@ -2,14 +2,26 @@
 
 Not EKF2's mathematics, its observable behaviour (PX4 parameters in brackets):
 
-- Horizontal velocity: IMU prediction (true acceleration + a constant accelerometer bias +
-  white noise of ``accel_noise`` per sample, as SIH's IMU; variance growing with
-  EKF2_ACC_NOISE squared per second), corrected by optical flow with a per-axis Kalman
-  gain. Flow noise comes from the quality as EKF2 maps it (EKF2_OF_N_MIN at 255,
-  EKF2_OF_N_MAX at EKF2_OF_QMIN), innovations beyond EKF2_OF_GATE sigmas are rejected (after
-  1 s without fusion EKF2 resets to the flow instead), flow faster than SENS_FLOW_MAXR or
-  outside SENS_FLOW_MINHGT..MAXHGT is not fused, quality below EKF2_OF_QMIN (on the ground
-  EKF2_OF_QMIN_GND) is not fused.
+- Horizontal velocity: EKF2's horizontal channel per axis (north, east) as a three-state
+  Kalman filter, :class:`HorizontalAxis`: velocity, tilt (the gravity it projects into that
+  axis) and accelerometer bias. The IMU prediction integrates the true acceleration + a
+  constant accelerometer bias + white noise of ``accel_noise`` per sample (SIH's IMU), plus
+  gravity through the tilt estimate's error, which random-walks with SIH's gyro noise
+  (``gyro_noise`` per sample) and takes the filter's corrections. The covariance grows as
+  EKF2's does at each EKF2_PREDICT_US step: (EKF2_ACC_NOISE x dt)^2 on velocity,
+  (EKF2_GYR_NOISE x dt)^2 on tilt, (EKF2_ACC_B_NOISE x dt)^2 on the bias, with the tilt
+  coupling g x dt. Flow (only flow while in the air: EKF2's gravity fusion stops while a
+  horizontal aiding source is active) is shared between the three states by that
+  covariance, so EKF2 explains part of every flow innovation as tilt or bias, and an error
+  there keeps pushing the velocity estimate for seconds: the estimate's error is a slow
+  random walk of a few mm/s, not the flow's white noise. On the ground (landed) EKF2's
+  zero-velocity update (v = 0, sigma 0.2 m/s every 0.2 s) and gravity fusion (the
+  accelerometer's horizontal reading, EKF2_GRAV_NOISE) align tilt against bias, and the
+  reported velocity is zero. Flow noise comes from the quality as EKF2 maps it
+  (EKF2_OF_N_MIN at 255, EKF2_OF_N_MAX at EKF2_OF_QMIN), innovations beyond EKF2_OF_GATE
+  sigmas are rejected (after 1 s without fusion EKF2 resets to the flow instead), flow
+  faster than SENS_FLOW_MAXR or outside SENS_FLOW_MINHGT..MAXHGT is not fused, quality
+  below EKF2_OF_QMIN (on the ground EKF2_OF_QMIN_GND) is not fused.
 - Delay: EKF2 fuses every measurement against the state at the time it says the
   measurement was taken: a flow sample at ``arrival - integration / 2 - EKF2_OF_DELAY``, a
   range at ``arrival - EKF2_RNG_DELAY``. The innovation is formed against the buffered state
@@ -36,6 +48,60 @@ from typing import Any
 import numpy as np
 
 HISTORY_S = 0.5  # buffered state, s: longer than any fusion delay (EKF2_DELAY_MAX)
+G = 9.80665
+ZVU_SIGMA_M_S = 0.2  # EKF2's zero-velocity update at rest once tilt-aligned (ZeroVelocityUpdate)
+ZVU_PERIOD_S = 0.2
+
+
+class HorizontalAxis:
+    """One horizontal axis of EKF2: states velocity ``v`` (m/s), tilt ``tilt`` (rad, the
+    attitude estimate's lean into this axis) and accelerometer bias ``bias`` (m/s^2), with
+    their 3 x 3 covariance ``P``. ``tilt_err`` is the tilt estimate's true error (rad): it
+    projects gravity into the velocity prediction exactly as a wrong attitude does in EKF2.
+    """
+
+    def __init__(self, tilt_var: float, bias_var: float, vel_var: float) -> None:
+        self.v = 0.0
+        self.tilt_err = 0.0
+        self.bias = 0.0
+        self.P = [[vel_var, 0.0, 0.0], [0.0, tilt_var, 0.0], [0.0, 0.0, bias_var]]
+
+    def predict_state(self, accel_meas: float, dt: float) -> None:
+        """Integrate the IMU: measured acceleration + gravity through the tilt error - bias."""
+        self.v += (accel_meas + G * self.tilt_err - self.bias) * dt
+
+    def predict_covariance(self, dt: float, q_vel: float, q_tilt: float, q_bias: float,
+                           bias_cap: float) -> None:
+        """P = F P F' + Q with F = [[1, g dt, -dt], [0, 1, 0], [0, 0, 1]] (EKF2's
+        PredictCovariance restricted to these states); the bias noise is added only while
+        its variance is below ``bias_cap`` (EKF2: the accelerometer noise variance)."""
+        P = self.P
+        a, b = G * dt, -dt
+        r0 = [P[0][j] + a * P[1][j] + b * P[2][j] for j in range(3)]  # (F P) row 0
+        n00 = r0[0] + a * r0[1] + b * r0[2]
+        n01 = r0[1]
+        n02 = r0[2]
+        P[0][0], P[0][1], P[0][2] = n00 + q_vel, n01 + 0.0, n02
+        P[1][0], P[2][0] = P[0][1], P[0][2]
+        P[1][1] += q_tilt
+        if P[2][2] < bias_cap:
+            P[2][2] += q_bias
+
+    def fuse(self, innovation: float, obs_var: float, h: tuple[float, float, float]) -> None:
+        """Kalman update of (v, tilt, bias) for one scalar observation ``h . x``."""
+        P = self.P
+        ph = [sum(P[i][j] * h[j] for j in range(3)) for i in range(3)]
+        s = sum(h[i] * ph[i] for i in range(3)) + obs_var
+        k = [x / s for x in ph]
+        self.v += k[0] * innovation
+        self.tilt_err += k[1] * innovation
+        self.bias += k[2] * innovation
+        for i in range(3):
+            for j in range(3):
+                P[i][j] -= k[i] * ph[j]
+        for i in range(3):
+            for j in range(i):
+                P[i][j] = P[j][i] = 0.5 * (P[i][j] + P[j][i])
 
 
 @dataclass(frozen=True)
@@ -56,17 +122,25 @@ class Estimator:
 
     def __init__(self, params: dict[str, tuple[float, int]], accel_bias_xy: tuple[float, float],
                  accel_noise: float, baro_offset_m: float, baro_walk_m_per_sqrt_s: float,
-                 seed: int = 0) -> None:
+                 seed: int = 0, gyro_noise: float = 0.01) -> None:
         self.params = params
         self.bias = accel_bias_xy
         self.accel_noise = accel_noise
+        self.gyro_noise = gyro_noise
         self.baro_offset_m = baro_offset_m
         self.baro_walk = baro_walk_m_per_sqrt_s
         self.rng = np.random.default_rng(seed)
         self.vn = self.ve = self.vd = 0.0
         self.pn = self.pe = 0.0
+        # EKF2's initial uncertainties: EKF2_ANGERR_INIT 0.1 rad, EKF2_ABIAS_INIT 0.2 m/s^2;
+        # the initial levelling explains the accelerometer's reading (incl. its bias)
+        self.axes = (HorizontalAxis(0.1 ** 2, 0.2 ** 2, 0.25),
+                     HorizontalAxis(0.1 ** 2, 0.2 ** 2, 0.25))
+        for ax, b in zip(self.axes, accel_bias_xy, strict=True):
+            ax.tilt_err = -b / G
+        self._t_cov = 0.0
+        self._t_zvu = -math.inf
         self.pd = baro_offset_m
-        self.p_var = 1.0  # horizontal velocity variance, (m/s)^2
         self.flow_samples = 0
         self.t_flow_msg = -math.inf
         self.t_flow_fused = -math.inf
@@ -82,6 +156,11 @@ class Estimator:
 
     def p(self, name: str) -> float:
         return self.params[name][0]
+
+    @property
+    def p_var(self) -> float:
+        """Horizontal velocity variance, (m/s)^2 (the mean of the two axes)."""
+        return 0.5 * (self.axes[0].P[0][0] + self.axes[1].P[0][0])
 
     # ---- queries ------------------------------------------------------------------------
     @property
@@ -106,16 +185,32 @@ class Estimator:
                 true_pd: float, landed: bool) -> None:
         """Advance to ``t`` with the true NED acceleration (m/s^2) and true z (m)."""
         self._t = t
-        bn, be = self.bias
+        noise = self.rng.standard_normal(5)
+        an, ae, nd = self.accel_noise * noise[:3]
+        for k, ax in enumerate(self.axes):
+            ax.tilt_err += self.gyro_noise * float(noise[3 + k]) * dt  # SIH's gyro noise
+            ax.predict_state(accel[k] + self.bias[k] + (an, ae)[k], 0.0 if landed else dt)
+        ekf_dt = self.p("EKF2_PREDICT_US") * 1e-6
+        if t - self._t_cov >= ekf_dt:
+            self._t_cov = t
+            q_vel = (self.p("EKF2_ACC_NOISE") * ekf_dt) ** 2
+            q_tilt = (self.p("EKF2_GYR_NOISE") * ekf_dt) ** 2
+            q_bias = (self.p("EKF2_ACC_B_NOISE") * ekf_dt) ** 2
+            cap = self.p("EKF2_ACC_NOISE") ** 2
+            for ax in self.axes:
+                ax.predict_covariance(ekf_dt, q_vel, q_tilt, q_bias, cap)
+                if landed:  # gravity fusion: the accelerometer's horizontal reading explained
+                    grav = (G * self.p("EKF2_GRAV_NOISE")) ** 2
+                    ax.fuse(-(G * ax.tilt_err - ax.bias), grav, (0.0, G, -1.0))
         if landed:
-            self.vn = self.ve = self.vd = 0.0  # zero-velocity / fake-position fusion
-            self.p_var = min(self.p_var, 0.01)
+            if t - self._t_zvu >= ZVU_PERIOD_S:  # EKF2's zero-velocity update at rest
+                self._t_zvu = t
+                for ax in self.axes:
+                    ax.fuse(-ax.v, ZVU_SIGMA_M_S ** 2, (1.0, 0.0, 0.0))
+            self.vn = self.ve = self.vd = 0.0
         else:
-            nn, ne, nd = self.accel_noise * self.rng.standard_normal(3)
-            self.vn += (accel[0] + bn + nn) * dt
-            self.ve += (accel[1] + be + ne) * dt
+            self.vn, self.ve = self.axes[0].v, self.axes[1].v
             self.vd += (accel[2] + nd) * dt
-            self.p_var += self.p("EKF2_ACC_NOISE") ** 2 * dt
         self.pn += self.vn * dt
         self.pe += self.ve * dt
         self.pd += self.vd * dt
@@ -195,17 +290,22 @@ class Estimator:
         n_min, n_max = self.p("EKF2_OF_N_MIN"), self.p("EKF2_OF_N_MAX")
         w = min(max((m.quality - qmin) / max(255 - qmin, 1), 0.0), 1.0)
         sigma_v = (n_max + (n_min - n_max) * w) * r
-        s_var = self.p_var + sigma_v * sigma_v
+        r_var = sigma_v * sigma_v
         vn_then, ve_then, _ = self._at(t - dt / 2 - self.p("EKF2_OF_DELAY") * 1e-3)
-        inn_n, inn_e = mn - vn_then, me - ve_then
+        inn = (mn - vn_then, me - ve_then)
         gate = self.p("EKF2_OF_GATE")
-        if max(inn_n * inn_n, inn_e * inn_e) > gate * gate * s_var:
+        if any(i * i > gate * gate * (ax.P[0][0] + r_var)
+               for i, ax in zip(inn, self.axes, strict=True)):
             if t - self.t_flow_fused < 1.0:
                 return False  # gated
-            inn_n, inn_e = mn - self.vn, me - self.ve  # reset to the flow
-        k = self.p_var / s_var
-        self.vn += k * inn_n
-        self.ve += k * inn_e
-        self.p_var *= 1.0 - k
+            for ax, mv in zip(self.axes, (mn, me), strict=True):  # reset the velocity to the flow
+                ax.v = mv
+                ax.P[0][0], ax.P[0][1], ax.P[0][2] = r_var, 0.0, 0.0
+                ax.P[1][0] = ax.P[2][0] = 0.0
+            inn = (0.0, 0.0)
+        for ax, i in zip(self.axes, inn, strict=True):
+            ax.fuse(i, r_var, (1.0, 0.0, 0.0))
+        if not landed:
+            self.vn, self.ve = self.axes[0].v, self.axes[1].v
         self.t_flow_fused = t
         return True
