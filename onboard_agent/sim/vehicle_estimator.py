@@ -197,11 +197,11 @@ class Estimator:
             q_tilt = (self.p("EKF2_GYR_NOISE") * ekf_dt) ** 2
             q_bias = (self.p("EKF2_ACC_B_NOISE") * ekf_dt) ** 2
             cap = self.p("EKF2_ACC_NOISE") ** 2
-            for ax in self.axes:
+            for ax, b_true in zip(self.axes, self.bias, strict=True):
                 ax.predict_covariance(ekf_dt, q_vel, q_tilt, q_bias, cap)
                 if landed:  # gravity fusion: the accelerometer's horizontal reading explained
                     grav = (G * self.p("EKF2_GRAV_NOISE")) ** 2
-                    ax.fuse(-(G * ax.tilt_err - ax.bias), grav, (0.0, G, -1.0))
+                    ax.fuse(-(b_true + G * ax.tilt_err - ax.bias), grav, (0.0, G, -1.0))
         if landed:
             if t - self._t_zvu >= ZVU_PERIOD_S:  # EKF2's zero-velocity update at rest
                 self._t_zvu = t
