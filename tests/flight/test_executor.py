@@ -21,7 +21,10 @@ def _mission(*steps: dict):
         {"type": "takeoff", "altitude_m": 1.0}, *steps, {"type": "land"}]}, "test", 1.84)
 
 
-def test_pause_resume_keeps_the_planned_distance() -> None:
+def _velocity_leg(pause: bool) -> tuple[float, dict[str, float], list[str]]:
+    """Fly take-off, a 4 s leg at 0.4 m/s and land; return the distance the leg flew (the
+    furthest true x minus the true x when the leg started, so the take-off's drift does not
+    count), the pause marks and the event kinds."""
     clock = ScaledClock(SCALE)
     run = SimRun(_mission({"type": "velocity", "vx": 0.4, "duration_s": 4}), 40.0, clock)
     marks: dict[str, float] = {}
@@ -39,15 +42,26 @@ def test_pause_resume_keeps_the_planned_distance() -> None:
 
     def on_event(e: MissionEvent) -> None:
         if e.kind == "step" and e.step == 1:
-            threading.Thread(target=control, daemon=True).start()
+            marks["start"] = run.vehicle.truth().position[0]
+            if pause:
+                threading.Thread(target=control, daemon=True).start()
 
     r = run.run(on_event, timeout_s=120)
     assert r.state == "finished"
-    kinds = [e.kind for e in r.events]
+    return max(t.position[0] for t in r.track) - marks["start"], marks, [e.kind for e in r.events]
+
+
+def test_pause_resume_keeps_the_planned_distance() -> None:
+    # The same leg without a pause is the reference: PX4's PI velocity loop (MPC_XY_VEL_*)
+    # overshoots a velocity step, so a 4 s leg at 0.4 m/s flies about 1.8 m, not 1.6 m
+    reference, _, _ = _velocity_leg(pause=False)
+    assert reference == pytest.approx(1.6, rel=0.2)
+    flown, marks, kinds = _velocity_leg(pause=True)
     assert kinds.index("paused") < kinds.index("resumed")
     assert abs(marks["x1"] - marks["x0"]) < 0.05  # held position while paused
-    # the 4 s leg still flew its full 1.6 m: paused time did not count
-    assert max(t.position[0] for t in r.track) == pytest.approx(1.6, abs=0.15)
+    # the 4 s leg still flew its full distance: paused time did not count (a leg that counted
+    # it would stop after 1.5 s, about 0.7 m; one that restarted would fly about 2.5 m)
+    assert flown == pytest.approx(reference, abs=0.1)
 
 
 def test_abort_hands_landing_to_px4() -> None:
