@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from onboard_agent.flight.clock import WallClock
+from onboard_agent.flight.params import recommended_for_rate
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
@@ -247,7 +248,10 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     vehicle: SimVehicle | None = None
     hil: HilTruth | None = None
     if px4_truth is None:
-        vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock())
+        # the parameters `batmobility px4 params --apply` writes to a real PX4 (and that the
+        # SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2 settings
+        px4_params = {prm.name: prm.value for prm in recommended_for_rate(prof.update_rate_hz)}
+        vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock(), params=px4_params)
         vehicle.on_step(log.record)
         vehicle.start()
         truth = vehicle.truth

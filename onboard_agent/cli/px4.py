@@ -9,9 +9,8 @@ from typing import Annotated
 import typer
 
 from onboard_agent.errors import UserError
-from onboard_agent.flight.flow import FlowLimits
 from onboard_agent.flight.link import LinkConfig, MavLink
-from onboard_agent.flight.params import ParamClient, recommended_params
+from onboard_agent.flight.params import ParamClient, recommended_for_rate
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.tomlio import load_model
 
@@ -29,10 +28,7 @@ def params(
 ) -> None:
     """Print the parameters (name, value, why); with --apply, write and verify each."""
     p = load_profile(profile)
-    lim = FlowLimits()
-    latency = latency_ms if latency_ms >= 0 else 1000.0 / p.update_rate_hz
-    plist = recommended_params(lim.min_distance_m, lim.max_distance_m, lim.max_flow_rad_s,
-                               latency)
+    plist = recommended_for_rate(p.update_rate_hz, latency_ms)
     if not apply:
         for prm in plist:
             reboot = "  (reboot)" if prm.reboot else ""

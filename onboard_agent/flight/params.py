@@ -92,6 +92,18 @@ def recommended_params(
     ]
 
 
+def recommended_for_rate(update_rate_hz: float, latency_ms: float = -1.0) -> list[Param]:
+    """:func:`recommended_params` for the radar's limits (:class:`FlowLimits`) at a profile's
+    frame rate; the latency defaults to one frame period (what ``batmobility px4 params``
+    writes, and what the built-in simulated PX4 is given)."""
+    from onboard_agent.flight.flow import FlowLimits
+
+    lim = FlowLimits()
+    latency = latency_ms if latency_ms >= 0 else 1000.0 / update_rate_hz
+    return recommended_params(lim.min_distance_m, lim.max_distance_m, lim.max_flow_rad_s,
+                              latency)
+
+
 class ParamClient:
     """PARAM_SET / PARAM_REQUEST_READ with PARAM_VALUE confirmation over a link."""
 
