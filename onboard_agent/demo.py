@@ -251,7 +251,10 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
         # the parameters `batmobility px4 params --apply` writes to a real PX4 (and that the
         # SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2 settings
         px4_params = {prm.name: prm.value for prm in recommended_for_rate(prof.update_rate_hz)}
-        vehicle = SimVehicle(SimVehicleConfig(listen_port=0), WallClock(), params=px4_params)
+        # at PX4's default SITL home (47.398 N, 8.546 E, declination about 3.3 deg east), which
+        # EKF2 without GPS does not know (EKF2_MAG_DECL 0): SITL's heading ran 3-4 deg off
+        vehicle = SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=3.3),
+                             WallClock(), params=px4_params)
         vehicle.on_step(log.record)
         vehicle.start()
         truth = vehicle.truth

@@ -108,6 +108,10 @@ class SimVehicleConfig(BaseModel):
     baro_walk_m_per_sqrt_s: float = Field(default=0.002, ge=0, le=0.1,
                                            description="baro height random walk, m/sqrt(s)")
     seed: int = Field(default=0, ge=0, description="the baro random walk's seed")
+    mag_declination_deg: float = Field(
+        default=0.0, ge=-30, le=30,
+        description="the site's magnetic declination, deg east; EKF2's heading is off by "
+                    "EKF2_MAG_DECL minus this (no GPS: EKF2 cannot look it up)")
     battery_drain_pct_s: float = Field(default=0.05, ge=0, le=10)
 
 
@@ -450,8 +454,8 @@ class SimVehicle:
         if not all(math.isfinite(x) for x in vals):
             return
         vx, vy, vz, rate = vals
-        if m.coordinate_frame == px4.FRAME_BODY_NED:
-            c, s = math.cos(self.yaw), math.sin(self.yaw)
+        if m.coordinate_frame == px4.FRAME_BODY_NED:  # rotated by PX4's estimated yaw
+            c, s = math.cos(self.yaw + self.yaw_error), math.sin(self.yaw + self.yaw_error)
             vx, vy = c * vx - s * vy, s * vx + c * vy
         vmax = self.param("MPC_XY_VEL_MAX")
         h = math.hypot(vx, vy)
@@ -460,8 +464,20 @@ class SimVehicle:
         self._sp = (vx, vy, vz, rate)
         self._t_sp = self._t
 
+    @property
+    def yaw_error(self) -> float:
+        """EKF2's heading error (rad): from the magnetometer, referenced to EKF2_MAG_DECL
+        instead of the site's declination. The whole estimate (velocity, position, the
+        reported yaw) lives in a frame rotated by it, as on PX4."""
+        return math.radians(self.param("EKF2_MAG_DECL") - self.config.mag_declination_deg)
+
+    def _to_estimate_frame(self, n: float, e: float, sign: float = 1.0) -> tuple[float, float]:
+        c, s = math.cos(sign * self.yaw_error), math.sin(sign * self.yaw_error)
+        return c * n - s * e, s * n + c * e
+
     def _attitude(self) -> Attitude:
-        return Attitude(self._truth.roll, self._truth.pitch, self.yaw)
+        """The attitude EKF2 estimates (true roll and pitch, its yaw)."""
+        return Attitude(self._truth.roll, self._truth.pitch, self.yaw + self.yaw_error)
 
     def _flow(self, m: Any) -> None:
         self.flow_quality_counts[m.quality > 0] += 1
@@ -541,6 +557,7 @@ class SimVehicle:
                 if not self._took_off:
                     self._vthrust.reset()
             ax, ay = self._horizontal(tn, te, dt) if horizontal else (0.0, 0.0)
+            ax, ay = self._to_estimate_frame(ax, ay, -1.0)  # commanded in EKF2's frame
             spooled = self._t - self._t_armed >= self.param("COM_SPOOLUP_TIME")
             if self._ramp > 0.0 or (not self._took_off and spooled and td < 0):  # PX4's ramp
                 self._ramp = min(1.0, self._ramp + dt / max(self.param("MPC_TKO_RAMP_T"), dt))
@@ -586,7 +603,8 @@ class SimVehicle:
                 self._took_off = True
             self.on_floor = False
         was_landed = self.landed
-        e.predict(self._t, dt, (self.a[0], self.a[1], self.a[2]), self.p[2], was_landed)
+        a_n, a_e = self._to_estimate_frame(self.a[0], self.a[1])  # the IMU, rotated by EKF2
+        e.predict(self._t, dt, (a_n, a_e, self.a[2]), self.p[2], was_landed)
         self.land.update(LandInputs(self.armed, self.thrust, descent_sp, e.vd,
                                     math.hypot(e.vn, e.ve), e.dist_bottom, e.range_seen),
                          self._t)
@@ -661,7 +679,8 @@ class SimVehicle:
         tr, e = self._truth, self.est
         t_ms = int(self._t * 1000) & 0xFFFFFFFF
         if msg_id == 30:
-            self._send(self._mav.attitude_encode(t_ms, tr.roll, tr.pitch, tr.yaw, 0.0, 0.0,
+            yaw = math.atan2(math.sin(tr.yaw + self.yaw_error), math.cos(tr.yaw + self.yaw_error))
+            self._send(self._mav.attitude_encode(t_ms, tr.roll, tr.pitch, yaw, 0.0, 0.0,
                                                  self.yaw_rate))
         elif msg_id == 32:
             self._send(self._mav.local_position_ned_encode(t_ms, e.pn, e.pe, e.pd,
