@@ -12,7 +12,10 @@ the Doppler ego-motion alone (``ego``, NaN when it declines). Per frame after th
 the angular-flow error ``|v_est - v| / h`` (rad/s) and the quality the gated update sends to
 PX4. The report gives the median error per condition and floor class, and, pooled over the
 held-out conditions, the median error of the updates sent at quality >= 200 against those
-below 100.
+at 1-99. Forward (``FORWARD_CONDITIONS``): the collision test scenes with channel residuals
+3x the training spread, or with the scenes' facets at 0.3x density (training 0.7-1.3x), and
+the collision model's decisions at p >= 0.5 per sector: accuracy, specificity (free sectors
+called free) and recall per material and distance band.
 """
 
 from __future__ import annotations
@@ -80,11 +83,13 @@ class HeldOutResult:
         return float(np.mean(np.isnan(e)))
 
     def by_quality(self, conditions: list[str]) -> tuple[float, float, int, int]:
-        """Median gated error at quality >= 200 and < 100 over ``conditions``, and counts."""
+        """Median gated error of the updates sent at quality >= 200 and at 1..99 over
+        ``conditions``, and their counts (quality 0 is "invalid" to PX4, not sent as flow)."""
         keys = [k for k in self.errors if k[0] in conditions]
         e = np.concatenate([np.asarray(self.errors[k]["gated"]) for k in keys])
         q = np.concatenate([np.asarray(self.quality[k]) for k in keys])
-        e = np.where(np.isnan(e), np.inf, e)
+        sent = np.isfinite(e) & (q > 0)
+        e, q = e[sent], q[sent]
         hi, lo = e[q >= 200], e[q < 100]
         med = (float(np.median(hi)) if hi.size else math.nan,
                float(np.median(lo)) if lo.size else math.nan)
@@ -162,7 +167,100 @@ def format_report(res: HeldOutResult, conditions: list[str]) -> str:
     held = [c for c in conditions if c != "nominal"] or conditions
     hi, lo, n_hi, n_lo = res.by_quality(held)
     lines.append(f"\nheld-out conditions pooled: gated error {hi:.3f} rad/s at quality >= 200 "
-                 f"({n_hi} updates), {lo:.3f} below 100 ({n_lo} updates)")
+                 f"({n_hi} updates), {lo:.3f} at 1-99 ({n_lo} updates)")
+    return "\n".join(lines)
+
+
+FORWARD_CONDITIONS: dict[str, tuple[str, float, float | None]] = {
+    "nominal": ("as trained (the collision test scenes)", 1.0, None),
+    "miscalibrated": ("channel residuals 3x the training spread", 3.0, None),
+    "sparse": ("obstacle and floor facets at 0.3x density (training 0.7-1.3x)", 1.0, 0.3),
+}
+DISTANCE_BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5),
+                                                     (1.5, math.inf))
+
+
+@dataclass
+class ForwardResult:
+    """Per condition: sector labels, decisions at p >= 0.5, materials and distances (m)."""
+
+    labels: dict[str, np.ndarray] = field(default_factory=dict)
+    decisions: dict[str, np.ndarray] = field(default_factory=dict)
+    materials: dict[str, np.ndarray] = field(default_factory=dict)
+    distances: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def rates(self, condition: str, mask: np.ndarray | None = None) -> tuple[float, float, float]:
+        """(accuracy, specificity: free sectors called free, recall: obstacles found)."""
+        y, d = self.labels[condition], self.decisions[condition]
+        if mask is not None:
+            y, d = y[mask], d[mask]
+        free, hit = y == 0, y == 1
+        return (float(np.mean(d == y)) if y.size else math.nan,
+                float(np.mean(d[free] == 0)) if free.any() else math.nan,
+                float(np.mean(d[hit] == 1)) if hit.any() else math.nan)
+
+
+def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
+                     progress: bool = True) -> ForwardResult:
+    """The first ``jobs`` collision test scenes (seed 0) under each forward condition."""
+    from tqdm import tqdm
+
+    from onboard_agent.dsp.capon import CaponProcessor
+    from onboard_agent.inference import collision_model
+    from onboard_agent.radar.cube import CubeAssembler
+    from onboard_agent.radar.profile import load_profile
+    from onboard_agent.sim.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
+
+    prof = load_profile(profile_name)
+    model = collision_model()
+    out = ForwardResult()
+    for cond in conditions:
+        _, severity, density = FORWARD_CONDITIONS[cond]
+        asm, capon = CubeAssembler(prof.front), CaponProcessor(prof)
+        labels, decisions, mats, dists = [], [], [], []
+        for j in tqdm(range(jobs), desc=f"forward {cond}", unit="scene", disable=not progress):
+            sim = collision_sim(prof, 0, "test", j, severity, density)
+            for k in range(FRAMES_PER_COLLISION_JOB):
+                truth = sim.truth(k)
+                assert truth.labels is not None and truth.materials is not None
+                assert truth.distances is not None
+                res = capon.update_frame(asm.frame(sim.raw(k), k))
+                p = (model.probabilities(capon.model_input(res)) if res.valid
+                     else np.full(3, np.nan))
+                labels += list(truth.labels)
+                decisions += list((p >= 0.5).astype(np.int64))
+                mats += list(truth.materials)
+                dists += list(truth.distances)
+        out.labels[cond] = np.asarray(labels, np.int64)
+        out.decisions[cond] = np.asarray(decisions, np.int64)
+        out.materials[cond] = np.asarray(mats)
+        out.distances[cond] = np.asarray(dists, np.float64)
+    return out
+
+
+def format_forward(res: ForwardResult) -> str:
+    """Markdown: accuracy / specificity / recall per condition, per material and distance."""
+    conds = list(res.labels)
+    head = "| " + " | ".join(["slice", *conds]) + " |"
+    lines = ["forward sectors (accuracy / specificity / recall at p >= 0.5):", head,
+             "|---|" + "---:|" * len(conds)]
+
+    def row(name: str, masks: dict[str, np.ndarray | None]) -> str:
+        cells = []
+        for c in conds:
+            m = masks[c]
+            n = int(res.labels[c].size if m is None else m.sum())
+            a, sp, rc = res.rates(c, m)
+            cells.append(f"{a:.3f} / {sp:.2f} / {rc:.2f} ({n})")
+        return f"| {name} | " + " | ".join(cells) + " |"
+
+    lines.append(row("all", dict.fromkeys(conds)))
+    for mat in sorted(set(np.concatenate(list(res.materials.values())).tolist())):
+        lines.append(row(f"material {mat}", {c: res.materials[c] == mat for c in conds}))
+    for lo, hi in DISTANCE_BANDS_M:
+        name = f"distance {lo:g}-{hi:g} m" if math.isfinite(hi) else f"distance >= {lo:g} m"
+        lines.append(row(name, {c: (res.distances[c] >= lo) & (res.distances[c] < hi)
+                                for c in conds}))
     return "\n".join(lines)
 
 
@@ -173,11 +271,15 @@ def held_out_command(
         f"{', '.join(CONDITIONS)})")] = None,
     frames: Annotated[int, typer.Option(min=1, help="scored frames per run")] = 8,
     seeds: Annotated[int, typer.Option(min=1, help="scenes per run setting")] = 1,
+    jobs: Annotated[int, typer.Option(min=0, help="forward test scenes per forward condition "
+                                      "(4 frames each; 0 = no forward part)")] = 60,
     out: Annotated[Path | None, typer.Option(help="also write the medians as JSON")] = None,
 ) -> None:
     """Downward angular-flow error of the shipped (gated), learned and ego-motion estimates
     on physics never in the training data, against the nominal (trained) physics: held-out
-    surfaces (asphalt, foam, polished floor) at 0.15 and 0.4 m/s, under each condition."""
+    surfaces (asphalt, foam, polished floor) at 0.15 and 0.4 m/s, under each condition; then
+    the collision decisions on the collision test scenes under the forward conditions
+    (nominal, miscalibrated, sparse), per material and distance band."""
     from onboard_agent.errors import UserError
     from onboard_agent.runtime.pipeline import single_threaded_blas
 
@@ -191,6 +293,11 @@ def held_out_command(
     for c in chosen:
         typer.echo(f"{c}: {CONDITIONS[c].description}")
     typer.echo(format_report(res, chosen))
+    if jobs:
+        forward = forward_held_out(profile, list(FORWARD_CONDITIONS), jobs)
+        for c, (what, _, _) in FORWARD_CONDITIONS.items():
+            typer.echo(f"forward {c}: {what}")
+        typer.echo(format_forward(forward))
     if out is not None:
         data = {c: {e: res.median(c, e) for e in ESTIMATES} for c in chosen}
         out.write_text(json.dumps(data, indent=1))

@@ -135,17 +135,23 @@ def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int =
     }
 
 
-def collision_sim(prof: Profile, seed: int, split: str, job: int) -> RadarSim:
+def collision_sim(prof: Profile, seed: int, split: str, job: int, severity: float = 1.0,
+                  density: float | None = None) -> RadarSim:
     """The forward radar of collision job ``job``: its random scene, hand-held walk of
-    :data:`FRAMES_PER_COLLISION_JOB` frames and radar unit (deterministic per argument)."""
+    :data:`FRAMES_PER_COLLISION_JOB` frames and radar unit (deterministic per argument).
+    ``severity`` scales the unit's channel residuals and ``density`` replaces the scene's
+    facet density factor (drawn from 0.7-1.3), for held-out physics; the defaults are the
+    datasets'."""
     front = prof.front
     rng = np.random.default_rng([seed, SPLIT_IDS[split] + 10, job])
     seconds = FRAMES_PER_COLLISION_JOB * front.frame_period_ms * 1e-3 + 0.05
     height = float(rng.uniform(0.5, 1.8))
     traj = motion.hand_sweep(rng, seconds, float(rng.uniform(0.05, 1.0)), height,
                              motion.MOUNT_FRONT)
-    scene = make_front_scene(rng, Pose.of(traj, 0.0), n_scale=float(rng.uniform(0.7, 1.3)))
-    return RadarSim(front, scene, traj, sample_impairments(rng, front), rng)
+    n_scale = float(rng.uniform(0.7, 1.3))
+    scene = make_front_scene(rng, Pose.of(traj, 0.0),
+                             n_scale=n_scale if density is None else density)
+    return RadarSim(front, scene, traj, sample_impairments(rng, front, severity), rng)
 
 
 def collision_frames(prof: Profile, sim: RadarSim) -> Iterator[tuple[int, np.ndarray]]:
