@@ -202,7 +202,12 @@ class Profile(BaseModel):
 
     @property
     def model_path(self) -> Path:
-        return flow_model_file(self.model_profile or self.name)
+        return self.model_file()
+
+    def model_file(self, models_dir: Path | None = None) -> Path:
+        """The flow model file serving this profile: its ``model_profile``'s (a profile made
+        from a cfg) or its own, in ``models_dir`` (default ``models/``)."""
+        return flow_model_file(self.model_profile or self.name, models_dir)
 
     def doppler_row_edges_m_s(self) -> np.ndarray:
         """Radial velocity edges of the M heatmap rows (m/s, M + 1 values, ascending).

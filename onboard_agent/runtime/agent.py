@@ -45,7 +45,7 @@ from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
-from onboard_agent.paths import collision_model_file, flow_model_file
+from onboard_agent.paths import collision_model_file
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile, shipped_profile
@@ -144,7 +144,7 @@ class Agent:
     def _pipeline(self, profile: Profile) -> DownwardPipeline:
         key = profile.name
         if key not in self._down_pipes:
-            path = flow_model_file(profile.name, self.models_dir) if self.models_dir else None
+            path = profile.model_file(self.models_dir) if self.models_dir else None
             self._down_pipes[key] = DownwardPipeline(
                 profile, flow_model(profile, path), self.config.quality
             )

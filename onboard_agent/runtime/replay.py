@@ -142,7 +142,7 @@ def _replay_rows(src: RadarSource, prof: Profile, fh: TextIO, models_dir: Path |
     health: dict[str, int] = {}
     w = csv.writer(fh)
     if role == "down":
-        mpath = models_dir / prof.model_path.name if models_dir else None
+        mpath = prof.model_file(models_dir) if models_dir else None
         down = DownwardPipeline(prof, flow_model(prof, mpath))
         w.writerow(DOWN_COLUMNS)
     else:

@@ -8,8 +8,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 from pymavlink import mavutil
 
+from onboard_agent.paths import MODELS
 from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
 from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.runtime.agent import Agent
@@ -64,10 +66,20 @@ def test_saturated_stream_gives_an_event_and_quality_zero(tmp_path: Path) -> Non
     assert len(sat) <= 2  # rate-limited: at most one a second
 
 
-def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path) -> None:
+@pytest.mark.parametrize("own_models", [False, True])
+def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path, own_models: bool) -> None:
     """`profiles from-cfg` output as the agent's profile: the sim radar runs the lab cfg's
-    chirps, the 30hz model serves them, flow reaches PX4 with quality > 0."""
+    chirps, the 30hz model serves them, flow reaches PX4 with quality > 0 -- also from a
+    ``models_dir`` of the user's (the agent looked there for flow_lab.onnx, not the serving
+    flow_30hz.onnx)."""
     import tomli_w
+
+    models_dir = None
+    if own_models:
+        models_dir = tmp_path / "models"
+        models_dir.mkdir()
+        for name in ("flow_30hz.onnx", "collision.onnx"):
+            (models_dir / name).symlink_to(MODELS / name)
 
     lab_cfg = Path(__file__).parents[1] / "radar" / "data" / "6843ods_doppler_v0.cfg"
     prof = profile_for_cfg(radar_config_from_cfg(parse_cfg(lab_cfg.read_text())), "lab")
@@ -76,7 +88,7 @@ def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:
         px4.bind(("127.0.0.1", 0))
         cfg = AgentConfig(
-            vehicle_id="lab", profile=str(toml), preload_profiles=[],
+            vehicle_id="lab", profile=str(toml), preload_profiles=[], models_dir=models_dir,
             sources=SourcesConfig(down="sim://carpet?motion=steps&realtime=1"),
             mavlink={"connection": f"udpout:127.0.0.1:{px4.getsockname()[1]}"},  # type: ignore[arg-type]
             recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
