@@ -7,6 +7,8 @@ three packages (lazy ones inside functions included) is parsed with ``ast`` and 
 - inside ``onboard_agent`` each unit (subpackage or top-level module) imports only the units
   :data:`AGENT_LAYERS` allows it, so no package imports one above it;
 - ``torch`` only in ``onboard_agent.learn``;
+- no ``importlib`` in the agent or the station (a module loaded by name is an edge this
+  check cannot see);
 - no cycle between units (``onboard_agent.<x>``, ``groundstation[.<x>]``,
   ``batmobility[.<x>]``).
 
@@ -110,6 +112,8 @@ def violations(root: Path = ROOT) -> list[str]:
             if ttop == "torch" and not mod.startswith(TORCH_ALLOWED) \
                     and mod not in TORCH_EXCEPTIONS:
                 bad.append(f"{mod} imports torch (only onboard_agent.learn may)")
+            if ttop == "importlib" and top != "batmobility":
+                bad.append(f"{mod} imports importlib (modules loaded by name hide edges)")
             if ttop not in PACKAGES:
                 continue
             if tu != u:
@@ -172,7 +176,7 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
         "onboard_agent/dsp/__init__.py": "from onboard_agent.runtime import agent\n",
         "onboard_agent/runtime/__init__.py": "",
         "onboard_agent/runtime/agent.py": "def f():\n    from onboard_agent.dsp import x\n",
-        "onboard_agent/dsp/x.py": "import groundstation.app\nimport torch\n",
+        "onboard_agent/dsp/x.py": "import groundstation.app\nimport torch\nimport importlib\n",
         "groundstation/__init__.py": "",
         "groundstation/app.py": "from onboard_agent.runtime.agent import f\n"
                                 "from batmobility import cli\n",
@@ -185,6 +189,7 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
     found = "\n".join(violations(tmp_path))
     for want in ("onboard_agent.dsp.x imports groundstation.app",
                  "onboard_agent.dsp.x imports torch",
+                 "onboard_agent.dsp.x imports importlib",
                  "groundstation.app imports onboard_agent.runtime.agent",
                  "groundstation.app imports batmobility.cli",
                  "onboard_agent.dsp imports onboard_agent.runtime.agent"):

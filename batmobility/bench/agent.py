@@ -32,9 +32,10 @@ import numpy as np
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.radar.source import open_source, record
+from onboard_agent.radar.recording import record
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
+from onboard_agent.sim.source import open_source
 
 
 @dataclass

@@ -30,10 +30,11 @@ def agent_command(
     """
     from onboard_agent.runtime.agent import Agent
     from onboard_agent.runtime.config import load_agent_config
+    from onboard_agent.sim.source import open_source
 
     cfg = load_agent_config(config)
     logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(name)s %(message)s")
-    agent = Agent(cfg).start(wait_px4)
+    agent = Agent(cfg, open_url=open_source).start(wait_px4)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -33,9 +33,10 @@ def sim(
 
     from tqdm import tqdm
 
-    from onboard_agent.radar.source import open_source, record
+    from onboard_agent.radar.recording import record
     from onboard_agent.sim.catalog import DOWN_SCENES, FRONT_SCENES, SceneOptions, build_sim
     from onboard_agent.sim.simulator import TRUTH_NAME, write_truth_csv
+    from onboard_agent.sim.source import open_source
 
     if radar not in ("down", "front"):
         raise UserError(f"--radar {radar!r}: must be 'down' or 'front'")

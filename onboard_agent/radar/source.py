@@ -1,4 +1,4 @@
-"""One radar source interface for hardware, recordings and the simulator.
+"""One radar source interface for hardware and recordings (the simulator adds ``sim://``).
 
 :func:`open_source` takes a URL-like string:
 
@@ -13,44 +13,30 @@
   ``profile=NAME&role=...`` (default: ``<bag>.cfg`` or ``radar.cfg`` beside or inside the
   bag), ``topic=`` (needed when several topics carry RadarFrameFull) and ``role=`` (default:
   down for 12 virtual channels, front otherwise).
-- ``sim://SCENE?profile=30hz&role=down[&frames=N&realtime=1&<scene options>]`` — a
-  registered simulator scene; every frame goes through the same bytes as hardware
-  (physical cube -> :meth:`CubeAssembler.to_adc` -> :func:`encode_frame` -> decode).
-
-Simulator scenes: :func:`register_scene` a :data:`SceneFactory`, a callable
-``(radar, role, options) -> FrameGenerator`` where a :data:`FrameGenerator` maps a frame
-index to the *physical* cube (complex, (loops, virtual, samples), ADC-code scale, in the
-calibrated array numbering of architecture.md 4.1 / 4.2; board quirks and the cfg's channel
-compensation are applied by the source). ``sim://`` first looks in the registry, then imports
-``onboard_agent.sim.scenes`` once (the simulator's module registers its scenes there). The
-built-in ``point`` scene is one far-field point target at boresight (options ``range_m``,
-``velocity_m_s``, ``amplitude``, ``noise``, ``seed``).
+Other schemes are opened by the ``openers`` passed to :func:`open_source`: the simulator's
+``sim://`` is opened by :func:`onboard_agent.sim.source.open_source`, which passes its own
+opener here (radar/ knows nothing of the simulator).
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib
-import math
 import queue
 import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
-from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
-
-import numpy as np
+from urllib.parse import SplitResult, parse_qsl, urlencode, urlsplit, urlunsplit
 
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.inputs import read_text
-from onboard_agent.radar.capture import CaptureMeta, CaptureReader, CaptureWriter
+from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.cfg import (
     cfg_text,
     parse_cfg,
     radar_config_from_cfg,
     raw_streaming_problems,
 )
-from onboard_agent.radar.chirp import C, RadarConfig
+from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame, frame_end_time_s
 from onboard_agent.radar.dca1000 import (
     CONFIG_PORT,
@@ -60,48 +46,9 @@ from onboard_agent.radar.dca1000 import (
     Dca1000Control,
     FpgaConfig,
 )
-from onboard_agent.radar.profile import Profile, load_profile, profile_name
-from onboard_agent.radar.raw import cube_shape, encode_frame
+from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
 from onboard_agent.radar.sensor import SensorCli
-
-if TYPE_CHECKING:  # rosbags is imported only when a bag is read or written (~0.2 s)
-    from onboard_agent.radar.rosbag import BagFormat
-
-FrameGenerator = Callable[[int], np.ndarray]
-"""Frame index (0-based) -> physical cube (loops, virtual, samples), complex, ADC scale."""
-SceneFactory = Callable[[RadarConfig, str, Mapping[str, str]], FrameGenerator]
-"""(radar config, role "down" | "front", URL options) -> frame generator."""
-
-_SCENES: dict[str, SceneFactory] = {}
-SCENE_PLUGIN = "onboard_agent.sim.scenes"
-
-
-def register_scene(name: str, factory: SceneFactory) -> None:
-    """Make ``sim://<name>`` available."""
-    _SCENES[name] = factory
-
-
-def scene_names() -> list[str]:
-    _load_plugins()
-    return sorted(_SCENES)
-
-
-def scene_factory(name: str) -> SceneFactory:
-    """The factory registered as ``name`` (plugins loaded on demand); ConfigError if none."""
-    if name not in _SCENES:
-        _load_plugins()
-    if name not in _SCENES:
-        raise ConfigError(f"unknown scene {name!r}; known: {', '.join(sorted(_SCENES))}")
-    return _SCENES[name]
-
-
-def _load_plugins() -> None:
-    try:
-        importlib.import_module(SCENE_PLUGIN)
-    except ModuleNotFoundError as exc:
-        if exc.name != SCENE_PLUGIN:
-            raise
 
 
 class RadarSource:
@@ -148,7 +95,7 @@ class RadarSource:
         self.close()
 
 
-def _pace(t0: float, radar: RadarConfig, index: int) -> None:
+def pace(t0: float, radar: RadarConfig, index: int) -> None:
     """Sleep until frame ``index`` has ended, counting from monotonic time ``t0``."""
     wait = t0 + frame_end_time_s(radar, index) - time.monotonic()
     if wait > 0:
@@ -171,7 +118,7 @@ class ReplaySource(RadarSource):
         t0 = time.monotonic()
         for raw in self.reader.raw_frames():
             if self.realtime:
-                _pace(t0, self.radar, raw.index)
+                pace(t0, self.radar, raw.index)
             yield raw
 
     def stats(self) -> dict[str, int]:
@@ -198,7 +145,7 @@ class BagSource(RadarSource):
         t0 = time.monotonic()
         for raw in self.bag:
             if self.realtime:
-                _pace(t0, self.radar, raw.index)
+                pace(t0, self.radar, raw.index)
             yield raw
 
     def stats(self) -> dict[str, int]:
@@ -231,47 +178,10 @@ def _bag_source(path: Path, opts: dict[str, str], realtime: bool, url: str) -> B
             )
         opts["cfg"] = str(found)
     from_cfg = "cfg" in opts
-    radar, text, role, profile = _radar_from_options(opts, url)
+    radar, text, role, profile = radar_from_options(opts, url)
     if from_cfg and not role_given:
         role = "down" if radar.num_virtual == 12 else "front"
     return BagSource(path, radar, text, role, profile, topic, realtime, url)
-
-
-class SimSource(RadarSource):
-    """Frames from a frame generator, through the hardware byte format."""
-
-    def __init__(
-        self,
-        generator: FrameGenerator,
-        radar: RadarConfig,
-        role: str,
-        num_frames: int | None = None,
-        realtime: bool = False,
-        profile: str | None = None,
-        url: str = "",
-    ) -> None:
-        self.generator = generator
-        self.radar = radar
-        self.cfg_text = cfg_text(radar)
-        self.role = role
-        self.profile = profile
-        self.num_frames = num_frames
-        self.realtime = realtime
-        self.url = url
-        self._asm = CubeAssembler(radar)
-
-    def frame_bytes(self, index: int) -> bytes:
-        """Raw LVDS bytes of frame ``index`` (what a DCA1000 emulator streams)."""
-        return encode_frame(self._asm.to_adc(self.generator(index)), self.radar)
-
-    def raw_frames(self) -> Iterator[RawFrame]:
-        t0 = time.monotonic()
-        k = 0
-        while self.num_frames is None or k < self.num_frames:
-            if self.realtime:
-                _pace(t0, self.radar, k)
-            yield RawFrame(k, self.frame_bytes(k), 0)
-            k += 1
 
 
 class Dca1000Source(RadarSource):
@@ -361,63 +271,19 @@ class Dca1000Source(RadarSource):
         self.receiver.stop()
 
 
-# ---- the built-in point-target scene ---------------------------------------------------------
-def point_scene(radar: RadarConfig, role: str, options: Mapping[str, str]) -> FrameGenerator:
-    """One far-field point target at boresight: range_m, velocity_m_s (receding > 0)."""
-    r0 = _float(options, "range_m", 1.5, 0.05, 50.0)
-    v = _float(options, "velocity_m_s", 0.0, -30.0, 30.0)
-    amp = _float(options, "amplitude", 2000.0, 0.0, 32767.0)
-    noise = _float(options, "noise", 4.0, 0.0, 10000.0)
-    seed = int(_float(options, "seed", 0, 0, 2**31))
-    loops, _, ns = cube_shape(radar)
-    s = radar.slope_mhz_us * 1e12
-    f0 = radar.start_freq_ghz * 1e9
-    fs = radar.sample_rate_ksps * 1e3
-    tc = radar.chirp_period_us * 1e-6
-    t_fast = radar.adc_start_us * 1e-6 + np.arange(ns) / fs
-    slot = (np.arange(loops)[:, None] * radar.num_tx + np.arange(radar.num_tx)[None, :]) * tc
-    slot = np.repeat(slot, radar.num_rx, axis=1)  # (loops, virtual)
-
-    def frame(index: int) -> np.ndarray:
-        t_slow = index * radar.frame_period_ms * 1e-3 + slot + radar.idle_us * 1e-6
-        tau = 2.0 * (r0 + v * (t_slow[:, :, None] + t_fast[None, None, :])) / C
-        phase = 2 * math.pi * (s * tau * t_fast[None, None, :] + f0 * tau) - math.pi * s * tau**2
-        x = amp * np.exp(1j * phase)
-        if not radar.is_complex:
-            x = x.real + 0j
-        if noise:
-            rng = np.random.default_rng(seed + index)
-            x = x + rng.normal(0, noise, x.shape) + 1j * rng.normal(0, noise, x.shape)
-        return x
-
-    return frame
-
-
-def _float(options: Mapping[str, str], key: str, default: float, lo: float, hi: float) -> float:
-    raw = options.get(key)
-    if raw is None:
-        return default
-    try:
-        value = float(raw)
-    except ValueError:
-        raise ConfigError(f"sim option {key}={raw!r} is not a number") from None
-    if not lo <= value <= hi:
-        raise ConfigError(f"sim option {key}={value:g} outside {lo:g}..{hi:g}")
-    return value
-
-
-register_scene("point", point_scene)
-
-
 # ---- URL parsing -----------------------------------------------------------------------------
-SCHEMES = ("dca1000", "replay", "sim")
+SCHEMES = ("dca1000", "replay")
+"""The schemes this module opens itself."""
+
+UrlOpener = Callable[[str, Profile | None], RadarSource]
+"""(source URL, Profile the source follows or None) -> an opened source."""
 
 
 RadarChoice = tuple[RadarConfig, str, str, str | None]
 
 
-def _radar_from_options(opts: dict[str, str], what: str,
-                        given: Profile | None = None) -> RadarChoice:
+def radar_from_options(opts: dict[str, str], what: str,
+                       given: Profile | None = None) -> RadarChoice:
     """-> (radar, cfg text, role, profile name) from cfg= / profile= + role= options; a
     ``given`` Profile object stands in for the profile= name (no file is read)."""
     role = opts.pop("role", "down")
@@ -447,7 +313,7 @@ def _host_port(netloc: str, default_host: str, default_port: int, what: str) -> 
         raise ConfigError(f"{what}: port {port!r} is not a number") from None
 
 
-def _int_opt(opts: dict[str, str], key: str, what: str, default: int | None) -> int | None:
+def int_option(opts: dict[str, str], key: str, what: str, default: int | None) -> int | None:
     raw = opts.pop(key, None)
     if raw is None:
         return default
@@ -461,10 +327,11 @@ def _int_opt(opts: dict[str, str], key: str, what: str, default: int | None) -> 
 
 
 def url_for_profile(url: str, profile: Profile, role: str) -> str:
-    """Set ``profile`` (its name) and ``role`` on a ``sim://`` or ``dca1000://`` URL (other
-    schemes as they are); the Profile object itself goes to :func:`open_source`."""
+    """Set ``profile`` (its name) and ``role`` on the URL of a live source (any scheme but
+    ``replay://``, which follows its recording); the Profile object itself goes to
+    :func:`open_source`."""
     parts = urlsplit(url)
-    if parts.scheme not in ("sim", "dca1000"):
+    if parts.scheme in ("replay", ""):
         return url
     query = dict(parse_qsl(parts.query, keep_blank_values=True))
     query.pop("cfg", None)
@@ -472,119 +339,49 @@ def url_for_profile(url: str, profile: Profile, role: str) -> str:
     return urlunsplit(parts._replace(query=urlencode(query)))
 
 
-def open_source(url: str, profile: Profile | None = None) -> RadarSource:
-    """Open ``dca1000://``, ``replay://`` or ``sim://`` (module docstring). ``profile``: the
-    Profile object a live source follows (the agent's current one, custom profiles
-    included); without it the URL's ``profile=`` name is loaded."""
-    given = profile
+def url_options(url: str) -> tuple[SplitResult, dict[str, str], bool]:
+    """-> (split URL, query options, ``realtime``) with ``realtime`` taken out."""
     parts = urlsplit(url)
+    opts = dict(parse_qsl(parts.query, keep_blank_values=True))
+    realtime = opts.pop("realtime", "0") not in ("0", "", "false", "no")
+    return parts, opts, realtime
+
+
+def open_source(url: str, profile: Profile | None = None,
+                openers: Mapping[str, UrlOpener] | None = None) -> RadarSource:
+    """Open ``dca1000://`` or ``replay://`` (module docstring), or a scheme of ``openers``
+    (scheme -> :data:`UrlOpener`). ``profile``: the Profile object a live source follows
+    (the agent's current one, custom profiles included); without it the URL's ``profile=``
+    name is loaded."""
+    given = profile
+    more = dict(openers or {})
+    parts, opts, realtime = url_options(url)
     scheme = parts.scheme
+    if scheme in more:
+        return more[scheme](url, profile)
     if scheme not in SCHEMES:
         raise ConfigError(
             f"source {url!r}: scheme {scheme or '(none)'!r} is not one of "
-            f"{', '.join(s + '://' for s in SCHEMES)}"
+            f"{', '.join(s + '://' for s in (*SCHEMES, *more))}"
         )
-    opts = dict(parse_qsl(parts.query, keep_blank_values=True))
-    realtime = opts.pop("realtime", "0") not in ("0", "", "false", "no")
     if scheme == "replay":
         path = Path(parts.netloc + parts.path)
-        src: RadarSource = (_bag_source(path, opts, realtime, url) if is_bag(path)
-                            else ReplaySource(path, realtime=realtime, url=url))
-    elif scheme == "sim":
-        name = parts.netloc or parts.path.strip("/")
-        frames = _int_opt(opts, "frames", url, None)
-        radar, _, role, prof_name = _radar_from_options(opts, url, given)
-        try:
-            factory = scene_factory(name)
-        except ConfigError as exc:
-            raise ConfigError(exc.problems, f"source {url!r}") from None
-        gen = factory(radar, role, opts)
-        src = SimSource(gen, radar, role, frames, realtime, prof_name, url)
-    else:
-        fpga = _host_port(parts.netloc, FPGA_IP, CONFIG_PORT, url)
-        frames = _int_opt(opts, "frames", url, None)
-        host = opts.pop("host", HOST_IP)
-        config_port = _int_opt(opts, "config_port", url, CONFIG_PORT)
-        data_port = _int_opt(opts, "data_port", url, DATA_PORT)
-        cli = opts.pop("cli", None)
-        try:
-            delay = float(opts.pop("delay_us", "25"))
-            timeout = float(opts.pop("timeout_s", "2"))
-        except ValueError:
-            raise ConfigError(f"source {url!r}: delay_us / timeout_s must be numbers") from None
-        radar, text, role, prof_name = _radar_from_options(opts, url, given)
-        assert config_port is not None and data_port is not None
-        src = Dca1000Source(
-            radar, text, role, fpga, host, config_port, data_port, cli, delay, frames, timeout,
-            prof_name, url,
-        )
-    return src
-
-
-def record(
-    source: RadarSource,
-    out: Path,
-    max_frames: int | None = None,
-    duration_s: float | None = None,
-    notes: str = "",
-    on_frame: Callable[[RawFrame], None] | None = None,
-) -> CaptureWriter:
-    """Record ``source`` into capture folder ``out`` until it ends, ``max_frames`` or
-    ``duration_s`` of frame time; returns the closed writer (its ``frames`` count)."""
-    meta = CaptureMeta.model_validate(
-        {"board": source.radar.board, "role": source.role,
-         "profile": profile_name(source.profile),
-         "notes": notes, "source": source.url}
+        return (_bag_source(path, opts, realtime, url) if is_bag(path)
+                else ReplaySource(path, realtime=realtime, url=url))
+    fpga = _host_port(parts.netloc, FPGA_IP, CONFIG_PORT, url)
+    frames = int_option(opts, "frames", url, None)
+    host = opts.pop("host", HOST_IP)
+    config_port = int_option(opts, "config_port", url, CONFIG_PORT)
+    data_port = int_option(opts, "data_port", url, DATA_PORT)
+    cli = opts.pop("cli", None)
+    try:
+        delay = float(opts.pop("delay_us", "25"))
+        timeout = float(opts.pop("timeout_s", "2"))
+    except ValueError:
+        raise ConfigError(f"source {url!r}: delay_us / timeout_s must be numbers") from None
+    radar, text, role, prof_name = radar_from_options(opts, url, given)
+    assert config_port is not None and data_port is not None
+    return Dca1000Source(
+        radar, text, role, fpga, host, config_port, data_port, cli, delay, frames, timeout,
+        prof_name, url,
     )
-    writer = CaptureWriter(out, source.cfg_text, meta)
-    try:
-        for raw in source.raw_frames():
-            if duration_s is not None and frame_end_time_s(source.radar, raw.index) > duration_s:
-                break
-            writer.write(raw.data, raw.zero_filled_bytes > 0)
-            if on_frame is not None:
-                on_frame(raw)
-            if max_frames is not None and writer.frames >= max_frames:
-                break
-    finally:
-        writer.close(source.stats())
-    return writer
-
-
-def record_bag(
-    source: RadarSource,
-    out: Path,
-    fmt: BagFormat,
-    max_frames: int | None = None,
-    duration_s: float | None = None,
-    on_frame: Callable[[RawFrame], None] | None = None,
-) -> tuple[int, int]:
-    """Record ``source`` as a ROS bag of RadarFrameFull messages (:mod:`.rosbag`), header
-    stamps = start wall time + each frame's start (index x framePeriodicity), and the cfg
-    beside it (``<out>.cfg`` for ROS 1, ``radar.cfg`` inside a ROS 2 bag folder), where
-    ``replay://`` finds it. Frames with zero-filled gaps are left out (they replay as lost
-    frames). Returns (frames written, frames left out)."""
-    from onboard_agent.radar.rosbag import BagWriter
-
-    t0 = time.time_ns()
-    period_ns = source.radar.frame_period_ms * 1e6
-    written = skipped = 0
-    with BagWriter(out, source.radar, fmt) as bag:
-        for raw in source.raw_frames():
-            if duration_s is not None and frame_end_time_s(source.radar, raw.index) > duration_s:
-                break
-            if raw.zero_filled_bytes or not raw.complete:
-                skipped += 1
-            else:
-                bag.write(raw.data, t0 + round(raw.index * period_ns))
-                written += 1
-            if on_frame is not None:
-                on_frame(raw)
-            if max_frames is not None and written + skipped >= max_frames:
-                break
-    cfg = out.with_suffix(".cfg") if fmt == "ros1" else out / "radar.cfg"
-    try:
-        cfg.write_text(source.cfg_text)
-    except OSError as exc:
-        raise UserError(f"{cfg}: cannot write the cfg beside the bag: {exc.strerror}") from None
-    return written, skipped

@@ -49,7 +49,7 @@ from onboard_agent.paths import collision_model_file, flow_model_file
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile, shipped_profile
-from onboard_agent.radar.source import RadarSource, open_source, url_for_profile
+from onboard_agent.radar.source import RadarSource, UrlOpener, open_source, url_for_profile
 from onboard_agent.runtime import station_telemetry as telemetry
 from onboard_agent.runtime import stats
 from onboard_agent.runtime.commands import CommandHandler, command_table
@@ -83,11 +83,12 @@ class Agent:
     """The onboard agent (see module docstring). ``start()``, then ``stop()``."""
 
     def __init__(self, config: AgentConfig, source_factory: SourceFactory | None = None,
-                 stack: FlightStack | None = None) -> None:
+                 stack: FlightStack | None = None, open_url: UrlOpener = open_source) -> None:
         single_threaded_blas()
         self.config = config
         self.models_dir = config.models_dir
         self._source_factory = source_factory or self._open_configured
+        self._open_url = open_url  # the composition layer passes one that knows sim://
         self.counters = stats.Counters()
         # frame complete -> MAVLink sent (ms) of the newest updates; bounded memory in flight
         self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
@@ -153,7 +154,7 @@ class Agent:
     def _open_configured(self, role: str, profile: Profile) -> RadarSource:
         url = self.config.sources.down if role == "down" else self.config.sources.front
         assert url is not None
-        return open_source(url_for_profile(url, profile, role), profile)
+        return self._open_url(url_for_profile(url, profile, role), profile)
 
     # ---- lifecycle -----------------------------------------------------------------------
     def start(self, wait_px4_s: float = 10.0) -> Agent:

@@ -8,19 +8,29 @@ steps, turns, still), ``seed``, ``seconds`` (trajectory length, default 120), ``
 ``speed`` (fraction of the profile's v_max, default 0.9), ``scatterers`` (ground / panel
 points, default 2000), ``material`` (forward panel material), ``near`` (1/0: main obstacle
 within 1 m or not). Frames are deterministic for a seed when generated in order.
+
+Plus the ``point`` scene: one far-field point target at boresight (options ``range_m``,
+``velocity_m_s``, ``amplitude``, ``noise``, ``seed``), no simulator model behind it.
+
+A :data:`SceneFactory` is a callable ``(radar, role, options) -> FrameGenerator`` where a
+:data:`FrameGenerator` maps a frame index to the *physical* cube (complex, (loops, virtual,
+samples), ADC-code scale, in the calibrated array numbering of architecture.md 4.1 / 4.2;
+board quirks and the cfg's channel compensation are applied by the source,
+:class:`onboard_agent.sim.source.SimSource`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
 
 from onboard_agent.errors import ConfigError
-from onboard_agent.radar.chirp import RadarConfig
-from onboard_agent.radar.source import FrameGenerator, register_scene
+from onboard_agent.radar.chirp import C, RadarConfig
+from onboard_agent.radar.raw import cube_shape
 from onboard_agent.sim import motion
 from onboard_agent.sim.adc import sample_impairments
 from onboard_agent.sim.fmcw import Pose
@@ -32,6 +42,11 @@ from onboard_agent.sim.scenes import (
     make_front_scene,
 )
 from onboard_agent.sim.simulator import RadarSim
+
+FrameGenerator = Callable[[int], np.ndarray]
+"""Frame index (0-based) -> physical cube (loops, virtual, samples), complex, ADC scale."""
+SceneFactory = Callable[[RadarConfig, str, Mapping[str, str]], FrameGenerator]
+"""(radar config, role "down" | "front", URL options) -> frame generator."""
 
 DOWN_SCENES: tuple[str, ...] = tuple(SURFACES)
 FRONT_SCENES: tuple[str, ...] = FRONT_LAYOUTS
@@ -123,10 +138,52 @@ def frame_generator(name: str, radar: RadarConfig, role: str, options: Mapping[s
     return frame
 
 
-def register_all() -> None:
-    """Register every named scene with the radar source registry (``sim://NAME``)."""
-    for name in (*DOWN_SCENES, *FRONT_SCENES):
-        register_scene(name, partial(frame_generator, name))
+def factories() -> dict[str, SceneFactory]:
+    """Every scene of this module by name: ``point`` and the named simulator scenes."""
+    named: dict[str, SceneFactory] = {n: partial(frame_generator, n)
+                                      for n in (*DOWN_SCENES, *FRONT_SCENES)}
+    return {"point": point_scene, **named}
 
 
-register_all()
+def point_scene(radar: RadarConfig, role: str, options: Mapping[str, str]) -> FrameGenerator:
+    """One far-field point target at boresight: range_m, velocity_m_s (receding > 0)."""
+    r0 = _float(options, "range_m", 1.5, 0.05, 50.0)
+    v = _float(options, "velocity_m_s", 0.0, -30.0, 30.0)
+    amp = _float(options, "amplitude", 2000.0, 0.0, 32767.0)
+    noise = _float(options, "noise", 4.0, 0.0, 10000.0)
+    seed = int(_float(options, "seed", 0, 0, 2**31))
+    loops, _, ns = cube_shape(radar)
+    s = radar.slope_mhz_us * 1e12
+    f0 = radar.start_freq_ghz * 1e9
+    fs = radar.sample_rate_ksps * 1e3
+    tc = radar.chirp_period_us * 1e-6
+    t_fast = radar.adc_start_us * 1e-6 + np.arange(ns) / fs
+    slot = (np.arange(loops)[:, None] * radar.num_tx + np.arange(radar.num_tx)[None, :]) * tc
+    slot = np.repeat(slot, radar.num_rx, axis=1)  # (loops, virtual)
+
+    def frame(index: int) -> np.ndarray:
+        t_slow = index * radar.frame_period_ms * 1e-3 + slot + radar.idle_us * 1e-6
+        tau = 2.0 * (r0 + v * (t_slow[:, :, None] + t_fast[None, None, :])) / C
+        phase = 2 * math.pi * (s * tau * t_fast[None, None, :] + f0 * tau) - math.pi * s * tau**2
+        x = amp * np.exp(1j * phase)
+        if not radar.is_complex:
+            x = x.real + 0j
+        if noise:
+            rng = np.random.default_rng(seed + index)
+            x = x + rng.normal(0, noise, x.shape) + 1j * rng.normal(0, noise, x.shape)
+        return x
+
+    return frame
+
+
+def _float(options: Mapping[str, str], key: str, default: float, lo: float, hi: float) -> float:
+    raw = options.get(key)
+    if raw is None:
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(f"sim option {key}={raw!r} is not a number") from None
+    if not lo <= value <= hi:
+        raise ConfigError(f"sim option {key}={value:g} outside {lo:g}..{hi:g}")
+    return value

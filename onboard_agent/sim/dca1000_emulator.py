@@ -374,7 +374,7 @@ def main(argv: list[str] | None = None) -> None:
     """
     import argparse
 
-    from onboard_agent.radar.source import SimSource, scene_factory
+    from onboard_agent.sim.source import SimSource, scene_factory
 
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--board", default="xwr6843isk-ods")

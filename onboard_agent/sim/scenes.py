@@ -517,11 +517,6 @@ def make_front_scene(rng: np.random.Generator, start: Pose, layout: str | None =
                       float(rng.uniform(0.1, 0.5)))
 
 
-# ``sim://NAME`` looks scenes up after importing this module (the radar.source plugin);
-# the catalog registers every named scene when it is imported.
-import onboard_agent.sim.catalog  # noqa: E402, F401
-
-
 def walls_scene(walls: list[tuple[str, tuple[float, float], tuple[float, float]]],
                 rng: np.random.Generator, floor: str = "carpet", height_m: float = 2.5,
                 points_per_m: float = 40.0) -> FrontScene:

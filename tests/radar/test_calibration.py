@@ -14,7 +14,9 @@ from onboard_agent.errors import UserError
 from onboard_agent.radar.calibration import measure
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.radar.source import SimSource, point_scene, record
+from onboard_agent.radar.recording import record
+from onboard_agent.sim.catalog import point_scene
+from onboard_agent.sim.source import SimSource
 
 TRUE_RANGE_M = 1.5
 

@@ -14,9 +14,11 @@ from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.health import InputHealth
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import decode_frame, encode_frame
-from onboard_agent.radar.source import ReplaySource, SimSource, open_source, point_scene
+from onboard_agent.radar.source import ReplaySource
 from onboard_agent.runtime.pipeline import DownwardPipeline
 from onboard_agent.runtime.replay import replay_capture
+from onboard_agent.sim.catalog import point_scene
+from onboard_agent.sim.source import SimSource, open_source
 
 PROFILE = load_profile("40hz")
 RADAR = PROFILE.down

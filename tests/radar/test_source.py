@@ -11,16 +11,11 @@ import pytest
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.radar.chirp import C, RadarConfig
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.radar.source import (
-    Dca1000Source,
-    SimSource,
-    open_source,
-    point_scene,
-    record,
-    register_scene,
-    scene_names,
-)
+from onboard_agent.radar.recording import record
+from onboard_agent.radar.source import Dca1000Source
+from onboard_agent.sim.catalog import point_scene
 from onboard_agent.sim.dca1000_emulator import EmulatedRadar, Impairments
+from onboard_agent.sim.source import SimSource, open_source, register_scene, scene_names
 
 DATA = Path(__file__).parent / "data"
 

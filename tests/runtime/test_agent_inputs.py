@@ -14,6 +14,7 @@ from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
 from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, SourcesConfig
+from onboard_agent.sim.source import open_source
 
 
 def received(sock: socket.socket) -> list[Any]:
@@ -42,7 +43,8 @@ def test_saturated_stream_gives_an_event_and_quality_zero(tmp_path: Path) -> Non
             mavlink={"connection": f"udpout:127.0.0.1:{port}"},  # type: ignore[arg-type]
             recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
         )
-        agent = Agent(cfg).start(wait_px4_s=0.1)  # no PX4 answers: flow is sent regardless
+        # no PX4 answers: flow is sent regardless
+        agent = Agent(cfg, open_url=open_source).start(wait_px4_s=0.1)
         try:
             deadline = time.monotonic() + 20
             while agent.counters.values["down_unhealthy"] < 5 and time.monotonic() < deadline:
@@ -81,7 +83,7 @@ def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path) -> None:
             mavlink={"connection": f"udpout:127.0.0.1:{px4.getsockname()[1]}"},  # type: ignore[arg-type]
             recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
         )
-        agent = Agent(cfg).start(wait_px4_s=0.1)
+        agent = Agent(cfg, open_url=open_source).start(wait_px4_s=0.1)
         try:
             deadline = time.monotonic() + 20
             while agent.counters.values["down_valid"] < 4 and time.monotonic() < deadline:
