@@ -41,12 +41,12 @@ from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.runtime.station_telemetry import yaw_quaternion
-from onboard_agent.sim.closed_loop import RadarRenderer
-from onboard_agent.sim.dca1000_emulator import EmulatedRadar, FrameBytes
-from onboard_agent.sim.hil_truth import SIH_TRUTH_CONNECTION, HilTruth
-from onboard_agent.sim.scenes import make_down_scene, nominal_thickness, walls_scene
-from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig, TrueState
-from onboard_agent.sim.vehicle_ideal import Wall
+from onboard_agent.sim.px4.hil_truth import SIH_TRUTH_CONNECTION, HilTruth
+from onboard_agent.sim.px4.ideal import Wall
+from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
+from onboard_agent.sim.radar.closed_loop import RadarRenderer
+from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, FrameBytes
+from onboard_agent.sim.radar.scenes import make_down_scene, nominal_thickness, walls_scene
 
 ARENA_HALF_M = 3.0
 ARENA_CENTER_NE = (2.0, 0.0)  # the vehicle starts at the NED origin, 2 m south of the centre

@@ -5,7 +5,9 @@ three packages (lazy ones inside functions included) is parsed with ``ast`` and 
 - ``groundstation`` imports no ``batmobility`` and of the agent only its public protocol,
   convention and config modules (:data:`STATION_MAY_IMPORT`);
 - inside ``onboard_agent`` each unit (subpackage or top-level module) imports only the units
-  :data:`AGENT_LAYERS` allows it, so no package imports one above it;
+  :data:`AGENT_LAYERS` allows it, so no package imports one above it; inside
+  ``onboard_agent.sim`` its parts (radar, px4, datasets) import each other only as
+  :data:`SIM_LAYERS` allows;
 - ``torch`` only in ``onboard_agent.learn``;
 - no ``importlib`` in the agent or the station (a module loaded by name is an edge this
   check cannot see);
@@ -46,6 +48,14 @@ AGENT_LAYERS: dict[str, frozenset[str]] = {
                                    "onboard_agent.flight", "onboard_agent.inference"},
 }
 """Unit -> the other agent units it may import."""
+
+SIM_LAYERS: dict[str, frozenset[str]] = {
+    "onboard_agent.sim.radar": frozenset(),
+    "onboard_agent.sim.px4": frozenset(),
+    "onboard_agent.sim.datasets": frozenset({"onboard_agent.sim.radar"}),
+}
+"""Part of the simulator -> the other parts of it it may import (the radar simulator and the
+PX4 stand-in know nothing of each other; datasets are made with the radar simulator)."""
 
 STATION_MAY_IMPORT = frozenset({
     *AGENT_BASE, "onboard_agent.radar.profile", "onboard_agent.radar.cfg",
@@ -127,6 +137,10 @@ def violations(root: Path = ROOT) -> list[str]:
                 bad.append(f"{mod} imports {t}: not one of the agent's public modules")
             elif top == "onboard_agent" and tu != u and tu not in AGENT_LAYERS.get(u, ()):
                 bad.append(f"{mod} imports {t}: {u} may not import {tu}")
+            elif u == tu == "onboard_agent.sim":
+                su, tsu = ".".join(mod.split(".")[:3]), ".".join(t.split(".")[:3])
+                if su != tsu and tsu not in SIM_LAYERS.get(su, ()):
+                    bad.append(f"{mod} imports {t}: {su} may not import {tsu}")
     bad += [f"import cycle: {' -> '.join(c)}" for c in cycles(graph)]
     return bad
 
@@ -182,6 +196,11 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
                                 "from batmobility import cli\n",
         "batmobility/__init__.py": "",
         "batmobility/cli.py": "from . import __name__ as n\n",
+        "onboard_agent/sim/__init__.py": "",
+        "onboard_agent/sim/px4/__init__.py": "",
+        "onboard_agent/sim/px4/b.py": "",
+        "onboard_agent/sim/radar/__init__.py": "",
+        "onboard_agent/sim/radar/a.py": "from onboard_agent.sim.px4 import b\n",
     }
     for rel, text in files.items():
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -192,7 +211,8 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
                  "onboard_agent.dsp.x imports importlib",
                  "groundstation.app imports onboard_agent.runtime.agent",
                  "groundstation.app imports batmobility.cli",
-                 "onboard_agent.dsp imports onboard_agent.runtime.agent"):
+                 "onboard_agent.dsp imports onboard_agent.runtime.agent",
+                 "onboard_agent.sim.radar.a imports onboard_agent.sim.px4.b"):
         assert want in found, found
     cycle = [line for line in found.splitlines() if line.startswith("import cycle:")]
     assert len(cycle) == 1 and "onboard_agent.dsp -> " in cycle[0] \

@@ -35,7 +35,7 @@ from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.recording import record
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.source import open_source
 
 
 @dataclass

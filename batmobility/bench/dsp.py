@@ -116,8 +116,8 @@ EGO_VELOCITY_M_S = (0.28, 0.28)
 def floor_cubes(profile: Profile, seed: int) -> list[np.ndarray]:
     """``POOL`` simulated downward frames over carpet (byte-exact path, module docstring)."""
     from onboard_agent.radar.cube import CubeAssembler  # the simulator only for this bench
-    from onboard_agent.sim.closed_loop import ClosedLoopRadars
-    from onboard_agent.sim.vehicle import TrueState
+    from onboard_agent.sim.px4.vehicle import TrueState
+    from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
 
     world = ClosedLoopRadars(profile, "carpet", "open", seed=seed)
     asm = CubeAssembler(profile.down)

@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.adc import AdcStage
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.dataset import collision_job, flow_job
-from onboard_agent.sim.fmcw import FmcwSynth, Impairments, Pose, Scatterers, direct_frame
-from onboard_agent.sim.scenes import make_down_scene, make_front_scene
+from onboard_agent.sim.datasets.dataset import collision_job, flow_job
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.adc import AdcStage
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+from onboard_agent.sim.radar.fmcw import FmcwSynth, Impairments, Pose, Scatterers, direct_frame
+from onboard_agent.sim.radar.scenes import make_down_scene, make_front_scene
 
 
 def _times_ms(fn: Callable[[], object], n: int) -> list[float]:

@@ -30,7 +30,7 @@ def agent_command(
     """
     from onboard_agent.runtime.agent import Agent
     from onboard_agent.runtime.config import load_agent_config
-    from onboard_agent.sim.source import open_source
+    from onboard_agent.sim.radar.source import open_source
 
     cfg = load_agent_config(config)
     logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(name)s %(message)s")

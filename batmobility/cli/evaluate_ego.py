@@ -69,8 +69,8 @@ def evaluate_ego_motion(profile_name: str, frames: int, seeds: int,
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.profile import load_profile
     from onboard_agent.runtime.pipeline import DownwardPipeline, single_threaded_blas
-    from onboard_agent.sim.closed_loop import ClosedLoopRadars
-    from onboard_agent.sim.vehicle import TrueState
+    from onboard_agent.sim.px4.vehicle import TrueState
+    from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
 
     single_threaded_blas()
     prof = load_profile(profile_name).with_velocity("learned")  # the "model" column

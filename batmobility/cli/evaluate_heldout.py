@@ -106,9 +106,9 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.profile import load_profile
     from onboard_agent.runtime.pipeline import DownwardPipeline
-    from onboard_agent.sim.closed_loop import ClosedLoopRadars
-    from onboard_agent.sim.scenes import make_down_scene
-    from onboard_agent.sim.vehicle import TrueState
+    from onboard_agent.sim.px4.vehicle import TrueState
+    from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+    from onboard_agent.sim.radar.scenes import make_down_scene
 
     prof = load_profile(profile_name)
     gated, learned = prof.with_velocity("gated"), prof.with_velocity("learned")
@@ -209,7 +209,7 @@ def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
     from onboard_agent.inference import collision_model
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.profile import load_profile
-    from onboard_agent.sim.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
+    from onboard_agent.sim.datasets.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
 
     prof = load_profile(profile_name)
     model = collision_model()

@@ -103,9 +103,9 @@ def flow_level(profile: Profile, cases: list[FlowCase], gains_db: tuple[float, .
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.raw import scale_frame
     from onboard_agent.runtime.pipeline import DownwardPipeline
-    from onboard_agent.sim.closed_loop import ClosedLoopRadars
-    from onboard_agent.sim.materials import SURFACES
-    from onboard_agent.sim.vehicle import TrueState
+    from onboard_agent.sim.px4.vehicle import TrueState
+    from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+    from onboard_agent.sim.radar.materials import SURFACES
 
     profiles = {s: profile.with_velocity(s) for s in VELOCITY_SOURCES}
     model = flow_model(profile)
@@ -165,7 +165,7 @@ def collision_level(profile: Profile, jobs: int, gains_db: tuple[float, ...],
     from onboard_agent.inference import collision_model
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.raw import scale_frame
-    from onboard_agent.sim.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
+    from onboard_agent.sim.datasets.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
 
     model = collision_model()
     asm, capon = CubeAssembler(profile.front), CaponProcessor(profile)

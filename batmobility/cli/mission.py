@@ -54,9 +54,9 @@ def run(
     if not sim:
         raise UserError("mission run: flying real PX4 needs the radar pipeline "
                         "(`batmobility agent`); use --sim for the simulated PX4")
-    from onboard_agent.sim.vehicle_ideal import LABEL
-    from onboard_agent.sim.vehicle_ideal import room as make_room
-    from onboard_agent.sim.vehicle_run import run_sim_mission
+    from onboard_agent.sim.px4.ideal import LABEL
+    from onboard_agent.sim.px4.ideal import room as make_room
+    from onboard_agent.sim.px4.run import run_sim_mission
 
     p = load_profile(profile)
     m = load_mission(file, p.down.v_max_m_s)

@@ -88,7 +88,7 @@ def sim(
     """Run the simulated PX4 on 127.0.0.1 (like SITL's onboard link); print its state 1 Hz."""
     import time
 
-    from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig
+    from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
     cfg = load_model(SimVehicleConfig, {"listen_port": port, "peer_port": peer_port}, "px4 sim")
     try:

@@ -12,7 +12,7 @@ from tqdm import tqdm
 from onboard_agent.errors import UserError
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.recording import record, record_bag
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.source import open_source
 
 SOURCE_HELP = (
     "dca1000://IP[:PORT]?cli=/dev/ttyUSB0&cfg=radar.cfg (or profile=40hz&role=down), "

@@ -34,9 +34,9 @@ def sim(
     from tqdm import tqdm
 
     from onboard_agent.radar.recording import record
-    from onboard_agent.sim.catalog import DOWN_SCENES, FRONT_SCENES, SceneOptions, build_sim
-    from onboard_agent.sim.simulator import TRUTH_NAME, write_truth_csv
-    from onboard_agent.sim.source import open_source
+    from onboard_agent.sim.radar.catalog import DOWN_SCENES, FRONT_SCENES, SceneOptions, build_sim
+    from onboard_agent.sim.radar.simulator import TRUTH_NAME, write_truth_csv
+    from onboard_agent.sim.radar.source import open_source
 
     if radar not in ("down", "front"):
         raise UserError(f"--radar {radar!r}: must be 'down' or 'front'")
@@ -76,7 +76,7 @@ def make(
     workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
 ) -> None:
     """Write <root>/flow_<profile>/ and/or <root>/collision_<profile>/ (resumable)."""
-    from onboard_agent.sim.dataset import DatasetSizes, make_collision, make_flow
+    from onboard_agent.sim.datasets.dataset import DatasetSizes, make_collision, make_flow
 
     if kind not in ("flow", "collision", "both"):
         raise UserError(f"--kind {kind!r}: must be flow, collision or both")
@@ -101,7 +101,7 @@ def merge(
 
         batmobility dataset merge data_big/edges data_big/edges_s1 --out data_big/col2
     """
-    from onboard_agent.sim.dataset import merge_datasets
+    from onboard_agent.sim.datasets.dataset import merge_datasets
 
     load_profile(profile)
     merge_datasets(sources, out, kind, profile)

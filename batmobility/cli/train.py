@@ -264,7 +264,7 @@ def evaluate_visibility_command(
     """Detection rate of the collision model against each obstacle's own SNR in its sector.
 
     Renders the labelled obstacle of every obstacle crop alone with the frame's noise through
-    the Capon processor (onboard_agent/sim/visibility.py) and tabulates, per material, the
+    the Capon processor (onboard_agent/sim/datasets/visibility.py) and tabulates, per material, the
     crops, the share detected and the detection rate per SNR band (1200 jobs: ~8 min on two
     cores).
     """
@@ -272,7 +272,7 @@ def evaluate_visibility_command(
 
     from onboard_agent.inference import collision_model
     from onboard_agent.learn.evaluate import collision_probabilities
-    from onboard_agent.sim.visibility import VisibilityTable, measure_visibility
+    from onboard_agent.sim.datasets.visibility import VisibilityTable, measure_visibility
 
     profile = COLLISION_DATA_PROFILE
     model = collision_model(collision_model_file(models))

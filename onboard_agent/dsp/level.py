@@ -36,7 +36,7 @@ import numpy as np
 
 TRAINING_NOISE_COUNTS = 9.0
 """Thermal noise (std per I and per Q, 16-bit ADC counts) of the median simulated radar unit
-the shipped models were trained on (:func:`onboard_agent.sim.adc.sample_impairments`:
+the shipped models were trained on (:func:`onboard_agent.sim.radar.adc.sample_impairments`:
 uniform 4-14 counts)."""
 DOWN_REFERENCE_COUNTS = TRAINING_NOISE_COUNTS * math.exp(0.56 / 2)
 """Noise of the noise-only frame whose downward statistic equals that of the median

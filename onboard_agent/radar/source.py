@@ -14,7 +14,7 @@
   bag), ``topic=`` (needed when several topics carry RadarFrameFull) and ``role=`` (default:
   down for 12 virtual channels, front otherwise).
 Other schemes are opened by the ``openers`` passed to :func:`open_source`: the simulator's
-``sim://`` is opened by :func:`onboard_agent.sim.source.open_source`, which passes its own
+``sim://`` is opened by :func:`onboard_agent.sim.radar.source.open_source`, which passes its own
 opener here (radar/ knows nothing of the simulator).
 """
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from helpers import run_cli
 
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.source import open_source
 
 
 def test_record_then_replay_from_the_cli(tmp_path: Path) -> None:

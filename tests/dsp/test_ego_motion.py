@@ -17,10 +17,10 @@ from onboard_agent.dsp.altitude import AltitudeEstimator, AltitudeLimits
 from onboard_agent.dsp.ego_motion import EgoMotionConfig, EgoMotionEstimator, lag_pairs
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.fmcw import FmcwSynth, Scatterers
-from onboard_agent.sim.scenes import body_scatterers
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+from onboard_agent.sim.radar.fmcw import FmcwSynth, Scatterers
+from onboard_agent.sim.radar.scenes import body_scatterers
 
 PROFILE = load_profile("40hz")
 RADAR = PROFILE.down
@@ -264,7 +264,7 @@ def test_the_floor_airframe_ghost_does_not_inflate_the_speed_at_low_height() -> 
     its doppler; at 0.3 m it shares the floor's range bins and, as inliers of the fit, made
     the speed read 4.5 % fast over asphalt (median error 0.024 m/s at 0.4 m/s). Cells beyond
     2 h that are ghosts of the near fit are dropped."""
-    from onboard_agent.sim.scenes import make_down_scene
+    from onboard_agent.sim.radar.scenes import make_down_scene
 
     est = estimator()
     period = PROFILE.down.frame_period_ms / 1000

@@ -9,7 +9,7 @@ import pytest
 from onboard_agent.flight.clock import ScaledClock
 from onboard_agent.flight.link import LinkConfig, MavLink
 from onboard_agent.flight.telemetry import Telemetry
-from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig
+from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
 SCALE = 5.0  # sim and agent share this clock: 5x faster than real time
 

@@ -9,8 +9,8 @@ from onboard_agent.flight.clock import ScaledClock
 from onboard_agent.flight.executor import MissionEvent
 from onboard_agent.flight.failsafe import FailsafeConfig
 from onboard_agent.flight.mission import mission_from_dict
-from onboard_agent.sim.vehicle_ideal import room
-from onboard_agent.sim.vehicle_run import SimRun
+from onboard_agent.sim.px4.ideal import room
+from onboard_agent.sim.px4.run import SimRun
 
 SCALE = 5.0
 V_MAX = 1.84

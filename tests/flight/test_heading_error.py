@@ -14,8 +14,8 @@ import pytest
 from onboard_agent.flight.clock import ScaledClock
 from onboard_agent.flight.executor import MissionEvent
 from onboard_agent.flight.mission import mission_from_dict
-from onboard_agent.sim.vehicle import SimVehicleConfig
-from onboard_agent.sim.vehicle_run import SimRun
+from onboard_agent.sim.px4.run import SimRun
+from onboard_agent.sim.px4.vehicle import SimVehicleConfig
 
 
 def _turn_deg(declination_deg: float) -> float:

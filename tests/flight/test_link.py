@@ -14,7 +14,7 @@ from onboard_agent.flight.flow import FlowSender
 from onboard_agent.flight.link import CommandFailed, LinkConfig, MavLink
 from onboard_agent.flight.offboard import Offboard, Setpoint
 from onboard_agent.flight.telemetry import Telemetry
-from onboard_agent.sim.vehicle import SimVehicle
+from onboard_agent.sim.px4.vehicle import SimVehicle
 
 
 def test_our_heartbeat_bytes_on_the_wire(clock: ScaledClock) -> None:

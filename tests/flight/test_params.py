@@ -18,7 +18,7 @@ from onboard_agent.flight.params import (
     encode_param,
     recommended_params,
 )
-from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig
+from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
 
 def test_int_params_travel_bytewise() -> None:

@@ -20,8 +20,8 @@ from onboard_agent.flight.link import CommandFailed, MavLink
 from onboard_agent.flight.mission import mission_from_dict
 from onboard_agent.flight.offboard import Offboard
 from onboard_agent.flight.telemetry import Telemetry, VehicleState
-from onboard_agent.sim.vehicle import SimVehicle, TrueState
-from onboard_agent.sim.vehicle_run import SimRun
+from onboard_agent.sim.px4.run import SimRun
+from onboard_agent.sim.px4.vehicle import SimVehicle, TrueState
 
 SCALE = 2.0  # slower than other flight tests: a stall of the suite stays under PX4 timeouts
 

@@ -11,8 +11,8 @@ import pytest
 from onboard_agent.flight.clock import ScaledClock
 from onboard_agent.flight.mission import load_mission, mission_from_dict
 from onboard_agent.paths import CONFIGS
-from onboard_agent.sim.vehicle_ideal import room
-from onboard_agent.sim.vehicle_run import SimRun
+from onboard_agent.sim.px4.ideal import room
+from onboard_agent.sim.px4.run import SimRun
 
 SCALE = 5.0  # sim and agent share one clock, 5x real time
 V_MAX = 1.84

@@ -13,10 +13,10 @@ from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.dsp.flow_quality import HeatmapAxes, baseline_velocity
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.fmcw import Impairments
-from onboard_agent.sim.scenes import make_down_scene
-from onboard_agent.sim.simulator import RadarSim
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.fmcw import Impairments
+from onboard_agent.sim.radar.scenes import make_down_scene
+from onboard_agent.sim.radar.simulator import RadarSim
 
 
 def _heatmap_and_truth(profile_name: str, v_ned: tuple[float, float], seed: int):

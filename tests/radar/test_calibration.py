@@ -15,8 +15,8 @@ from onboard_agent.radar.calibration import measure
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.recording import record
-from onboard_agent.sim.catalog import point_scene
-from onboard_agent.sim.source import SimSource
+from onboard_agent.sim.radar.catalog import point_scene
+from onboard_agent.sim.radar.source import SimSource
 
 TRUE_RANGE_M = 1.5
 

@@ -22,7 +22,7 @@ from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import cube_shape, decode_frame, encode_frame
 from onboard_agent.radar.recording import record
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.source import open_source
 
 DOWN = load_profile("30hz").down
 CFG = cfg_text(DOWN)
@@ -173,7 +173,7 @@ def test_killed_recorder_leaves_a_replayable_folder(tmp_path: Path) -> None:
     code = (
         "from pathlib import Path\n"
         "from onboard_agent.radar.recording import record\n"
-        "from onboard_agent.sim.source import open_source\n"
+        "from onboard_agent.sim.radar.source import open_source\n"
         "src = open_source('sim://point?profile=30hz&role=down&realtime=1')\n"
         f"record(src, Path({str(out)!r}))\n"
     )

@@ -19,7 +19,7 @@ from onboard_agent.radar.dca1000 import (
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import cube_shape, encode_frame
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame, encode_data_packet
-from onboard_agent.sim.dca1000_emulator import Dca1000Emulator, Impairments
+from onboard_agent.sim.radar.dca1000_emulator import Dca1000Emulator, Impairments
 
 LOOP = ("127.0.0.1", 0)
 RADAR = load_profile("40hz").front

@@ -17,8 +17,8 @@ from onboard_agent.radar.raw import decode_frame, encode_frame
 from onboard_agent.radar.source import ReplaySource
 from onboard_agent.runtime.pipeline import DownwardPipeline
 from onboard_agent.runtime.replay import replay_capture
-from onboard_agent.sim.catalog import point_scene
-from onboard_agent.sim.source import SimSource, open_source
+from onboard_agent.sim.radar.catalog import point_scene
+from onboard_agent.sim.radar.source import SimSource, open_source
 
 PROFILE = load_profile("40hz")
 RADAR = PROFILE.down

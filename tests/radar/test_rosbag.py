@@ -16,7 +16,7 @@ from onboard_agent.radar.recording import record
 from onboard_agent.radar.rosbag import write_bag
 from onboard_agent.radar.source import ReplaySource
 from onboard_agent.runtime.replay import replay_capture
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.source import open_source
 
 T0_NS = 1_700_000_000_123_456_789  # the driver stamps wall-clock time
 

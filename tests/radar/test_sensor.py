@@ -9,7 +9,7 @@ import pytest
 
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.sensor import SensorCli, SensorError, cfg_commands, classify
-from onboard_agent.sim.sensor_emulator import SensorEmulator
+from onboard_agent.sim.radar.sensor_emulator import SensorEmulator
 
 DATA = Path(__file__).parent / "data"
 ODS_CFG = (DATA / "6843ods_doppler_v0.cfg").read_text()

@@ -13,9 +13,9 @@ from onboard_agent.radar.chirp import C, RadarConfig
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.recording import record
 from onboard_agent.radar.source import Dca1000Source
-from onboard_agent.sim.catalog import point_scene
-from onboard_agent.sim.dca1000_emulator import EmulatedRadar, Impairments
-from onboard_agent.sim.source import SimSource, open_source, register_scene, scene_names
+from onboard_agent.sim.radar.catalog import point_scene
+from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, Impairments
+from onboard_agent.sim.radar.source import SimSource, open_source, register_scene, scene_names
 
 DATA = Path(__file__).parent / "data"
 
@@ -97,7 +97,7 @@ def test_dca1000_record_with_loss_flags_frames(tmp_path: Path) -> None:
 
 
 def test_dead_dca1000_is_a_clear_error() -> None:
-    from onboard_agent.sim.dca1000_emulator import Dca1000Emulator, free_udp_port
+    from onboard_agent.sim.radar.dca1000_emulator import Dca1000Emulator, free_udp_port
 
     with Dca1000Emulator(("127.0.0.1", free_udp_port()), mute=True) as emu:
         host, port = emu.config_address
@@ -108,7 +108,7 @@ def test_dead_dca1000_is_a_clear_error() -> None:
 
 def test_no_data_is_a_clear_error() -> None:
     # the DCA1000 answers but the radar is never started (no cli=): no packets arrive
-    from onboard_agent.sim.dca1000_emulator import Dca1000Emulator, free_udp_port
+    from onboard_agent.sim.radar.dca1000_emulator import Dca1000Emulator, free_udp_port
 
     port = free_udp_port()
     with Dca1000Emulator(("127.0.0.1", port)) as emu:
@@ -157,7 +157,7 @@ def test_emulated_rig_runs_as_its_own_process() -> None:
     import sys
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "onboard_agent.sim.dca1000_emulator", "--speed", "10",
+        [sys.executable, "-m", "onboard_agent.sim.radar.dca1000_emulator", "--speed", "10",
          "--board", "iwr1843boost", "--role", "front"],
         stdout=subprocess.PIPE, text=True)
     try:

@@ -14,7 +14,7 @@ from onboard_agent.radar.cfg import parse_cfg, radar_config_from_cfg
 from onboard_agent.radar.fromcfg import profile_for_cfg
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, SourcesConfig
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.source import open_source
 
 
 def received(sock: socket.socket) -> list[Any]:

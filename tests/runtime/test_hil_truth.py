@@ -10,7 +10,7 @@ import pytest
 from helpers import free_port
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard_agent.sim.hil_truth import HilTruth, quaternion_to_euler
+from onboard_agent.sim.px4.hil_truth import HilTruth, quaternion_to_euler
 
 
 def test_quaternion_to_euler_known_rotations() -> None:

@@ -18,8 +18,8 @@ from batmobility.cli.evaluate_level import (
 )
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import decode_frame, scale_frame
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
 
 GAINS = (-20.0, 0.0, 10.0)
 CASES = flow_cases(floors={"rough": ("carpet",), "moderate": ("tile",),

@@ -12,9 +12,9 @@ import pytest
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.recording import record
 from onboard_agent.runtime.replay import replay_capture, score_replay
-from onboard_agent.sim.catalog import SceneOptions, build_sim
-from onboard_agent.sim.simulator import write_truth_csv
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.radar.catalog import SceneOptions, build_sim
+from onboard_agent.sim.radar.simulator import write_truth_csv
+from onboard_agent.sim.radar.source import open_source
 
 DATA = Path(__file__).parents[1] / "radar" / "data"
 LAB_CFG = DATA / "6843ods_doppler_v0.cfg"

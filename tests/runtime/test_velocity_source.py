@@ -16,8 +16,8 @@ from onboard_agent.inference import flow_model
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.runtime.pipeline import DownwardPipeline
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
 
 
 def _updates(velocity: str, v: tuple[float, float], h: float, floor: str, seed: int):

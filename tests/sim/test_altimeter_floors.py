@@ -9,8 +9,8 @@ import pytest
 from onboard_agent.dsp import FlowProcessor
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
 
 
 def _altitudes(floor: str, h: float, seed: int, frames: int = 24) -> np.ndarray:

@@ -9,8 +9,8 @@ from onboard_agent.dsp.capon import CaponProcessor
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
 
 PROFILE = load_profile("40hz")
 

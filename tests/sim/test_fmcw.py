@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.raw import decode_frame
-from onboard_agent.sim import motion
-from onboard_agent.sim.adc import AdcStage
-from onboard_agent.sim.fmcw import ANTENNAS, FmcwSynth, Impairments, Pose, Scatterers
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.adc import AdcStage
+from onboard_agent.sim.radar.fmcw import ANTENNAS, FmcwSynth, Impairments, Pose, Scatterers
 
 PROFILE = load_profile("40hz")
 
@@ -136,8 +136,8 @@ def test_range_and_doppler_property(rng_m: float, vr: float) -> None:
 def test_fast_synthesis_matches_direct_reference(role: str) -> None:
     """Blocked first-order beat expansion vs the sample-by-sample model on a moving floor
     patch (relative error of the whole cube below 0.2 %)."""
-    from onboard_agent.sim.fmcw import direct_frame
-    from onboard_agent.sim.scenes import make_down_scene
+    from onboard_agent.sim.radar.fmcw import direct_frame
+    from onboard_agent.sim.radar.scenes import make_down_scene
 
     radar = PROFILE.radar(role)
     mount = motion.MOUNT_DOWN if role == "down" else motion.MOUNT_FRONT

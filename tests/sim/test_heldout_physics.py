@@ -12,10 +12,10 @@ from onboard_agent.dsp import FlowProcessor
 from onboard_agent.dsp.ego_motion import EgoMotionEstimator
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.adc import sample_impairments
-from onboard_agent.sim.closed_loop import ClosedLoopRadars
-from onboard_agent.sim.scenes import make_down_scene
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
+from onboard_agent.sim.radar.adc import sample_impairments
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+from onboard_agent.sim.radar.scenes import make_down_scene
 
 
 def test_a_tilted_floor_is_nearer_and_still_gives_the_velocity() -> None:

@@ -13,9 +13,9 @@ from batmobility.cli import app
 from onboard_agent.errors import UserError
 from onboard_agent.learn.data import load_collision_split, load_flow_split
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim import dataset
-from onboard_agent.sim.dataset import DatasetSizes, flow_job, make_collision, make_flow
-from onboard_agent.sim.source import open_source
+from onboard_agent.sim.datasets import dataset
+from onboard_agent.sim.datasets.dataset import DatasetSizes, flow_job, make_collision, make_flow
+from onboard_agent.sim.radar.source import open_source
 
 PROFILE = load_profile("40hz")
 

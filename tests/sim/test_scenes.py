@@ -11,10 +11,10 @@ import pytest
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.fmcw import Impairments, Pose
-from onboard_agent.sim.materials import SURFACES
-from onboard_agent.sim.scenes import (
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.fmcw import Impairments, Pose
+from onboard_agent.sim.radar.materials import SURFACES
+from onboard_agent.sim.radar.scenes import (
     FrontScene,
     Panel,
     Person,
@@ -23,8 +23,8 @@ from onboard_agent.sim.scenes import (
     make_down_scene,
     wall,
 )
-from onboard_agent.sim.simulator import RadarSim
-from onboard_agent.sim.surfaces import Plane, SampledPlane
+from onboard_agent.sim.radar.simulator import RadarSim
+from onboard_agent.sim.radar.surfaces import Plane, SampledPlane
 
 PROFILE = load_profile("40hz")
 
@@ -110,7 +110,7 @@ def _front(obstacles: list) -> tuple[FrontScene, Pose]:
 
 
 def _panel_at(r: float, az_deg: float, width: float, material: str = "drywall") -> Panel:
-    from onboard_agent.sim.materials import OBSTACLE_MATERIALS
+    from onboard_agent.sim.radar.materials import OBSTACLE_MATERIALS
 
     az = math.radians(az_deg)
     c = np.array([r * math.cos(az), r * math.sin(az), -1.0])
@@ -153,7 +153,7 @@ def test_double_bounce_ghost_at_twice_range_and_doppler() -> None:
     with twice the (descent) doppler."""
     from dataclasses import replace
 
-    from onboard_agent.sim.fmcw import FmcwSynth
+    from onboard_agent.sim.radar.fmcw import FmcwSynth
 
     radar = PROFILE.down
     rng = np.random.default_rng(0)
@@ -182,7 +182,7 @@ def test_panel_seen_edge_on_returns_from_its_end(material: str) -> None:
     """A panel pointing straight at the radar shows its end face (frame, post, wall end) at
     the end's range; the same panel without ends (a zero-thickness sheet) returns ~nothing
     there."""
-    from onboard_agent.sim.fmcw import FmcwSynth
+    from onboard_agent.sim.radar.fmcw import FmcwSynth
 
     radar = PROFILE.front
     rng = np.random.default_rng(3)
@@ -212,7 +212,7 @@ def test_surface_returns_lie_on_the_panel(r: float, az: float, sector: int) -> N
     """The avoidance memory's input: the returns the Capon map gives for a panel lie on the
     panel (within a range bin and a few degrees), in the radar frame (forward, right)."""
     from onboard_agent.dsp.capon import CaponProcessor
-    from onboard_agent.sim.fmcw import FmcwSynth
+    from onboard_agent.sim.radar.fmcw import FmcwSynth
 
     panel = _panel_at(r, az, 0.3)
     scene, pose = _front([panel])

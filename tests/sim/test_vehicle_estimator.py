@@ -16,8 +16,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from onboard_agent.sim.vehicle_estimator import Attitude, Estimator
-from onboard_agent.sim.vehicle_params import PX4_DEFAULTS
+from onboard_agent.sim.px4.estimator import Attitude, Estimator
+from onboard_agent.sim.px4.params import PX4_DEFAULTS
 
 DT = 0.005  # the simulated PX4's physics step
 FLOW_DT = 0.025  # 40 Hz flow

@@ -12,17 +12,17 @@ import numpy as np
 
 from onboard_agent.dsp.capon import CaponProcessor
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.adc import sample_impairments
-from onboard_agent.sim.fmcw import Pose
-from onboard_agent.sim.materials import OBSTACLE_MATERIALS, SURFACES
-from onboard_agent.sim.scenes import FrontScene, Panel, Plane, body_scatterers
-from onboard_agent.sim.simulator import RadarSim
-from onboard_agent.sim.visibility import (
+from onboard_agent.sim.datasets.visibility import (
     VisibilityTable,
     measure_visibility,
     obstacle_snr_db,
 )
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.adc import sample_impairments
+from onboard_agent.sim.radar.fmcw import Pose
+from onboard_agent.sim.radar.materials import OBSTACLE_MATERIALS, SURFACES
+from onboard_agent.sim.radar.scenes import FrontScene, Panel, Plane, body_scatterers
+from onboard_agent.sim.radar.simulator import RadarSim
 
 
 def _glass(r: float, turn_deg: float) -> Panel:

@@ -1,8 +1,8 @@
 """Named simulator scenes for ``sim://NAME`` sources and ``batmobility sim --scene NAME``.
 
 Downward scenes are the floor surfaces (``carpet``, ``grass``, ... ``metal``,
-``polished_floor``: :data:`onboard_agent.sim.materials.SURFACES`); forward scenes are the
-layouts of :data:`onboard_agent.sim.scenes.FRONT_LAYOUTS` (``wall``, ``panel``, ``people``,
+``polished_floor``: :data:`onboard_agent.sim.radar.materials.SURFACES`); forward scenes are the
+layouts of :data:`onboard_agent.sim.radar.scenes.FRONT_LAYOUTS` (``wall``, ``panel``, ``people``,
 ``furniture``, ``corridor``, ``open``). Options (URL query or CLI): ``motion`` (sweep, hover,
 steps, turns, still), ``seed``, ``seconds`` (trajectory length, default 120), ``altitude`` (m),
 ``speed`` (fraction of the profile's v_max, default 0.9), ``scatterers`` (ground / panel
@@ -16,7 +16,7 @@ A :data:`SceneFactory` is a callable ``(radar, role, options) -> FrameGenerator`
 :data:`FrameGenerator` maps a frame index to the *physical* cube (complex, (loops, virtual,
 samples), ADC-code scale, in the calibrated array numbering of architecture.md 4.1 / 4.2;
 board quirks and the cfg's channel compensation are applied by the source,
-:class:`onboard_agent.sim.source.SimSource`).
+:class:`onboard_agent.sim.radar.source.SimSource`).
 """
 
 from __future__ import annotations
@@ -31,17 +31,17 @@ import numpy as np
 from onboard_agent.errors import ConfigError
 from onboard_agent.radar.chirp import C, RadarConfig
 from onboard_agent.radar.raw import cube_shape
-from onboard_agent.sim import motion
-from onboard_agent.sim.adc import sample_impairments
-from onboard_agent.sim.fmcw import Pose
-from onboard_agent.sim.materials import SURFACES
-from onboard_agent.sim.scenes import (
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.adc import sample_impairments
+from onboard_agent.sim.radar.fmcw import Pose
+from onboard_agent.sim.radar.materials import SURFACES
+from onboard_agent.sim.radar.scenes import (
     FRONT_LAYOUTS,
     PANEL_MATERIALS,
     make_down_scene,
     make_front_scene,
 )
-from onboard_agent.sim.simulator import RadarSim
+from onboard_agent.sim.radar.simulator import RadarSim
 
 FrameGenerator = Callable[[int], np.ndarray]
 """Frame index (0-based) -> physical cube (loops, virtual, samples), complex, ADC scale."""

@@ -1,15 +1,15 @@
 """Closed-loop hook: the vehicle's true state at a frame time -> that frame of both radars.
 
-The simulated PX4 (:mod:`onboard_agent.sim.vehicle`) integrates the flight; at every radar
+The simulated PX4 (:mod:`onboard_agent.sim.px4.vehicle`) integrates the flight; at every radar
 frame time the demo passes its :class:`TrueState` here and gets the downward and forward raw
 frames the radars would stream (same bytes as hardware). Within a frame the motion is
 extrapolated from that state (constant velocity and yaw rate, fixed roll and pitch: a 25 ms
 frame is short against the vehicle's dynamics). The world is fixed for the whole run: one
 floor surface (re-sampled around the vehicle as it travels) and one forward scene: a random
 ``layout`` placed relative to the first pose, or the ``front_scene`` given (e.g. the
-obstacles of a mission course, built from :mod:`onboard_agent.sim.scenes` parts); likewise
+obstacles of a mission course, built from :mod:`onboard_agent.sim.radar.scenes` parts); likewise
 a ``down_scene`` given replaces the random floor (e.g. a tilted one), and ``severity`` scales
-both radar units' channel residuals (:func:`onboard_agent.sim.adc.sample_impairments`).
+both radar units' channel residuals (:func:`onboard_agent.sim.radar.adc.sample_impairments`).
 
 Live use picks scatterer counts adaptively: after every frame the render time is compared
 with ``budget_ms`` and the density of the next surface sample is scaled (within
@@ -28,10 +28,10 @@ import numpy as np
 
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.adc import AdcStage, sample_impairments
-from onboard_agent.sim.fmcw import FmcwSynth, Pose
-from onboard_agent.sim.scenes import DownScene, FrontScene, make_down_scene, make_front_scene
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.adc import AdcStage, sample_impairments
+from onboard_agent.sim.radar.fmcw import FmcwSynth, Pose
+from onboard_agent.sim.radar.scenes import DownScene, FrontScene, make_down_scene, make_front_scene
 
 
 class VehicleState(Protocol):
@@ -56,7 +56,7 @@ class VehicleState(Protocol):
 
 @dataclass(frozen=True)
 class Extrapolated:
-    """A :class:`~onboard_agent.sim.fmcw.Trajectory` from one state: constant velocity and
+    """A :class:`~onboard_agent.sim.radar.fmcw.Trajectory` from one state: constant velocity and
     yaw rate, fixed roll and pitch, radar mounted with ``mount``."""
 
     state: VehicleState

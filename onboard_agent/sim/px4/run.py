@@ -1,6 +1,6 @@
 """Fly a mission end to end against the simulated PX4 over loopback UDP.
 
-:class:`SimRun` starts a :class:`~onboard_agent.sim.vehicle.SimVehicle` on a free 127.0.0.1
+:class:`SimRun` starts a :class:`~onboard_agent.sim.px4.vehicle.SimVehicle` on a free 127.0.0.1
 port, a :class:`~onboard_agent.flight.stack.FlightStack` connected to it with ``udpout:``,
 IDEAL flow and IDEAL obstacles (walls, or open space) from the simulator's ground truth, and
 runs the :class:`~onboard_agent.flight.executor.MissionExecutor`. Everything except the ideal
@@ -21,8 +21,8 @@ from onboard_agent.flight.link import LinkConfig
 from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.offboard import SetpointLimits
 from onboard_agent.flight.stack import FlightStack
-from onboard_agent.sim.vehicle import SimVehicle, SimVehicleConfig, TrueState
-from onboard_agent.sim.vehicle_ideal import IdealFlowFeeder, IdealObstacles, Wall, ray_distance
+from onboard_agent.sim.px4.ideal import IdealFlowFeeder, IdealObstacles, Wall, ray_distance
+from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
 
 
 @dataclass

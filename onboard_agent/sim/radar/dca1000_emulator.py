@@ -37,7 +37,7 @@ from onboard_agent.radar.dca1000 import (
     parse_packet_config,
 )
 from onboard_agent.radar.receiver import HEADER_BYTES, MAX_PAYLOAD, encode_data_packet
-from onboard_agent.sim.sensor_emulator import SensorEmulator
+from onboard_agent.sim.radar.sensor_emulator import SensorEmulator
 
 FrameBytes = Callable[[int], bytes]
 """Frame index (0-based) -> that frame's raw LVDS bytes."""
@@ -369,12 +369,12 @@ def free_udp_port() -> int:
 def main(argv: list[str] | None = None) -> None:
     """Run the emulated capture rig for a simulator scene until Ctrl-C.
 
-    ``python -m onboard_agent.sim.dca1000_emulator --board xwr6843isk-ods --scene point``
+    ``python -m onboard_agent.sim.radar.dca1000_emulator --board xwr6843isk-ods --scene point``
     prints the ``dca1000://`` source string to open (for example with ``batmobility record``).
     """
     import argparse
 
-    from onboard_agent.sim.source import SimSource, scene_factory
+    from onboard_agent.sim.radar.source import SimSource, scene_factory
 
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--board", default="xwr6843isk-ods")

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from onboard_agent.dsp.altitude import MIN_ALTITUDE_M
 from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.flow import FlowMount, FlowSender
-from onboard_agent.sim.vehicle import SimVehicle, TrueState
+from onboard_agent.sim.px4.vehicle import SimVehicle, TrueState
 
 LABEL = "IDEAL (simulator ground truth, not radar)"
 SECTOR_DEG = ((-45.0, -15.0), (-15.0, 15.0), (15.0, 45.0))

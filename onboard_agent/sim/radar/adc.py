@@ -1,6 +1,6 @@
 """The receiver back end: hardware impairments, thermal noise, ADC quantisation, raw bytes.
 
-A physical cube from :class:`~onboard_agent.sim.fmcw.FmcwSynth` (calibrated domain, ADC
+A physical cube from :class:`~onboard_agent.sim.radar.fmcw.FmcwSynth` (calibrated domain, ADC
 counts at the 16-bit scale) goes through the inverse of the cube assembly (board RX
 inversions such as the ODS RX1/RX2 flip, and ``1 / comp`` of the cfg's
 compRangeBiasAndRxChanPhase, :meth:`CubeAssembler.to_adc`), gets circular complex Gaussian
@@ -17,7 +17,7 @@ import numpy as np
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.raw import encode_frame
-from onboard_agent.sim.fmcw import Impairments
+from onboard_agent.sim.radar.fmcw import Impairments
 
 
 def sample_impairments(rng: np.random.Generator, radar: RadarConfig,

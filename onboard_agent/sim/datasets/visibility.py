@@ -1,7 +1,7 @@
 """How strongly each obstacle returns in its own sector, and how that bounds detection.
 
 For every obstacle crop (label 1) of collision jobs built as the dataset builds them
-(:func:`~onboard_agent.sim.dataset.collision_sim`: the same scenes, walks and radar units;
+(:func:`~onboard_agent.sim.datasets.dataset.collision_sim`: the same scenes, walks and radar units;
 the random draws after the first frame differ, since rendering an obstacle alone resamples
 its facets from the scene's generator), the labelled obstacle -- the nearest one
 in the sector, :meth:`FrontScene.nearest` -- is rendered alone (its scatterers and their
@@ -28,14 +28,14 @@ from tqdm import tqdm
 
 from onboard_agent.dsp.capon import CaponProcessor, collision_input_shape
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.dataset import (
+from onboard_agent.sim.datasets.dataset import (
     SPLIT_IDS,
     collision_frames,
     collision_sim,
     single_thread_blas,
 )
-from onboard_agent.sim.scenes import FrontScene, Obstacle
-from onboard_agent.sim.simulator import RadarSim
+from onboard_agent.sim.radar.scenes import FrontScene, Obstacle
+from onboard_agent.sim.radar.simulator import RadarSim
 
 SNR_RANGE_M = 1.1
 """Rows of the sector searched for the obstacle's strongest cell: the 1 m label range plus

@@ -53,12 +53,12 @@ from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import UserError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.adc import sample_impairments
-from onboard_agent.sim.fmcw import Pose
-from onboard_agent.sim.materials import SURFACES
-from onboard_agent.sim.scenes import SECTORS, make_down_scene, make_front_scene
-from onboard_agent.sim.simulator import RadarSim
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.adc import sample_impairments
+from onboard_agent.sim.radar.fmcw import Pose
+from onboard_agent.sim.radar.materials import SURFACES
+from onboard_agent.sim.radar.scenes import SECTORS, make_down_scene, make_front_scene
+from onboard_agent.sim.radar.simulator import RadarSim
 
 GENERATOR_VERSION = "batmobility-sim 1.2"
 FLOW_SPLITS: dict[str, tuple[str, ...]] = {

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from onboard_agent.sim.fmcw import Pose, Scatterers
-from onboard_agent.sim.materials import Material
+from onboard_agent.sim.radar.fmcw import Pose, Scatterers
+from onboard_agent.sim.radar.materials import Material
 
 GLINT_SLOPE = 0.08
 THETA_MAX_DEG = 80.0

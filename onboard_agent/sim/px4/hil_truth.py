@@ -2,7 +2,7 @@
 
 For ``batmobility demo --px4 CONNECTION`` the radars are simulated but the vehicle is a real
 PX4 SIH quadrotor: PX4 sends its true state at about 25 Hz to UDP 19410 (instance 0). This
-module listens there and keeps the newest state as a :class:`~onboard_agent.sim.vehicle.
+module listens there and keeps the newest state as a :class:`~onboard_agent.sim.px4.vehicle.
 TrueState` for the closed-loop radar renderers, so PX4's EKF2 flies on our radar flow alone.
 
 Conversions: position NED (m) relative to the first message (latitude / longitude by a local
@@ -35,7 +35,7 @@ from pymavlink import mavutil
 
 from onboard_agent.background import Background
 from onboard_agent.errors import UserError
-from onboard_agent.sim.vehicle import TrueState
+from onboard_agent.sim.px4.vehicle import TrueState
 
 EARTH_RADIUS_M = 6_378_137.0
 SIH_TRUTH_CONNECTION = "udpin:127.0.0.1:19410"

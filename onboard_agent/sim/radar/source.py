@@ -1,7 +1,7 @@
 """The simulator as a radar source: ``sim://SCENE`` and the opener of every source URL.
 
 ``sim://SCENE?profile=30hz&role=down[&frames=N&realtime=1&<scene options>]`` — a scene of
-the registry (:func:`register_scene`; the scenes of :mod:`onboard_agent.sim.catalog` are
+the registry (:func:`register_scene`; the scenes of :mod:`onboard_agent.sim.radar.catalog` are
 registered from the start); every frame goes through the same bytes as hardware (physical
 cube -> :meth:`CubeAssembler.to_adc` -> :func:`encode_frame` -> decode).
 
@@ -29,7 +29,7 @@ from onboard_agent.radar.source import (
     radar_from_options,
     url_options,
 )
-from onboard_agent.sim.catalog import FrameGenerator, SceneFactory, factories
+from onboard_agent.sim.radar.catalog import FrameGenerator, SceneFactory, factories
 
 _SCENES: dict[str, SceneFactory] = factories()
 

@@ -1,7 +1,7 @@
 """Scenes: what each radar sees, as scatterers per frame, plus the forward obstacle labels.
 
 Downward (:class:`DownScene`): a floor of one surface material (facets + glints,
-:mod:`onboard_agent.sim.surfaces`), static clutter on it (small objects: isotropic points a
+:mod:`onboard_agent.sim.radar.surfaces`), static clutter on it (small objects: isotropic points a
 few cm above the floor), the airframe and TX->RX leakage fixed to the radar (zero doppler,
 shortest ranges), multipath ghosts of the floor-airframe-floor double bounce (the image of
 each floor point at twice its distance from the radar, moving with twice the radar's range
@@ -17,7 +17,7 @@ within ``obstacle_range_m`` (1.0 m) of the radar at an azimuth inside the sector
 ``LABEL_ELEVATION_DEG`` (the forward beam's vertical extent).
 
 Frames: world NED (z down, floor z = 0); radar frame (col, row, boresight) as in
-:mod:`onboard_agent.sim.fmcw`.
+:mod:`onboard_agent.sim.radar.fmcw`.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ import numpy as np
 
 from onboard_agent.errors import UserError
 from onboard_agent.sectors import SECTOR_NAMES, SECTORS_DEG
-from onboard_agent.sim.fmcw import Pose, Scatterers
-from onboard_agent.sim.materials import OBSTACLE_MATERIALS, SURFACES, Material, jitter
-from onboard_agent.sim.surfaces import Plane, SampledPlane
+from onboard_agent.sim.radar.fmcw import Pose, Scatterers
+from onboard_agent.sim.radar.materials import OBSTACLE_MATERIALS, SURFACES, Material, jitter
+from onboard_agent.sim.radar.surfaces import Plane, SampledPlane
 
 LABEL_ELEVATION_DEG = 30.0
 SECTORS: tuple[tuple[str, float, float], ...] = tuple(

@@ -2,8 +2,8 @@
 
 Frame ``k`` covers ``[t_offset + k T_frame, ... + loops T_loop]`` (architecture.md 4.3 timing);
 its scatterers are taken from the scene at the pose of the frame's middle chirp and its
-geometry is evaluated chirp by chirp (:mod:`onboard_agent.sim.fmcw`). Raw bytes come out
-exactly as the DCA1000 would deliver them (:mod:`onboard_agent.sim.adc`), so the project's
+geometry is evaluated chirp by chirp (:mod:`onboard_agent.sim.radar.fmcw`). Raw bytes come out
+exactly as the DCA1000 would deliver them (:mod:`onboard_agent.sim.radar.adc`), so the project's
 decoder and cube assembler see the simulated scene through the hardware path.
 """
 
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from onboard_agent.radar.chirp import RadarConfig
-from onboard_agent.sim.adc import AdcStage
-from onboard_agent.sim.fmcw import FmcwSynth, Impairments, Pose, Trajectory, frame_start_s
-from onboard_agent.sim.motion import SampledTrajectory
-from onboard_agent.sim.scenes import FrontScene, Scene
+from onboard_agent.sim.radar.adc import AdcStage
+from onboard_agent.sim.radar.fmcw import FmcwSynth, Impairments, Pose, Trajectory, frame_start_s
+from onboard_agent.sim.radar.motion import SampledTrajectory
+from onboard_agent.sim.radar.scenes import FrontScene, Scene
 
 
 @dataclass(frozen=True)

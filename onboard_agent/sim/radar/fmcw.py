@@ -183,7 +183,7 @@ class FmcwSynth:
 
     The output of :meth:`frame` is complex64 (loops, num_virtual, samples) in ADC counts
     before noise: what :class:`onboard_agent.radar.cube.CubeAssembler` returns from the
-    hardware's bytes, up to noise and quantisation (see :mod:`onboard_agent.sim.adc`).
+    hardware's bytes, up to noise and quantisation (see :mod:`onboard_agent.sim.radar.adc`).
     """
 
     radar: RadarConfig

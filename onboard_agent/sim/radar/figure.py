@@ -1,5 +1,5 @@
 """The documentation figure: simulated doppler-angle heatmaps (the project's DSP) for a few
-motions and surfaces. ``python -m onboard_agent.sim.figure docs/img/sim_heatmaps.png``."""
+motions and surfaces. ``python -m onboard_agent.sim.radar.figure docs/img/sim_heatmaps.png``."""
 
 from __future__ import annotations
 
@@ -15,10 +15,10 @@ import numpy as np
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim import motion
-from onboard_agent.sim.fmcw import Impairments
-from onboard_agent.sim.scenes import make_down_scene
-from onboard_agent.sim.simulator import RadarSim
+from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar.fmcw import Impairments
+from onboard_agent.sim.radar.scenes import make_down_scene
+from onboard_agent.sim.radar.simulator import RadarSim
 
 MOTIONS = {"+X 0.8 m/s": (0.8, 0.0, 0.0), "+Y 0.8 m/s": (0.0, 0.8, 0.0),
            "-X+Y 0.6 m/s": (-0.42, 0.42, 0.0), "hover (still)": (0.0, 0.0, 0.0)}

@@ -18,12 +18,12 @@ What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours co
   back to AUTO.LAND (COM_OBL_RC_ACT; Hold/Return need GPS, so every choice ends in Land).
 - An estimator that fuses the OPTICAL_FLOW_RAD and DISTANCE_SENSOR it receives with EKF2's
   noise, gating and delay model, its height on a barometer whose origin is not the ground
-  (:mod:`onboard_agent.sim.vehicle_estimator`). The controller flies the *estimate*, so
+  (:mod:`onboard_agent.sim.px4.estimator`). The controller flies the *estimate*, so
   biased or late flow makes the real vehicle drift. No fused flow for EKF2_NOAID_TOUT ->
   local position invalid -> in the air PX4's failsafe lands *blind* (level, no horizontal
   control: the vehicle keeps drifting with the velocity it had).
 - PX4's land detector (ground contact -> maybe landed -> landed, 1 s, or 3 s while the range
-  is invalid) on a PI vertical-velocity thrust loop (:mod:`onboard_agent.sim.vehicle_land`):
+  is invalid) on a PI vertical-velocity thrust loop (:mod:`onboard_agent.sim.px4.land`):
   on touchdown "in air" stays for seconds; EXTENDED_SYS_STATE, arming, disarming and
   COM_DISARM_LAND follow the detector, not the floor contact.
 - Arming refused while a sensor that SYS_HAS_NUM_DIST / SYS_HAS_NUM_OF require has sent
@@ -36,7 +36,7 @@ What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours co
   attitude loop's time constant 1 / MC_ROLL_P (tilt from the achieved acceleration),
   first-order yaw rate, a flat floor at z = 0 (NED, z down), free fall when disarmed in air.
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET over the table in
-  :mod:`onboard_agent.sim.vehicle_params`; behaviour reads those values.
+  :mod:`onboard_agent.sim.px4.params`; behaviour reads those values.
 
 Ground truth for the radar simulator: :meth:`SimVehicle.truth` returns a :class:`TrueState`
 (NED position/velocity, attitude, altitude above ground, body velocity) and
@@ -63,9 +63,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.params import decode_param, encode_param
-from onboard_agent.sim.vehicle_estimator import Attitude, Estimator
-from onboard_agent.sim.vehicle_land import G, LandDetector, LandInputs, VerticalThrust
-from onboard_agent.sim.vehicle_params import PX4_DEFAULTS
+from onboard_agent.sim.px4.estimator import Attitude, Estimator
+from onboard_agent.sim.px4.land import G, LandDetector, LandInputs, VerticalThrust
+from onboard_agent.sim.px4.params import PX4_DEFAULTS
 
 LOOPBACK = "127.0.0.1"
 # message id -> default rate (Hz) on an onboard link; PX4's onboard defaults, thinned
