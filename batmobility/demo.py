@@ -46,7 +46,8 @@ from onboard_agent.sim.px4.ideal import Wall
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
 from onboard_agent.sim.radar.closed_loop import RadarRenderer
 from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, FrameBytes
-from onboard_agent.sim.radar.scenes import make_down_scene, nominal_thickness, walls_scene
+from onboard_agent.sim.radar.obstacles import nominal_thickness
+from onboard_agent.sim.radar.scenes import make_down_scene, walls_scene
 
 ARENA_HALF_M = 3.0
 ARENA_CENTER_NE = (2.0, 0.0)  # the vehicle starts at the NED origin, 2 m south of the centre

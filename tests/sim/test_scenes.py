@@ -14,15 +14,8 @@ from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.radar import motion
 from onboard_agent.sim.radar.fmcw import Impairments, Pose
 from onboard_agent.sim.radar.materials import SURFACES
-from onboard_agent.sim.radar.scenes import (
-    FrontScene,
-    Panel,
-    Person,
-    Slab,
-    body_scatterers,
-    make_down_scene,
-    wall,
-)
+from onboard_agent.sim.radar.obstacles import Panel, Person, Slab, wall
+from onboard_agent.sim.radar.scenes import FrontScene, body_scatterers, make_down_scene
 from onboard_agent.sim.radar.simulator import RadarSim
 from onboard_agent.sim.radar.surfaces import Plane, SampledPlane
 

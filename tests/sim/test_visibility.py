@@ -21,8 +21,10 @@ from onboard_agent.sim.radar import motion
 from onboard_agent.sim.radar.adc import sample_impairments
 from onboard_agent.sim.radar.fmcw import Pose
 from onboard_agent.sim.radar.materials import OBSTACLE_MATERIALS, SURFACES
-from onboard_agent.sim.radar.scenes import FrontScene, Panel, Plane, body_scatterers
+from onboard_agent.sim.radar.obstacles import Panel
+from onboard_agent.sim.radar.scenes import FrontScene, body_scatterers
 from onboard_agent.sim.radar.simulator import RadarSim
+from onboard_agent.sim.radar.surfaces import Plane
 
 
 def _glass(r: float, turn_deg: float) -> Panel:

@@ -34,7 +34,8 @@ from onboard_agent.sim.datasets.dataset import (
     collision_sim,
     single_thread_blas,
 )
-from onboard_agent.sim.radar.scenes import FrontScene, Obstacle
+from onboard_agent.sim.radar.obstacles import Obstacle
+from onboard_agent.sim.radar.scenes import FrontScene
 from onboard_agent.sim.radar.simulator import RadarSim
 
 SNR_RANGE_M = 1.1
