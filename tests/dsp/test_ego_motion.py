@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from onboard_agent.dsp.altitude import AltitudeEstimator, AltitudeLimits
-from onboard_agent.dsp.ego_motion import EgoMotionConfig, EgoMotionEstimator, lag_pairs
+from onboard_agent.dsp.ego_kernels import lag_pairs
+from onboard_agent.dsp.ego_motion import EgoMotionConfig, EgoMotionEstimator
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.px4.vehicle import TrueState
