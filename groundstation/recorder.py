@@ -23,12 +23,12 @@ from pathlib import Path
 import rerun as rr
 
 from onboard_agent.background import Worker
+from onboard_agent.heatmap_frame import Heatmap
 from onboard_agent.names import NAME_RULE, is_name
 from onboard_agent.protocol import (
     Avoidance,
     Event,
     Flow,
-    Heatmap,
     Obstacles,
     Pose,
     Telemetry,

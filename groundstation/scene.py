@@ -21,7 +21,8 @@ import viser
 from matplotlib import colormaps
 
 from onboard_agent.background import Worker
-from onboard_agent.protocol import Heatmap, HeatmapKind, Obstacles, Pose, Scene, Telemetry
+from onboard_agent.heatmap_frame import Heatmap, HeatmapKind
+from onboard_agent.protocol import Obstacles, Pose, Scene, Telemetry
 from onboard_agent.sectors import SECTORS_DEG
 
 WEDGE_MIN_M, WEDGE_MAX_M = 0.15, 1.5

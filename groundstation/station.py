@@ -31,13 +31,13 @@ from groundstation.scene import SceneView
 from groundstation.security import Role, Tokens
 from groundstation.settings import Settings
 from groundstation.vehicles import VehicleRegistry, VehicleSession
+from onboard_agent.heatmap_frame import decode_heatmap
 from onboard_agent.protocol import (
     Ack,
     Command,
     CommandBody,
     Hello,
     ProtocolError,
-    decode_heatmap,
     parse_agent_message,
 )
 

@@ -16,16 +16,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from onboard_agent.protocol import (
-    Ack,
-    Command,
-    Event,
-    HeatmapKind,
-    Hello,
-    Pose,
-    Telemetry,
-    encode,
-)
+from onboard_agent.heatmap_frame import HeatmapKind
+from onboard_agent.protocol import Ack, Command, Event, Hello, Pose, Telemetry, encode
 
 OUTBOX_SIZE = 64
 """Commands waiting to be written to one agent socket."""

@@ -31,7 +31,7 @@ PACKAGES = ("onboard_agent", "groundstation", "batmobility")
 AGENT_BASE = frozenset({
     "onboard_agent", "onboard_agent.errors", "onboard_agent.names", "onboard_agent.paths",
     "onboard_agent.tomlio", "onboard_agent.inputs", "onboard_agent.sectors",
-    "onboard_agent.protocol", "onboard_agent.background",
+    "onboard_agent.protocol", "onboard_agent.heatmap_frame", "onboard_agent.background",
 })
 _B = AGENT_BASE
 AGENT_LAYERS: dict[str, frozenset[str]] = {

@@ -31,15 +31,8 @@ from pydantic import BaseModel
 from groundstation.app import create_app
 from groundstation.enrolment import VehicleKeys
 from groundstation.settings import load_settings
-from onboard_agent.protocol import (
-    Ack,
-    Flow,
-    Heatmap,
-    HeatmapKind,
-    Obstacles,
-    Timings,
-    quantize,
-)
+from onboard_agent.heatmap_frame import Heatmap, HeatmapKind, quantize
+from onboard_agent.protocol import Ack, Flow, Obstacles, Timings
 from onboard_agent.runtime.gslink import GroundStationLink
 
 

@@ -40,14 +40,13 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import WebSocketException
 
 from onboard_agent.background import Background
+from onboard_agent.heatmap_frame import MAX_HEATMAP_SIDE, Heatmap
 from onboard_agent.protocol import (
     COMMAND_ID_PATTERN,
-    MAX_HEATMAP_SIDE,
     MAX_TEXT_BYTES,
     PROTOCOL_VERSION,
     Ack,
     Command,
-    Heatmap,
     Hello,
     ProtocolError,
     Reject,

@@ -20,6 +20,7 @@ from onboard_agent import protocol as proto
 from onboard_agent.dsp.flow_quality import HeatmapAxes
 from onboard_agent.flight.px4 import EST_POS_HORIZ_REL, EST_POS_VERT_ABS, EST_POS_VERT_AGL
 from onboard_agent.flight.telemetry import VehicleState
+from onboard_agent.heatmap_frame import Heatmap, HeatmapKind, quantize
 from onboard_agent.runtime.config import TelemetryRates
 from onboard_agent.runtime.pipeline import DownUpdate, FrontUpdate
 
@@ -29,7 +30,7 @@ EST_POS_HORIZ_ABS = 16  # ESTIMATOR_STATUS_FLAGS: absolute horizontal position (
 class Sink(Protocol):
     """Where telemetry goes (the station link's non-blocking queue)."""
 
-    def send(self, item: BaseModel | proto.Heatmap) -> bool: ...
+    def send(self, item: BaseModel | Heatmap) -> bool: ...
 
 
 class RangeAxes(Protocol):
@@ -77,9 +78,9 @@ class StationTelemetry:
         if up.heatmap is not None and self.gates["heatmap"].ready(now):
             rows = (float(axes.v_r_m_s[0]), float(axes.v_r_m_s[-1]))
             cols = (float(np.rad2deg(axes.theta_rad[0])), float(np.rad2deg(axes.theta_rad[-1])))
-            for kind, ch in ((proto.HeatmapKind.DOWN_X, 0), (proto.HeatmapKind.DOWN_Y, 1)):
-                px = proto.quantize(up.heatmap[ch], 0.0, 1.0)
-                gs.send(proto.Heatmap(kind, up.frame, t, px, (0.0, 1.0), rows, cols))
+            for kind, ch in ((HeatmapKind.DOWN_X, 0), (HeatmapKind.DOWN_Y, 1)):
+                px = quantize(up.heatmap[ch], 0.0, 1.0)
+                gs.send(Heatmap(kind, up.frame, t, px, (0.0, 1.0), rows, cols))
         if self.gates["timings"].ready(now):
             s = up.stages
             stages = {k: (s[k] - s["frame"]) * 1e3 for k in s if k != "frame"}
@@ -96,8 +97,8 @@ class StationTelemetry:
         if up.power is not None and self.gates["front_heatmap"].ready(now):
             lo = float(np.percentile(up.power, 5))
             hi = max(float(up.power.max()), lo + 1e-3)
-            px = proto.quantize(up.power, lo, hi)
-            gs.send(proto.Heatmap(proto.HeatmapKind.FRONT, up.frame, t, px, (lo, hi),
+            px = quantize(up.power, lo, hi)
+            gs.send(Heatmap(HeatmapKind.FRONT, up.frame, t, px, (lo, hi),
                                   (float(d.ranges_m[0]), float(d.ranges_m[-1])),
                                   (float(d.angles_deg[0]), float(d.angles_deg[-1]))))
 

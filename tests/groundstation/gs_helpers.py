@@ -21,7 +21,7 @@ from fastapi import FastAPI
 
 from groundstation.enrolment import VehicleKeys
 from groundstation.settings import Settings, load_settings
-from onboard_agent.protocol import Heatmap, HeatmapKind
+from onboard_agent.heatmap_frame import Heatmap, HeatmapKind
 from onboard_agent.runtime.gslink import GroundStationLink
 
 OPERATOR, VIEWER = ("operator-token-0123456789", "viewer-token-0123456789")

@@ -22,6 +22,7 @@ import numpy as np
 from onboard_agent.background import Background
 from onboard_agent.errors import ConfigError
 from onboard_agent.flight.mission import mission_from_dict
+from onboard_agent.heatmap_frame import Heatmap, HeatmapKind, quantize
 from onboard_agent.protocol import (
     Ack,
     Aiding,
@@ -31,8 +32,6 @@ from onboard_agent.protocol import (
     Counters,
     Event,
     Flow,
-    Heatmap,
-    HeatmapKind,
     Link,
     MissionProgress,
     MissionStateName,
@@ -42,7 +41,6 @@ from onboard_agent.protocol import (
     SceneObstacle,
     Timings,
     VehicleState,
-    quantize,
 )
 from onboard_agent.radar.profile import available_profiles, load_profile, profile_from_dict
 from onboard_agent.runtime.gslink import GroundStationLink

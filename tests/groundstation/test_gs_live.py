@@ -32,7 +32,8 @@ from websockets.typing import Subprotocol
 
 from groundstation.app import create_app
 from groundstation.scene import WEDGE_MAX_M, WEDGE_MIN_M
-from onboard_agent.protocol import Ack, Heatmap, HeatmapKind, Obstacles, Pose
+from onboard_agent.heatmap_frame import Heatmap, HeatmapKind
+from onboard_agent.protocol import Ack, Obstacles, Pose
 from onboard_agent.runtime.gslink import GroundStationLink
 
 

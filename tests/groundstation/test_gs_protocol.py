@@ -10,9 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from onboard_agent.heatmap_frame import (
+    HEATMAP_HEADER,
+    Heatmap,
+    HeatmapKind,
+    decode_heatmap,
+    quantize,
+)
 from onboard_agent.protocol import (
     COMMAND_KINDS,
-    HEATMAP_HEADER,
     MAX_TEXT_BYTES,
     PROTOCOL_VERSION,
     Ack,
@@ -20,8 +26,6 @@ from onboard_agent.protocol import (
     Command,
     Event,
     Flow,
-    Heatmap,
-    HeatmapKind,
     Hello,
     Land,
     MissionAbort,
@@ -35,11 +39,9 @@ from onboard_agent.protocol import (
     ProtocolError,
     RecordingSwitch,
     VehicleState,
-    decode_heatmap,
     encode,
     parse_agent_message,
     parse_station_message,
-    quantize,
 )
 
 finite = st.floats(-50, 50, allow_nan=False)
