@@ -44,7 +44,8 @@ def demo_command(
     Ctrl-C stops everything cleanly. With --duration the run ends by itself with a summary
     (distance flown, collisions, minimum clearance, dropped updates, loiter deviation).
     """
-    from batmobility.demo import EstimateDrift, default_mission, start_demo
+    from batmobility.demo import default_mission, start_demo
+    from batmobility.estimate_drift import EstimateDrift
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
