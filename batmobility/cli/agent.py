@@ -111,6 +111,6 @@ def register(app: typer.Typer) -> None:
     app.command("agent")(agent_command)
     app.command("replay")(replay_command)
     bench_group(app).command("agent")(bench_agent_command)
-    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
-    assert group is not None, "the train module registers the evaluate group first"
-    group.command("replay")(evaluate_replay_command)
+    from batmobility.cli.train import evaluate_app
+
+    evaluate_app.command("replay")(evaluate_replay_command)

@@ -156,6 +156,6 @@ def evaluate_flight_command(
 
 def register(app: typer.Typer) -> None:
     app.command("demo")(demo_command)
-    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
-    assert group is not None, "the train module registers the evaluate group first"
-    group.command("flight")(evaluate_flight_command)
+    from batmobility.cli.train import evaluate_app
+
+    evaluate_app.command("flight")(evaluate_flight_command)

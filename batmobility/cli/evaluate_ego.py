@@ -160,6 +160,6 @@ def ego_motion_command(
 
 
 def register(app: typer.Typer) -> None:
-    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
-    assert group is not None, "the train module registers the evaluate group first"
-    group.command("ego-motion")(ego_motion_command)
+    from batmobility.cli.train import evaluate_app
+
+    evaluate_app.command("ego-motion")(ego_motion_command)

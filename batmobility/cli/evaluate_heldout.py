@@ -304,6 +304,6 @@ def held_out_command(
 
 
 def register(app: typer.Typer) -> None:
-    group = next(g.typer_instance for g in app.registered_groups if g.name == "evaluate")
-    assert group is not None, "the train module registers the evaluate group first"
-    group.command("held-out")(held_out_command)
+    from batmobility.cli.train import evaluate_app
+
+    evaluate_app.command("held-out")(held_out_command)
