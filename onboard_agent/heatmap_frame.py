@@ -21,6 +21,11 @@ MAX_HEATMAP_SIDE = 512
 HEATMAP_MAGIC = b"BH"
 HEATMAP_HEADER = struct.Struct("<2sBBIdHHffffff")
 """magic, version, kind, frame, t, rows, cols, value lo/hi, row-axis lo/hi, col-axis lo/hi."""
+HEATMAP_FIELDS: tuple[str, ...] = ("magic", "version", "kind", "frame", "t", "rows", "cols",
+                                   "value_lo", "value_hi", "row_lo", "row_hi", "col_lo",
+                                   "col_hi")
+"""The names of :data:`HEATMAP_HEADER`'s fields, in order (the browser's decoder is generated
+from both, groundstation/webgen.py)."""
 
 
 class HeatmapKind(IntEnum):

@@ -1,19 +1,20 @@
 // The live telemetry stream of one vehicle: WebSocket with the token as subprotocol,
 // reconnecting by itself with backoff. JSON frames are dispatched by `type`, binary frames
-// are heatmaps (header layout in docs/protocol.md).
-const HEADER = 44;
-const KINDS = ["down_x", "down_y", "front"];
+// are heatmaps (header layout generated from the protocol: heatmap_frame.js).
+import { HEATMAP_HEADER_BYTES, HEATMAP_KINDS, HEATMAP_MAGIC, HEATMAP_OFFSETS as O } from "./heatmap_frame.js";
 
 export function decodeHeatmap(buf) {
   const dv = new DataView(buf);
-  if (buf.byteLength < HEADER || dv.getUint8(0) !== 0x42 || dv.getUint8(1) !== 0x48) return null;
-  const rows = dv.getUint16(16, true), cols = dv.getUint16(18, true);
-  if (buf.byteLength !== HEADER + rows * cols) return null;
-  const f = (o) => dv.getFloat32(o, true);
+  if (buf.byteLength < HEATMAP_HEADER_BYTES || dv.getUint8(O.magic) !== HEATMAP_MAGIC[0]
+      || dv.getUint8(O.magic + 1) !== HEATMAP_MAGIC[1]) return null;
+  const rows = dv.getUint16(O.rows, true), cols = dv.getUint16(O.cols, true);
+  if (buf.byteLength !== HEATMAP_HEADER_BYTES + rows * cols) return null;
+  const f = (name) => dv.getFloat32(O[name], true);
   return {
-    type: "heatmap", version: dv.getUint8(2), kind: KINDS[dv.getUint8(3)], frame: dv.getUint32(4, true),
-    t: dv.getFloat64(8, true), rows, cols, valueRange: [f(20), f(24)], rowRange: [f(28), f(32)],
-    colRange: [f(36), f(40)], pixels: new Uint8Array(buf, HEADER, rows * cols),
+    type: "heatmap", version: dv.getUint8(O.version), kind: HEATMAP_KINDS[dv.getUint8(O.kind)],
+    frame: dv.getUint32(O.frame, true), t: dv.getFloat64(O.t, true), rows, cols,
+    valueRange: [f("value_lo"), f("value_hi")], rowRange: [f("row_lo"), f("row_hi")],
+    colRange: [f("col_lo"), f("col_hi")], pixels: new Uint8Array(buf, HEATMAP_HEADER_BYTES, rows * cols),
   };
 }
 

@@ -15,17 +15,17 @@ obstacle range, else 0.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from onboard_agent.background import Background
 from onboard_agent.dsp.altitude import MIN_ALTITUDE_M
 from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.flow import FlowMount, FlowSender
+from onboard_agent.sectors import SECTORS_DEG
 from onboard_agent.sim.px4.vehicle import SimVehicle, TrueState
 
 LABEL = "IDEAL (simulator ground truth, not radar)"
-SECTOR_DEG = ((-45.0, -15.0), (-15.0, 15.0), (15.0, 45.0))
 
 
 class _Periodic:
@@ -33,22 +33,15 @@ class _Periodic:
         self.rate_hz = rate_hz
         self.vehicle = vehicle
         self.clock = vehicle.clock
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = Background(type(self).__name__, self._run)
+        self._stop = self._loop.stopping
 
     def start(self) -> _Periodic:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name=type(self).__name__,
-                                            daemon=True)
-            self._thread.start()
+        self._loop.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._loop.stop()
 
     def _run(self) -> None:
         while not self.clock.wait(self._stop, 1.0 / self.rate_hz):
@@ -128,7 +121,7 @@ class IdealObstacles(_Periodic):
     def reading(self, truth: TrueState) -> ObstacleReading:
         pos = (truth.position[0], truth.position[1])
         probs = []
-        for lo, hi in SECTOR_DEG:
+        for lo, hi in SECTORS_DEG.values():
             n = int(hi - lo)
             near = min(ray_distance(pos, truth.yaw + math.radians(lo + k), self.walls)
                        for k in range(n + 1))

@@ -14,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 from pymavlink.dialects.v20 import common as mavlink2
 
+from onboard_agent.background import Background
 from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.sim.px4.estimator import Attitude, Estimator
@@ -128,8 +128,8 @@ class VehicleState:
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] = (LOOPBACK, self.config.peer_port)
         self._latched = False
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = Background("sim-px4", self._run)  # the loop SimVehicle defines
+        self._stop = self._loop.stopping
         self._step_handlers: list[Callable[[TrueState], None]] = []
         self.statustexts: list[str] = []
         self.flow_quality_counts = [0, 0]  # OPTICAL_FLOW_RAD received with quality 0 / > 0
@@ -165,6 +165,10 @@ class VehicleState:
         self._next_stream: dict[int, float] = {}
         self._next_hb = 0.0
         self._truth = self._make_truth()
+
+    def _run(self) -> None:
+        """The simulator thread's loop (:class:`~.vehicle.SimVehicle`)."""
+        raise NotImplementedError
 
     # ---- shared helpers -----------------------------------------------------------------
     @property

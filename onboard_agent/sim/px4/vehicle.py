@@ -1,6 +1,6 @@
 """A simulated PX4 quadrotor: a MAVLink 2 peer on loopback UDP that behaves like PX4.
 
-What it does (``../shared/reference/px4_mavlink.md`` 6.6 lists the behaviours copied):
+What it does (docs/px4.md lists the PX4 behaviours it copies):
 
 - UDP like PX4 SITL's onboard link: binds ``127.0.0.1:listen_port`` (14580), sends to
   ``127.0.0.1:peer_port`` (14540) until a peer writes, then latches that peer.
@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import select
 import socket
-import threading
 from collections.abc import Callable
 
 from onboard_agent.sim.px4.dynamics import Dynamics
@@ -95,23 +94,18 @@ class SimVehicle(MavlinkEndpoint, Dynamics):
         self._step_handlers.append(handler)
 
     def start(self) -> SimVehicle:
-        if self._thread is not None:
+        if self._loop.running:
             return self
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((LOOPBACK, self.config.listen_port))
         sock.setblocking(False)
         self._sock = sock
         self._t = self.clock.now()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-px4", daemon=True)
-        self._thread.start()
+        self._loop.start()
         return self
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._loop.stop()
         if self._sock is not None:
             self._sock.close()
             self._sock = None
