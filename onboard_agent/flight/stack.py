@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
+from onboard_agent.background import Background
 from onboard_agent.flight.avoidance import Avoidance, AvoidanceConfig
 from onboard_agent.flight.clock import Clock
 from onboard_agent.flight.executor import MissionEvent, MissionExecutor
@@ -62,6 +63,7 @@ class FlightStack:
         self.failsafes = Failsafes(self.link, self.telemetry, self.flow, gs_last_seen, failsafe)
         self.rate_results: dict[int, CommandResult] = {}
         self._rates_done = threading.Event()
+        self._rates = Background("px4-rates", self._request_rates)
         self.link.on_link_change(self._on_link)
 
     def _pose(self) -> Pose2D | None:
@@ -89,7 +91,10 @@ class FlightStack:
         # called on the link's I/O thread, which must keep reading for the ACKs to arrive
         if up:
             self._rates_done.clear()
-            threading.Thread(target=self._request_rates, name="px4-rates", daemon=True).start()
+            # a one-shot per link-up: forget a previous one without waiting for it (its ACKs
+            # arrive on this very thread)
+            self._rates.stop(timeout_s=0.0)
+            self._rates.start()
 
     def _request_rates(self) -> None:
         for msg_id, hz in TELEMETRY_RATES_HZ.items():
