@@ -55,7 +55,6 @@ import numpy as np
 import scipy.fft
 
 from onboard_agent.dsp.kernels import range_power
-from onboard_agent.dsp.level import profile_noise_ln
 from onboard_agent.radar.chirp import RadarConfig
 
 MIN_ALTITUDE_M = 0.2
@@ -112,6 +111,7 @@ class AltitudeSearch:
 
     def __init__(self, radar: RadarConfig, limits: AltitudeLimits) -> None:
         self.range_resolution_m = radar.range_resolution_m
+        self.noise_power = 0.0  # median power of the window in the last estimate
         self.range_bias_m = radar.range_bias_m
         self.limits = limits
         self.max_altitude_m = (
@@ -151,6 +151,7 @@ class AltitudeSearch:
         p = power[: hi + 2].astype(np.float64)
         window = p[lo : hi + 1]
         noise = float(np.partition(window, window.size // 2)[window.size // 2])
+        self.noise_power = noise  # the level reference reads it (dsp/level.py)
         if not float(window.max()) > 0.0 or not noise > 0.0:
             return invalid_altitude("no signal in the altitude range profile")
         mask = np.maximum((p[:lo, None] * self._mask_weights).max(axis=0),
@@ -237,6 +238,7 @@ class AltitudeEstimator:
         return self.search.estimate(self._power)
 
     def noise_ln(self, loops: int) -> float:
-        """The last :meth:`estimate`'s noise floor (:func:`onboard_agent.dsp.level.profile_noise_ln`
-        of its range power profile over ``loops`` loops), ln power per loop."""
-        return profile_noise_ln(self._power, self.search.first_bin, self.search.last_bin, loops)
+        """The last :meth:`estimate`'s noise floor over ``loops`` loops, ln power per loop: the
+        median its search already took (:func:`onboard_agent.dsp.level.profile_noise_ln`
+        defines the same value)."""
+        return math.log(max(self.search.noise_power, 1e-30) / loops)
