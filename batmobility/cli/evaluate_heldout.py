@@ -203,13 +203,11 @@ class ForwardResult:
 def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
                      progress: bool = True) -> ForwardResult:
     """The first ``jobs`` collision test scenes (seed 0) under each forward condition."""
-    from tqdm import tqdm
-
+    from batmobility.cli.evaluate_level import collision_test_frames, sector_decisions
     from onboard_agent.dsp.capon import CaponProcessor
     from onboard_agent.inference import collision_model
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.profile import load_profile
-    from onboard_agent.sim.datasets.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
 
     prof = load_profile(profile_name)
     model = collision_model()
@@ -217,24 +215,15 @@ def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
     for cond in conditions:
         _, severity, density = FORWARD_CONDITIONS[cond]
         asm, capon = CubeAssembler(prof.front), CaponProcessor(prof)
-        labels, decisions, mats, dists = [], [], [], []
-        for j in tqdm(range(jobs), desc=f"forward {cond}", unit="scene", disable=not progress):
-            sim = collision_sim(prof, 0, "test", j, severity, density)
-            for k in range(FRAMES_PER_COLLISION_JOB):
-                truth = sim.truth(k)
-                assert truth.labels is not None and truth.materials is not None
-                assert truth.distances is not None
-                res = capon.update_frame(asm.frame_bytes(sim.raw(k), k))
-                p = (model.probabilities(capon.model_input(res)) if res.valid
-                     else np.full(3, np.nan))
-                labels += list(truth.labels)
-                decisions += list((p >= 0.5).astype(np.int64))
-                mats += list(truth.materials)
-                dists += list(truth.distances)
-        out.labels[cond] = np.asarray(labels, np.int64)
-        out.decisions[cond] = np.asarray(decisions, np.int64)
-        out.materials[cond] = np.asarray(mats)
-        out.distances[cond] = np.asarray(dists, np.float64)
+        frames = collision_test_frames(prof, jobs, severity, density, progress,
+                                       f"forward {cond}")
+        out.decisions[cond] = np.concatenate(
+            [sector_decisions(capon, model, asm.frame_bytes(raw, k))
+             for k, (raw, _) in enumerate(frames)])
+        out.labels[cond] = np.concatenate([np.asarray(t.labels, np.int64) for _, t in frames])
+        out.materials[cond] = np.asarray([m for _, t in frames for m in (t.materials or ())])
+        out.distances[cond] = np.concatenate(
+            [np.asarray(t.distances, np.float64) for _, t in frames])
     return out
 
 

@@ -24,12 +24,18 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 import typer
 
 from onboard_agent.radar.profile import Profile
+
+if TYPE_CHECKING:
+    from onboard_agent.dsp.capon import CaponProcessor
+    from onboard_agent.inference import CollisionModel
+    from onboard_agent.radar.cube import RadarFrame
+    from onboard_agent.sim.radar.simulator import FrameTruth
 
 GAINS_DB: tuple[float, ...] = (-20.0, -14.0, -6.0, 0.0, 6.0, 10.0)
 GAINS_TEXT = ",".join(f"{g:g}" for g in GAINS_DB)
@@ -156,38 +162,51 @@ class CollisionLevelResult:
         return float(np.mean(differ.any(axis=1)))
 
 
+def collision_test_frames(profile: Profile, jobs: int, severity: float = 1.0,
+                          density: float | None = None, progress: bool = True,
+                          desc: str = "forward scenes") -> list[tuple[bytes, FrameTruth]]:
+    """Raw frames and truth of the first ``jobs`` collision test scenes (seed 0;
+    ``collision_sim``'s ``severity`` and ``density`` for held-out physics)."""
+    from tqdm import tqdm
+
+    from onboard_agent.sim.datasets.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
+
+    out = []
+    for j in tqdm(range(jobs), desc=desc, unit="scene", disable=not progress):
+        sim = collision_sim(profile, 0, "test", j, severity, density)
+        for k in range(FRAMES_PER_COLLISION_JOB):
+            truth = sim.truth(k)
+            assert truth.labels is not None
+            out.append((sim.raw(k), truth))
+    return out
+
+
+def sector_decisions(capon: CaponProcessor, model: CollisionModel, frame: RadarFrame
+                     ) -> np.ndarray:
+    """Collision decisions (p >= 0.5) per sector of one forward frame, int64 (3,); -1 when
+    the map is invalid (wrong against any label)."""
+    res = capon.update_frame(frame)
+    if not res.valid:
+        return np.full(3, -1, dtype=np.int64)
+    return (model.probabilities(capon.model_input(res)) >= 0.5).astype(np.int64)
+
+
 def collision_level(profile: Profile, jobs: int, gains_db: tuple[float, ...],
                     progress: bool = True) -> CollisionLevelResult:
     """The first ``jobs`` collision test scenes (seed 0) at every gain."""
-    from tqdm import tqdm
-
     from onboard_agent.dsp.capon import CaponProcessor
     from onboard_agent.inference import collision_model
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.raw import scale_frame
-    from onboard_agent.sim.datasets.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
 
     model = collision_model()
     asm, capon = CubeAssembler(profile.front), CaponProcessor(profile)
-    raws, labels = [], []
-    for j in tqdm(range(jobs), desc="forward scenes", unit="scene", disable=not progress):
-        sim = collision_sim(profile, 0, "test", j)
-        for k in range(FRAMES_PER_COLLISION_JOB):
-            truth = sim.truth(k)
-            assert truth.labels is not None
-            raws.append(sim.raw(k))
-            labels.append(np.asarray(truth.labels, dtype=np.int64))
-    decisions = {}
-    for g in gains_db:
-        rows = []
-        for k, raw in enumerate(raws):
-            res = capon.update_frame(asm.frame_bytes(scale_frame(raw, profile.front, g), k))
-            if not res.valid:
-                rows.append(np.full(3, -1))
-                continue
-            rows.append((model.probabilities(capon.model_input(res)) >= 0.5).astype(np.int64))
-        decisions[g] = np.asarray(rows)
-    return CollisionLevelResult(np.asarray(labels), decisions)
+    frames = collision_test_frames(profile, jobs, progress=progress)
+    labels = np.asarray([t.labels for _, t in frames], dtype=np.int64)
+    decisions = {g: np.asarray([sector_decisions(capon, model, asm.frame_bytes(
+        scale_frame(raw, profile.front, g), k)) for k, (raw, _) in enumerate(frames)])
+        for g in gains_db}
+    return CollisionLevelResult(labels, decisions)
 
 
 def format_report(flow: FlowLevelResult, collision: CollisionLevelResult,
