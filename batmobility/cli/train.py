@@ -148,8 +148,8 @@ def train_command(
         "weight_decay": weight_decay,
     }
     for n in names:
-        kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss,
-                  augment=augment)
+        kw: dict[str, Any] = dict(common, task="flow", profile=n, arch=load_profile(n).model,
+                                  loss=loss, augment=augment)
         if epochs is not None:
             kw["epochs"] = epochs
         if patience is not None:
