@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import queue
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
@@ -49,6 +50,16 @@ from onboard_agent.radar.dca1000 import (
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.radar.receiver import Dca1000Receiver, RawFrame
 from onboard_agent.radar.sensor import SensorCli
+
+
+class RadarSilent(UserError):
+    """No radar data for a live source's ``timeout_s``: the sensor stopped, or the LVDS cable,
+    the DCA1000 or the Ethernet link went quiet. The source stays open: data that comes back
+    is received again (:func:`frames_through_silence`)."""
+
+    def __init__(self, message: str, seconds: float) -> None:
+        super().__init__(message)
+        self.seconds = seconds
 
 
 class RadarSource:
@@ -93,6 +104,28 @@ class RadarSource:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def frames_through_silence(
+    src: RadarSource, stop: threading.Event, on_silent: Callable[[RadarSilent], None],
+    on_resumed: Callable[[float], None],
+) -> Iterator[RawFrame]:
+    """``src``'s raw frames, waiting out its silences (:class:`RadarSilent`) instead of ending:
+    ``on_silent`` hears of each silence once, when it is noticed; ``on_resumed`` gets its
+    length (s) when data arrives again. Ends when the source ends or ``stop`` is set."""
+    silent_since: float | None = None
+    while not stop.is_set():
+        try:
+            for raw in src.raw_frames():
+                if silent_since is not None:
+                    on_resumed(time.monotonic() - silent_since)
+                    silent_since = None
+                yield raw
+            return
+        except RadarSilent as exc:
+            if silent_since is None:
+                silent_since = time.monotonic() - exc.seconds
+                on_silent(exc)
 
 
 def pace(t0: float, radar: RadarConfig, index: int) -> None:
@@ -212,6 +245,7 @@ class Dca1000Source(RadarSource):
         self.url = url
         self.num_frames = num_frames
         self.timeout_s = timeout_s
+        self._delivered = 0
         self._sensor: SensorCli | None = None
         self._closed = False
         self._recording = False
@@ -231,21 +265,22 @@ class Dca1000Source(RadarSource):
             raise
 
     def raw_frames(self) -> Iterator[RawFrame]:
-        k = 0
-        while self.num_frames is None or k < self.num_frames:
+        """The received frames; after a :class:`RadarSilent` a new call goes on where the last
+        one stopped (``frames`` counts over all calls)."""
+        while self.num_frames is None or self._delivered < self.num_frames:
             try:
                 frame = self.receiver.frames.get(timeout=self.timeout_s)
             except queue.Empty:
-                raise UserError(
+                raise RadarSilent(
                     f"no radar data for {self.timeout_s:g} s on UDP port "
                     f"{self.receiver.address[1]} ({self.receiver.stats.packets} packets so "
-                    "far): is the sensor started and lvdsStreamCfg enabled?"
+                    "far): is the sensor started and lvdsStreamCfg enabled?", self.timeout_s
                 ) from None
             if frame is None:
                 return
             self.control.poll_async()
+            self._delivered += 1
             yield frame
-            k += 1
 
     def io_thread_ids(self) -> list[int]:
         tid = self.receiver.native_thread_id

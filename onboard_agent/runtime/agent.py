@@ -32,7 +32,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +49,15 @@ from onboard_agent.paths import collision_model_file
 from onboard_agent.radar.capture import CaptureError
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile, shipped_profile
-from onboard_agent.radar.source import RadarSource, UrlOpener, open_source, url_for_profile
+from onboard_agent.radar.receiver import RawFrame
+from onboard_agent.radar.source import (
+    RadarSilent,
+    RadarSource,
+    UrlOpener,
+    frames_through_silence,
+    open_source,
+    url_for_profile,
+)
 from onboard_agent.runtime import station_telemetry as telemetry
 from onboard_agent.runtime import stats
 from onboard_agent.runtime.commands import CommandHandler, command_table
@@ -245,7 +253,7 @@ class Agent:
         asm = CubeAssembler(src.radar)
         flow = self.stack.flow
         c = self.counters
-        for raw in src.raw_frames():
+        for raw in self._frames(src, "down"):
             t_got = time.perf_counter()
             t_frame = raw.t_complete or t_got
             if self._stop.is_set() or src is not self._down_src:
@@ -288,6 +296,18 @@ class Agent:
             if gs is not None and gs.connected:
                 self.streams.down(gs, up, pipe.axes, t_sent)
 
+    def _frames(self, src: RadarSource, role: str) -> Iterator[RawFrame]:
+        """The source's frames; a silence is an error event and ``<role>_silent``, not the end
+        of the pipeline (the flow failsafe acts on the missing updates meanwhile)."""
+        def silent(exc: RadarSilent) -> None:
+            self.counters.inc(f"{role}_silent")
+            self.event("error", role, f"{exc}; still listening")
+
+        def resumed(seconds: float) -> None:
+            self.event("info", role, f"radar data again after {seconds:.1f} s of silence")
+
+        return frames_through_silence(src, self._stop, silent, resumed)
+
     def _report_health(self, role: str, kind: str, reason: str) -> None:
         """A warning for a frame the input-health check refused, at most one a second per
         role and kind (the ``<role>_unhealthy`` counter has them all)."""
@@ -306,7 +326,7 @@ class Agent:
         pipe = self.front_pipe
         asm = CubeAssembler(src.radar)
         period = 1.0 / pipe.profile.update_rate_hz
-        for raw in src.raw_frames():
+        for raw in self._frames(src, "front"):
             t_frame = raw.t_complete or time.perf_counter()
             if self._stop.is_set() or src is not self._front_src:
                 break

@@ -20,7 +20,8 @@ class Counters:
 
     values: dict[str, int] = field(default_factory=lambda: dict.fromkeys(
         ("down_frames", "down_updates", "down_valid", "down_late", "down_gappy",
-         "down_unhealthy", "front_frames", "front_updates", "front_late", "front_unhealthy",
+         "down_unhealthy", "down_silent", "front_frames", "front_updates", "front_late",
+         "front_unhealthy", "front_silent",
          "flow_sent", "switches", "switch_failures", "commands", "commands_refused"), 0))
 
     def inc(self, key: str, n: int = 1) -> None:

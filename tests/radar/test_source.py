@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.radar.chirp import C, RadarConfig
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.radar.recording import record
-from onboard_agent.radar.source import Dca1000Source
+from onboard_agent.radar.source import Dca1000Source, frames_through_silence
 from onboard_agent.sim.radar.catalog import point_scene
 from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, Impairments
 from onboard_agent.sim.radar.source import SimSource, open_source, register_scene, scene_names
@@ -117,6 +118,32 @@ def test_no_data_is_a_clear_error() -> None:
                          f"&data_port={port}&timeout_s=0.2") as src, \
                 pytest.raises(UserError, match=r"no radar data for 0.2 s.*0 packets"):
             next(iter(src.frames()))
+
+
+def quiet_once(after: int, seconds: float):
+    """LVDS frame bytes that go quiet for ``seconds`` before frame ``after`` (a cable or
+    DCA1000 hiccup: the emulator streams nothing meanwhile)."""
+    def frames_for(radar: RadarConfig):
+        frames = sim_bytes(radar)
+
+        def frame(k: int) -> bytes:
+            if k == after:
+                time.sleep(seconds)
+            return frames(k)
+        return frame
+    return frames_for
+
+
+def test_a_silence_is_reported_once_and_waited_out() -> None:
+    silences: list[UserError] = []
+    resumed: list[float] = []
+    with EmulatedRadar("xwr6843isk-ods", quiet_once(5, 1.0), speed=20.0) as rig, \
+            open_source(rig.url("profile=30hz&role=down&frames=12&timeout_s=0.2")) as src:
+        got = [raw.index for raw in frames_through_silence(
+            src, threading.Event(), silences.append, resumed.append)]
+    assert got == list(range(12))  # nothing lost, nothing twice, and the count holds
+    assert len(silences) == 1 and "no radar data for 0.2 s" in str(silences[0])
+    assert len(resumed) == 1 and 0.8 < resumed[0] < 2.0
 
 
 def test_replay_realtime_paces_frames(tmp_path: Path) -> None:

@@ -106,3 +106,49 @@ def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path, own_models: bool) -> N
             agent.stop()
     assert agent.counters.values["down_valid"] >= 4
     assert any(m.get_type() == "OPTICAL_FLOW_RAD" and m.quality > 0 for m in msgs)
+
+
+def test_a_radar_silence_does_not_end_the_downward_pipeline(tmp_path: Path) -> None:
+    """The DCA1000's stream goes quiet for 1.5 s (5x the source's timeout) and comes back: the
+    agent reports the silence once, as an error, keeps the downward thread and flies on the
+    frames that follow (the thread used to die with 'no radar data', for the rest of the
+    flight)."""
+    from onboard_agent.sim.radar.catalog import point_scene
+    from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar
+    from onboard_agent.sim.radar.source import SimSource
+
+    def frames_for(radar):  # type: ignore[no-untyped-def]
+        frames = SimSource(point_scene(radar, "down", {"range_m": "1.1"}), radar,
+                           "down").frame_bytes
+
+        def frame(k: int) -> bytes:
+            if k == 20:
+                time.sleep(1.5)
+            return frames(k)
+        return frame
+
+    with EmulatedRadar("xwr6843isk-ods", frames_for, speed=1.0) as rig, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:
+        px4.bind(("127.0.0.1", 0))
+        cfg = AgentConfig(
+            vehicle_id="quiet", profile="40hz", preload_profiles=[],
+            sources=SourcesConfig(down=rig.url("profile=40hz&role=down&timeout_s=0.3")),
+            mavlink={"connection": f"udpout:127.0.0.1:{px4.getsockname()[1]}"},  # type: ignore[arg-type]
+            recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
+        )
+        agent = Agent(cfg, open_url=open_source).start(wait_px4_s=0.1)
+        try:
+            deadline = time.monotonic() + 30
+            while agent.counters.values["down_frames"] < 40 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            values = dict(agent.counters.values)
+            events = [(e.level, e.text) for e in agent.events if e.source == "down"]
+        finally:
+            agent.stop()
+    assert values["down_frames"] >= 40, events
+    # the stream's own silence, once (a loaded machine may add one before the first packet)
+    silent = [t for _, t in events if "no radar data for 0.3 s" in t and "(0 packets" not in t]
+    assert len(silent) == 1 and "still listening" in silent[0], events
+    assert ("error", silent[0]) in events
+    assert values["down_silent"] == sum("no radar data" in t for _, t in events)
+    assert any(t.startswith("radar data again after 1.") for _, t in events)
