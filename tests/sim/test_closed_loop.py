@@ -57,3 +57,17 @@ def test_adaptation_reduces_points_under_a_tight_budget() -> None:
         loop.step(TrueState(t, (0.2 * t, 0.0, -1.0), (0.2, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, True))
     assert loop.points < start
     assert loop.points >= 100
+
+
+def test_a_radar_resting_on_the_floor_renders_every_surface() -> None:
+    """On the ground the specular point (a smooth floor's glint) sits at the antenna itself:
+    its direction was 0/0, so a polished floor made the synthesis raise 'cannot convert float
+    NaN to integer' before take-off."""
+    from onboard_agent.sim.radar.materials import SURFACES
+
+    state = TrueState(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, True)
+    for surface in SURFACES:
+        loop = ClosedLoopRadars(PROFILE, surface, "open", seed=1, budget_ms=0.0)
+        with np.errstate(invalid="raise", divide="raise"):
+            down, _ = loop.step(state)
+        assert len(down) == PROFILE.down.bytes_per_frame, surface

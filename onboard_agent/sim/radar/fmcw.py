@@ -253,7 +253,10 @@ class FmcwSynth:
             d_mid = g.pos + g.vel * (t_mid - g.t_ref) - mid.position
             rm = np.linalg.norm(d_mid, axis=1)
             r_mid.append(rm)
-            u_w = d_mid / rm[:, None]
+            # a point at the antenna itself (a floor touching the radar: on the ground) has
+            # no direction; it is taken on the boresight instead of giving NaN
+            u_w = np.where(rm[:, None] > 1e-9, d_mid / np.maximum(rm, 1e-9)[:, None],
+                           mid.rotation[:, 2])
             dirs.append(u_w @ mid.rotation)
             vrs.append(np.einsum("sk,sk->s", g.vel - mid.velocity, u_w))
         if not ranges:

@@ -131,7 +131,7 @@ class DownScene:
         if len(g) == 0 or self.occlusion is None:
             return g
         u = pose.to_radar(g.pos)
-        u /= np.linalg.norm(u, axis=1)[:, None]
+        u /= np.maximum(np.linalg.norm(u, axis=1), 1e-9)[:, None]  # a point at the antenna: 0
         return Scatterers(g.pos, g.vel, g.amp * self.occlusion.gain(u), g.t_ref, g.body)
 
     def _ghost(self, g: Scatterers, pose: Pose) -> Scatterers:
