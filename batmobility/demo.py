@@ -32,7 +32,9 @@ import numpy as np
 
 from onboard_agent import protocol as proto
 from onboard_agent.background import Background
+from onboard_agent.errors import UserError
 from onboard_agent.flight.clock import WallClock
+from onboard_agent.flight.mission import Mission, MissionLimits, step_seconds
 from onboard_agent.flight.params import recommended_for_rate
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
@@ -48,6 +50,7 @@ from onboard_agent.sim.radar.closed_loop import RadarRenderer
 from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, FrameBytes
 from onboard_agent.sim.radar.obstacles import nominal_thickness
 from onboard_agent.sim.radar.scenes import make_down_scene, walls_scene
+from onboard_agent.tomlio import load_model
 
 ARENA_HALF_M = 3.0
 ARENA_CENTER_NE = (2.0, 0.0)  # the vehicle starts at the NED origin, 2 m south of the centre
@@ -93,19 +96,33 @@ def segment_distance(p: tuple[float, float], w: Wall) -> float:
 
 
 def default_mission(duration_s: float, hover_s: float = 10.0) -> dict[str, Any]:
-    """Take off, hold (loiter), explore with avoidance for the rest, land."""
+    """Take off, hold (loiter), explore with avoidance for the rest, land.
+
+    A long run is split into legal steps: explore steps of at most ``limits.max_step_s``
+    each, and ``limits.max_duration_s`` raised to the planned total (a ``duration_s`` whose
+    plan exceeds the schema's largest ``max_duration_s`` raises ``UserError``)."""
+    limits = MissionLimits()
     explore = max(5.0, duration_s - hover_s - 15.0)
-    return {
+    chunks = math.ceil(explore / limits.max_step_s)
+    steps: list[dict[str, Any]] = [{"type": "takeoff", "altitude_m": 1.0},
+                                   {"type": "hover", "duration_s": hover_s}]
+    steps += [{"type": "explore", "speed_m_s": 0.4, "duration_s": explore / chunks}
+              for _ in range(chunks)]
+    steps.append({"type": "land"})
+    doc: dict[str, Any] = {
         "name": "demo-explore",
         "description": "take off, loiter, explore the arena with avoidance, land",
         "limits": {"max_speed_m_s": 0.5, "max_altitude_m": 2.0},
-        "steps": [
-            {"type": "takeoff", "altitude_m": 1.0},
-            {"type": "hover", "duration_s": hover_s},
-            {"type": "explore", "speed_m_s": 0.4, "duration_s": explore},
-            {"type": "land"},
-        ],
+        "steps": steps,
     }
+    planned = sum(step_seconds(st) for st in load_model(Mission, doc, "demo mission").steps)
+    most = next(m.le for m in MissionLimits.model_fields["max_duration_s"].metadata
+                if hasattr(m, "le"))
+    if planned > most:
+        raise UserError(f"--duration {duration_s:g} s: the mission would last {planned:.0f} s, "
+                        f"more than a mission may ({most:g} s)")
+    doc["limits"]["max_duration_s"] = max(limits.max_duration_s, float(math.ceil(planned)))
+    return doc
 
 
 @dataclass

@@ -152,6 +152,8 @@ class VehicleState(_Msg):
     battery: Battery | None = None
     link: Link = Field(default_factory=Link)
     profile: Name | None = None
+    profile_modified: bool = Field(
+        default=False, description="the active profile differs from the shipped one of its name")
     recording: bool = False
 
 
@@ -206,7 +208,8 @@ class Event(_Msg):
     text: str = Field(min_length=1, max_length=500)
 
 
-MissionStateName = Literal["idle", "uploaded", "running", "paused", "done", "aborted", "failed"]
+MissionStateName = Literal["idle", "uploaded", "running", "paused", "landing", "done", "aborted",
+                           "failed"]
 
 
 class MissionProgress(_Msg):

@@ -7,7 +7,7 @@ import threading
 import time
 import webbrowser
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -21,7 +21,9 @@ def demo_command(
         "carpet"
     ),
     mission: Annotated[
-        Path | None, typer.Option(help="mission TOML/JSON (default: loiter + explore + land)")
+        Path | None, typer.Option(help="mission TOML/JSON (default: loiter + explore + land); "
+                                  "'none': no mission, the vehicle waits on the ground for "
+                                  "missions from the dashboard")
     ] = None,
     duration: Annotated[
         float | None,
@@ -43,12 +45,18 @@ def demo_command(
 
     Ctrl-C stops everything cleanly. With --duration the run ends by itself with a summary
     (distance flown, collisions, minimum clearance, dropped updates, loiter deviation).
+    With --mission none nothing flies until a mission comes from the dashboard; the demo runs
+    until Ctrl-C (or --duration s) whatever those missions do.
     """
     from batmobility.demo import default_mission, start_demo
     from batmobility.estimate_drift import EstimateDrift
     from onboard_agent.flight.mission import load_mission
 
     total = duration if duration is not None else 120.0
+    idle = mission is not None and str(mission) == "none"
+    data: dict[str, Any] | None = None
+    if not idle and mission is None:
+        data = default_mission(total)  # checked before anything starts
     demo = start_demo(profile, floor, port, seed, viser=not no_viser, models_dir=models,
                       px4=px4, px4_truth=px4_truth)
     stop = threading.Event()
@@ -60,12 +68,13 @@ def demo_command(
         typer.echo("tokens: " + ", ".join(f"{k}={v}" for k, v in demo.tokens.items()))
         if not headless:
             webbrowser.open(demo.url)
-        if mission is None:
-            data = default_mission(total)
-        else:
+        if mission is not None and not idle:
             data = load_mission(mission, agent.profile.down.v_max_m_s).model_dump(mode="json")
-        agent.missions.upload("demo", data)
-        agent.missions.start()
+        if data is not None:
+            agent.missions.upload("demo", data)
+            agent.missions.start()
+        else:
+            typer.echo("no mission: upload and start one from the dashboard (Ctrl-C ends)")
         t0 = time.monotonic()
         last_print = 0.0
         hover_started: float | None = None
@@ -77,7 +86,7 @@ def demo_command(
             demo.publish_truth(tr)
             est = agent.stack.telemetry.state
             drift.add((tr["position"][0], tr["position"][1]), (est.x, est.y), tr["altitude_m"])
-            if ex is not None and ex.step == 1 and hover_started is None:
+            if data is not None and ex is not None and ex.step == 1 and hover_started is None:
                 hover_started = tr["t"] + 2.0  # let the take-off transient settle
             if ex is not None and ex.step >= 2 and hover_started is not None and not hover_done:
                 demo.world.set_hover_window(hover_started, tr["t"])
@@ -90,10 +99,11 @@ def demo_command(
                 typer.echo(f"[{now:5.0f} s] step {ex.step if ex else -1} {ex.state if ex else ''}"
                            f" pos ({n:+.2f}, {e:+.2f}) alt {tr['altitude_m']:.2f} m  "
                            f"flow updates {c['down_updates']} late {c['down_late']}")
-            if ex is not None and ex.state not in ("running", "paused"):
+            if data is not None and ex is not None and not agent.missions.active:
                 break
-            if duration is not None and now > duration + 30:
-                agent.missions.land()
+            if duration is not None and now > duration + (0 if idle else 30):
+                if agent.stack.telemetry.state.in_air:
+                    agent.missions.land()
                 break
     except UserError:
         raise
@@ -114,7 +124,7 @@ def demo_command(
     if lat:
         typer.echo(f"latency           p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms "
                    "(frame complete -> MAVLink sent)")
-    if "loiter_median_m" in summary:
+    if "loiter_median_m" in summary and data is not None:
         typer.echo(f"loiter deviation  median {summary['loiter_median_m']:.3f} m, p95 "
                    f"{summary['loiter_p95_m']:.3f} m")
         typer.echo(f"hover height      {summary['hover_height_m']:.3f} m (true, asked "
@@ -127,7 +137,7 @@ def demo_command(
                    f"{d['final_error_m']:.3f} m ({d['drift_pct']:.1f} % of the path)")
     done = agent.missions.executor
     if done is not None and done.state == "failed":
-        failed = done.events[-1].message if done.events else ""
+        failed = next((e.message for e in reversed(done.events) if e.kind == "failed"), "")
         state = agent.stack.telemetry.state
         hints = arming_hints(state.statustext) or readiness_hints(state)
         typer.echo(f"mission failed: {failed}")

@@ -4,7 +4,10 @@
 ``start()``, ``pause()`` (hover; step timers stop), ``resume()``, ``abort()`` (PX4 lands:
 MAV_CMD_NAV_LAND) and ``wait()``. Every change is a :class:`MissionEvent` (``started``,
 ``step``, ``progress``, ``paused``, ``resumed``, ``failsafe``, ``blocked``, ``finished``,
-``aborted``, ``failed``) passed to ``on_event`` and kept in ``events``.
+``aborted``, ``failed``) passed to ``on_event`` and kept in ``events``; every change of
+``state`` (``idle`` -> ``running`` <-> ``paused`` -> [``landing``] -> ``finished`` /
+``aborted`` / ``failed``) is passed to ``on_state`` as well, so a report of the state is
+never left behind (``landing``: aborted or a failsafe LAND, PX4 is bringing it down).
 
 Safety does not depend on the mission: the avoidance gate is installed as the offboard guard
 (forward motion stops before an obstacle whatever a step asks), :class:`Failsafes` is
@@ -77,6 +80,7 @@ class MissionExecutor:
         failsafes: Failsafes,
         on_event: Callable[[MissionEvent], None] | None = None,
         ready_timeout_s: float = 30.0,
+        on_state: Callable[[str], None] | None = None,
     ) -> None:
         self.mission = mission
         self.ob = offboard
@@ -87,7 +91,8 @@ class MissionExecutor:
         self.on_event = on_event
         self.ready_timeout_s = ready_timeout_s
         self.events: list[MissionEvent] = []
-        self.state = "idle"
+        self.on_state = on_state
+        self._state = "idle"
         self.step = -1
         self._paused = threading.Event()
         self._abort = threading.Event()
@@ -100,6 +105,17 @@ class MissionExecutor:
         self._px4_landing = False  # PX4 took the land step over (its own mode)
         self._hold_m = math.nan  # height above the ground that level flight holds, m
         self._taking_off = False  # the take-off step runs (the flow rule waits for 0.3 m)
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @state.setter
+    def state(self, value: str) -> None:
+        changed = value != self._state
+        self._state = value
+        if changed and self.on_state is not None:
+            self.on_state(value)
 
     # ---- control ------------------------------------------------------------------------
     def start(self) -> MissionExecutor:
@@ -278,6 +294,7 @@ class MissionExecutor:
         self._emit("aborted" if final == "aborted" else "failsafe", f"landing: {reason}")
         self.ob.hold()
         if self.tel.state.in_air:
+            self.state = "landing"
             self.ob.land_px4()
             self.tel.wait_for(lambda s: (s.landed and not s.armed) or not s.link_up, 120.0)
         self.state = final

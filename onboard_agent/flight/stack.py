@@ -102,10 +102,11 @@ class FlightStack:
         self._rates_done.set()
 
     def executor(
-        self, mission: Mission, on_event: Callable[[MissionEvent], None] | None = None
+        self, mission: Mission, on_event: Callable[[MissionEvent], None] | None = None,
+        on_state: Callable[[str], None] | None = None,
     ) -> MissionExecutor:
         return MissionExecutor(mission, self.offboard, self.telemetry, self.avoidance,
-                               self.failsafes, on_event)
+                               self.failsafes, on_event, on_state=on_state)
 
     def close(self) -> None:
         self.offboard.stop_stream()

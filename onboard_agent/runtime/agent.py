@@ -101,6 +101,8 @@ class Agent:
         self._profiles: dict[str, Profile] = {}
         self._down_pipes: dict[str, DownwardPipeline] = {}
         self.profile = self._load_profile(config.profile)
+        self._modified_for: Profile | None = None  # the profile _modified was computed for
+        self._modified = False
         self.down_pipe = self._pipeline(self.profile)
         self._preload_warnings: list[str] = []
         for name in config.preload_profiles:
@@ -355,7 +357,8 @@ class Agent:
         now, stack = time.monotonic(), self.stack
         return telemetry.vehicle_state(stack.telemetry.state, stack.link.heartbeat_age_s,
                                        now - self.last_down_t, now - self.last_front_t,
-                                       self.profile.name, self.recorder.active)
+                                       self.profile.name, self.recorder.active,
+                                       self.profile_modified)
 
     def event(self, level: str, source: str, text: str) -> None:
         e = proto.Event(t=time.time(), level=level, source=source, text=text[:500])  # type: ignore[arg-type]
@@ -388,6 +391,20 @@ class Agent:
         except ConfigError as exc:
             raise UserError(f"profile_switch: {exc}") from None
         return self.switch_to(prof)
+
+    @property
+    def profile_modified(self) -> bool:
+        """The active profile carries a shipped name but differs from that shipped profile
+        (an edit applied with ``profile_edit``): the station shows "40hz (modified)"."""
+        prof = self.profile
+        if self._modified_for is not prof:
+            try:
+                self._modified = (prof.to_toml_dict()
+                                  != shipped_profile(prof.name).to_toml_dict())
+            except ConfigError:  # not a shipped name: a custom profile is its own
+                self._modified = False
+            self._modified_for = prof
+        return self._modified
 
     def switch_to(self, prof: Profile) -> float:
         """Switch the radars and pipelines to ``prof`` live; rolls back on failure. The

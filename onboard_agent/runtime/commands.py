@@ -43,7 +43,7 @@ def command_table(agent: Switcher, missions: MissionControl) -> dict[type, Apply
         proto.ProfileEdit: profile_edit,
         proto.MissionUpload: lambda b: missions.upload(b.mission_id, b.mission),
         proto.MissionStart: lambda b: missions.start(),
-        proto.MissionPause: lambda b: missions.pause_or_resume(),
+        proto.MissionPause: lambda b: missions.pause(),
         proto.MissionAbort: lambda b: missions.abort(),
         proto.Land: lambda b: missions.land(),
         proto.RecordingSwitch: lambda b: agent.set_recording(b.on),

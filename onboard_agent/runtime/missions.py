@@ -2,7 +2,12 @@
 
 Commands arrive from the station (:mod:`onboard_agent.runtime.commands`); every refusal is a
 :class:`~onboard_agent.errors.UserError` with the reason. Progress goes to the station as
-``MissionProgress`` (through ``send``), mission events as agent events (through ``event``).
+``MissionProgress`` (through ``send``) on every executor event and every change of its
+state, so the last report is always the true state (``landing`` while an aborted mission
+comes down, then ``aborted``); mission events go to the event log as agent events (through
+``event``), except the once-a-second ``progress`` ticks, which only move the progress bar.
+``mission_start`` on a paused mission resumes it; ``mission_pause`` pauses (a second pause
+changes nothing).
 """
 
 from __future__ import annotations
@@ -19,12 +24,13 @@ from onboard_agent.flight.executor import MissionEvent, MissionExecutor
 from onboard_agent.flight.mission import Mission, mission_from_dict
 from onboard_agent.flight.stack import FlightStack
 
-ACTIVE = ("running", "paused")
-PROGRESS_STATES = ("idle", "uploaded", "running", "paused", "done", "aborted", "failed")
+ACTIVE = ("running", "paused", "landing")
+PROGRESS_STATES = ("idle", "uploaded", "running", "paused", "landing", "done", "aborted",
+                   "failed")
 
 
 class MissionControl:
-    """Upload, start, pause/resume, abort and land (see module doc)."""
+    """Upload, start/resume, pause, abort and land (see module doc)."""
 
     def __init__(self, stack: FlightStack, speed_cap: Callable[[], float],
                  event: Callable[[str, str, str], None],
@@ -52,17 +58,20 @@ class MissionControl:
     def start(self) -> dict[str, Any]:
         if self.mission is None:
             raise UserError("mission_start: no mission uploaded")
+        ex = self.executor
+        if ex is not None and ex.state == "paused":
+            ex.resume()
+            return {"state": "running"}
         if self.active:
-            raise UserError("mission_start: a mission is already running")
-        self.executor = self.stack.executor(self.mission, self._on_event)
+            raise UserError(f"mission_start: the mission is already {ex.state if ex else ''}")
+        self.executor = self.stack.executor(self.mission, self._on_event, self._on_state)
         self.executor.start()
         return {"state": "running"}
 
-    def pause_or_resume(self) -> dict[str, Any]:
+    def pause(self) -> dict[str, Any]:
         ex = self._running()
-        if ex.state == "paused":
-            ex.resume()
-            return {"state": "running"}
+        if ex.state == "landing":
+            raise UserError("mission_pause: the vehicle is landing")
         ex.pause()
         return {"state": ex.state}
 
@@ -91,11 +100,16 @@ class MissionControl:
         return ex
 
     def _on_event(self, ev: MissionEvent) -> None:
-        level = "warning" if ev.kind in ("failsafe", "aborted", "failed") else "info"
-        self._event(level, "mission", f"{ev.kind}: {ev.message}" if ev.message else ev.kind)
+        if ev.kind != "progress":
+            level = "warning" if ev.kind in ("failsafe", "aborted", "failed") else "info"
+            self._event(level, "mission", f"{ev.kind}: {ev.message}" if ev.message else ev.kind)
         ex = self.executor
         if ex is not None:
             self._progress(ex.state, max(ex.step, 0))
+
+    def _on_state(self, state: str) -> None:
+        ex = self.executor
+        self._progress(state, max(ex.step, 0) if ex is not None else 0)
 
     def _progress(self, state: str, step: int) -> None:
         if self.send is None or self.mission is None:

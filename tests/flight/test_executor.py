@@ -66,13 +66,19 @@ def test_pause_resume_keeps_the_planned_distance() -> None:
 
 def test_abort_hands_landing_to_px4() -> None:
     run = SimRun(_mission({"type": "hover", "duration_s": 30}), 40.0, ScaledClock(SCALE))
+    states: list[str] = []
 
     def on_event(e: MissionEvent) -> None:
+        if e.kind == "started" and run.executor is not None:
+            run.executor.on_state = states.append
         if e.kind == "step" and e.step == 1 and run.executor is not None:
             run.executor.abort("test abort")
 
     r = run.run(on_event, timeout_s=120)
     assert r.state == "aborted"
+    # every state change is reported, the last one the true end (the station's progress bar
+    # once stayed at "running" after an abort): landing while PX4 brings it down, then aborted
+    assert states == ["landing", "aborted"]
     assert "landing: test abort" in next(e for e in r.events if e.kind == "aborted").message
     assert any(t.startswith("Landing detected") for t in run.vehicle.statustexts)
     assert r.track[-1].altitude_m == 0.0 and not r.track[-1].armed
