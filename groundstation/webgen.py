@@ -1,7 +1,9 @@
 """Browser modules generated from the agent's conventions, so the dashboard never keeps a
 hand copy: ``web/js/sectors.js`` from :mod:`onboard_agent.sectors` and
 ``web/js/heatmap_frame.js`` (the binary frame's header layout) from
-:mod:`onboard_agent.heatmap_frame`.
+:mod:`onboard_agent.heatmap_frame`, and ``web/js/radar_fields.js`` (the TI cfg command and
+parameter each chirp field sets, as the radar's problems name them) from
+:class:`onboard_agent.radar.chirp.RadarConfig`.
 
 ``python -m groundstation.webgen`` rewrites them; ``--check`` exits 1 when one is stale (a
 test runs the check, so a change to the table that is not regenerated fails the suite).
@@ -23,6 +25,7 @@ from onboard_agent.heatmap_frame import (
     HeatmapKind,
 )
 from onboard_agent.paths import WEB
+from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.sectors import SECTOR_EDGE_DEG, SECTOR_LIMIT_DEG, SECTOR_NAMES, SECTORS_DEG
 
 
@@ -68,10 +71,27 @@ def heatmap_frame_js() -> str:
     )
 
 
+def radar_fields_js() -> str:
+    """The text of ``web/js/radar_fields.js``: chirp field -> the TI cfg ``command parameter``
+    it sets (from the field descriptions), so the tuner highlights the field a radar problem
+    names ("down.profileCfg rampEndTime: ...")."""
+    names = {}
+    for field, info in RadarConfig.model_fields.items():
+        m = re.match(r"([a-z][A-Za-z]*Cfg [A-Za-z]+)", info.description or "")
+        if m:
+            names[field] = m.group(1)
+    return (
+        _header("onboard_agent/radar/chirp.py")
+        + "// Chirp field -> the TI cfg command and parameter it sets.\n"
+        + f"export const RADAR_CFG_NAMES = {json.dumps(names)};\n"
+    )
+
+
 def generated(web: Path = WEB) -> dict[Path, str]:
     """Every generated browser file and the text it must have."""
     return {web / "js" / "sectors.js": sectors_js(),
-            web / "js" / "heatmap_frame.js": heatmap_frame_js()}
+            web / "js" / "heatmap_frame.js": heatmap_frame_js(),
+            web / "js" / "radar_fields.js": radar_fields_js()}
 
 
 def stale(web: Path = WEB) -> list[Path]:

@@ -66,6 +66,8 @@ class SyntheticVehicle:
         self.mission_id: str | None = None
         self.mission_state: MissionStateName = "idle"
         self.mission_started = 0.0
+        self.paused_at = 0.0
+        self.profile_modified = False
         self.commands: list[Command] = []
         self.frame = 0
         self._lock = threading.Lock()
@@ -101,7 +103,7 @@ class SyntheticVehicle:
             if body.kind == "profile_switch":
                 if body.profile not in available_profiles():
                     return Ack.failure(cmd, f"unknown profile {body.profile!r}")
-                self.profile = body.profile
+                self.profile, self.profile_modified = body.profile, False
                 self._event("info", "profile", f"switched to {body.profile}")
                 return Ack.success(cmd, switch_time_ms=12.5)
             if body.kind == "profile_edit":
@@ -110,6 +112,8 @@ class SyntheticVehicle:
                 except ConfigError as exc:
                     return Ack.failure(cmd, str(exc))
                 self.profile = prof.name
+                self.profile_modified = prof.name in available_profiles() and (
+                    prof.to_toml_dict() != load_profile(prof.name).to_toml_dict())
                 return Ack.success(cmd, switch_time_ms=20.0)
             if body.kind == "mission_upload":
                 if self.mission_state == "running":
@@ -120,27 +124,37 @@ class SyntheticVehicle:
                 except ConfigError as exc:
                     return Ack.failure(cmd, str(exc))
                 self.mission, self.mission_id = body.mission, body.mission_id
-                self.mission_state = "uploaded"
+                self.mission_state, self.mission_started = "uploaded", 0.0
                 return Ack.success(cmd, steps=self._steps())
             if body.kind == "mission_start":
                 if self.mission is None:
                     return Ack.failure(cmd, "no mission uploaded")
-                if self.mission_state != "paused":
+                if self.mission_state == "paused":  # resume: the paused time does not count
+                    self.mission_started += time.time() - self.paused_at
+                elif self.mission_state == "running":
+                    return Ack.failure(cmd, "the mission is already running")
+                else:
                     self.mission_started = time.time()
                 self.mission_state, self.mode = "running", "OFFBOARD"
+                self._mission_progress(time.time())
                 return Ack.success(cmd)
             if body.kind == "mission_pause":
-                if self.mission_state != "running":
+                if self.mission_state not in ("running", "paused"):
                     return Ack.failure(cmd, f"mission is {self.mission_state}, not running")
-                self.mission_state = "paused"
+                if self.mission_state == "running":
+                    self.mission_state, self.paused_at = "paused", time.time()
+                self._mission_progress(time.time())
                 return Ack.success(cmd)
             if body.kind == "mission_abort":
                 self.mission_state, self.mode = "aborted", "POSCTL"
                 self._event("warning", "mission", "mission aborted by operator")
+                self._mission_progress(time.time())
                 return Ack.success(cmd)
             if body.kind == "land":
-                self.mission_state = "aborted" if self.mission_state == "running" else "idle"
+                active = self.mission_state in ("running", "paused")
+                self.mission_state = "aborted" if active else self.mission_state
                 self.mode = "AUTO.LAND"
+                self._mission_progress(time.time())
                 return Ack.success(cmd)
             self.recording = body.on
             return Ack.success(cmd)
@@ -234,6 +248,7 @@ class SyntheticVehicle:
                     battery=Battery(voltage_v=15.8, remaining=0.8),
                     link=Link(px4_age_s=0.1, down_radar_age_s=0.02, front_radar_age_s=0.05),
                     profile=self.profile,
+                    profile_modified=self.profile_modified,
                     recording=self.recording,
                 )
             )
@@ -263,13 +278,14 @@ class SyntheticVehicle:
 
     def _mission_progress(self, t: float) -> None:
         steps = self._steps() if self.mission is not None else 0
-        step = 0
-        if self.mission_state == "running":
-            step = int((t - self.mission_started) / STEP_S)
-            if step >= steps:
-                self.mission_state, step, self.mode = "done", steps - 1, "POSCTL"
-                self._event("info", "mission", "mission complete")
-        elapsed = (t - self.mission_started) % STEP_S if self.mission_state == "running" else 0.0
+        now = t if self.mission_state != "paused" else self.paused_at
+        step = int((now - self.mission_started) / STEP_S) if self.mission_started else 0
+        if self.mission_state == "running" and step >= steps:
+            self.mission_state, step, self.mode = "done", steps - 1, "POSCTL"
+            self._event("info", "mission", "mission complete")
+        step = min(step, max(0, steps - 1))
+        elapsed = (now - self.mission_started) % STEP_S if self.mission_state in (
+            "running", "paused") else 0.0
         self.link.send(
             MissionProgress(
                 t=t,

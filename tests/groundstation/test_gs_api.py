@@ -54,9 +54,23 @@ def test_every_route_needs_a_token(client: TestClient):
         {"Authorization": f"Bearer {AGENT}"},  # a vehicle's key is no token for people
     )
     for method, path in routes:
+        if (method, path) == PUBLIC:
+            continue
         for headers in bad:
             r = client.request(method, concrete(path), headers=headers, json={})
             assert r.status_code == 401, (method, path, headers, r.text)
+
+
+PUBLIC = ("GET", "/api/auth/check")
+"""The one route without a token: whether a token is valid, answered with 200."""
+
+
+def test_token_check_tells_the_role_or_null_and_nothing_else(client: TestClient):
+    for headers, role in (({}, None), ({"Authorization": "Bearer wrong-token-wrong"}, None),
+                          ({"Authorization": f"Bearer {AGENT}"}, None),
+                          (VIEW_HEADERS, "viewer"), (OP_HEADERS, "operator")):
+        r = client.get("/api/auth/check", headers=headers)
+        assert r.status_code == 200 and r.json() == {"role": role}, (headers, r.text)
 
 
 def test_viewer_may_read_but_not_command(client: TestClient):

@@ -12,26 +12,13 @@ import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
+from gs_browser import ARGS, ARTIFACTS, CHROMIUM, Page, wait_js
 from gs_helpers import AGENT, OPERATOR, VIEWER, LiveStation, agent_key, make_settings, serve
 from gs_vehicle import SyntheticVehicle, connected_vehicle
 
 from groundstation.app import create_app
-
-CHROMIUM = "/usr/bin/chromium"
-ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-dev-shm-usage",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-    "--disable-sync",
-    "--disable-quic",
-]
 
 pytestmark = [
     pytest.mark.browser,
@@ -41,16 +28,6 @@ pytestmark = [
     ),
 ]
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
-
-
-def wait_js(pg: Any, expression: str, timeout: float = 10_000) -> None:
-    """Poll a JS expression until it is truthy (``timeout`` ms). Playwright's own
-    wait_for_function evaluates strings with eval, which the dashboard's CSP forbids."""
-    deadline = time.monotonic() + timeout / 1000
-    while not pg.evaluate(expression):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout:g} ms waiting for: {expression}")
-        time.sleep(0.05)
 
 
 @pytest.fixture(scope="module")
@@ -70,27 +47,6 @@ def browser() -> Iterator[object]:
         b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         yield b
         b.close()
-
-
-class Page:
-    """A dashboard tab that records page errors, console errors and failed responses."""
-
-    def __init__(self, browser, live: LiveStation, token: str) -> None:  # type: ignore[no-untyped-def]
-        self.problems: list[str] = []
-        self.page = browser.new_page(viewport={"width": 1500, "height": 1300})
-        self.page.on("pageerror", lambda e: self.problems.append(f"pageerror: {e}"))
-        self.page.on("console", lambda m: m.type == "error" and self.problems.append(m.text))
-        self.page.on(
-            "response", lambda r: r.status >= 400 and self.problems.append(f"{r.status} {r.url}")
-        )
-        self.page.goto(f"{live.http}/#token={token}")
-        wait_js(self.page, "document.body.dataset.ready === '1'", timeout=10_000)
-
-    def frames(self, selector: str) -> int:
-        return int(self.page.eval_on_selector(selector, "e => Number(e.dataset.frames || 0)"))
-
-    def close(self) -> None:
-        self.page.close()
 
 
 @pytest.fixture
@@ -170,7 +126,9 @@ def test_mission_upload_start_abort(page: Page, vehicle: SyntheticVehicle):
     pg.locator("#mission-start").click()
     sync_api.expect(pg.locator("#mission-state")).to_have_attribute("data-state", "running")
     assert vehicle.mission_state == "running"
-    pg.locator("#abort-btn").click()  # the big header button
+    pg.locator("#abort-btn").click()  # the big header button asks first
+    sync_api.expect(pg.locator("#confirm")).to_be_visible()
+    pg.locator("#confirm-yes").click()
     sync_api.expect(pg.locator("#mission-result")).to_have_text("mission aborted")
     sync_api.expect(pg.locator("#mission-state")).to_have_attribute("data-state", "aborted")
     assert vehicle.mission_state == "aborted"

@@ -1,13 +1,18 @@
 // REST client: every call carries the token in the Authorization header (never in a URL).
+// A 401 calls the hook set with onAuthLost (the dashboard then stops and asks for a token).
 const KEY = "batmobility.token";
+let authLost = () => {};
 
+export const onAuthLost = (fn) => { authLost = fn; };
+
+// The station prints http://host:port/#token=...; fragments are never sent to a server.
+// True when the fragment held a token (now in localStorage, gone from the address bar).
 export function takeTokenFromFragment() {
-  // The station prints http://host:port/#token=...; fragments are never sent to a server.
   const m = location.hash.match(/(?:^#|&)token=([^&]+)/);
-  if (m) {
-    localStorage.setItem(KEY, decodeURIComponent(m[1]));
-    history.replaceState(null, "", location.pathname + location.search);
-  }
+  if (!m) return false;
+  localStorage.setItem(KEY, decodeURIComponent(m[1]));
+  history.replaceState(null, "", location.pathname + location.search);
+  return true;
 }
 
 export const token = () => localStorage.getItem(KEY);
@@ -30,6 +35,7 @@ export async function api(method, path, body) {
     init.body = JSON.stringify(body);
   }
   const r = await fetch(path, init);
+  if (r.status === 401) authLost();
   if (r.status === 204) return null;
   const ct = r.headers.get("content-type") || "";
   const data = ct.includes("json") ? await r.json() : await r.blob();

@@ -1,6 +1,7 @@
 // Heatmaps on canvases: uint8 pixels through a viridis LUT (packed RGBA), one ImageData per
-// size, CSS scales the small canvas. The forward view gets its three sectors (sectors.js,
-// generated from onboard_agent/sectors.py) and their obstacle probabilities.
+// size, CSS scales the small canvas. Tick labels on both axes (rows left, columns below) and
+// a colour bar with the value range under each map. The forward view gets its three sectors
+// (sectors.js, generated from onboard_agent/sectors.py) and their obstacle probabilities.
 import { SECTOR_EDGE_DEG, SECTOR_LIMIT_DEG, SECTORS } from "./sectors.js";
 
 const ANCHORS = [[68,1,84],[72,24,106],[71,45,123],[66,64,134],[59,82,139],[51,99,141],[44,114,142],
@@ -27,12 +28,44 @@ export class HeatmapView {
     this.pending = hm; // drawn at the next animation frame: newest wins
   }
 
-  // "rows lo..hi unit, cols lo..hi deg" under the canvas, when the axes change
-  axes(hm, rowUnit) {
+  // "rows lo..hi unit, cols lo..hi deg" under the canvas, tick labels on both axes and the
+  // colour bar's value range, when they change
+  axes(hm, rowUnit, valueUnit = "") {
     const f = (v) => Number(v.toFixed(2));
     const text = `rows ${f(hm.rowRange[0])}..${f(hm.rowRange[1])} ${rowUnit}, cols ${f(hm.colRange[0])}..${f(hm.colRange[1])} deg`;
-    const cap = this.canvas.closest("figure").querySelector(".axes");
-    if (cap && cap.textContent !== text) cap.textContent = text;
+    const fig = this.canvas.closest("figure");
+    const cap = fig.querySelector(".axes");
+    if (cap && cap.textContent !== text) {
+      cap.textContent = text;
+      this.ticks(fig, hm);
+    }
+    if (!this.bar) this.bar = colourBar(fig);
+    const [lo, hi] = hm.valueRange;
+    const range = `${Number(lo.toPrecision(3))}`, top = `${Number(hi.toPrecision(3))}${valueUnit ? ` ${valueUnit}` : ""}`;
+    if (this.bar.lo.textContent !== range) this.bar.lo.textContent = range;
+    if (this.bar.hi.textContent !== top) this.bar.hi.textContent = top;
+  }
+
+  ticks(fig, hm) {
+    const wrap = fig.querySelector(".hm-wrap");
+    for (const old of wrap.querySelectorAll(".ticks-x, .ticks-y")) old.remove();
+    const label = (v) => String(Number(v.toFixed(Math.abs(v) < 10 ? 1 : 0)));
+    const xs = Object.assign(document.createElement("div"), { className: "ticks-x" });
+    const ys = Object.assign(document.createElement("div"), { className: "ticks-y" });
+    for (let k = 0; k <= 4; k++) {
+      const f = k / 4;
+      const x = document.createElement("span");
+      x.textContent = `${label(hm.colRange[0] + f * (hm.colRange[1] - hm.colRange[0]))}${k === 4 ? "°" : ""}`;
+      x.style.left = `${100 * f}%`;
+      const y = document.createElement("span");
+      // row 0 is drawn at the top, or at the bottom for a flipped (range) view
+      const row = this.flipRows ? 1 - f : f;
+      y.textContent = label(hm.rowRange[0] + row * (hm.rowRange[1] - hm.rowRange[0]));
+      y.style.top = `${100 * f}%`;
+      xs.append(x);
+      ys.append(y);
+    }
+    wrap.append(xs, ys);
   }
 
   draw() {
@@ -53,6 +86,21 @@ export class HeatmapView {
     this.canvas.dataset.frames = String(Number(this.canvas.dataset.frames) + 1);
     this.canvas.dataset.frame = String(hm.frame);
   }
+}
+
+// the LUT as a horizontal bar with the value range at its ends
+function colourBar(fig) {
+  const box = Object.assign(document.createElement("div"), { className: "cbar" });
+  const canvas = document.createElement("canvas");
+  canvas.width = 256;
+  canvas.height = 1;
+  const ctx = canvas.getContext("2d"), img = ctx.createImageData(256, 1);
+  new Uint32Array(img.data.buffer).set(LUT);
+  ctx.putImageData(img, 0, 0);
+  const lo = document.createElement("span"), hi = document.createElement("span");
+  box.append(lo, canvas, hi);
+  fig.querySelector("figcaption").before(box);
+  return { lo, hi };
 }
 
 export class SectorOverlay {

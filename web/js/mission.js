@@ -1,7 +1,13 @@
 // Mission editor for velocity missions (schema: docs/flight.md, onboard_agent/flight/mission.py):
-// add / reorder / remove steps, validate at the station, upload, start, pause, abort, and
-// live progress from the vehicle's mission reports.
+// add / reorder / remove steps, validate at the station, upload, start, pause, resume
+// (mission_start on a paused mission), abort, and live progress from the vehicle's mission
+// reports: the bar and its text say what the vehicle last reported (running, paused,
+// landing, done, aborted, failed). The draft is kept in localStorage (survives a reload);
+// its steps are highlighted only while the mission that runs is this draft as uploaded.
 import { api, showResult } from "./api.js";
+
+const DRAFT_KEY = "batmobility.mission-draft";
+const ACTIVE = ["running", "paused", "landing"];
 
 export const STEP_FIELDS = {
   takeoff: { altitude_m: 1.0, climb_m_s: 0.5 },
@@ -19,7 +25,9 @@ export class MissionEditor {
   constructor(vehicle, profile) {
     this.vehicle = vehicle;
     this.profile = profile; // () => active profile name (for the speed limit)
-    this.steps = DEFAULT_STEPS.map((s) => ({ ...STEP_FIELDS[s.type], ...s }));
+    this.steps = this.loadDraft();
+    this.uploaded = null; // {id, json} of the draft last uploaded from this tab
+    this.progress = null;
     this.list = document.getElementById("steps");
     this.problems = document.getElementById("mission-problems");
     this.result = document.getElementById("mission-result");
@@ -30,17 +38,43 @@ export class MissionEditor {
       this.steps.splice(last, 0, { type: typeSel.value, ...STEP_FIELDS[typeSel.value] });
       this.render();
     };
+    document.getElementById("mission-reset").onclick = () => {
+      this.steps = DEFAULT_STEPS.map((st) => ({ ...STEP_FIELDS[st.type], ...st }));
+      this.render();
+    };
+    document.getElementById("mission-name").oninput = () => this.saveDraft();
     const vid = () => this.vehicle();
     const cmd = (path, text) => () => showResult(this.result, api("POST", `/api/vehicles/${vid()}/mission${path}`), () => text).catch(() => {});
     document.getElementById("mission-validate").onclick = () => this.validate();
-    document.getElementById("mission-upload").onclick = () =>
-      showResult(this.result, api("POST", `/api/vehicles/${vid()}/mission`, { mission_id: this.name(), mission: this.doc() }),
-        (ack) => `uploaded ${this.name()}${ack.detail?.steps ? ` (${ack.detail.steps} steps)` : ""}`)
-        .catch((e) => this.showProblems(e.problems));
+    document.getElementById("mission-upload").onclick = () => {
+      const id = this.name(), json = JSON.stringify(this.doc());
+      showResult(this.result, api("POST", `/api/vehicles/${vid()}/mission`, { mission_id: id, mission: this.doc() }),
+        (ack) => `uploaded ${id}${ack.detail?.steps ? ` (${ack.detail.steps} steps)` : ""}`)
+        .then((ack) => { if (ack.ok) { this.uploaded = { id, json }; this.showProblems([]); } this.highlight(); },
+          (e) => this.showProblems(e.problems || []));
+    };
     document.getElementById("mission-start").onclick = cmd("/start", "started");
     document.getElementById("mission-pause").onclick = cmd("/pause", "paused");
+    document.getElementById("mission-resume").onclick = cmd("/start", "resumed");
     document.getElementById("mission-abort").onclick = cmd("/abort", "aborted");
     this.render();
+    this.buttons();
+  }
+
+  loadDraft() {
+    try {
+      const d = JSON.parse(localStorage.getItem(DRAFT_KEY));
+      if (d && Array.isArray(d.steps) && d.steps.every((st) => STEP_FIELDS[st.type])) {
+        if (typeof d.name === "string") document.getElementById("mission-name").value = d.name;
+        return d.steps;
+      }
+    } catch { /* no draft, or not ours: start from the default */ }
+    return DEFAULT_STEPS.map((st) => ({ ...STEP_FIELDS[st.type], ...st }));
+  }
+
+  saveDraft() {
+    localStorage.setItem(DRAFT_KEY, JSON.stringify({ name: this.name(), steps: this.steps }));
+    this.highlight();
   }
 
   name() {
@@ -65,13 +99,14 @@ export class MissionEditor {
         input.title = key;
         input.setAttribute("aria-label", `${step.type} ${key}`);
         input.value = step[key];
-        input.oninput = () => { step[key] = Number(input.value); };
+        input.oninput = () => { step[key] = Number(input.value); this.saveDraft(); };
         li.append(` ${key} `, input);
       }
       const btn = (text, fn) => { const b = document.createElement("button"); b.textContent = text; b.type = "button"; b.onclick = fn; return b; };
       li.append(" ", btn("↑", () => this.move(i, -1)), btn("↓", () => this.move(i, 1)), btn("✕", () => { this.steps.splice(i, 1); this.render(); }));
       return li;
     }));
+    this.saveDraft();
   }
 
   move(i, d) {
@@ -92,13 +127,41 @@ export class MissionEditor {
     this.showProblems(check.problems);
   }
 
+  // Start only without an active mission, Pause while running, Resume while paused
+  buttons() {
+    const st = this.progress?.state ?? "idle";
+    const operator = document.body.dataset.role === "operator";
+    const set = (id, on) => { document.getElementById(id).disabled = !operator || !on; };
+    set("mission-start", !ACTIVE.includes(st));
+    set("mission-pause", st === "running");
+    set("mission-resume", st === "paused");
+    set("mission-abort", ACTIVE.includes(st));
+    set("mission-upload", !ACTIVE.includes(st));
+  }
+
+  highlight() {
+    const m = this.progress;
+    const same = m && this.uploaded && m.mission_id === this.uploaded.id && JSON.stringify(this.doc()) === this.uploaded.json;
+    [...this.list.children].forEach((li, i) => li.classList.toggle("current", Boolean(same && ACTIVE.includes(m.state) && i === m.step)));
+    this.list.dataset.highlight = same && ACTIVE.includes(m.state) ? String(m.step) : "";
+  }
+
   onProgress(m) {
+    this.progress = m;
     const bar = document.getElementById("mission-bar");
     bar.max = Math.max(1, m.steps);
-    bar.value = m.state === "done" ? m.steps : m.step;
+    bar.value = m.state === "done" ? m.steps : m.step; // steps completed
     const st = document.getElementById("mission-state");
-    st.textContent = `${m.state}${m.mission_id ? ` — ${m.mission_id}` : ""}${m.steps ? ` — step ${m.step + 1}/${m.steps}` : ""}`;
+    const where = m.steps ? ` — step ${m.step + 1}/${m.steps}` : "";
+    const text = { done: `done${m.mission_id ? ` — ${m.mission_id}` : ""}, all ${m.steps} steps`,
+      aborted: `aborted${m.mission_id ? ` — ${m.mission_id}` : ""} at step ${m.step + 1}/${m.steps}`,
+      failed: `failed${m.mission_id ? ` — ${m.mission_id}` : ""} at step ${m.step + 1}/${m.steps}`,
+      landing: `landing (mission ended)${m.mission_id ? ` — ${m.mission_id}` : ""}`,
+    }[m.state] ?? `${m.state}${m.mission_id ? ` — ${m.mission_id}` : ""}${ACTIVE.includes(m.state) ? where : ""}`;
+    if (st.textContent !== text) st.textContent = text;
     st.dataset.state = m.state;
-    [...this.list.children].forEach((li, i) => li.classList.toggle("current", m.state === "running" && i === m.step));
+    bar.dataset.state = m.state;
+    this.highlight();
+    this.buttons();
   }
 }

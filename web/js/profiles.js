@@ -1,6 +1,10 @@
 // Profile switcher (shipped 15/30/40/50 Hz + custom) with derived quantities and problems
-// inline, and the chirp/preprocessing tuner: edits are validated by the station as you type.
+// inline, and the chirp/preprocessing tuner: edits are validated by the station as you type
+// (every limit the agent checks: board limits, T_int, model input), each problem highlights
+// the field it names (by path, or by the TI cfg parameter the field sets: radar_fields.js,
+// generated), and Save / Apply stay disabled while the form is invalid.
 import { api, showResult } from "./api.js";
+import { RADAR_CFG_NAMES } from "./radar_fields.js";
 
 const DERIVED = [
   ["profile", "frame_period_ms", "frame period (ms)"], ["profile", "realised_integration_ms", "T_int realised (ms)"],
@@ -41,6 +45,18 @@ export function derivedTable(derived) {
   return table;
 }
 
+// does a problem ("down.profileCfg rampEndTime: ...", "flow.heatmap_rows/cols: ...") name this field?
+export function names(problem, path) {
+  const head = problem.split(":")[0];
+  if (head === path || head.startsWith(`${path} `) || head.startsWith(`${path}/`)) return true;
+  const m = head.match(/^(.*_)(\w+)\/(\w+)$/); // flow.heatmap_rows/cols
+  if (m && (path === m[1] + m[2] || path === m[1] + m[3])) return true;
+  const [role, field] = path.split(".");
+  if (field && RADAR_CFG_NAMES[field] && head.startsWith(`${role}.${RADAR_CFG_NAMES[field]}`)) return true;
+  // a radar frame period that does not match the rate is the update rate's problem too
+  return path === "update_rate_hz" && /^(down|front)\.(frame_period_ms|frameCfg framePeriodicity)/.test(head);
+}
+
 function problemList(ul, problems) {
   ul.replaceChildren(...problems.map((p) => Object.assign(document.createElement("li"), { textContent: p })));
 }
@@ -58,7 +74,8 @@ export class ProfilesPanel {
   }
 
   async refresh() {
-    const list = await api("GET", "/api/profiles");
+    let list;
+    try { list = await api("GET", "/api/profiles"); } catch { return; }
     this.buttons.replaceChildren(...list.map((p) => {
       const b = document.createElement("button");
       b.textContent = p.source === "custom" ? `${p.name} (custom)` : p.name;
@@ -88,7 +105,8 @@ export class ProfilesPanel {
     this.selected = name;
     this.mark();
     const seq = (this.seq = (this.seq || 0) + 1);
-    const p = await api("GET", `/api/profiles/${encodeURIComponent(name)}`);
+    let p;
+    try { p = await api("GET", `/api/profiles/${encodeURIComponent(name)}`); } catch { return; }
     if (seq !== this.seq) return; // a newer selection won
     const head = document.createElement("p");
     head.append(`${p.name}: ${p.profile?.description || ""} `);
@@ -132,6 +150,7 @@ export class Tuner {
       input.id = `tune-${path.replace(".", "-")}`;
       lab.htmlFor = input.id;
       input.oninput = () => this.changed();
+      if (options) input.onchange = () => this.changed();
       this.inputs[path] = input;
       this.form.append(lab, input);
     }
@@ -154,6 +173,11 @@ export class Tuner {
     this.validate();
   }
 
+  enable(valid) {
+    const operator = document.body.dataset.role === "operator";
+    for (const id of ["tuner-save", "tuner-apply"]) document.getElementById(id).disabled = !operator || !valid;
+  }
+
   collect() {
     const data = structuredClone(this.data);
     for (const [path, input] of Object.entries(this.inputs)) {
@@ -171,11 +195,16 @@ export class Tuner {
 
   async validate() {
     if (!this.data) return;
-    const v = await api("POST", "/api/validate/profile", this.collect());
+    const seq = (this.seq = (this.seq || 0) + 1);
+    this.enable(false); // until this edit is known to be valid
+    let v;
+    try { v = await api("POST", "/api/validate/profile", this.collect()); } catch { return; }
+    if (seq !== this.seq) return; // a newer edit is being checked
     problemList(this.problems, v.problems);
     for (const [path, input] of Object.entries(this.inputs)) {
-      input.classList.toggle("invalid", v.problems.some((p) => p.startsWith(path)));
+      input.classList.toggle("invalid", v.problems.some((p) => names(p, path)));
     }
+    this.enable(v.valid);
     this.form.dataset.valid = String(v.valid);
     this.result.className = v.valid ? "okmsg" : "badmsg";
     this.result.textContent = v.valid ? "valid" : `${v.problems.length} problem(s)`;

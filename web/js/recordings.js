@@ -16,8 +16,7 @@ export class RecordingsPanel {
     const onboard = document.getElementById("onboard-rec");
     onboard.onchange = () =>
       showResult(this.result, api("POST", `/api/vehicles/${this.vehicle()}/recording`, { on: onboard.checked }), () => `onboard recording ${onboard.checked ? "on" : "off"}`).catch(() => {});
-    this.refresh();
-    setInterval(() => this.refresh(), 5000);
+    this.refresh(); // then every 6 s from the dashboard's poll, while the token is good
   }
 
   async refresh() {

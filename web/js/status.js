@@ -1,5 +1,10 @@
-// PX4 and agent status: mode, armed, estimator aiding flags, battery, link ages, counters,
-// and how fresh the agent link is ("last heard N s ago").
+// PX4 and agent status: mode, armed, position / velocity / attitude, estimator aiding
+// flags, battery, link ages, profile ("40hz (modified)" for an edited shipped profile), and
+// how fresh the agent link is ("last heard N s ago"); the agent's raw counters sit folded
+// in their own list.
+import { yawOf } from "./map.js";
+
+const deg = (r) => (r * 180) / Math.PI;
 const fmtAge = (s) => (s === null || s === undefined ? "–" : `${s.toFixed(2)} s`);
 
 export class StatusPanel {
@@ -8,9 +13,10 @@ export class StatusPanel {
     this.rows = {};
     for (const [key, label] of [
       ["link", "agent link"], ["heard", "last heard"], ["mode", "PX4 mode"], ["armed", "armed"],
-      ["aiding", "EKF aiding"], ["battery", "battery"], ["px4", "PX4 heartbeat age"],
-      ["radars", "radar frame age (down / front)"], ["profile", "profile"], ["recording", "onboard recording"],
-      ["avoidance", "avoidance"], ["counters", "agent counters"], ["client", "this browser"],
+      ["position", "position N / E / alt (m)"], ["velocity", "velocity vx / vy (m/s)"],
+      ["attitude", "roll / pitch / yaw (deg)"], ["aiding", "EKF aiding"], ["battery", "battery"],
+      ["px4", "PX4 heartbeat age"], ["radars", "radar frame age (down / front)"], ["profile", "profile"],
+      ["recording", "onboard recording"], ["avoidance", "avoidance"], ["client", "this browser"],
     ]) {
       const dt = document.createElement("dt"), dd = document.createElement("dd");
       dt.textContent = label;
@@ -20,6 +26,8 @@ export class StatusPanel {
       this.rows[key] = dd;
     }
     this.lastHeard = null;
+    this.counterList = document.getElementById("counter-list");
+    this.counterRows = {};
   }
 
   set(key, text, cls) {
@@ -44,14 +52,15 @@ export class StatusPanel {
 
   onState(m) {
     this.set("mode", m.mode);
-    this.set("armed", m.armed ? "ARMED" : "disarmed", m.armed ? "badmsg" : "");
+    this.set("armed", m.armed ? "ARMED" : "disarmed", m.armed ? "warnmsg" : "okmsg");
     const flags = Object.entries(m.aiding).filter(([, on]) => on).map(([k]) => k);
     this.set("aiding", flags.length ? flags.join(", ") : "none", flags.includes("flow") ? "okmsg" : "badmsg");
     const b = m.battery;
     this.set("battery", b ? `${b.voltage_v.toFixed(2)} V${b.remaining === null ? "" : `, ${Math.round(b.remaining * 100)} %`}` : "–");
     this.set("px4", fmtAge(m.link.px4_age_s), m.link.px4_age_s > 1 ? "badmsg" : "");
     this.set("radars", `${fmtAge(m.link.down_radar_age_s)} / ${fmtAge(m.link.front_radar_age_s)}`);
-    this.set("profile", m.profile || "–");
+    this.set("profile", m.profile ? `${m.profile}${m.profile_modified ? " (modified)" : ""}` : "–",
+      m.profile_modified ? "warnmsg" : "");
     this.set("recording", m.recording ? "on" : "off");
   }
 
@@ -59,8 +68,29 @@ export class StatusPanel {
     this.set("avoidance", `${m.action} (vx ${m.vx.toFixed(2)}, yaw ${m.yaw_rate.toFixed(2)})`);
   }
 
+  onPose(m) {
+    if (m.source !== "estimate") return;
+    const [n, e, d] = m.position, [w, x, y, z] = m.q_wxyz;
+    this.set("position", `${n.toFixed(2)} / ${e.toFixed(2)} / ${(-d).toFixed(2)}`);
+    const roll = Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y));
+    const pitch = Math.asin(Math.max(-1, Math.min(1, 2 * (w * y - z * x))));
+    this.set("attitude", `${deg(roll).toFixed(1)} / ${deg(pitch).toFixed(1)} / ${deg(yawOf(m.q_wxyz)).toFixed(1)}`);
+  }
+
+  onFlow(m) {
+    this.set("velocity", `${m.vx.toFixed(2)} / ${m.vy.toFixed(2)} (|v| ${Math.hypot(m.vx, m.vy).toFixed(2)})`);
+  }
+
   onCounters(m) {
-    this.set("counters", Object.entries(m.values).map(([k, v]) => `${k} ${v}`).join(", "));
+    for (const [k, v] of Object.entries(m.values)) {
+      let dd = this.counterRows[k];
+      if (!dd) {
+        const dt = Object.assign(document.createElement("dt"), { textContent: k });
+        dd = this.counterRows[k] = document.createElement("dd");
+        this.counterList.append(dt, dd);
+      }
+      dd.textContent = String(v);
+    }
   }
 
   onClient(m) {

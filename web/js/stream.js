@@ -1,5 +1,6 @@
 // The live telemetry stream of one vehicle: WebSocket with the token as subprotocol,
-// reconnecting by itself with backoff. JSON frames are dispatched by `type`, binary frames
+// reconnecting by itself with backoff (and only while `mayReconnect()` resolves true, so a
+// stale token is not retried against the station). JSON frames are dispatched by `type`, binary frames
 // are heatmaps (header layout generated from the protocol: heatmap_frame.js).
 import { HEATMAP_HEADER_BYTES, HEATMAP_KINDS, HEATMAP_MAGIC, HEATMAP_OFFSETS as O } from "./heatmap_frame.js";
 
@@ -19,11 +20,12 @@ export function decodeHeatmap(buf) {
 }
 
 export class VehicleStream {
-  constructor(vehicleId, token, handlers, onLink) {
+  constructor(vehicleId, token, handlers, onLink, mayReconnect = async () => true) {
     this.vehicleId = vehicleId;
     this.token = token;
     this.handlers = handlers; // type -> [fn]
     this.onLink = onLink; // (state: "open" | "closed" | "auth", detail)
+    this.mayReconnect = mayReconnect;
     this.delay = 500;
     this.closed = false;
     this.received = 0;
@@ -46,7 +48,13 @@ export class VehicleStream {
     ws.onclose = () => {
       if (this.closed) return;
       this.onLink("closed", this.delay);
-      setTimeout(() => !this.closed && this.connect(), this.delay);
+      setTimeout(async () => {
+        if (this.closed) return;
+        let ok = false;
+        try { ok = await this.mayReconnect(); } catch { ok = false; }
+        if (!this.closed && ok) this.connect();
+        else if (!this.closed) this.ws.onclose(); // not now: back off and ask again
+      }, this.delay);
       this.delay = Math.min(5000, this.delay * 2);
     };
   }
