@@ -138,6 +138,18 @@ class Firefox:
                 raise BidiError(f"timed out after {timeout} s waiting for: {expression}")
             time.sleep(0.1)
 
+    def set_viewport(self, width: int, height: int) -> None:
+        """Resize the page's viewport (CSS px)."""
+        self.command("browsingContext.setViewport", {
+            "context": self.context, "viewport": {"width": width, "height": height}})
+
+    def pointer_move(self, x: float, y: float) -> None:
+        """Move the mouse to viewport point (x, y), as a person would (real input events)."""
+        self.command("input.performActions", {"context": self.context, "actions": [{
+            "type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"},
+            "actions": [{"type": "pointerMove", "x": round(x), "y": round(y), "duration": 50}],
+        }]})
+
     def url(self) -> str:
         return str(self.evaluate("location.href"))
 

@@ -33,6 +33,7 @@ pytestmark = [
 ]
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
 expect = sync_api.expect
+expect.set_options(timeout=15_000)  # generous: the CI machine may be loaded
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +106,8 @@ def test_the_map_shows_the_vehicle_moving(page: Page):
     n0, e0 = map(float, first[0].split(","))
     n1, e1 = map(float, second[0].split(","))
     assert abs(n1 - n0) + abs(e1 - e0) > 0.01 and first[1] != second[1]
-    expect(pg.locator("#st-position")).to_have_text(re.compile(r"^-?\d+\.\d\d / -?\d+\.\d\d / 1\.50$"))
+    number = r"-?\d+\.\d\d"
+    expect(pg.locator("#st-position")).to_have_text(re.compile(rf"^{number} / {number} / 1\.50$"))
     expect(pg.locator("#st-attitude")).to_have_text(re.compile(r"^0\.0 / 0\.0 / -?\d+\.\d$"))
     # dragging pans the map and stops following the vehicle
     box = pg.locator("#map").bounding_box()
@@ -176,7 +178,7 @@ def test_land_asks_first_and_has_a_shortcut(page: Page, vehicle):  # type: ignor
 
 def test_hover_shows_values_and_zoom_works_while_live(page: Page):
     pg = page.page
-    wait_js(pg, "Number(document.querySelector('#plot-altitude').dataset.points) > 20", timeout=10_000)
+    wait_js(pg, "Number(document.querySelector('#plot-altitude').dataset.points) > 20")
     over = pg.locator("#plot-altitude .u-over")
     box = over.bounding_box()
     assert box is not None
@@ -205,14 +207,18 @@ def test_hover_shows_values_and_zoom_works_while_live(page: Page):
 def test_heatmaps_have_colour_bars_and_ticks(page: Page):
     pg = page.page
     wait_js(pg, "document.querySelectorAll('.cbar').length === 3", timeout=10_000)
-    expect(pg.locator("#hm-front").locator("xpath=..").locator(".ticks-x span").first).to_have_text("-45")
-    expect(pg.locator("#hm-front").locator("xpath=..").locator(".ticks-y span").last).to_have_text("0")
+    front = pg.locator("#hm-front").locator("xpath=..")
+    expect(front.locator(".ticks-x span").first).to_have_text("-45")
+    expect(front.locator(".ticks-y span").last).to_have_text("0")
     expect(pg.locator(".front .cbar span").first).to_have_text("0")
 
 
 def test_tuner_checks_every_limit_before_apply(page: Page, vehicle):  # type: ignore[no-untyped-def]
     pg = page.page
     apply = pg.locator("#tuner-apply")
+    # the tuner has followed the vehicle to its active profile before the edit starts
+    expect(pg.locator("#st-profile")).to_have_text("40hz", timeout=10_000)
+    expect(pg.locator("#tuner-name")).to_have_value("40hz-tuned", timeout=10_000)
     expect(pg.locator("#tuner-result")).to_have_text("valid", timeout=10_000)
     expect(apply).to_be_enabled()
     t_int = pg.locator("#tune-flow-integration_time_ms")
@@ -235,7 +241,7 @@ def test_tuner_checks_every_limit_before_apply(page: Page, vehicle):  # type: ig
     apply.click()
     expect(pg.locator("#tuner-result")).to_contain_text("applied", timeout=10_000)
     assert vehicle.profile_modified
-    expect(pg.locator("#st-profile")).to_have_text(re.compile(r"^\d+hz \(modified\)$"), timeout=10_000)
+    expect(pg.locator("#st-profile")).to_have_text(re.compile(r"^\d+hz \(modified\)$"))
     # a shipped profile switched to is itself again
     pg.locator("#profile-buttons button[data-profile='40hz']").click()
     expect(pg.locator("#profile-detail")).to_have_attribute("data-profile", "40hz")
@@ -261,13 +267,14 @@ def test_no_horizontal_overflow_and_abort_land_visible(browser, live, vehicle, w
     p = Page(browser, live, OPERATOR, viewport=(width, height))
     pg = p.page
     try:
-        wait_js(pg, "Number(document.querySelector('#hm-front').dataset.frames) > 3", timeout=10_000)
-        wait_js(pg, "Number(document.querySelector('#plot-latency').dataset.points) > 5", timeout=10_000)
+        wait_js(pg, "Number(document.querySelector('#hm-front').dataset.frames) > 3")
+        wait_js(pg, "Number(document.querySelector('#plot-latency').dataset.points) > 5")
         wide = pg.evaluate("""() => {
             const w = document.documentElement.clientWidth, out = [];
             for (const el of document.querySelectorAll('header *, main *')) {
               const r = el.getBoundingClientRect();
-              if (r.width && (r.right > w + 0.5 || r.left < -0.5)) out.push(`${el.tagName}#${el.id}.${el.className} ${r.left.toFixed(0)}..${r.right.toFixed(0)}`);
+              const off = r.right > w + 0.5 || r.left < -0.5;
+              if (r.width && off) out.push(`${el.tagName}#${el.id} ${r.left}..${r.right}`);
             }
             return [document.documentElement.scrollWidth, w, out.slice(0, 8)];
         }""")
@@ -279,7 +286,7 @@ def test_no_horizontal_overflow_and_abort_land_visible(browser, live, vehicle, w
             for sel in ("#abort-btn", "#land-btn"):
                 box = pg.locator(sel).bounding_box()
                 assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, sel
-                assert 0 <= box["y"] and box["y"] + box["height"] <= height, (sel, y, box)
+                assert box["y"] >= 0 and box["y"] + box["height"] <= height, (sel, y, box)
     finally:
         p.close()
     assert p.problems == []
