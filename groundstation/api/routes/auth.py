@@ -8,10 +8,12 @@ for a token. It tells no more than ``/api/auth`` does (whether a token is valid)
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Header
 from pydantic import BaseModel
 
-from groundstation.api.deps import AUTH_RESPONSES, Credentials, StationDep, ViewerDep
+from groundstation.api.deps import AUTH_RESPONSES, StationDep, ViewerDep
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
@@ -31,7 +33,12 @@ def whoami(role: ViewerDep) -> WhoAmI:
 
 
 @router.get("/check")
-def check(station: StationDep, creds: Credentials) -> TokenCheck:
-    """The role of the presented token, null for a missing or unknown one (always 200)."""
-    role = station.tokens.role_of(creds.credentials if creds is not None else None)
+def check(
+    station: StationDep,
+    authorization: Annotated[str | None, Header(description="Bearer <token>")] = None,
+) -> TokenCheck:
+    """The role of the presented token, null for a missing or unknown one (always 200; no
+    security scheme: it is the one route that answers without a token)."""
+    scheme, _, given = (authorization or "").partition(" ")
+    role = station.tokens.role_of(given.strip()) if scheme.lower() == "bearer" else None
     return TokenCheck(role=role.name.lower() if role is not None else None)
