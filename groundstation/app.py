@@ -67,6 +67,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     for module in (auth, vehicles, agent, profiles, missions, recordings, viz):
         app.include_router(module.router)
+    app.include_router(recordings.shared)
     app.frontend("/", directory=settings.web_dir)
     app.add_exception_handler(405, _method_not_allowed)
     return app

@@ -30,6 +30,7 @@ from groundstation.recorder import CommandRecord, Recorder
 from groundstation.scene import SceneView
 from groundstation.security import Role, Tokens
 from groundstation.settings import Settings
+from groundstation.shares import RecordingShares
 from groundstation.vehicles import VehicleRegistry, VehicleSession
 from onboard_agent.heatmap_frame import decode_heatmap
 from onboard_agent.protocol import (
@@ -54,6 +55,7 @@ class Station:
         self.hub = TelemetryHub(settings.browser_queue)
         self.vehicles = VehicleRegistry(settings.vehicle_expiry_s)
         self.recorder = Recorder(settings.recordings_dir)
+        self.shares = RecordingShares()
         self.profiles = ProfileStore(settings.profiles_dir)
         self.started = time.time()
         # per token (role): 3D-view session key -> expiry (monotonic s)

@@ -3,7 +3,7 @@ hand copy: ``web/js/sectors.js`` from :mod:`onboard_agent.sectors` and
 ``web/js/heatmap_frame.js`` (the binary frame's header layout) from
 :mod:`onboard_agent.heatmap_frame`, and ``web/js/radar_fields.js`` (the TI cfg command and
 parameter each chirp field sets, as the radar's problems name them) from
-:class:`onboard_agent.radar.chirp.RadarConfig`.
+:class:`onboard_agent.radar.chirp.RadarConfig` (the type of a profile's radar tables).
 
 ``python -m groundstation.webgen`` rewrites them; ``--check`` exits 1 when one is stale (a
 test runs the check, so a change to the table that is not regenerated fails the suite).
@@ -18,6 +18,8 @@ import struct
 import sys
 from pathlib import Path
 
+from pydantic import BaseModel
+
 from onboard_agent.heatmap_frame import (
     HEATMAP_FIELDS,
     HEATMAP_HEADER,
@@ -25,7 +27,7 @@ from onboard_agent.heatmap_frame import (
     HeatmapKind,
 )
 from onboard_agent.paths import WEB
-from onboard_agent.radar.chirp import RadarConfig
+from onboard_agent.radar.profile import Profile
 from onboard_agent.sectors import SECTOR_EDGE_DEG, SECTOR_LIMIT_DEG, SECTOR_NAMES, SECTORS_DEG
 
 
@@ -75,8 +77,11 @@ def radar_fields_js() -> str:
     """The text of ``web/js/radar_fields.js``: chirp field -> the TI cfg ``command parameter``
     it sets (from the field descriptions), so the tuner highlights the field a radar problem
     names ("down.profileCfg rampEndTime: ...")."""
+    radar = Profile.model_fields["down"].annotation
+    if not (isinstance(radar, type) and issubclass(radar, BaseModel)):
+        raise TypeError(f"Profile.down is {radar!r}, not a pydantic model")
     names = {}
-    for field, info in RadarConfig.model_fields.items():
+    for field, info in radar.model_fields.items():
         m = re.match(r"([a-z][A-Za-z]*Cfg [A-Za-z]+)", info.description or "")
         if m:
             names[field] = m.group(1)

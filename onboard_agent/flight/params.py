@@ -17,7 +17,6 @@ from typing import Any
 
 from onboard_agent.errors import UserError
 from onboard_agent.flight.link import MavLink
-from onboard_agent.radar.profile import MAX_FLOW_DELAY_MS
 
 PARAM_INT32 = 6  # MAV_PARAM_TYPE_INT32
 PARAM_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
@@ -60,9 +59,8 @@ def recommended_params(
     min_distance_m: float, max_distance_m: float, max_flow_rad_s: float, latency_ms: float
 ) -> list[Param]:
     """PX4 settings for flow + range from this radar and no GPS (values from its limits)."""
-    if not (math.isfinite(latency_ms) and 0 <= latency_ms <= MAX_FLOW_DELAY_MS):
-        raise UserError(f"latency_ms {latency_ms!r}: must be within [0, {MAX_FLOW_DELAY_MS:g}] "
-                        "(EKF2_OF_DELAY)")
+    if not (math.isfinite(latency_ms) and 0 <= latency_ms <= 300):
+        raise UserError(f"latency_ms {latency_ms!r}: must be within [0, 300] (EKF2_OF_DELAY)")
     i, f = PARAM_INT32, PARAM_REAL32
     return [
         Param("EKF2_OF_CTRL", 1, i, "fuse optical flow (default 0 before v1.16)"),

@@ -34,8 +34,9 @@ FLOW_MODELS: tuple[str, ...] = ("resnet18", "mini", "micro", "nano")
 # (stride 2 conv, max-pool, then one stride-2 stage each after the first).
 MIN_HEATMAP_SIDE: dict[str, int] = {"nano": 4, "micro": 8, "mini": 16, "resnet18": 16}
 MAX_FLOW_DELAY_MS = 300.0
-"""The most flow delay PX4's EKF2 compensates (EKF2_OF_DELAY's range), ms: the middle of the
-doppler window lags an update by T_int / 2 plus up to one frame, so this bounds T_int."""
+"""The most flow delay PX4's EKF2 compensates (EKF2_OF_DELAY's range, which
+``flight/params.py`` checks for the latency it sets), ms: the middle of the doppler window lags
+an update by T_int / 2 plus up to one frame, so this bounds T_int."""
 ROLES: tuple[str, ...] = ("down", "front")
 
 

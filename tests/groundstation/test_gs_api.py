@@ -54,15 +54,16 @@ def test_every_route_needs_a_token(client: TestClient):
         {"Authorization": f"Bearer {AGENT}"},  # a vehicle's key is no token for people
     )
     for method, path in routes:
-        if (method, path) == PUBLIC:
+        if (method, path) in PUBLIC:
             continue
         for headers in bad:
             r = client.request(method, concrete(path), headers=headers, json={})
             assert r.status_code == 401, (method, path, headers, r.text)
 
 
-PUBLIC = ("GET", "/api/auth/check")
-"""The one route without a token: whether a token is valid, answered with 200."""
+PUBLIC = {("GET", "/api/auth/check"), ("GET", "/api/recordings/shared/{key}/{file}")}
+"""Routes without a token: whether a token is valid (200), and a recording's share link (the
+link's key is the permission)."""
 
 
 def test_token_check_tells_the_role_or_null_and_nothing_else(client: TestClient):
@@ -74,7 +75,8 @@ def test_token_check_tells_the_role_or_null_and_nothing_else(client: TestClient)
 
 
 def test_viewer_may_read_but_not_command(client: TestClient):
-    readable = ("/api/validate/profile", "/api/validate/mission", "/api/viz/session")
+    readable = ("/api/validate/profile", "/api/validate/mission", "/api/viz/session",
+                "/api/recordings/{name}/share")
     for method, path in api_routes(client):
         r = client.request(method, concrete(path), headers=VIEW_HEADERS, json={})
         if method == "GET" or path in readable:
@@ -260,3 +262,25 @@ def test_dashboard_is_served(client: TestClient):
     assert client.get("/js/main.js").headers["content-type"].startswith("text/javascript")
     uplot = client.get("/vendor/uplot/uPlot.esm.js")
     assert uplot.status_code == 200 and "(v1.6.32)" in uplot.text
+
+
+def test_a_share_link_opens_one_recording_without_a_token_until_it_expires(
+        client: TestClient) -> None:
+    station = client.app.state.station  # type: ignore[attr-defined]
+    name = station.recorder.start("shared-one")
+    station.recorder.stop()
+    assert client.post(f"/api/recordings/{name}/share").status_code == 401
+    assert client.post("/api/recordings/nope/share", headers=VIEW_HEADERS).status_code == 404
+    link = client.post(f"/api/recordings/{name}/share", headers=VIEW_HEADERS).json()
+    assert link["expires_s"] == 600 and link["url"].endswith(f"/{name}.rrd")
+    body = client.get(link["url"])  # no Authorization header: the rerun viewer's request
+    assert body.status_code == 200
+    assert body.content == station.recorder.path(name).read_bytes()
+    key = link["url"].split("/")[-2]
+    other = station.recorder.start("shared-two")
+    station.recorder.stop()
+    assert client.get(f"/api/recordings/shared/{key}/{other}.rrd").status_code == 404
+    assert client.get(f"/api/recordings/shared/{'x' * 32}/{name}.rrd").status_code == 404
+    station.shares.ttl_s = 0.0  # a link made now is expired at once
+    late = client.post(f"/api/recordings/{name}/share", headers=VIEW_HEADERS).json()["url"]
+    assert client.get(late).status_code == 404

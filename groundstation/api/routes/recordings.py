@@ -1,5 +1,6 @@
-"""Recordings: station-side rerun sessions (start, stop, list, download) and the vehicle's
-onboard recording switch."""
+"""Recordings: station-side rerun sessions (start, stop, list, download, a short-lived link
+for the rerun viewer: :mod:`groundstation.shares`) and the vehicle's onboard recording
+switch."""
 
 from __future__ import annotations
 
@@ -44,6 +45,11 @@ class RecordingName(BaseModel):
     name: str | None
 
 
+class ShareLink(BaseModel):
+    url: str = Field(description="path on this station; `rerun http://<station><url>` opens it")
+    expires_s: float
+
+
 class OnboardRequest(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     on: bool
@@ -86,6 +92,43 @@ def download_recording(
     path = station.recorder.path(name)
     if not path.is_file():
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"recording {name!r} not found")
+    return FileResponse(path, media_type="application/octet-stream", filename=path.name)
+
+
+@router.post("/api/recordings/{name}/share", responses={404: {"description": "no such recording"}})
+def share_recording(
+    _: ViewerDep, station: StationDep, name: str = Path(pattern=REC_PATTERN)
+) -> ShareLink:
+    """A link to the ``.rrd`` that works without a token for ``expires_s`` (for the rerun
+    viewer, which cannot send a header)."""
+    if not station.recorder.path(name).is_file():
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"recording {name!r} not found")
+    key = station.shares.create(name)
+    return ShareLink(url=f"/api/recordings/shared/{key}/{name}.rrd",
+                     expires_s=station.shares.ttl_s)
+
+
+shared = APIRouter(tags=["recordings"])
+
+
+@shared.get(
+    "/api/recordings/shared/{key}/{file}",
+    response_class=FileResponse,
+    responses={
+        404: {"description": "unknown or expired link"},
+        200: {"content": {"application/octet-stream": {}}},
+    },
+)
+def shared_recording(
+    station: StationDep,
+    key: str = Path(pattern=r"^[A-Za-z0-9_-]{32}$"),
+    file: str = Path(pattern=r"^[a-z0-9][a-z0-9._-]{0,63}\.rrd$"),
+) -> FileResponse:
+    """The recording a share link names (no token: the key is the permission)."""
+    name = file.removesuffix(".rrd")
+    path = station.recorder.path(name)
+    if not station.shares.allows(key, name) or not path.is_file():
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "unknown or expired link")
     return FileResponse(path, media_type="application/octet-stream", filename=path.name)
 
 
