@@ -200,9 +200,20 @@ def test_recording_from_the_dashboard(page: Page, live: LiveStation):
     row = pg.locator("#rec-list tbody tr", has_text="from-browser")
     sync_api.expect(row).to_be_visible(timeout=6000)
     with pg.expect_download() as dl:
-        row.locator("button").click()
+        row.locator("button", has_text="download").click()
     path = dl.value.path()
-    assert Path(path).read_bytes() == (live.station.recorder.path("from-browser")).read_bytes()
+    data = (live.station.recorder.path("from-browser")).read_bytes()
+    assert Path(path).read_bytes() == data
+    # open in rerun: a command with a link the viewer can fetch without a token
+    row.locator("button.rerun").click()
+    shown = f"rerun {live.http}/api/recordings/shared/"
+    sync_api.expect(pg.locator("#rec-rerun")).to_contain_text(shown)
+    url = pg.locator("#rec-rerun").text_content().split(" ", 1)[1]
+    other = pg.context.browser.new_context()  # no token, no cookie: like the rerun viewer
+    try:
+        assert other.request.get(url).body() == data
+    finally:
+        other.close()
 
 
 def test_wrong_token_asks_again(browser, live, vehicle):  # type: ignore[no-untyped-def]

@@ -1,5 +1,7 @@
-// Station recordings (rerun .rrd): start, stop, list, download; and the vehicle's onboard
-// recording switch. Downloads go through fetch so the token stays in a header.
+// Station recordings (rerun .rrd): start, stop, list, download, "open in rerun" (a share link
+// that works without a token for 10 minutes, shown as the `rerun <url>` command to run, and
+// copied to the clipboard where the browser allows); and the vehicle's onboard recording
+// switch. Downloads go through fetch so the token stays in a header.
 import { api, showResult } from "./api.js";
 
 export class RecordingsPanel {
@@ -27,9 +29,30 @@ export class RecordingsPanel {
       const btn = document.createElement("button");
       btn.textContent = "download";
       btn.onclick = () => this.download(r.name);
-      tr.append(cell(r.name + (r.active ? " (recording)" : "")), cell(`${(r.size_bytes / 1024).toFixed(1)} kB`), cellOf(btn));
+      const rerun = document.createElement("button");
+      rerun.textContent = "open in rerun";
+      rerun.className = "rerun";
+      rerun.onclick = () => this.share(r.name);
+      tr.dataset.name = r.name;
+      tr.append(cell(r.name + (r.active ? " (recording)" : "")), cell(`${(r.size_bytes / 1024).toFixed(1)} kB`), cellOf(btn, rerun));
       return tr;
     }));
+  }
+
+  async share(name) {
+    let link;
+    try { link = await api("POST", `/api/recordings/${encodeURIComponent(name)}/share`); } catch (e) {
+      this.result.className = "badmsg";
+      this.result.textContent = `error ${e.status || ""}: ${e.message}`;
+      return;
+    }
+    const command = `rerun ${location.origin}${link.url}`;
+    const out = document.getElementById("rec-rerun");
+    out.textContent = command;
+    out.dataset.url = link.url;
+    this.result.className = "okmsg";
+    this.result.textContent = `run this where the rerun viewer is (the link works for ${Math.round(link.expires_s / 60)} min):`;
+    try { await navigator.clipboard.writeText(command); this.result.textContent += " (copied)"; } catch { /* no clipboard here: select the text */ }
   }
 
   async download(name) {
@@ -43,4 +66,4 @@ export class RecordingsPanel {
 }
 
 const cell = (text) => { const td = document.createElement("td"); td.textContent = text; return td; };
-const cellOf = (el) => { const td = document.createElement("td"); td.append(el); return td; };
+const cellOf = (...els) => { const td = document.createElement("td"); td.append(...els); return td; };
