@@ -76,6 +76,13 @@ def test_a_mission_from_the_dashboard_flies_in_the_idle_demo(demo) -> None:  # t
         wait_js(page, "document.body.dataset.ready === '1'", timeout=30_000)
         expect(page.locator("#link-badge")).to_have_text("bat1 connected", timeout=30_000)
         state = page.locator("#mission-state")
+        # like an operator: wait for PX4's heartbeat before flying (a loaded machine starts
+        # the simulated PX4 late)
+        try:
+            wait_js(page, "parseFloat(document.querySelector('#st-px4').textContent) < 1",
+                    timeout=120_000)
+        except AssertionError:
+            raise AssertionError(page.locator("#status-list").inner_text()) from None
         # nothing flies until the operator says so
         assert state.get_attribute("data-state") == "idle"
         page.locator("#mission-upload").click()  # the editor's default 5-step draft
