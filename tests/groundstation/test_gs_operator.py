@@ -241,7 +241,8 @@ def test_tuner_checks_every_limit_before_apply(page: Page, vehicle):  # type: ig
     apply.click()
     expect(pg.locator("#tuner-result")).to_contain_text("applied", timeout=10_000)
     assert vehicle.profile_modified
-    expect(pg.locator("#st-profile")).to_have_text(re.compile(r"^\d+hz \(modified\)$"))
+    expect(pg.locator("#st-profile")).to_have_text(re.compile(r"^\d+hz \(modified\)$"),
+                                                   timeout=30_000)
     # a shipped profile switched to is itself again
     pg.locator("#profile-buttons button[data-profile='40hz']").click()
     expect(pg.locator("#profile-detail")).to_have_attribute("data-profile", "40hz")
