@@ -88,7 +88,8 @@ def test_operator_flies_the_real_agent_from_the_browser(demo: Demo) -> None:
         ex = demo.agent.missions.executor
         assert ex is not None and ex.state == "running"
         time.sleep(2.0)
-        page.locator("#abort-btn").click()
+        page.locator("#abort-btn").click()  # it asks first
+        page.locator("#confirm-yes").click()
         sync_api.expect(page.locator("#mission-result")).to_contain_text("abort",
                                                                           timeout=15_000)
         deadline = time.monotonic() + 15
