@@ -42,7 +42,7 @@ from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas
-from onboard_agent.runtime.station_telemetry import yaw_quaternion
+from onboard_agent.runtime.station_telemetry import euler_quaternion
 from onboard_agent.sim.px4.hil_truth import SIH_TRUTH_CONNECTION, HilTruth
 from onboard_agent.sim.px4.ideal import Wall
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
@@ -261,7 +261,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
                 radars = {k: r.sensor.radar for k, r in rigs.items()}
                 conn.send({
                     "t": tr.t, "position": tr.position, "altitude_m": tr.altitude_m,
-                    "yaw": tr.yaw, "armed": tr.armed,
+                    "roll": tr.roll, "pitch": tr.pitch, "yaw": tr.yaw, "armed": tr.armed,
                     "flow_counts": list(vehicle.flow_quality_counts) if vehicle else [0, 0],
                     "frame_period_ms": {k: (r.frame_period_ms if r else None)
                                         for k, r in radars.items()},
@@ -361,7 +361,8 @@ class Demo:
             gs.send(arena_scene_message())
         n, e, d = state["position"]
         gs.send(proto.Pose(t=time.time(), source="truth", position=(n, e, d),
-                           q_wxyz=yaw_quaternion(state["yaw"])))
+                           q_wxyz=euler_quaternion(state["roll"], state["pitch"],
+                                                   state["yaw"])))
 
     def close(self) -> None:
         self.agent.stop()

@@ -125,20 +125,25 @@ def vehicle_state(s: VehicleState, px4_age_s: float, down_age_s: float, front_ag
 
 
 def estimate_pose(s: VehicleState) -> proto.Pose | None:
-    """PX4's position estimate as a pose (level at its yaw); None before the first one."""
+    """PX4's position estimate as a pose (its attitude from ATTITUDE); None before the first
+    one."""
     if not math.isfinite(s.t_position):
         return None
     return proto.Pose(t=time.time(), source="estimate", position=(s.x, s.y, s.z),
-                      q_wxyz=yaw_quaternion(s.yaw))
+                      q_wxyz=euler_quaternion(s.roll, s.pitch, s.yaw))
 
 
 def counters(values: dict[str, int]) -> proto.Counters:
     return proto.Counters(t=time.time(), values=values)
 
 
-def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """Body -> NED quaternion (w, x, y, z) of a level vehicle at ``yaw`` rad."""
-    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+def euler_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Body -> NED quaternion (w, x, y, z) of ZYX Euler angles (rad; MAVLink ATTITUDE's)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def clip(v: float, limit: float) -> float:
