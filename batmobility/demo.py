@@ -243,8 +243,8 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
                 tr = truth()
                 radars = {k: r.sensor.radar for k, r in rigs.items()}
                 conn.send({
-                    "t": tr.t, "position": tr.position, "altitude_m": tr.altitude_m,
-                    "yaw": tr.yaw, "armed": tr.armed,
+                    "t": tr.t, "position": tr.position, "velocity": tr.velocity,
+                    "altitude_m": tr.altitude_m, "yaw": tr.yaw, "armed": tr.armed,
                     "flow_counts": list(vehicle.flow_quality_counts) if vehicle else [0, 0],
                     "frame_period_ms": {k: (r.frame_period_ms if r else None)
                                         for k, r in radars.items()},
@@ -298,7 +298,8 @@ class SimWorld:
             return self._conn.recv()
 
     def query(self) -> dict[str, Any]:
-        """True state, flow messages received by PX4 (quality 0 / > 0), radar frame periods."""
+        """True state (NED position m, velocity m/s, yaw rad), flow messages received by PX4
+        (quality 0 / > 0), radar frame periods."""
         return dict(self._ask("query"))
 
     def set_hover_window(self, t0: float, t1: float) -> None:
@@ -386,12 +387,14 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
                seed: int = 0, station: bool = True, viser: bool = True,
                data_dir: Path = Path("data/demo"), budget_ms: float = 8.0,
                models_dir: Path | None = None, px4: str | None = None,
-               px4_truth: str = SIH_TRUTH_CONNECTION) -> Demo:
+               px4_truth: str = SIH_TRUTH_CONNECTION, max_speed_m_s: float = 0.6,
+               profile_auto: dict[str, Any] | None = None) -> Demo:
     """Start the simulated world, the radars, PX4, the agent and the ground station.
 
     ``px4``: fly a real PX4 SITL (pymavlink connection string, e.g. ``udpin:0.0.0.0:14540``)
     instead of the built-in vehicle; the radars then follow SIH's ground truth received on
-    ``px4_truth`` (HIL_STATE_QUATERNION).
+    ``px4_truth`` (HIL_STATE_QUATERNION). ``max_speed_m_s``: the agent's horizontal setpoint
+    limit; ``profile_auto``: the agent's ``[profile_auto]`` table (adaptive profiles).
     """
     prof = load_profile(profile)
     world = SimWorld(profile, floor, seed, budget_ms, px4_truth=px4_truth if px4 else None)
@@ -412,7 +415,9 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
         groundstation=GroundStationConfig(
             url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
             token=key),
-        limits={"max_horizontal_m_s": 0.6, "max_vertical_m_s": 0.6},  # type: ignore[arg-type]
+        limits={"max_horizontal_m_s": max_speed_m_s,  # type: ignore[arg-type]
+                "max_vertical_m_s": 0.6},
+        profile_auto=profile_auto or {},  # type: ignore[arg-type]
         recording={"dir": data_dir / "recordings"},  # type: ignore[arg-type]
     )
     agent = Agent(cfg).start()

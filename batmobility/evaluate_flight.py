@@ -11,7 +11,9 @@ station): the simulated PX4 flies on the agent's radar flow alone, in real time.
   mission that came within ``EXPLAIN_CLEARANCE_M``, where (the wall) and the avoidance
   decisions of the seconds before (action, blocked sectors, probabilities);
 - profile switch mid-flight: hover at one profile, switch, measure the switch time (command to
-  first heatmap of the new profile) and the position excursion in the 3 s after the command.
+  first heatmap of the new profile) and the position excursion in the 3 s after the command;
+- fixed profiles vs ``auto`` (``segment_seeds`` > 0): the hover / slow / fast cruise mission of
+  :mod:`batmobility.evaluate_profiles` per profile (``auto`` among them), floor and seed.
 
 Writes ``report.md``, ``results.json`` and PNG plots to the output folder.
 """
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from batmobility.demo import Demo, arena_walls, start_demo
+from batmobility.evaluate_profiles import SegmentRun, segment_flight, segment_report
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
 EXPLAIN_CLEARANCE_M = 0.2
@@ -77,6 +80,7 @@ class FlightEvaluation:
     loiter: list[LoiterResult] = field(default_factory=list)
     missions: list[MissionResult] = field(default_factory=list)
     switch: SwitchResult | None = None
+    segments: list[SegmentRun] = field(default_factory=list)
 
 
 def _fly(demo: Demo, mission: dict[str, Any], on_step: Callable[[int, float], None] | None,
@@ -196,18 +200,35 @@ def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None
 
 def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float = 20.0,
                     mission_s: float = 30.0, models_dir: Path | None = None,
-                    progress: Callable[[str], None] = print) -> FlightEvaluation:
+                    progress: Callable[[str], None] = print, segment_seeds: int = 0,
+                    floors: tuple[str, ...] = ("carpet", "tile"), loiter_runs: bool = True,
+                    switch_run: bool = True) -> FlightEvaluation:
+    """``profiles`` may name ``auto``: it flies the segment mission with the adaptive policy
+    (the loiter runs are per fixed profile and skip it)."""
     ev = FlightEvaluation()
     for seed in range(missions):
         progress(f"arena mission seed {seed}")
         ev.missions.append(explore_mission(seed, mission_s, models_dir))
         write_report(ev, out)
-    progress("profile switch 40hz -> 50hz in hover")
-    ev.switch = profile_switch(models_dir=models_dir)
-    for p in profiles:
+    if switch_run:
+        progress("profile switch 40hz -> 50hz in hover")
+        ev.switch = profile_switch(models_dir=models_dir)
+    for p in profiles if loiter_runs else []:
+        if p == "auto":
+            continue
         progress(f"loiter {p} ({hold_s:g} s hold)")
         ev.loiter.append(loiter(p, hold_s, models_dir))
         write_report(ev, out)
+    for seed in range(segment_seeds):
+        for floor in floors:
+            for p in profiles:
+                progress(f"segment mission {p} on {floor}, seed {seed}")
+                run = segment_flight(p, floor, seed, models_dir)
+                if not run.segments:  # did not get off the ground (e.g. a radar stall): again
+                    progress(f"  {run.state} before any segment; flying it again")
+                    run = segment_flight(p, floor, seed, models_dir)
+                ev.segments.append(run)
+                write_report(ev, out)
     return ev
 
 
@@ -221,7 +242,8 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
     ev.loiter.sort(key=lambda r: float(r.profile.removesuffix("hz")))
     data = {"loiter": [asdict(r) for r in ev.loiter],
             "missions": [{**asdict(m), "success": m.success} for m in ev.missions],
-            "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER}
+            "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER,
+            "segments": [asdict(r) for r in ev.segments]}
     (out / "results.json").write_text(json.dumps(data, indent=2))
     lines = ["# Closed-loop flight evaluation (simulated arena, real time)", "",
              "Reproduce: `batmobility evaluate flight --out " + str(out) + "`", "",
@@ -255,6 +277,8 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
                   f"{s.from_profile} -> {s.to_profile}: radar stop/start {s.switch_ack_ms:.0f} ms,"
                   f" first heatmap of the new profile after {s.first_heatmap_ms:.0f} ms, "
                   f"position excursion in the 3 s after the command {s.excursion_m:.3f} m", ""]
+    if ev.segments:
+        lines += segment_report(ev.segments, out)
     (out / "report.md").write_text("\n".join(lines))
     if ev.loiter:
         rates = [float(r.profile.removesuffix("hz")) for r in ev.loiter]

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 PROTOCOL_VERSION = 1
 """Bump on any incompatible change; the station rejects a hello of another version."""
@@ -152,6 +152,10 @@ class VehicleState(_Msg):
     battery: Battery | None = None
     link: Link = Field(default_factory=Link)
     profile: Name | None = None
+    profile_mode: Literal["manual", "auto"] = Field(
+        default="manual", description="auto: the agent chooses the profile (profile_auto)")
+    profile_reason: str = Field(default="", max_length=500,
+                                description="why the current profile (the last auto switch)")
     recording: bool = False
 
 
@@ -234,6 +238,21 @@ class ProfileEdit(_Msg):
     profile: dict[str, Any]
 
 
+class ProfileAuto(_Msg):
+    """Adaptive profile selection: ``on``, ``off`` (keep the current profile) or ``pin``
+    (switch to ``profile`` and keep it; auto off)."""
+
+    kind: Literal["profile_auto"] = "profile_auto"
+    mode: Literal["on", "off", "pin"]
+    profile: Name | None = None
+
+    @model_validator(mode="after")
+    def _pin_names_a_profile(self) -> ProfileAuto:
+        if (self.mode == "pin") != (self.profile is not None):
+            raise ValueError("profile: 'pin' names a profile, 'on' and 'off' do not")
+        return self
+
+
 class MissionUpload(_Msg):
     """A mission document (the flight schema, as JSON); the agent validates it."""
 
@@ -270,6 +289,7 @@ class RecordingSwitch(_Msg):
 CommandBody = Annotated[
     ProfileSwitch
     | ProfileEdit
+    | ProfileAuto
     | MissionUpload
     | MissionStart
     | MissionPause
@@ -281,6 +301,7 @@ CommandBody = Annotated[
 COMMAND_KINDS: tuple[str, ...] = (
     "profile_switch",
     "profile_edit",
+    "profile_auto",
     "mission_upload",
     "mission_start",
     "mission_pause",

@@ -138,19 +138,43 @@ def demo_command(
 def evaluate_flight_command(
     out: Annotated[Path, typer.Option(help="folder for report.md, results.json, plots")] = Path(
         "data/eval/flight"),
-    profile: Annotated[list[str] | None, typer.Option(help="loiter profiles (repeat)")] = None,
+    profile: Annotated[list[str] | None, typer.Option(
+        help="profiles (repeat): loiter runs, and the segment missions; 'auto' = the adaptive "
+        "policy (segment missions only)")] = None,
     missions: Annotated[int, typer.Option(min=0, max=200, help="seeded arena missions")] = 20,
     hold: Annotated[float, typer.Option(min=5, max=300, help="loiter hold, s")] = 20.0,
     mission_seconds: Annotated[float, typer.Option(min=5, max=600, help="explore, s")] = 30.0,
     models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
+    segment_seeds: Annotated[int, typer.Option(
+        min=0, max=50, help="seeds of the hover / slow / fast cruise mission per profile and "
+        "floor (fixed profiles vs auto)")] = 0,
+    floor: Annotated[list[str] | None, typer.Option(
+        help="floors of the segment missions (repeat; default carpet and tile)")] = None,
+    loiter: Annotated[bool, typer.Option(help="loiter runs per fixed profile")] = True,
+    switch: Annotated[bool, typer.Option(help="the 40 -> 50 Hz switch in hover")] = True,
 ) -> None:
     """Closed-loop flight evaluation in the simulated arena, in real time: loiter per profile,
     deviation vs update rate, seeded explore missions with avoidance, a profile switch in
     hover. Writes a markdown report with plots."""
     from batmobility.evaluate_flight import evaluate_flight
 
+    from onboard_agent.radar.profile import available_profiles
+
     profiles = profile or ["15hz", "30hz", "40hz", "50hz"]
-    evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo)
+    unknown = [p for p in profiles if p != "auto" and p not in available_profiles()]
+    if unknown:
+        raise typer.BadParameter(f"unknown profile(s) {', '.join(unknown)}; known: "
+                                 f"{', '.join(available_profiles())}, auto", param_hint="--profile")
+    from onboard_agent.sim.radar.materials import SURFACES
+
+    floors = tuple(floor or ["carpet", "tile"])
+    bad = [f for f in floors if f not in SURFACES]
+    if bad:
+        raise typer.BadParameter(f"unknown floor(s) {', '.join(bad)}; known: "
+                                 f"{', '.join(SURFACES)}", param_hint="--floor")
+    evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo,
+                    segment_seeds=segment_seeds, floors=floors, loiter_runs=loiter,
+                    switch_run=switch)
     typer.echo(f"report: {out / 'report.md'}")
 
 

@@ -56,6 +56,7 @@ from onboard_agent.runtime.commands import CommandHandler, command_table
 from onboard_agent.runtime.config import AgentConfig
 from onboard_agent.runtime.gslink import GroundStationLink
 from onboard_agent.runtime.missions import MissionControl
+from onboard_agent.runtime.profile_auto import AutoProfile, profile_facts
 from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
@@ -108,6 +109,10 @@ class Agent:
                 self._pipeline(self._load_profile(name))  # is refused with the reason
             except ConfigError as exc:
                 self._preload_warnings.append(f"profile {name} not preloaded: {exc}")
+        facts = {name: profile_facts(self._load_profile(name), name in self._down_pipes)
+                 for name in config.profile_auto.candidates}
+        self.auto = AutoProfile(config.profile_auto, self.profile.name, facts,
+                                self._auto_switch, self.event)
         self.front_pipe: ForwardPipeline | None = None
         if config.sources.front:
             self.front_pipe = ForwardPipeline(self.profile, collision_model(self._collision_path))
@@ -181,6 +186,7 @@ class Agent:
         if self.config.recording.on_start:
             self.start_recording()
         self._spawn("housekeeping", self._housekeeping, nice=10)
+        self._spawn("profile-auto", self._run_auto, nice=10)
         # Everything allocated so far (modules, models, numba, buffers) lives as long as the
         # agent: move it out of the collector's reach, so that a full collection scans only
         # what is allocated from now on (measured: 13-110 ms pauses with ~290 000 objects,
@@ -355,7 +361,36 @@ class Agent:
         now, stack = time.monotonic(), self.stack
         return telemetry.vehicle_state(stack.telemetry.state, stack.link.heartbeat_age_s,
                                        now - self.last_down_t, now - self.last_front_t,
-                                       self.profile.name, self.recorder.active)
+                                       self.profile.name, self.recorder.active,
+                                       self.auto.mode, self.auto.reason)
+
+    # ---- profile auto (onboard_agent.runtime.profile_auto) --------------------------------
+    def _run_auto(self) -> None:
+        period = self.config.profile_auto.period_s
+        while not self._stop.wait(period):
+            self.auto.tick(time.monotonic(), dict(self.counters.values),
+                           self.stack.telemetry.state, self.missions.executor, self.last_down)
+
+    def _auto_switch(self, name: str, reason: str) -> None:
+        self.switch_to(self._load_profile(name), reason=f"auto: {reason}")
+
+    @property
+    def profile_mode(self) -> str:
+        return self.auto.mode
+
+    def set_profile_mode(self, mode: str, pin: str | None = None) -> dict[str, Any]:
+        """``profile_auto`` command: ``on``, ``off``, or ``pin`` a shipped profile (switch to
+        it, auto off)."""
+        detail: dict[str, Any] = {}
+        if mode == "pin" and pin != self.profile.name:
+            assert pin is not None
+            was, self.auto.mode = self.auto.mode, "manual"  # no auto switch in between
+            try:
+                detail["switch_time_ms"] = self.switch_profile(pin)
+            except UserError:
+                self.auto.mode = was
+                raise
+        return {**detail, **self.auto.set_mode(mode, self.profile.name, pin)}
 
     def event(self, level: str, source: str, text: str) -> None:
         e = proto.Event(t=time.time(), level=level, source=source, text=text[:500])  # type: ignore[arg-type]
@@ -371,10 +406,10 @@ class Agent:
         self.recorder.stop()
         return {}
 
-    def start_recording(self) -> Path:
+    def start_recording(self, notes: str = "") -> Path:
         try:
             return self.recorder.start(
-                self.profile.name, {"down": self._down_src, "front": self._front_src}
+                self.profile.name, {"down": self._down_src, "front": self._front_src}, notes
             )
         except CaptureError as exc:
             raise UserError(f"recording: {exc}") from None
@@ -389,9 +424,10 @@ class Agent:
             raise UserError(f"profile_switch: {exc}") from None
         return self.switch_to(prof)
 
-    def switch_to(self, prof: Profile) -> float:
+    def switch_to(self, prof: Profile, reason: str = "") -> float:
         """Switch the radars and pipelines to ``prof`` live; rolls back on failure. The
-        Profile object itself goes to the source factory (no file in between)."""
+        Profile object itself goes to the source factory (no file in between). ``reason``
+        (an auto switch's) goes into the new recording's notes."""
         with self._lock:
             t0 = time.monotonic()
             try:
@@ -423,7 +459,8 @@ class Agent:
                 raise UserError(f"switch to {prof.name} failed, kept {self.profile.name}: "
                                 f"{exc}") from None
             if self.recorder.active:  # the cfg changed: a new capture folder per profile
-                self.start_recording()
+                self.start_recording(reason)
+            self.auto.switched(prof.name, t0)
             ms = round((time.monotonic() - t0) * 1e3, 1)
             self._switch_started = t0
             self.counters.inc("switches")
@@ -443,7 +480,12 @@ class Agent:
 
     # ---- missions (MissionControl holds them: agent.missions) ------------------------------
     def _speed_cap(self) -> float:
-        return min(self.profile.down.v_max_m_s, self.config.limits.max_horizontal_m_s)
+        """Mission speed limit: the profile's v_max, in auto mode the largest v_max among
+        the candidates the policy can choose (it switches before a faster step, lookahead)."""
+        v_max = self.profile.down.v_max_m_s
+        if self.auto.mode == "auto":
+            v_max = max([v_max] + [f.v_max_m_s for f in self.auto.facts.values() if f.model_ok])
+        return min(v_max, self.config.limits.max_horizontal_m_s)
 
     # ---- reporting -----------------------------------------------------------------------
     def latency_summary(self) -> dict[str, float]:

@@ -30,17 +30,33 @@ class Switcher(Protocol):
 
     def set_recording(self, on: bool) -> dict[str, Any]: ...
 
+    @property
+    def profile_mode(self) -> str: ...
+
+    def set_profile_mode(self, mode: str, pin: str | None = None) -> dict[str, Any]: ...
+
 
 def command_table(agent: Switcher, missions: MissionControl) -> dict[type, Apply]:
     """Each protocol command body type -> the operation applying it."""
 
+    def manual(kind: str) -> None:
+        if agent.profile_mode == "auto":
+            raise UserError(f"{kind}: the agent chooses the profile (profile auto is on); "
+                            "pin a profile or turn auto off first")
+
+    def profile_switch(body: proto.ProfileSwitch) -> dict[str, Any]:
+        manual("profile_switch")
+        return {"switch_time_ms": agent.switch_profile(body.profile)}
+
     def profile_edit(body: proto.ProfileEdit) -> dict[str, Any]:
+        manual("profile_edit")
         return {"switch_time_ms": agent.switch_to(profile_from_dict(body.profile,
                                                                     "profile_edit"))}
 
     return {
-        proto.ProfileSwitch: lambda b: {"switch_time_ms": agent.switch_profile(b.profile)},
+        proto.ProfileSwitch: profile_switch,
         proto.ProfileEdit: profile_edit,
+        proto.ProfileAuto: lambda b: agent.set_profile_mode(b.mode, b.profile),
         proto.MissionUpload: lambda b: missions.upload(b.mission_id, b.mission),
         proto.MissionStart: lambda b: missions.start(),
         proto.MissionPause: lambda b: missions.pause_or_resume(),

@@ -6,7 +6,8 @@ Every table maps to a typed model owned by the module that uses it: ``[mavlink]`
 :class:`~onboard_agent.flight.offboard.SetpointLimits`, ``[avoidance]``
 :class:`~onboard_agent.flight.avoidance.AvoidanceConfig`, ``[failsafe]``
 :class:`~onboard_agent.flight.failsafe.FailsafeConfig`, ``[quality]``
-:class:`~onboard_agent.dsp.flow_quality.QualityConfig`. Unknown keys are errors.
+:class:`~onboard_agent.dsp.flow_quality.QualityConfig`, ``[profile_auto]``
+:class:`~onboard_agent.runtime.profile_policy.AutoProfileConfig`. Unknown keys are errors.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from onboard_agent.flight.failsafe import FailsafeConfig
 from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.link import LinkConfig
 from onboard_agent.flight.offboard import SetpointLimits
+from onboard_agent.runtime.profile_policy import AutoProfileConfig
 from onboard_agent.tomlio import load_model, read_toml
 
 
@@ -103,6 +105,7 @@ class AgentConfig(BaseModel):
     avoidance: AvoidanceConfig = Field(default_factory=AvoidanceConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
     quality: QualityConfig = Field(default_factory=QualityConfig)
+    profile_auto: AutoProfileConfig = Field(default_factory=AutoProfileConfig)
     groundstation: GroundStationConfig = Field(default_factory=GroundStationConfig)
     telemetry: TelemetryRates = Field(default_factory=TelemetryRates)
     recording: RecordingConfig = Field(default_factory=RecordingConfig)

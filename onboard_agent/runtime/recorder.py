@@ -39,8 +39,10 @@ class Recorder:
     def active(self) -> bool:
         return self._drainer.running
 
-    def start(self, profile: str, sources: dict[str, RadarSource | None]) -> Path:
-        """Open a new session folder with one capture per source; returns its path."""
+    def start(self, profile: str, sources: dict[str, RadarSource | None], notes: str = ""
+              ) -> Path:
+        """Open a new session folder with one capture per source; returns its path.
+        ``notes`` (e.g. why the profile was switched) go into each capture.toml."""
         self.stop()
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
         session = self.root / f"{stamp}_{profile}"
@@ -52,7 +54,8 @@ class Recorder:
                 meta = CaptureMeta(board=src.radar.board, role=role,  # type: ignore[arg-type]
                                    profile=profile_name(src.profile) or profile,
                                    source=src.url,
-                                   notes="recorded on board by the agent")
+                                   notes="recorded on board by the agent"
+                                   + (f"; {notes}" if notes else ""))
                 writers[role] = CaptureWriter(session / role, src.cfg_text, meta)
         except CaptureError as exc:
             for w in writers.values():

@@ -104,7 +104,8 @@ class StationTelemetry:
 
 
 def vehicle_state(s: VehicleState, px4_age_s: float, down_age_s: float, front_age_s: float,
-                  profile: str, recording: bool) -> proto.VehicleState:
+                  profile: str, recording: bool, profile_mode: str = "manual",
+                  profile_reason: str = "") -> proto.VehicleState:
     """PX4's state, the estimator's aiding sources and the link ages as the station sees them."""
     f = s.estimator_flags
     aiding = proto.Aiding(flow=bool(f & EST_POS_HORIZ_REL) and not f & EST_POS_HORIZ_ABS,
@@ -120,7 +121,8 @@ def vehicle_state(s: VehicleState, px4_age_s: float, down_age_s: float, front_ag
                                 remaining=pct / 100 if 0 <= pct <= 100 else None)
     return proto.VehicleState(t=time.time(), mode=s.mode_name[:40], armed=bool(s.armed),
                               aiding=aiding, battery=battery, link=link, profile=profile,
-                              recording=recording)
+                              profile_mode=profile_mode,  # type: ignore[arg-type]
+                              profile_reason=profile_reason[:500], recording=recording)
 
 
 def estimate_pose(s: VehicleState) -> proto.Pose | None:

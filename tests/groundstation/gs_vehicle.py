@@ -6,7 +6,10 @@ doppler-angle heatmaps hold a blob at the doppler row of the velocity, and the f
 heatmap a blob at the range of an obstacle that comes and goes. Commands are executed on its
 state and acknowledged like the real agent would (unknown profile -> refusal with the reason,
 edited profile -> validated with the real profile module, mission start before upload ->
-refusal). It exists for tests until the real agent (issue 8) replaces it.
+refusal). ``profile_auto on`` runs the agent's real policy
+(:func:`onboard_agent.runtime.profile_policy.choose`) on the vehicle's own flight (a cruise
+at ``V``) and reports the switch as an event with its reason, like the agent. It exists for
+tests until the real agent (issue 8) replaces it.
 """
 
 from __future__ import annotations
@@ -44,6 +47,13 @@ from onboard_agent.protocol import (
 )
 from onboard_agent.radar.profile import available_profiles, load_profile, profile_from_dict
 from onboard_agent.runtime.gslink import GroundStationLink
+from onboard_agent.runtime.profile_auto import profile_facts
+from onboard_agent.runtime.profile_policy import (
+    AutoProfileConfig,
+    PolicyState,
+    Situation,
+    choose,
+)
 
 R, V, ALT = 2.0, 0.8, 1.5  # circle radius m, speed m/s, altitude m
 V_MAX = 1.7  # doppler axis half-width of the synthetic heatmaps, m/s
@@ -61,6 +71,7 @@ class SyntheticVehicle:
         self.vehicle_id = vehicle_id
         self.rate_hz = rate_hz
         self.profile = "40hz"
+        self.profile_mode, self.profile_reason = "manual", ""
         self.mode, self.armed, self.recording = "POSCTL", True, False
         self.mission: dict[str, Any] | None = None
         self.mission_id: str | None = None
@@ -98,6 +109,11 @@ class SyntheticVehicle:
         with self._lock:
             self.commands.append(cmd)
             body = cmd.body
+            if body.kind in ("profile_switch", "profile_edit") and self.profile_mode == "auto":
+                return Ack.failure(cmd, f"{body.kind}: profile auto is on; pin a profile or "
+                                        "turn auto off first")
+            if body.kind == "profile_auto":
+                return self._profile_auto(cmd)
             if body.kind == "profile_switch":
                 if body.profile not in available_profiles():
                     return Ack.failure(cmd, f"unknown profile {body.profile!r}")
@@ -144,6 +160,29 @@ class SyntheticVehicle:
                 return Ack.success(cmd)
             self.recording = body.on
             return Ack.success(cmd)
+
+    def _profile_auto(self, cmd: Command) -> Ack:
+        body = cmd.body
+        assert body.kind == "profile_auto"
+        if body.mode == "pin":
+            if body.profile not in available_profiles():
+                return Ack.failure(cmd, f"unknown profile {body.profile!r}")
+            self.profile, self.profile_mode = body.profile, "manual"
+            self.profile_reason = f"operator pinned {body.profile}"
+        elif body.mode == "off":
+            self.profile_mode, self.profile_reason = "manual", "operator turned auto off"
+        else:
+            self.profile_mode, self.profile_reason = "auto", "operator turned auto on"
+            facts = {n: profile_facts(load_profile(n), True) for n in available_profiles()}
+            here = Situation(t_s=time.monotonic(), phase="cruise", commanded_speed_m_s=V,
+                             estimated_speed_m_s=V, altitude_m=ALT)
+            choice = choose(here, facts, PolicyState(self.profile), AutoProfileConfig())
+            if choice is not None:
+                self._event("info", "profile", f"auto {self.profile} -> {choice.profile}: "
+                                               f"{choice.reason}")
+                self.profile, self.profile_reason = choice.profile, choice.reason
+        return Ack.success(cmd, mode=self.profile_mode, profile=self.profile,
+                           reason=self.profile_reason)
 
     def _steps(self) -> int:
         steps = (self.mission or {}).get("steps")
@@ -234,6 +273,8 @@ class SyntheticVehicle:
                     battery=Battery(voltage_v=15.8, remaining=0.8),
                     link=Link(px4_age_s=0.1, down_radar_age_s=0.02, front_radar_age_s=0.05),
                     profile=self.profile,
+                    profile_mode=self.profile_mode,  # type: ignore[arg-type]
+                    profile_reason=self.profile_reason,
                     recording=self.recording,
                 )
             )

@@ -68,6 +68,7 @@ function main(role) {
     obstacles: [(m) => { plots.onObstacles(m); sectors.update(m); }],
     timings: [(m) => plots.onTimings(m)],
     state: [(m) => { status.onState(m); state.profile = m.profile; profiles.setActive(m.profile);
+      profiles.setMode(m.profile_mode, m.profile_reason);
       $("onboard-rec").checked = m.recording; }],
     avoidance: [(m) => { status.onAvoidance(m); events.onAvoidance(m); }],
     counters: [(m) => status.onCounters(m)],

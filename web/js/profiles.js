@@ -1,5 +1,7 @@
 // Profile switcher (shipped 15/30/40/50 Hz + custom) with derived quantities and problems
-// inline, and the chirp/preprocessing tuner: edits are validated by the station as you type.
+// inline, the adaptive selection control (auto on / off / pin the selected profile, with the
+// vehicle's current mode and reason), and the chirp/preprocessing tuner: edits are validated
+// by the station as you type.
 import { api, showResult } from "./api.js";
 
 const DERIVED = [
@@ -54,7 +56,35 @@ export class ProfilesPanel {
     this.active = null;
     this.selected = null;
     this.userPicked = false; // until the operator picks one, the detail follows the vehicle
+    this.autoControl();
     this.refresh();
+  }
+
+  autoControl() {
+    const box = document.createElement("div");
+    box.id = "profile-auto";
+    const mode = Object.assign(document.createElement("p"), { id: "profile-mode", textContent: "mode –" });
+    const result = Object.assign(document.createElement("p"), { id: "profile-auto-result" });
+    const send = (body, ok) => showResult(result, api("POST", `/api/vehicles/${this.vehicle()}/profile/auto`, body), ok).catch(() => {});
+    const button = (id, text, onclick) => {
+      const b = Object.assign(document.createElement("button"), { id, textContent: text, onclick });
+      b.dataset.operator = "";
+      b.disabled = document.body.dataset.role !== "operator";
+      return b;
+    };
+    box.append(mode,
+      button("profile-auto-on", "Auto on", () => send({ mode: "on" }, () => "auto on")),
+      button("profile-auto-off", "Auto off", () => send({ mode: "off" }, () => "auto off")),
+      button("profile-pin", "Pin selected", () => send({ mode: "pin", profile: this.selected },
+        () => `pinned ${this.selected}`)),
+      result);
+    this.buttons.before(box);
+    this.modeLine = mode;
+  }
+
+  setMode(mode, reason) {
+    this.modeLine.dataset.mode = mode || "manual";
+    this.modeLine.textContent = `mode ${mode || "manual"}${reason ? ` — ${reason}` : ""}`;
   }
 
   async refresh() {

@@ -1,8 +1,9 @@
-"""Profiles: list, show (with derived quantities), validate, create/edit, delete, switch."""
+"""Profiles: list, show (with derived quantities), validate, create/edit, delete, switch, and
+the vehicle's adaptive selection (auto on / off / pin)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Path, status
 from pydantic import BaseModel, ConfigDict, Field
@@ -20,7 +21,7 @@ from groundstation.profiles import ProfileNotFoundError, check_profile, describe
 from groundstation.vehicles import VehicleUnavailableError
 from onboard_agent.errors import ConfigError
 from onboard_agent.names import NAME_PATTERN
-from onboard_agent.protocol import Ack, ProfileEdit, ProfileSwitch
+from onboard_agent.protocol import Ack, ProfileAuto, ProfileEdit, ProfileSwitch
 
 router = APIRouter(tags=["profiles"], responses=AUTH_RESPONSES)
 ProfileName = Path(pattern=NAME_PATTERN)
@@ -45,6 +46,15 @@ class Validation(BaseModel):
 class SwitchRequest(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
     profile: str = Field(pattern=NAME_PATTERN, description="shipped or custom profile name")
+
+
+class AutoRequest(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+    mode: Literal["on", "off", "pin"] = Field(
+        description="on: the agent chooses; off: keep the current profile; pin: switch to "
+        "`profile` and keep it")
+    profile: str | None = Field(default=None, pattern=NAME_PATTERN,
+                                description="shipped profile to pin (pin only)")
 
 
 @router.get("/api/profiles")
@@ -151,3 +161,26 @@ async def _send_edit(station: StationDep, vehicle_id: str, data: dict[str, Any])
     if profile is None or problems:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, problems)
     return await relay(station, vehicle_id, ProfileEdit(profile=profile.to_toml_dict()))
+
+
+@router.post(
+    "/api/vehicles/{vehicle_id}/profile/auto",
+    responses={**COMMAND_RESPONSES, 422: {"description": "pin without a profile, or a "
+                                                        "profile with on / off"}},
+)
+async def profile_auto(
+    _: OperatorDep, station: StationDep, req: AutoRequest, vehicle_id: str = VehicleId
+) -> Ack:
+    """Adaptive profile selection on the vehicle: on, off, or pin a shipped profile."""
+    if (req.mode == "pin") != (req.profile is not None):
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            "profile: 'pin' names a profile, 'on' and 'off' do not")
+    if req.profile is not None:
+        try:
+            source = station.profiles.source(req.profile)
+        except ProfileNotFoundError as exc:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
+        if source != "shipped":
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                                f"profile {req.profile}: only shipped profiles can be pinned")
+    return await relay(station, vehicle_id, ProfileAuto(mode=req.mode, profile=req.profile))

@@ -1,0 +1,366 @@
+"""``batmobility evaluate flight --segment-seeds N``: fixed profiles against ``auto``.
+
+One mission (:func:`segment_mission`) with hover, slow cruise (0.4 m/s) and fast cruise
+(1.7 m/s, faster than the 15 and 30 Hz profiles' unambiguous velocity of 1.62 m/s), flown
+in closed loop in the simulated arena (the demo's full stack, real time) with each fixed
+profile and with ``auto``, on each floor and seed. :func:`segment_flight` flies one and
+returns a :class:`SegmentRun` (per segment: flow error of the agent's newest velocity against
+the true velocity, hold deviation, late updates, no-flow fraction; per run: collisions,
+switches with their reasons, a timeline).
+
+The mission's speed rule (horizontal speed <= the profile's v_max) would refuse the fast
+cruise for the 15 and 30 Hz profiles; the evaluation waives it for them (the mission is
+validated against the fastest profile) so that every profile flies the same mission and the
+fast segment shows what the rule protects against. ``auto`` is uploaded the normal way.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from batmobility.demo import start_demo
+from onboard_agent.flight.mission import mission_from_dict
+from onboard_agent.radar.profile import load_profile
+
+FAST_M_S = 1.7
+SLOW_M_S = 0.4
+SAMPLE_HZ = 20.0
+STALE_PERIODS = 3.0
+"""An update older than this many frame periods counts as no flow (switch, FIFO fill)."""
+HOLD_SETTLE_S = 1.0
+"""The hold deviation is measured from this long after a hover step starts."""
+SEGMENT_KINDS = ("hover", "slow cruise", "fast cruise")
+
+
+def segment_mission() -> tuple[dict[str, Any], list[str]]:
+    """The mission and each step's segment kind ("" = take-off / landing, not a segment).
+
+    Body-frame velocity steps from the start point (2 m south of the arena centre, facing
+    north): 1 m north slowly, then along the east-west corridor 1 m north of the start (2 m
+    from the south wall, 1.6 m from the net and the panel): west slowly, east and back
+    fast, hovers between."""
+    steps: list[tuple[dict[str, Any], str]] = [
+        ({"type": "takeoff", "altitude_m": 1.0}, ""),
+        ({"type": "hover", "duration_s": 6.0}, "hover"),
+        ({"type": "velocity", "vx": SLOW_M_S, "duration_s": 2.5}, "slow cruise"),
+        ({"type": "hover", "duration_s": 3.0}, "hover"),
+        ({"type": "velocity", "vy": -SLOW_M_S, "duration_s": 4.0}, "slow cruise"),
+        ({"type": "hover", "duration_s": 4.0}, "hover"),
+        ({"type": "velocity", "vy": FAST_M_S, "duration_s": 1.6}, "fast cruise"),
+        ({"type": "hover", "duration_s": 4.0}, "hover"),
+        ({"type": "velocity", "vy": -FAST_M_S, "duration_s": 1.6}, "fast cruise"),
+        ({"type": "hover", "duration_s": 4.0}, "hover"),
+        ({"type": "land"}, ""),
+    ]
+    mission = {"name": "profile-segments",
+               "description": "hover, slow cruise, fast cruise (profile evaluation)",
+               "limits": {"max_speed_m_s": 1.8, "max_altitude_m": 2.0},
+               "steps": [s for s, _ in steps]}
+    return mission, [k for _, k in steps]
+
+
+@dataclass
+class SegmentStats:
+    """One segment kind of one run (all its steps together)."""
+
+    kind: str
+    flow_error_m_s: float  # mean |v_est - v_true| over the samples with flow
+    flow_error_p95_m_s: float
+    samples: int  # at SAMPLE_HZ
+    no_flow_fraction: float  # samples without a fresh valid update
+    late_updates: int
+    hold_deviation_m: float = math.nan  # hover: median horizontal deviation from its start
+    profiles: dict[str, float] = field(default_factory=dict)  # share of samples per profile
+
+
+@dataclass
+class SegmentRun:
+    profile: str  # a fixed profile or "auto"
+    floor: str
+    seed: int
+    state: str
+    collisions: int
+    min_clearance_m: float
+    flow_error_m_s: float  # whole mission (all segments' samples)
+    segments: list[SegmentStats] = field(default_factory=list)
+    switches: list[str] = field(default_factory=list)  # "t=12.3 s: 15hz -> 40hz: reason"
+    switch_times_s: list[float] = field(default_factory=list)
+    min_switch_gap_s: float = math.inf
+    closest: str = ""  # where the closest approach to a wall was (vehicle NE, m)
+    timeline: list[tuple[float, float, float, float]] = field(default_factory=list)
+    """(t s from take-off, update rate Hz, true speed m/s, flow error m/s or NaN)."""
+
+    def segment(self, kind: str) -> SegmentStats | None:
+        return next((s for s in self.segments if s.kind == kind), None)
+
+
+@dataclass
+class _Sample:
+    t: float
+    step: int
+    profile: str
+    rate_hz: float
+    speed_m_s: float
+    error_m_s: float  # NaN: no fresh valid update
+    late: int
+
+
+def _array_velocity(state: dict[str, Any], mount: Any) -> tuple[float, float]:
+    """True NED velocity -> the downward array frame (level flight, the vehicle's yaw)."""
+    vn, ve = state["velocity"][0], state["velocity"][1]
+    c, s = math.cos(state["yaw"]), math.sin(state["yaw"])
+    return tuple(mount.body_to_array(c * vn + s * ve, -s * vn + c * ve))  # type: ignore[return-value]
+
+
+def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None = None,
+                   auto: dict[str, Any] | None = None, timeout_s: float = 150.0) -> SegmentRun:
+    """Fly :func:`segment_mission` once. ``profile``: a fixed profile, or ``"auto"`` (starts
+    on ``auto["start"]``, default 40hz, with the policy on; ``auto``'s other keys go to the
+    agent's ``[profile_auto]`` table)."""
+    mission, kinds = segment_mission()
+    opts = dict(auto or {})
+    start = str(opts.pop("start", "40hz")) if profile == "auto" else profile
+    table = {**opts, "enabled": True} if profile == "auto" else {}
+    demo = start_demo(start, floor=floor, station=False, viser=False, models_dir=models_dir,
+                      seed=seed, data_dir=Path("data/eval"), max_speed_m_s=FAST_M_S + 0.1,
+                      profile_auto=table)
+    agent = demo.agent
+    samples: list[_Sample] = []
+    stop = threading.Event()
+    t_takeoff = [math.nan]
+
+    def sample() -> None:
+        mount = agent.config.mount
+        while not stop.wait(1.0 / SAMPLE_HZ):
+            ex = agent.missions.executor
+            st = demo.world.query()
+            if ex is None or ex.step < 0:
+                continue
+            if math.isnan(t_takeoff[0]):
+                t_takeoff[0] = float(st["t"])
+            up, prof = agent.last_down, agent.profile
+            period = 1.0 / prof.update_rate_hz
+            err = math.nan
+            fresh = time.monotonic() - agent.last_down_t < STALE_PERIODS * period
+            if up is not None and up.valid and fresh:
+                ax, ay = _array_velocity(st, mount)
+                err = math.hypot(up.vx - ax, up.vy - ay)
+            samples.append(_Sample(float(st["t"]), ex.step, prof.name, prof.update_rate_hz,
+                                   math.hypot(st["velocity"][0], st["velocity"][1]), err,
+                                   agent.counters.values.get("down_late", 0)))
+
+    sampler = threading.Thread(target=sample, name="eval-sampler", daemon=True)
+    try:
+        if profile == "auto":
+            agent.missions.upload(mission["name"], mission)
+        else:  # the speed rule waived (module doc): validated against the fastest profile
+            v_max = max(load_profile(p).down.v_max_m_s for p in ("40hz", "50hz"))
+            agent.missions.mission = mission_from_dict(mission, mission["name"], v_max)
+            agent.missions.mission_id = mission["name"]
+        sampler.start()
+        agent.missions.start()
+        ex = agent.missions.executor
+        assert ex is not None
+        deadline = time.monotonic() + timeout_s
+        while ex.state in ("running", "paused") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        if ex.state in ("running", "paused"):
+            ex.abort("evaluation timeout")
+            ex.wait(30)
+        state = ex.state
+        stop.set()
+        sampler.join(5)
+        summary = demo.world.summary()
+        track = demo.world.track(-math.inf)
+        events = [e for e in agent.events if e.source == "profile" and e.text.startswith("auto ")]
+    finally:
+        stop.set()
+        demo.close()
+    return _summarise(profile, floor, seed, state, summary, track, samples, kinds, events,
+                      t_takeoff[0])
+
+
+def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[str, float],
+               track: np.ndarray, samples: list[_Sample], kinds: list[str], events: list[Any],
+               t0: float) -> SegmentRun:
+    flown = [s for s in samples if 0 <= s.step < len(kinds) and kinds[s.step]]
+    errs = np.array([s.error_m_s for s in flown if math.isfinite(s.error_m_s)])
+    run = SegmentRun(profile, floor, seed, state, int(summary["collisions"]),
+                     float(summary["min_clearance_m"]),
+                     float(errs.mean()) if errs.size else math.nan)
+    for kind in SEGMENT_KINDS:
+        seg = [s for s in flown if kinds[s.step] == kind]
+        if not seg:
+            continue
+        e = np.array([s.error_m_s for s in seg if math.isfinite(s.error_m_s)])
+        late = 0
+        for step in sorted({s.step for s in seg}):
+            lates = [s.late for s in seg if s.step == step]
+            late += lates[-1] - lates[0]
+        names = [s.profile for s in seg]
+        stats = SegmentStats(
+            kind, float(e.mean()) if e.size else math.nan,
+            float(np.percentile(e, 95)) if e.size else math.nan, len(seg),
+            1.0 - e.size / len(seg), late,
+            profiles={n: names.count(n) / len(names) for n in sorted(set(names))})
+        if kind == "hover":
+            devs = []
+            for step in sorted({s.step for s in seg}):
+                ts = [s.t for s in seg if s.step == step]
+                rows = track[(track[:, 0] >= ts[0] + HOLD_SETTLE_S) & (track[:, 0] <= ts[-1])]
+                if len(rows) > 2:
+                    devs.extend(np.linalg.norm(rows[:, 1:3] - rows[0, 1:3], axis=1))
+            stats.hold_deviation_m = float(np.median(devs)) if devs else math.nan
+        run.segments.append(stats)
+    prev = None
+    for s in samples:
+        if prev is not None and s.profile != prev.profile:
+            run.switch_times_s.append(s.t - t0)
+        prev = s
+    run.switches = [e.text for e in events]
+    if "closest_north_m" in summary:
+        run.closest = (f"({summary['closest_north_m']:.2f}, {summary['closest_east_m']:.2f}) "
+                       f"at t={summary['closest_t_s'] - t0:.1f} s")
+    gaps = np.diff(run.switch_times_s)
+    run.min_switch_gap_s = float(gaps.min()) if gaps.size else math.inf
+    run.timeline = [(s.t - t0, s.rate_hz, s.speed_m_s, s.error_m_s) for s in samples]
+    return run
+
+
+def _mean(xs: list[float]) -> float:
+    xs = [x for x in xs if math.isfinite(x)]
+    return float(np.mean(xs)) if xs else math.nan
+
+
+def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
+    """floor -> kind (segment kinds and "mission") -> profile -> seed means of flow error
+    (m/s), hold deviation (m), late updates, no-flow fraction, collisions, switches, runs."""
+    out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    for floor in sorted({r.floor for r in runs}):
+        per: dict[str, dict[str, dict[str, float]]] = {}
+        for prof in sorted({r.profile for r in runs}, key=_profile_order):
+            rs = [r for r in runs if r.floor == floor and r.profile == prof]
+            if not rs:
+                continue
+            for kind in SEGMENT_KINDS:
+                segs = [s for r in rs if (s := r.segment(kind)) is not None]
+                per.setdefault(kind, {})[prof] = {
+                    "flow_error_m_s": _mean([s.flow_error_m_s for s in segs]),
+                    "hold_deviation_m": _mean([s.hold_deviation_m for s in segs]),
+                    "late_updates": _mean([float(s.late_updates) for s in segs]),
+                    "no_flow_fraction": _mean([s.no_flow_fraction for s in segs]),
+                    "runs": float(len(segs))}
+            per.setdefault("mission", {})[prof] = {
+                "flow_error_m_s": _mean([r.flow_error_m_s for r in rs]),
+                "collisions": float(sum(r.collisions for r in rs)),
+                "finished": float(sum(r.state == "finished" for r in rs)),
+                "switches": _mean([float(len(r.switch_times_s)) for r in rs]),
+                "min_switch_gap_s": min((r.min_switch_gap_s for r in rs), default=math.inf),
+                "runs": float(len(rs))}
+        out[floor] = per
+    return out
+
+
+def _profile_order(name: str) -> tuple[int, float]:
+    return (1, 0.0) if name == "auto" else (0, float(name.removesuffix("hz") or 0))
+
+
+def bar_check(table: dict[str, dict[str, dict[str, dict[str, float]]]],
+              tolerance: float = 0.10, min_gap_s: float = 5.0) -> list[str]:
+    """The issue's bar, one line per item, each starting with PASS or FAIL."""
+    lines = []
+    for floor, per in table.items():
+        for kind in SEGMENT_KINDS:
+            row = per.get(kind, {})
+            fixed = {p: v["flow_error_m_s"] for p, v in row.items()
+                     if p != "auto" and math.isfinite(v["flow_error_m_s"])}
+            if "auto" not in row or not fixed:
+                continue
+            best = min(fixed, key=lambda p: fixed[p])
+            a = row["auto"]["flow_error_m_s"]
+            ok = math.isfinite(a) and a <= (1 + tolerance) * fixed[best]
+            lines.append(f"{'PASS' if ok else 'FAIL'} {floor} {kind}: auto {a:.3f} m/s vs best "
+                         f"fixed {best} {fixed[best]:.3f} m/s (limit +{100 * tolerance:.0f} %)")
+        m = per.get("mission", {})
+        if "auto" in m:
+            a = m["auto"]["flow_error_m_s"]
+            others = {p: v["flow_error_m_s"] for p, v in m.items() if p != "auto"}
+            worse = [p for p, e in others.items() if not (math.isfinite(a) and a < e)]
+            lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission: auto "
+                         f"{a:.3f} m/s vs " + ", ".join(f"{p} {e:.3f}" for p, e in others.items())
+                         + (f" (not beaten: {', '.join(worse)})" if worse else ""))
+            gap = m["auto"]["min_switch_gap_s"]
+            lines.append(f"{'PASS' if gap >= min_gap_s else 'FAIL'} {floor} switch rate: "
+                         f"shortest gap between auto switches {gap:.1f} s (>= {min_gap_s:g} s)")
+            col = m["auto"]["collisions"]
+            lines.append(f"{'PASS' if col == 0 else 'FAIL'} {floor} collisions with auto: "
+                         f"{col:.0f} in {m['auto']['runs']:.0f} runs")
+    return lines
+
+
+def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
+    """Markdown lines of the profile evaluation, and the timeline PNG of each auto run's
+    first seed per floor (chosen profile, true speed and flow error over time)."""
+    table = segment_table(runs)
+    lines = ["## Fixed profiles vs auto (hover, slow cruise, fast cruise)", "",
+             f"Mission: `batmobility.evaluate_profiles.segment_mission` (slow {SLOW_M_S} m/s, "
+             f"fast {FAST_M_S} m/s); seeds means. Flow error = |newest valid velocity - true "
+             f"velocity| sampled at {SAMPLE_HZ:g} Hz (array frame); no flow = no valid update "
+             f"in the last {STALE_PERIODS:g} frame periods. 15 / 30 Hz fly the fast cruise "
+             "with the speed rule waived (their v_max is 1.62 m/s).", ""]
+    for floor, per in table.items():
+        lines += [f"### Floor: {floor}", "",
+                  "| segment | profile | flow error (m/s) | hold dev (m) | late | no flow | "
+                  "runs |", "|---|---|---|---|---|---|---|"]
+        for kind in SEGMENT_KINDS:
+            for prof, v in per.get(kind, {}).items():
+                lines.append(f"| {kind} | {prof} | {v['flow_error_m_s']:.3f} | "
+                             f"{v['hold_deviation_m']:.3f} | {v['late_updates']:.1f} | "
+                             f"{100 * v['no_flow_fraction']:.0f} % | {v['runs']:.0f} |")
+        lines += ["", "| profile | mission flow error (m/s) | finished | collisions | "
+                  "switches / run | shortest switch gap (s) |", "|---|---|---|---|---|---|"]
+        for prof, v in per.get("mission", {}).items():
+            lines.append(f"| {prof} | {v['flow_error_m_s']:.3f} | {v['finished']:.0f}/"
+                         f"{v['runs']:.0f} | {v['collisions']:.0f} | {v['switches']:.1f} | "
+                         f"{v['min_switch_gap_s']:.1f} |")
+        lines.append("")
+        first = next((r for r in runs if r.profile == "auto" and r.floor == floor), None)
+        if first is not None:
+            png = f"auto_timeline_{floor}.png"
+            _timeline_png(first, out / png)
+            lines += [f"![auto profile over time, {floor}]({png})", "",
+                      f"Switches of auto, {floor} seed {first.seed}:", "", "```",
+                      *first.switches, "```", ""]
+    lines += ["### Bar", "", *[f"- {b}" for b in bar_check(table)], ""]
+    return lines
+
+
+def _timeline_png(run: SegmentRun, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tl = np.asarray(run.timeline, dtype=float).reshape(-1, 4)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 5.5), sharex=True)
+    axes[0].step(tl[:, 0], tl[:, 1], where="post")
+    axes[0].set_ylabel("profile (Hz)")
+    axes[0].set_yticks([15, 30, 40, 50])
+    axes[1].plot(tl[:, 0], tl[:, 2])
+    axes[1].axhline(1.62, color="gray", ls=":", label="v_max 15/30 Hz")
+    axes[1].set_ylabel("true speed (m/s)")
+    axes[1].legend(loc="upper right")
+    axes[2].plot(tl[:, 0], tl[:, 3], ".", ms=2)
+    axes[2].set_ylabel("flow error (m/s)")
+    axes[2].set_xlabel("time since take-off (s)")
+    axes[0].set_title(f"auto, {run.floor}, seed {run.seed}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
