@@ -12,11 +12,14 @@ The mission's speed rule (horizontal speed <= the profile's v_max) would refuse 
 cruise for the 15 and 30 Hz profiles; the evaluation waives it for them (the mission is
 validated against the fastest profile) so that every profile flies the same mission and the
 fast segment shows what the rule protects against. ``auto`` is uploaded the normal way.
+Runs are real time: on a loaded computer late updates and radar stalls change the result,
+so each run records the load average.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -26,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from batmobility.demo import start_demo
+from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.mission import mission_from_dict
 from onboard_agent.radar.profile import load_profile
 
@@ -75,6 +79,7 @@ class SegmentStats:
     flow_error_p95_m_s: float
     samples: int  # at SAMPLE_HZ
     no_flow_fraction: float  # samples without a fresh valid update
+    speed_m_s: float  # mean true horizontal speed
     late_updates: int
     hold_deviation_m: float = math.nan  # hover: median horizontal deviation from its start
     profiles: dict[str, float] = field(default_factory=dict)  # share of samples per profile
@@ -94,6 +99,7 @@ class SegmentRun:
     switch_times_s: list[float] = field(default_factory=list)
     min_switch_gap_s: float = math.inf
     closest: str = ""  # where the closest approach to a wall was (vehicle NE, m)
+    load_avg: float = math.nan  # 1-min load average of the computer at the end of the run
     timeline: list[tuple[float, float, float, float]] = field(default_factory=list)
     """(t s from take-off, update rate Hz, true speed m/s, flow error m/s or NaN)."""
 
@@ -112,11 +118,11 @@ class _Sample:
     late: int
 
 
-def _array_velocity(state: dict[str, Any], mount: Any) -> tuple[float, float]:
+def _array_velocity(state: dict[str, Any], mount: FlowMount) -> tuple[float, float]:
     """True NED velocity -> the downward array frame (level flight, the vehicle's yaw)."""
     vn, ve = state["velocity"][0], state["velocity"][1]
     c, s = math.cos(state["yaw"]), math.sin(state["yaw"])
-    return tuple(mount.body_to_array(c * vn + s * ve, -s * vn + c * ve))  # type: ignore[return-value]
+    return mount.body_to_array(c * vn + s * ve, -s * vn + c * ve)
 
 
 def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None = None,
@@ -178,13 +184,16 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
         stop.set()
         sampler.join(5)
         summary = demo.world.summary()
+        load = os.getloadavg()[0]
         track = demo.world.track(-math.inf)
         events = [e for e in agent.events if e.source == "profile" and e.text.startswith("auto ")]
     finally:
         stop.set()
         demo.close()
-    return _summarise(profile, floor, seed, state, summary, track, samples, kinds, events,
-                      t_takeoff[0])
+    run = _summarise(profile, floor, seed, state, summary, track, samples, kinds, events,
+                     t_takeoff[0])
+    run.load_avg = load
+    return run
 
 
 def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[str, float],
@@ -208,7 +217,7 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
         stats = SegmentStats(
             kind, float(e.mean()) if e.size else math.nan,
             float(np.percentile(e, 95)) if e.size else math.nan, len(seg),
-            1.0 - e.size / len(seg), late,
+            1.0 - e.size / len(seg), float(np.mean([s.speed_m_s for s in seg])), late,
             profiles={n: names.count(n) / len(names) for n in sorted(set(names))})
         if kind == "hover":
             devs = []
@@ -256,6 +265,7 @@ def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[
                     "hold_deviation_m": _mean([s.hold_deviation_m for s in segs]),
                     "late_updates": _mean([float(s.late_updates) for s in segs]),
                     "no_flow_fraction": _mean([s.no_flow_fraction for s in segs]),
+                    "speed_m_s": _mean([s.speed_m_s for s in segs]),
                     "runs": float(len(segs))}
             per.setdefault("mission", {})[prof] = {
                 "flow_error_m_s": _mean([r.flow_error_m_s for r in rs]),
@@ -263,6 +273,7 @@ def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[
                 "finished": float(sum(r.state == "finished" for r in rs)),
                 "switches": _mean([float(len(r.switch_times_s)) for r in rs]),
                 "min_switch_gap_s": min((r.min_switch_gap_s for r in rs), default=math.inf),
+                "load_avg": _mean([r.load_avg for r in rs]),
                 "runs": float(len(rs))}
         out[floor] = per
     return out
@@ -318,18 +329,20 @@ def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
     for floor, per in table.items():
         lines += [f"### Floor: {floor}", "",
                   "| segment | profile | flow error (m/s) | hold dev (m) | late | no flow | "
-                  "runs |", "|---|---|---|---|---|---|---|"]
+                  "true speed (m/s) | runs |", "|---|---|---|---|---|---|---|---|"]
         for kind in SEGMENT_KINDS:
             for prof, v in per.get(kind, {}).items():
                 lines.append(f"| {kind} | {prof} | {v['flow_error_m_s']:.3f} | "
                              f"{v['hold_deviation_m']:.3f} | {v['late_updates']:.1f} | "
-                             f"{100 * v['no_flow_fraction']:.0f} % | {v['runs']:.0f} |")
+                             f"{100 * v['no_flow_fraction']:.0f} % | {v['speed_m_s']:.2f} | "
+                             f"{v['runs']:.0f} |")
         lines += ["", "| profile | mission flow error (m/s) | finished | collisions | "
-                  "switches / run | shortest switch gap (s) |", "|---|---|---|---|---|---|"]
+                  "switches / run | shortest switch gap (s) | load avg |",
+                  "|---|---|---|---|---|---|---|"]
         for prof, v in per.get("mission", {}).items():
             lines.append(f"| {prof} | {v['flow_error_m_s']:.3f} | {v['finished']:.0f}/"
                          f"{v['runs']:.0f} | {v['collisions']:.0f} | {v['switches']:.1f} | "
-                         f"{v['min_switch_gap_s']:.1f} |")
+                         f"{v['min_switch_gap_s']:.1f} | {v['load_avg']:.1f} |")
         lines.append("")
         first = next((r for r in runs if r.profile == "auto" and r.floor == floor), None)
         if first is not None:

@@ -157,7 +157,6 @@ def evaluate_flight_command(
     deviation vs update rate, seeded explore missions with avoidance, a profile switch in
     hover. Writes a markdown report with plots."""
     from batmobility.evaluate_flight import evaluate_flight
-
     from onboard_agent.radar.profile import available_profiles
 
     profiles = profile or ["15hz", "30hz", "40hz", "50hz"]

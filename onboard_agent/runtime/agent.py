@@ -56,7 +56,6 @@ from onboard_agent.runtime.commands import CommandHandler, command_table
 from onboard_agent.runtime.config import AgentConfig
 from onboard_agent.runtime.gslink import GroundStationLink
 from onboard_agent.runtime.missions import MissionControl
-from onboard_agent.runtime.profile_auto import AutoProfile, profile_facts
 from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
@@ -64,6 +63,7 @@ from onboard_agent.runtime.pipeline import (
     check_stream,
     single_threaded_blas,
 )
+from onboard_agent.runtime.profile_auto import AutoProfile, profile_facts
 from onboard_agent.runtime.recorder import Recorder
 
 log = logging.getLogger("batmobility.agent")

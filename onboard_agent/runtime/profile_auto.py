@@ -15,7 +15,7 @@ import math
 import statistics
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,6 +68,24 @@ def step_speed(step: object) -> float:
     if isinstance(step, Explore | ForwardUntilBlocked):
         return step.speed_m_s
     return 0.0
+
+
+def mission_phase(steps: Sequence[object], i: int, running: bool, elapsed_s: float,
+                  lookahead_s: float) -> tuple[Phase, float]:
+    """Phase of mission step ``i`` (a paused cruise holds) and the commanded speed, m/s: the
+    step's own (0 when paused) and that of every step starting within ``lookahead_s`` (the
+    step has run ``elapsed_s`` of its planned :func:`step_seconds`)."""
+    phase = step_phase(steps[i])
+    if not running and phase in ("cruise", "approach"):
+        phase = "hold"
+    speed = step_speed(steps[i]) if running else 0.0
+    ahead = step_seconds(steps[i]) - elapsed_s
+    for s in steps[i + 1:]:
+        if ahead > lookahead_s:
+            break
+        speed = max(speed, step_speed(s))
+        ahead += step_seconds(s)
+    return phase, speed
 
 
 @dataclass(frozen=True)
@@ -147,32 +165,22 @@ class AutoProfile:
 
     def _mission(self, t: float, tel: Any, ex: Any) -> tuple[Phase, float]:
         """Phase and commanded speed (current step + steps within the lookahead)."""
+        if tel.landed_state == px4.LANDED_TAKEOFF:  # PX4's word first, whatever the mission
+            return "takeoff", 0.0
+        if tel.landed_state == px4.LANDED_LANDING:
+            return "landing", 0.0
+        if not tel.in_air:
+            return "ground", 0.0
         active = ex is not None and ex.state in ("running", "paused") and ex.step >= 0
         if not active:
             self._step = (-1, math.nan)
-            if tel.landed_state == px4.LANDED_TAKEOFF:
-                return "takeoff", 0.0
-            if tel.landed_state == px4.LANDED_LANDING:
-                return "landing", 0.0
-            if not tel.in_air:
-                return "ground", 0.0
             speed = math.hypot(tel.vx, tel.vy)
             return ("hold" if speed < self.cfg.hold_speed_m_s else "cruise"), 0.0
-        steps = ex.mission.steps
-        i = min(ex.step, len(steps) - 1)
+        i = min(ex.step, len(ex.mission.steps) - 1)
         if self._step[0] != i:
             self._step = (i, t)
-        phase = step_phase(steps[i])
-        if ex.state == "paused" and phase in ("cruise", "approach"):
-            phase = "hold"
-        speed = step_speed(steps[i]) if ex.state == "running" else 0.0
-        ahead = step_seconds(steps[i]) - (t - self._step[1])
-        for s in steps[i + 1:]:
-            if ahead > self.cfg.lookahead_s:
-                break
-            speed = max(speed, step_speed(s))
-            ahead += step_seconds(s)
-        return phase, speed
+        return mission_phase(ex.mission.steps, i, ex.state == "running", t - self._step[1],
+                             self.cfg.lookahead_s)
 
     def tick(self, t: float, counters: dict[str, int], telemetry: Any, executor: Any,
              last_down: Any) -> str | None:

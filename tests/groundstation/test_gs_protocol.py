@@ -34,6 +34,7 @@ from onboard_agent.protocol import (
     MissionUpload,
     Obstacles,
     Pose,
+    ProfileAuto,
     ProfileEdit,
     ProfileSwitch,
     ProtocolError,
@@ -174,6 +175,7 @@ def test_every_command_round_trips_and_unknown_kinds_fail():
     bodies = [
         ProfileSwitch(profile="50hz"),
         ProfileEdit(profile={"name": "x"}),
+        ProfileAuto(mode="pin", profile="40hz"),
         MissionUpload(mission_id="m1", mission={"name": "m", "steps": []}),
         MissionStart(),
         MissionPause(),
@@ -205,3 +207,14 @@ def test_hello_ack_and_state():
     assert parse_agent_message(encode(pose)) == pose
     ev = Event(t=1.0, level="critical", source="failsafe", text="flow lost: holding")
     assert parse_agent_message(encode(ev)) == ev
+
+
+def test_profile_auto_pin_and_only_pin_names_a_profile():
+    ok = Command(id="a1", body=ProfileAuto(mode="on"))
+    assert parse_station_message(encode(ok)) == ok
+    for body in ('{"kind": "profile_auto", "mode": "pin"}',
+                 '{"kind": "profile_auto", "mode": "off", "profile": "40hz"}',
+                 '{"kind": "profile_auto", "mode": "maybe"}',
+                 '{"kind": "profile_auto", "mode": "pin", "profile": "../x"}'):
+        with pytest.raises(ProtocolError, match="profile_auto"):
+            parse_station_message(f'{{"type": "command", "id": "a2", "body": {body}}}')
