@@ -48,18 +48,19 @@ def segment_mission() -> tuple[dict[str, Any], list[str]]:
 
     Body-frame velocity steps from the start point (2 m south of the arena centre, facing
     north): 1 m north slowly, then along the east-west corridor 1 m north of the start (2 m
-    from the south wall, 1.6 m from the net and the panel): west slowly, east and back
-    fast, hovers between."""
+    from the south wall, 1.6 m from the net and the panel): 1 m west slowly, 2.2 m east and
+    back fast (1.3 s each, 1.8-2 m from the side walls: room for the overshoot of a profile
+    that under-reads the speed), hovers between."""
     steps: list[tuple[dict[str, Any], str]] = [
         ({"type": "takeoff", "altitude_m": 1.0}, ""),
         ({"type": "hover", "duration_s": 6.0}, "hover"),
         ({"type": "velocity", "vx": SLOW_M_S, "duration_s": 2.5}, "slow cruise"),
         ({"type": "hover", "duration_s": 3.0}, "hover"),
-        ({"type": "velocity", "vy": -SLOW_M_S, "duration_s": 4.0}, "slow cruise"),
+        ({"type": "velocity", "vy": -SLOW_M_S, "duration_s": 2.5}, "slow cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
-        ({"type": "velocity", "vy": FAST_M_S, "duration_s": 1.6}, "fast cruise"),
+        ({"type": "velocity", "vy": FAST_M_S, "duration_s": 1.3}, "fast cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
-        ({"type": "velocity", "vy": -FAST_M_S, "duration_s": 1.6}, "fast cruise"),
+        ({"type": "velocity", "vy": -FAST_M_S, "duration_s": 1.3}, "fast cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
         ({"type": "land"}, ""),
     ]

@@ -39,6 +39,12 @@ FLYING_PHASES: tuple[Phase, ...] = ("hold", "cruise", "approach")
 """Phases in which the policy may switch (never ground, take-off or landing)."""
 
 
+DEFAULT_PREFERENCE = ("30hz", "40hz", "50hz", "15hz")
+"""Default preference of every phase: the order of the per-segment flow errors measured in
+closed loop (docs/results.md, "Fixed profiles vs auto"); the speed rule moves a fast flight
+off the 15 / 30 Hz profiles."""
+
+
 class AutoProfileConfig(BaseModel):
     """``[profile_auto]``: the adaptive profile policy (units in each description)."""
 
@@ -84,12 +90,12 @@ class AutoProfileConfig(BaseModel):
         description="quality rules wait for this many updates of the current profile")
     degraded_s: float = Field(default=30.0, ge=0.0, le=3600.0,
                               description="a degraded profile is avoided this long, s")
-    prefer_hold: list[str] = Field(default_factory=lambda: ["30hz", "40hz", "15hz", "50hz"],
+    prefer_hold: list[str] = Field(default_factory=lambda: list(DEFAULT_PREFERENCE),
                                    min_length=1, description="preference order in a hold")
-    prefer_cruise: list[str] = Field(default_factory=lambda: ["40hz", "50hz", "30hz", "15hz"],
+    prefer_cruise: list[str] = Field(default_factory=lambda: list(DEFAULT_PREFERENCE),
                                      min_length=1, description="preference order in cruise")
     prefer_approach: list[str] = Field(
-        default_factory=lambda: ["50hz", "40hz", "30hz", "15hz"], min_length=1,
+        default_factory=lambda: list(DEFAULT_PREFERENCE), min_length=1,
         description="preference order toward obstacles (explore, forward_until_blocked)")
 
     @model_validator(mode="after")

@@ -26,7 +26,7 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
     assert vehicle.profile == "15hz" and vehicle.profile_mode == "manual"
     ack = post(live, {"mode": "on"}).json()
     # the vehicle cruises at 0.8 m/s: the real policy leaves 15 Hz for the cruise preference
-    assert ack["ok"] and ack["detail"]["mode"] == "auto" and ack["detail"]["profile"] == "40hz"
+    assert ack["ok"] and ack["detail"]["mode"] == "auto" and ack["detail"]["profile"] == "30hz"
     assert "cruise at 0.80 m/s" in ack["detail"]["reason"]
     assert vehicle.commands[-1].body.kind == "profile_auto"
     # a manual switch while auto is on is refused with the reason
@@ -39,7 +39,7 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
         return body["latest"].get("state") or {}
 
     wait_for(lambda: state().get("profile_mode") == "auto")
-    assert "40hz is preferred for cruise" in str(state()["profile_reason"])
+    assert "30hz is preferred for cruise" in str(state()["profile_reason"])
     assert post(live, {"mode": "off"}).json()["detail"]["mode"] == "manual"
 
 
@@ -93,12 +93,12 @@ def test_dashboard_shows_the_auto_switch_and_its_reason(live: LiveStation,
         pg.locator("#profile-auto-on").click()
         expect(pg.locator("#profile-auto-result")).to_have_text("auto on")
         log = pg.locator("#event-log")
-        expect(log).to_contain_text("[profile] auto 15hz -> 40hz: cruise at 0.80 m/s")
-        expect(log).to_contain_text("40hz is preferred for cruise")
+        expect(log).to_contain_text("[profile] auto 15hz -> 30hz: cruise at 0.80 m/s")
+        expect(log).to_contain_text("30hz is preferred for cruise")
         expect(pg.locator("#profile-mode")).to_have_attribute("data-mode", "auto",
                                                               timeout=5000)
         expect(pg.locator("#profile-mode")).to_contain_text("cruise at 0.80 m/s")
-        expect(pg.locator("#st-profile")).to_have_text("40hz", timeout=5000)
+        expect(pg.locator("#st-profile")).to_have_text("30hz", timeout=5000)
         # auto off: manual again
         pg.locator("#profile-auto-off").click()
         expect(pg.locator("#profile-mode")).to_have_attribute("data-mode", "manual",
