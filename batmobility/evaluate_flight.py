@@ -201,7 +201,7 @@ def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None
 def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float = 20.0,
                     mission_s: float = 30.0, models_dir: Path | None = None,
                     progress: Callable[[str], None] = print, segment_seeds: int = 0,
-                    floors: tuple[str, ...] = ("carpet", "tile"), loiter_runs: bool = True,
+                    floors: tuple[str, ...] = ("carpet", "wood"), loiter_runs: bool = True,
                     switch_run: bool = True) -> FlightEvaluation:
     """``profiles`` may name ``auto``: it flies the segment mission with the adaptive policy
     (the loiter runs are per fixed profile and skip it)."""

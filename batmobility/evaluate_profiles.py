@@ -32,6 +32,7 @@ from batmobility.demo import start_demo
 from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.mission import mission_from_dict
 from onboard_agent.radar.profile import load_profile
+from onboard_agent.runtime.profile_policy import AutoProfileConfig
 
 FAST_M_S = 1.7
 SLOW_M_S = 0.4
@@ -128,12 +129,14 @@ def _array_velocity(state: dict[str, Any], mount: FlowMount) -> tuple[float, flo
 
 def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None = None,
                    auto: dict[str, Any] | None = None, timeout_s: float = 150.0) -> SegmentRun:
-    """Fly :func:`segment_mission` once. ``profile``: a fixed profile, or ``"auto"`` (starts
-    on ``auto["start"]``, default 40hz, with the policy on; ``auto``'s other keys go to the
-    agent's ``[profile_auto]`` table)."""
+    """Fly :func:`segment_mission` once. ``profile``: a fixed profile, or ``"auto"`` (the
+    policy on, starting on ``auto["start"]``, default the first hold preference; ``auto``'s
+    other keys go to the agent's ``[profile_auto]`` table)."""
     mission, kinds = segment_mission()
     opts = dict(auto or {})
-    start = str(opts.pop("start", "40hz")) if profile == "auto" else profile
+    start = profile
+    if profile == "auto":
+        start = str(opts.pop("start", AutoProfileConfig(**opts).prefer_hold[0]))
     table = {**opts, "enabled": True} if profile == "auto" else {}
     demo = start_demo(start, floor=floor, station=False, viser=False, models_dir=models_dir,
                       seed=seed, data_dir=Path("data/eval"), max_speed_m_s=FAST_M_S + 0.1,

@@ -149,7 +149,7 @@ def evaluate_flight_command(
         min=0, max=50, help="seeds of the hover / slow / fast cruise mission per profile and "
         "floor (fixed profiles vs auto)")] = 0,
     floor: Annotated[list[str] | None, typer.Option(
-        help="floors of the segment missions (repeat; default carpet and tile)")] = None,
+        help="floors of the segment missions (repeat; default carpet and wood)")] = None,
     loiter: Annotated[bool, typer.Option(help="loiter runs per fixed profile")] = True,
     switch: Annotated[bool, typer.Option(help="the 40 -> 50 Hz switch in hover")] = True,
 ) -> None:
@@ -166,7 +166,7 @@ def evaluate_flight_command(
                                  f"{', '.join(available_profiles())}, auto", param_hint="--profile")
     from onboard_agent.sim.radar.materials import SURFACES
 
-    floors = tuple(floor or ["carpet", "tile"])
+    floors = tuple(floor or ["carpet", "wood"])
     bad = [f for f in floors if f not in SURFACES]
     if bad:
         raise typer.BadParameter(f"unknown floor(s) {', '.join(bad)}; known: "

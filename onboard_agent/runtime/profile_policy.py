@@ -21,9 +21,12 @@ Rules, in order (docs/runtime.md, "Adaptive profile selection"):
 5. the pick is the first eligible profile of the phase's preference list (``hold``,
    ``cruise``, ``approach``); with none eligible the current profile stays unless the speed
    does not fit it, then the eligible-by-limits profile with the largest unambiguous
-   velocity is taken.
+   velocity is taken;
+6. a switch for preference alone (the current profile is still eligible) waits until the
+   estimated speed is within ``settle_m_s`` of the step's commanded speed.
 
-No numpy, no I/O: this runs on the agent's policy thread and in tests as is.
+No numpy, no I/O in :func:`choose` (the configuration checks the candidates against the
+shipped profiles once, at load): it runs on the agent's policy thread and in tests as is.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from onboard_agent.radar.profile import available_profiles
 
 Phase = Literal["ground", "takeoff", "landing", "hold", "cruise", "approach"]
 FLYING_PHASES: tuple[Phase, ...] = ("hold", "cruise", "approach")
@@ -74,6 +79,10 @@ class AutoProfileConfig(BaseModel):
     hold_speed_m_s: float = Field(
         default=0.2, ge=0.0, le=2.0,
         description="without a mission: below this estimated speed the vehicle holds, m/s")
+    settle_m_s: float = Field(
+        default=0.3, ge=0.0, le=5.0,
+        description="a switch for preference alone waits until the estimated speed is within "
+        "this of the current step's commanded speed (not while accelerating or braking), m/s")
     altitude_margin_m: float = Field(
         default=0.1, ge=0.0, le=2.0, description="kept inside each profile's range limits, m")
     min_valid_fraction: float = Field(
@@ -108,6 +117,10 @@ class AutoProfileConfig(BaseModel):
             if extra:
                 raise ValueError(f"{key}: {', '.join(extra)} not among candidates "
                                  f"{', '.join(self.candidates)}")
+        unknown = [p for p in self.candidates if p not in available_profiles()]
+        if unknown:
+            raise ValueError(f"candidates: {', '.join(unknown)} not shipped profiles "
+                             f"({', '.join(available_profiles())})")
         if len(set(self.candidates)) != len(self.candidates):
             raise ValueError(f"candidates {self.candidates} name a profile twice")
         return self
@@ -140,6 +153,7 @@ class Situation:
     commanded_speed_m_s: float  # horizontal, current step and those within the lookahead
     estimated_speed_m_s: float  # PX4's horizontal velocity estimate
     altitude_m: float  # height above the ground
+    step_speed_m_s: float = math.nan  # the current step's own commanded speed (NaN: none)
     updates: int = 0  # updates of the current profile in the window
     valid_fraction: float = math.nan  # of those, valid
     late_fraction: float = math.nan  # of those, late (frame complete -> sent > period)
@@ -188,6 +202,11 @@ def _degradation(s: Situation, cfg: AutoProfileConfig) -> str:
     return ""
 
 
+def _unsettled(s: Situation, cfg: AutoProfileConfig) -> bool:
+    """The estimated speed is still far from the step's commanded one (no step: settled)."""
+    return abs(s.estimated_speed_m_s - s.step_speed_m_s) > cfg.settle_m_s
+
+
 def choose(s: Situation, facts: dict[str, ProfileFacts], state: PolicyState,
            cfg: AutoProfileConfig) -> Choice | None:
     """The profile to switch to now, with the reason, or None to stay (see module doc).
@@ -214,6 +233,8 @@ def choose(s: Situation, facts: dict[str, ProfileFacts], state: PolicyState,
         return limits_ok(name) and state.degraded_until.get(name, -math.inf) <= s.t_s
 
     pick = next((n for n in cfg.preference(s.phase) if eligible(n)), None)
+    if pick is not None and pick != cur and eligible(cur) and _unsettled(s, cfg):
+        return None  # a preference alone waits for the speed to settle
     if pick is None:
         if limits_ok(cur):
             return None

@@ -103,6 +103,23 @@ def test_late_updates_and_baseline_disagreement_degrade():
     assert c is not None and "physics baseline" in c.reason
 
 
+def test_a_preference_waits_for_the_speed_to_settle_a_limit_does_not():
+    # braking out of a fast cruise into a hover: 30hz is preferred but the vehicle still
+    # moves at 1.4 m/s (commanded 0): wait
+    braking = Situation(t_s=10.0, phase="hold", commanded_speed_m_s=0.0,
+                        estimated_speed_m_s=1.4, altitude_m=1.0, step_speed_m_s=0.0)
+    assert choose(braking, SHIPPED, PolicyState("40hz"), CFG) is None
+    settled = Situation(t_s=10.0, phase="hold", commanded_speed_m_s=0.0,
+                        estimated_speed_m_s=0.1, altitude_m=1.0, step_speed_m_s=0.0)
+    c = choose(settled, SHIPPED, PolicyState("40hz"), CFG)
+    assert c is not None and c.profile == "30hz"
+    # accelerating into a fast cruise on a profile that does not fit: switch at once
+    fast = Situation(t_s=10.0, phase="cruise", commanded_speed_m_s=1.7,
+                     estimated_speed_m_s=0.2, altitude_m=1.0, step_speed_m_s=1.7)
+    c = choose(fast, SHIPPED, PolicyState("30hz"), CFG)
+    assert c is not None and c.profile == "40hz"
+
+
 def test_speed_hysteresis_keeps_the_current_profile_near_its_limit():
     # 1.55 m/s: above speed_fit x 1.62 (1.54), below speed_exit x 1.62 (1.62)
     cfg = AutoProfileConfig(prefer_cruise=["30hz", "40hz", "50hz", "15hz"])
@@ -118,6 +135,9 @@ def test_config_limits_are_checked():
         AutoProfileConfig(candidates=["40hz"], prefer_hold=["30hz"])
     with pytest.raises(ValidationError, match="dwell_s"):
         AutoProfileConfig(dwell_s=0.5)
+    with pytest.raises(ValidationError, match="99hz not shipped profiles"):
+        AutoProfileConfig(candidates=["99hz", "40hz"], prefer_hold=["40hz"],
+                          prefer_cruise=["40hz"], prefer_approach=["40hz"])
 
 
 @st.composite
@@ -134,6 +154,7 @@ def flights(draw: st.DrawFn) -> list[Situation]:
             commanded_speed_m_s=draw(st.floats(0.0, 2.5)),
             estimated_speed_m_s=draw(st.floats(0.0, 2.5)),
             altitude_m=draw(st.one_of(st.just(math.nan), st.floats(0.0, 6.0))),
+            step_speed_m_s=draw(st.one_of(st.just(math.nan), st.floats(0.0, 2.5))),
             updates=updates, valid_fraction=draw(st.floats(0.0, 1.0)),
             late_fraction=draw(st.floats(0.0, 1.0)),
             baseline_error_m_s=draw(st.floats(0.0, 1.0))))
