@@ -81,6 +81,8 @@ class FlightEvaluation:
     missions: list[MissionResult] = field(default_factory=list)
     switch: SwitchResult | None = None
     segments: list[SegmentRun] = field(default_factory=list)
+    command: str = ""
+    """The command line that made it (the report's "Reproduce" line)."""
 
 
 def _fly(demo: Demo, mission: dict[str, Any], on_step: Callable[[int, float], None] | None,
@@ -202,10 +204,10 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
                     mission_s: float = 30.0, models_dir: Path | None = None,
                     progress: Callable[[str], None] = print, segment_seeds: int = 0,
                     floors: tuple[str, ...] = ("carpet", "wood"), loiter_runs: bool = True,
-                    switch_run: bool = True) -> FlightEvaluation:
+                    switch_run: bool = True, command: str = "") -> FlightEvaluation:
     """``profiles`` may name ``auto``: it flies the segment mission with the adaptive policy
     (the loiter runs are per fixed profile and skip it)."""
-    ev = FlightEvaluation()
+    ev = FlightEvaluation(command=command)
     for seed in range(missions):
         progress(f"arena mission seed {seed}")
         ev.missions.append(explore_mission(seed, mission_s, models_dir))
@@ -245,17 +247,20 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
             "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER,
             "segments": [asdict(r) for r in ev.segments]}
     (out / "results.json").write_text(json.dumps(data, indent=2))
+    command = ev.command or f"batmobility evaluate flight --out {out}"
     lines = ["# Closed-loop flight evaluation (simulated arena, real time)", "",
-             "Reproduce: `batmobility evaluate flight --out " + str(out) + "`", "",
-             "## Loiter (position hold at 1 m on radar flow alone)", "",
-             "| profile | median deviation (m) | p95 (m) | max (m) | mission |",
-             "|---|---|---|---|---|"]
+             f"Reproduce: `{command}`", ""]
+    if ev.loiter:
+        lines += ["## Loiter (position hold at 1 m on radar flow alone)", "",
+                  "| profile | median deviation (m) | p95 (m) | max (m) | mission |",
+                  "|---|---|---|---|---|"]
     for r in ev.loiter:
         lines.append(f"| {r.profile} | {r.median_m:.3f} | {r.p95_m:.3f} | {r.max_m:.3f} | "
                      f"{r.state} |")
-    lines += ["", f"Paper: {PAPER['loiter_radar_40hz_m']} m with radar at 40 Hz, "
-              f"{PAPER['loiter_optical_flow_m']} m with an optical-flow sensor in good light.",
-              "", "![deviation vs update rate](loiter_vs_rate.png)", ""]
+    if ev.loiter:
+        lines += ["", f"Paper: {PAPER['loiter_radar_40hz_m']} m with radar at 40 Hz, "
+                  f"{PAPER['loiter_optical_flow_m']} m with an optical-flow sensor in good "
+                  "light.", "", "![deviation vs update rate](loiter_vs_rate.png)", ""]
     if ev.missions:
         ok = sum(m.success for m in ev.missions)
         lines += ["## Arena missions (explore with avoidance)", "",

@@ -308,9 +308,11 @@ def bar_check(table: dict[str, dict[str, dict[str, dict[str, float]]]],
             a = m["auto"]["flow_error_m_s"]
             others = {p: v["flow_error_m_s"] for p, v in m.items() if p != "auto"}
             worse = [p for p, e in others.items() if not (math.isfinite(a) and a < e)]
-            lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission: auto "
-                         f"{a:.3f} m/s vs " + ", ".join(f"{p} {e:.3f}" for p, e in others.items())
-                         + (f" (not beaten: {', '.join(worse)})" if worse else ""))
+            if others:
+                lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission: auto "
+                             f"{a:.3f} m/s vs " + ", ".join(f"{p} {e:.3f}"
+                                                          for p, e in others.items())
+                             + (f" (not beaten: {', '.join(worse)})" if worse else ""))
             gap = m["auto"]["min_switch_gap_s"]
             lines.append(f"{'PASS' if gap >= min_gap_s else 'FAIL'} {floor} switch rate: "
                          f"shortest gap between auto switches {gap:.1f} s (>= {min_gap_s:g} s)")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import shlex
 import signal
+import sys
 import threading
 import time
 import webbrowser
@@ -173,7 +175,7 @@ def evaluate_flight_command(
                                  f"{', '.join(SURFACES)}", param_hint="--floor")
     evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo,
                     segment_seeds=segment_seeds, floors=floors, loiter_runs=loiter,
-                    switch_run=switch)
+                    switch_run=switch, command=shlex.join(["batmobility", *sys.argv[1:]]))
     typer.echo(f"report: {out / 'report.md'}")
 
 

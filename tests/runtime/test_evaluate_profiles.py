@@ -4,6 +4,7 @@ The flights themselves are ``batmobility evaluate flight --segment-seeds N`` (re
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -27,11 +28,11 @@ def run(profile: str, errors: tuple[float, float, float], mission: float,
     r = SegmentRun(profile, "carpet", seed, "finished", collisions, 0.8, mission,
                    switch_times_s=list(switches),
                    switches=[f"auto a -> b: reason {i}" for i in range(len(switches))],
-                   min_switch_gap_s=min((b - a for a, b in zip(switches, switches[1:])),
+                   min_switch_gap_s=min((b - a for a, b in itertools.pairwise(switches)),
                                         default=math.inf),
                    timeline=[(0.0, 40.0, 0.0, 0.01), (1.0, 30.0, 0.4, 0.02)])
     r.segments = [SegmentStats(k, e, 2 * e, 100, 0.05, 0.4, 1, 0.02 if k == "hover"
-                               else math.nan) for k, e in zip(SEGMENT_KINDS, errors)]
+                               else math.nan) for k, e in zip(SEGMENT_KINDS, errors, strict=True)]
     return r
 
 
@@ -76,5 +77,5 @@ def test_the_mission_is_flyable_by_the_fast_profiles_only():
     mission, kinds = segment_mission()
     assert set(kinds) == {"", *SEGMENT_KINDS}
     mission_from_dict(mission, "segments", 1.84)  # 40 / 50 Hz v_max
-    with pytest.raises(ConfigError, match="exceeds the limit 1.62 m/s"):
+    with pytest.raises(ConfigError, match=r"exceeds the limit 1\.62 m/s"):
         mission_from_dict(mission, "segments", 1.62)  # 15 / 30 Hz v_max

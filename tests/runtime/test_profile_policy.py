@@ -15,6 +15,7 @@ from onboard_agent.runtime.profile_auto import profile_facts
 from onboard_agent.runtime.profile_policy import (
     FLYING_PHASES,
     AutoProfileConfig,
+    Phase,
     PolicyState,
     ProfileFacts,
     Situation,
@@ -23,7 +24,7 @@ from onboard_agent.runtime.profile_policy import (
 
 CFG = AutoProfileConfig()
 SHIPPED = {n: profile_facts(load_profile(n), True) for n in available_profiles()}
-PHASES = ["ground", "takeoff", "landing", "hold", "cruise", "approach"]
+PHASES: list[Phase] = ["ground", "takeoff", "landing", "hold", "cruise", "approach"]
 
 
 def situation(t: float, phase: str = "hold", speed: float = 0.0, alt: float = 1.0,
