@@ -66,9 +66,10 @@ class AutoProfileConfig(BaseModel):
     dwell_s: float = Field(default=5.0, ge=1.0, le=600.0,
                            description="minimum time between two switches, s")
     lookahead_s: float = Field(
-        default=6.0, ge=0.0, le=60.0,
+        default=3.0, ge=0.0, le=60.0,
         description="mission steps starting within this count toward the commanded speed, s "
-        "(so the switch for a fast step happens in the hold before it)")
+        "(so the switch for a fast step happens in the hold before it: a switch takes about "
+        "0.2 s to the first heatmap, plus the policy period)")
     speed_fit: float = Field(
         default=0.95, gt=0.2, le=1.0,
         description="a profile fits a speed up to this fraction of its unambiguous velocity "
