@@ -131,7 +131,9 @@ class SyntheticVehicle:
                 if self.mission_state == "running":
                     return Ack.failure(cmd, "a mission is running; abort it first")
                 try:
-                    v_max = load_profile(self.profile).down.v_max_m_s
+                    names = available_profiles() if self.profile_mode == "auto" else [
+                        self.profile]  # auto: it would switch before a faster step
+                    v_max = max(load_profile(n).down.v_max_m_s for n in names)
                     mission_from_dict(body.mission, body.mission_id, v_max)
                 except ConfigError as exc:
                     return Ack.failure(cmd, str(exc))

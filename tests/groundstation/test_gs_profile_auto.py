@@ -40,7 +40,19 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
 
     wait_for(lambda: state().get("profile_mode") == "auto")
     assert "30hz is preferred for cruise" in str(state()["profile_reason"])
+    # in auto, a mission faster than the current profile's (30hz) v_max is accepted: the
+    # vehicle switches before the fast step
+    fast = {"name": "fast", "limits": {"max_speed_m_s": 1.8},
+            "steps": [{"type": "takeoff", "altitude_m": 1.0},
+                      {"type": "velocity", "vx": 1.7, "duration_s": 1.0}, {"type": "land"}]}
+    up = httpx.post(f"{live.http}/api/vehicles/sim1/mission", headers=OP_HEADERS,
+                    json={"mission_id": "fast", "mission": fast})
+    assert up.status_code == 200 and up.json()["ok"], up.text
     assert post(live, {"mode": "off"}).json()["detail"]["mode"] == "manual"
+    # manual on 30hz: the same mission is refused (v_max 1.62 m/s)
+    up = httpx.post(f"{live.http}/api/vehicles/sim1/mission", headers=OP_HEADERS,
+                    json={"mission_id": "fast", "mission": fast})
+    assert up.status_code == 422 and "1.62" in up.text
 
 
 @pytest.mark.parametrize("body, code", [

@@ -78,13 +78,18 @@ def validate(_: ViewerDep, station: StationDep, req: ValidateRequest) -> Mission
 async def upload(
     _: OperatorDep, station: StationDep, req: UploadRequest, vehicle_id: str = VehicleId
 ) -> Ack:
-    """Validate with the vehicle's current profile, then upload the validated document (not
-    the one sent); the vehicle re-validates and its ack has the final word."""
+    """Validate with the vehicle's current profile (in auto mode its fastest shipped one: it
+    switches before a faster step), then upload the validated document (not the one sent);
+    the vehicle re-validates and its ack has the final word."""
     try:
         session = station.vehicles.get(vehicle_id)
     except VehicleUnavailableError as exc:
         raise HTTPException(exc.status, str(exc)) from None
-    check, doc = check_mission(req.mission, _profile(station, station.vehicle_profile(session)))
+    name = station.vehicle_profile(session)
+    if getattr(session.latest.get("state"), "profile_mode", "manual") == "auto":
+        shipped = [p for p in session.hello.profiles if p in station.profiles.shipped()]
+        name = max(shipped, key=lambda p: _profile(station, p).down.v_max_m_s, default=name)
+    check, doc = check_mission(req.mission, _profile(station, name))
     if doc is None:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, check.problems)
     ack = await relay(station, vehicle_id, MissionUpload(mission_id=req.mission_id, mission=doc))
