@@ -323,8 +323,8 @@ def bar_check(table: dict[str, dict[str, dict[str, dict[str, float]]]],
 
 
 def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
-    """Markdown lines of the profile evaluation, and the timeline PNG of each auto run's
-    first seed per floor (chosen profile, true speed and flow error over time)."""
+    """Markdown lines of the profile evaluation, and the timeline PNG of the first auto run
+    that flew per floor (chosen profile, true speed and flow error over time)."""
     table = segment_table(runs)
     lines = ["## Fixed profiles vs auto (hover, slow cruise, fast cruise)", "",
              f"Mission: `batmobility.evaluate_profiles.segment_mission` (slow {SLOW_M_S} m/s, "
@@ -350,7 +350,8 @@ def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
                          f"{v['runs']:.0f} | {v['collisions']:.0f} | {v['switches']:.1f} | "
                          f"{v['min_switch_gap_s']:.1f} | {v['load_avg']:.1f} |")
         lines.append("")
-        first = next((r for r in runs if r.profile == "auto" and r.floor == floor), None)
+        first = next((r for r in runs if r.profile == "auto" and r.floor == floor
+                      and r.segments), None)
         if first is not None:
             png = f"auto_timeline_{floor}.png"
             _timeline_png(first, out / png)

@@ -45,9 +45,10 @@ FLYING_PHASES: tuple[Phase, ...] = ("hold", "cruise", "approach")
 
 
 DEFAULT_PREFERENCE = ("30hz", "40hz", "50hz", "15hz")
-"""Default preference of every phase: the order of the per-segment flow errors measured in
-closed loop (docs/results.md, "Fixed profiles vs auto"); the speed rule moves a fast flight
-off the 15 / 30 Hz profiles."""
+"""Default preference of every phase. 30 Hz first: in the closed-loop runs of docs/results.md
+("Fixed profiles vs auto") it had the fewest late updates and no-flow samples of the 30 / 40 /
+50 Hz profiles, with hover and slow-cruise errors within the run-to-run spread of 40 / 50 Hz;
+15 Hz last (largest errors everywhere). The speed rule moves fast flight off 15 / 30 Hz."""
 
 
 class AutoProfileConfig(BaseModel):
