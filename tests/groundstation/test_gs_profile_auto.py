@@ -49,6 +49,7 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
                     json={"mission_id": "fast", "mission": fast})
     assert up.status_code == 200 and up.json()["ok"], up.text
     assert post(live, {"mode": "off"}).json()["detail"]["mode"] == "manual"
+    wait_for(lambda: state().get("profile_mode") == "manual")  # the station's view of it
     # manual on 30hz: the same mission is refused (v_max 1.62 m/s)
     up = httpx.post(f"{live.http}/api/vehicles/sim1/mission", headers=OP_HEADERS,
                     json={"mission_id": "fast", "mission": fast})
