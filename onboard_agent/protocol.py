@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 PROTOCOL_VERSION = 1
 """Bump on any incompatible change; the station rejects a hello of another version."""
@@ -154,6 +154,10 @@ class VehicleState(_Msg):
     profile: Name | None = None
     profile_modified: bool = Field(
         default=False, description="the active profile differs from the shipped one of its name")
+    profile_mode: Literal["manual", "auto"] = Field(
+        default="manual", description="auto: the agent chooses the profile (profile_auto)")
+    profile_reason: str = Field(default="", max_length=500,
+                                description="why the current profile (the last auto switch)")
     recording: bool = False
 
 
@@ -237,6 +241,21 @@ class ProfileEdit(_Msg):
     profile: dict[str, Any]
 
 
+class ProfileAuto(_Msg):
+    """Adaptive profile selection: ``on``, ``off`` (keep the current profile) or ``pin``
+    (switch to ``profile`` and keep it; auto off)."""
+
+    kind: Literal["profile_auto"] = "profile_auto"
+    mode: Literal["on", "off", "pin"]
+    profile: Name | None = None
+
+    @model_validator(mode="after")
+    def _pin_names_a_profile(self) -> ProfileAuto:
+        if (self.mode == "pin") != (self.profile is not None):
+            raise ValueError("profile: 'pin' names a profile, 'on' and 'off' do not")
+        return self
+
+
 class MissionUpload(_Msg):
     """A mission document (the flight schema, as JSON); the agent validates it."""
 
@@ -273,6 +292,7 @@ class RecordingSwitch(_Msg):
 CommandBody = Annotated[
     ProfileSwitch
     | ProfileEdit
+    | ProfileAuto
     | MissionUpload
     | MissionStart
     | MissionPause
@@ -284,6 +304,7 @@ CommandBody = Annotated[
 COMMAND_KINDS: tuple[str, ...] = (
     "profile_switch",
     "profile_edit",
+    "profile_auto",
     "mission_upload",
     "mission_start",
     "mission_pause",

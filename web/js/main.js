@@ -141,6 +141,7 @@ function main(role) {
     obstacles: [(m) => { plots.onObstacles(m); sectors.update(m); map.onObstacles(m); }],
     timings: [(m) => plots.onTimings(m)],
     state: [(m) => { status.onState(m); rules.onState(m); state.profile = m.profile; profiles.setActive(m.profile);
+      profiles.setMode(m.profile_mode, m.profile_reason);
       $("onboard-rec").checked = m.recording; }],
     pose: [(m) => { map.onPose(m); status.onPose(m); }],
     scene: [(m) => map.onScene(m)],
