@@ -65,10 +65,10 @@ CONDITIONS: dict[str, Physics] = {
 @dataclass
 class HeldOutResult:
     """Per (condition, floor class): per-frame errors (rad/s) of each estimate, and the
-    quality sent with the gated estimate."""
+    quality sent with the gated and the learned estimates."""
 
     errors: dict[tuple[str, str], dict[str, list[float]]] = field(default_factory=dict)
-    quality: dict[tuple[str, str], list[int]] = field(default_factory=dict)
+    quality: dict[tuple[str, str], dict[str, list[int]]] = field(default_factory=dict)
 
     def median(self, condition: str, estimate: str, klass: str | None = None) -> float:
         """Median error; NaN (a declined estimate) counts as infinitely wrong."""
@@ -82,14 +82,21 @@ class HeldOutResult:
         e = np.concatenate([np.asarray(self.errors[k][estimate]) for k in keys])
         return float(np.mean(np.isnan(e)))
 
-    def by_quality(self, conditions: list[str]) -> tuple[float, float, int, int]:
-        """Median gated error of the updates sent at quality >= 200 and at 1..99 over
-        ``conditions``, and their counts (quality 0 is "invalid" to PX4, not sent as flow)."""
+    def sent(self, conditions: list[str], estimate: str = "gated"
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Errors (rad/s) and qualities of the updates of ``estimate`` sent over
+        ``conditions`` (quality 0 is "invalid" to PX4, not sent as flow)."""
         keys = [k for k in self.errors if k[0] in conditions]
-        e = np.concatenate([np.asarray(self.errors[k]["gated"]) for k in keys])
-        q = np.concatenate([np.asarray(self.quality[k]) for k in keys])
-        sent = np.isfinite(e) & (q > 0)
-        e, q = e[sent], q[sent]
+        e = np.concatenate([np.asarray(self.errors[k][estimate]) for k in keys])
+        q = np.concatenate([np.asarray(self.quality[k][estimate]) for k in keys])
+        ok = np.isfinite(e) & (q > 0)
+        return e[ok], q[ok]
+
+    def by_quality(self, conditions: list[str], estimate: str = "gated"
+                   ) -> tuple[float, float, int, int]:
+        """Median error of the updates sent at quality >= 200 and at 1..99 over
+        ``conditions``, and their counts."""
+        e, q = self.sent(conditions, estimate)
         hi, lo = e[q >= 200], e[q < 100]
         med = (float(np.median(hi)) if hi.size else math.nan,
                float(np.median(lo)) if lo.size else math.nan)
@@ -136,7 +143,7 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
         pipes = (DownwardPipeline(gated, model), DownwardPipeline(learned, model))
         ego, asm = EgoMotionEstimator(prof.down), CubeAssembler(prof.down)
         errs = out.errors.setdefault((cond, klass), {e: [] for e in ESTIMATES})
-        quality = out.quality.setdefault((cond, klass), [])
+        quality = out.quality.setdefault((cond, klass), {"gated": [], "learned": []})
         for k in range(frames + skip):
             t = k * period
             state = TrueState(t, (vx * t, vy * t, -h), (vx, vy, 0.0), 0.0, 0.0, 0.0, 0.0, True)
@@ -149,7 +156,8 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
             estimates = [(ups[0].vx, ups[0].vy), (ups[1].vx, ups[1].vy), (e.vx, e.vy)]
             for name, (ex, ey) in zip(ESTIMATES, estimates, strict=True):
                 errs[name].append(math.hypot(ex - vx, ey - vy) / h)
-            quality.append(ups[0].quality)
+            quality["gated"].append(ups[0].quality)
+            quality["learned"].append(ups[1].quality)
     return out
 
 
@@ -164,11 +172,30 @@ def format_report(res: HeldOutResult, conditions: list[str]) -> str:
         cells += [f"{res.median(c, 'gated', k):.3f}" for k in FLOORS]
         cells += [f"{res.median(c, 'learned', k):.3f}" for k in FLOORS]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    lines += ["\n| condition | gated quality, median | p10 | learned quality, median | p10 |",
+              "|---|---:|---:|---:|---:|"]
+    for c in conditions:
+        cells = []
+        for est in ("gated", "learned"):
+            q = res.sent([c], est)[1]
+            cells += [f"{np.median(q):.0f}", f"{np.percentile(q, 10):.0f}"] if q.size else ["-"] * 2
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
     held = [c for c in conditions if c != "nominal"] or conditions
-    hi, lo, n_hi, n_lo = res.by_quality(held)
-    lines.append(f"\nheld-out conditions pooled: gated error {hi:.3f} rad/s at quality >= 200 "
-                 f"({n_hi} updates), {lo:.3f} at 1-99 ({n_lo} updates)")
+    for est in ("gated", "learned"):
+        hi, lo, n_hi, n_lo = res.by_quality(held, est)
+        e, q = res.sent(held, est)
+        rho = spearman(q, e) if e.size > 2 else math.nan
+        lines.append(f"\nheld-out conditions pooled, {est}: error {hi:.3f} rad/s at quality >= "
+                     f"200 ({n_hi} updates), {lo:.3f} at 1-99 ({n_lo} updates); Spearman of "
+                     f"quality against error {rho:.2f}")
     return "\n".join(lines)
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation (average ranks for ties)."""
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(a, b).statistic)
 
 
 FORWARD_CONDITIONS: dict[str, tuple[str, float, float | None]] = {

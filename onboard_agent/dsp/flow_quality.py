@@ -154,7 +154,15 @@ def baseline_velocity(
 
 
 class QualityConfig(BaseModel):
-    """Parameters of :func:`flow_quality` (PX4 OPTICAL_FLOW_RAD quality, 0 = invalid)."""
+    """Parameters of the PX4 OPTICAL_FLOW_RAD quality (0 = invalid, 1..255 = fused).
+
+    PX4 reads the quality as a flow noise: EKF2 (``calcOptFlowMeasVar``) takes the standard
+    deviation of the flow (rad/s, per axis) as ``N_MIN w + N_MAX (1 - w)`` with
+    ``w = (quality - QMIN) / (255 - QMIN)`` clipped to 0..1, where N_MIN / N_MAX / QMIN are
+    EKF2_OF_N_MIN / EKF2_OF_N_MAX / EKF2_OF_QMIN (``px4_*`` here: keep them equal to what
+    ``batmobility px4 params`` writes). So each estimate predicts its own angular-flow noise
+    and sends the quality at which EKF2 assumes that noise (:func:`px4_quality`).
+    """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -165,10 +173,38 @@ class QualityConfig(BaseModel):
     agree_tol_m_s: float = Field(default=0.25, gt=0, description="absolute agreement tol")
     agree_tol_rel: float = Field(default=0.25, ge=0, description="relative agreement tol")
     disagree_floor: float = Field(
-        default=0.5, ge=0, le=1,
-        description="quality factor at total disagreement (the baseline is weak on smooth "
-        "ground, so disagreement lowers the quality but does not zero it)",
+        default=0.5, gt=0, le=1,
+        description="agreement factor at total disagreement (the baseline is weak on smooth "
+        "ground, so disagreement doubles the predicted noise but does not zero the quality)",
     )
+    ego_noise_scale: float = Field(
+        default=1.5, gt=0,
+        description="per-axis velocity error / the ego-motion's formal standard error "
+        "(1.33-1.57 over 0.4-2 m on training floors, docs/models.md)")
+    learned_noise_m_s: float = Field(
+        default=0.06, gt=0,
+        description="per-axis velocity error of the learned model at full signal and "
+        "agreement, m/s (0.047-0.074 over 0.4-2 m on training floors, docs/models.md)")
+    px4_noise_min_rad_s: float = Field(default=0.05, ge=0.05,
+                                       description="EKF2_OF_N_MIN (PX4 floors it at 0.05)")
+    px4_noise_max_rad_s: float = Field(default=0.5, gt=0.05, description="EKF2_OF_N_MAX")
+    px4_quality_min: int = Field(default=1, ge=1, le=254, description="EKF2_OF_QMIN")
+
+
+def px4_quality(noise_rad_s: float, altitude_m: float, config: QualityConfig | None = None
+                ) -> int:
+    """The quality at which EKF2 assumes a flow noise of ``noise_rad_s`` (per axis, rad/s):
+    255 at or below EKF2_OF_N_MIN, EKF2_OF_QMIN at or above EKF2_OF_N_MAX, linear between (the
+    inverse of PX4's ``calcOptFlowMeasVar``); 0 (invalid) outside the altitude limits or for a
+    noise that is not finite."""
+    cfg = config or QualityConfig()
+    if not (math.isfinite(altitude_m) and cfg.min_altitude_m <= altitude_m <= cfg.max_altitude_m):
+        return 0
+    if not math.isfinite(noise_rad_s):
+        return 0
+    lo, hi, qmin = cfg.px4_noise_min_rad_s, cfg.px4_noise_max_rad_s, cfg.px4_quality_min
+    w = min(max((hi - noise_rad_s) / (hi - lo), 0.0), 1.0)
+    return round(qmin + (255 - qmin) * w)
 
 
 def flow_quality(
@@ -177,32 +213,33 @@ def flow_quality(
     altitude_m: float,
     config: QualityConfig | None = None,
 ) -> int:
-    """Quality 0..255 of one flow estimate for PX4.
+    """Quality 0..255 of one learned flow estimate for PX4 (:func:`px4_quality`).
 
-    Product of three factors: altitude validity (0 outside ``[min, max]`` altitude or when
-    not finite), signal strength (heatmap band contrast ramped from ``contrast_low`` to
-    ``contrast_high``) and model/baseline agreement (1 when the velocity difference is well
-    inside ``agree_tol_m_s + agree_tol_rel * |v|``, falling smoothly to ``disagree_floor``).
+    Its predicted noise is ``learned_noise_m_s / (altitude x signal x agreement)`` (rad/s):
+    signal ramps the heatmap band contrast from ``contrast_low`` (0: quality 0) to
+    ``contrast_high`` (1); agreement with the physics baseline is 1 when the velocity
+    difference is well inside ``agree_tol_m_s + agree_tol_rel * |v|``, falling smoothly to
+    ``disagree_floor``.
     """
     cfg = config or QualityConfig()
     v = np.asarray(model_velocity, dtype=np.float64).reshape(2)
     if not (math.isfinite(altitude_m) and np.all(np.isfinite(v))):
         return 0
-    if not cfg.min_altitude_m <= altitude_m <= cfg.max_altitude_m:
-        return 0
     span = max(cfg.contrast_high - cfg.contrast_low, 1e-9)
     signal = min(max((float(baseline.contrast) - cfg.contrast_low) / span, 0.0), 1.0)
+    if signal <= 0.0 or altitude_m <= 0.0:
+        return 0
     diff = float(np.linalg.norm(v - np.asarray(baseline.velocity, dtype=np.float64)))
     tol = cfg.agree_tol_m_s + cfg.agree_tol_rel * float(np.linalg.norm(v))
     agree = cfg.disagree_floor + (1.0 - cfg.disagree_floor) * math.exp(-((diff / tol) ** 2))
-    return round(255.0 * signal * agree)
+    return px4_quality(cfg.learned_noise_m_s / (altitude_m * signal * agree), altitude_m, cfg)
 
 
-def ego_quality(confidence: float, altitude_m: float, config: QualityConfig | None = None) -> int:
+def ego_quality(sigma_m_s: float, altitude_m: float, config: QualityConfig | None = None) -> int:
     """Quality 1..255 of a valid Doppler ego-motion estimate (0 outside the altitude limits):
-    its own confidence (inliers and standard error, :mod:`onboard_agent.dsp.ego_motion`)."""
+    its predicted angular-flow noise ``ego_noise_scale x sigma / altitude`` (rad/s), from the
+    fit's own standard error ``sigma_m_s`` (:mod:`onboard_agent.dsp.ego_motion`)."""
     cfg = config or QualityConfig()
-    if not (math.isfinite(altitude_m) and cfg.min_altitude_m <= altitude_m <= cfg.max_altitude_m):
+    if not (math.isfinite(altitude_m) and altitude_m > 0.0 and math.isfinite(sigma_m_s)):
         return 0
-    c = confidence if math.isfinite(confidence) else 0.0
-    return max(1, round(255.0 * min(max(c, 0.0), 1.0)))
+    return px4_quality(cfg.ego_noise_scale * sigma_m_s / altitude_m, altitude_m, cfg)

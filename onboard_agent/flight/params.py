@@ -69,6 +69,8 @@ def recommended_params(
         Param("EKF2_OF_GYR_SRC", 0, i, "use the message's gyro fields (radar: 0.0)"),
         Param("EKF2_OF_N_MIN", 0.05, f, "flow noise at quality 255, rad/s (ego-motion: ~0.01 "
               "m/s per m of height)"),
+        Param("EKF2_OF_N_MAX", 0.5, f, "flow noise at quality EKF2_OF_QMIN, rad/s (the agent "
+              "sends the quality of its predicted noise between N_MIN and N_MAX)"),
         Param("EKF2_OF_DELAY", round(latency_ms), f, "radar pipeline + link latency, ms", True),
         Param("EKF2_RNG_DELAY", round(latency_ms), f, "same latency for the range", True),
         Param("EKF2_GPS_CTRL", 0, i, "no GNSS fusion"),

@@ -188,10 +188,10 @@ class DownwardPipeline:
         heatmap = hm.heatmap  # a fresh array per update (FlowProcessor allocates it)
         ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
         if ego is not None and ego.valid:  # the model runs only where the physics is not sure
-            vx, vy, source, confidence = ego.vx, ego.vy, "ego-motion", ego.confidence
+            vx, vy, source, sigma = ego.vx, ego.vy, "ego-motion", ego.sigma_m_s
         else:
             v = self.model.predict(heatmap)
-            vx, vy, source, confidence = float(v[0]), float(v[1]), "model", 0.0
+            vx, vy, source, sigma = float(v[0]), float(v[1]), "model", NAN
         stages["inference"] = time.perf_counter()
         if not (math.isfinite(vx) and math.isfinite(vy)):
             return _invalid_down(frame, "flow model output is not finite", altitude, stages)
@@ -200,7 +200,7 @@ class DownwardPipeline:
             q, reason = 0, f"altitude: {alt.reason}"
             fx = fy = NAN
         else:
-            q = (ego_quality(confidence, altitude, self.quality) if source == "ego-motion"
+            q = (ego_quality(sigma, altitude, self.quality) if source == "ego-motion"
                  else flow_quality((vx, vy), base, altitude, self.quality))
             reason = "" if q > 0 else "flow quality 0"
             fx, fy = vx / altitude, vy / altitude

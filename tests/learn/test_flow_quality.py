@@ -14,9 +14,12 @@ from onboard_agent.dsp.flow_quality import (
     HeatmapAxes,
     QualityConfig,
     baseline_velocity,
+    ego_quality,
     flow_quality,
+    px4_quality,
 )
 from onboard_agent.dsp.resize import area_weights
+from onboard_agent.flight.params import recommended_for_rate
 from onboard_agent.radar.profile import available_profiles, load_profile
 
 
@@ -102,18 +105,58 @@ def _est(v: tuple[float, float], contrast: float) -> BaselineEstimate:
                             np.zeros(2, np.float32))
 
 
+def _ekf2_flow_noise(quality: int) -> float:
+    """EKF2's flow noise for a quality (PX4 ``calcOptFlowMeasVar``, the recommended params)."""
+    p = {x.name: x.value for x in recommended_for_rate(40.0)}
+    n_min, n_max, qmin = max(p["EKF2_OF_N_MIN"], 0.05), p["EKF2_OF_N_MAX"], p["EKF2_OF_QMIN"]
+    w = min(max((quality - qmin) / (255 - qmin), 0.0), 1.0)
+    return n_min * w + n_max * (1 - w)
+
+
+@given(noise=st.floats(0.05, 0.5), alt=st.floats(0.15, 4.0))
+def test_quality_tells_ekf2_the_predicted_noise(noise: float, alt: float) -> None:
+    # the quality sent is the one at which PX4 assumes that noise, within one quality step
+    q = px4_quality(noise, alt)
+    assert 1 <= q <= 255
+    assert abs(_ekf2_flow_noise(q) - noise) <= 0.5 * (0.5 - 0.05) / 254 + 1e-9
+
+
+def test_quality_parameters_are_the_ones_px4_is_given() -> None:
+    p = {x.name: x.value for x in recommended_for_rate(40.0)}
+    cfg = QualityConfig()
+    assert (cfg.px4_noise_min_rad_s, cfg.px4_noise_max_rad_s, cfg.px4_quality_min) == (
+        p["EKF2_OF_N_MIN"], p["EKF2_OF_N_MAX"], p["EKF2_OF_QMIN"])
+
+
+def test_ego_quality_is_the_angular_noise_of_its_standard_error() -> None:
+    cfg = QualityConfig()
+    assert ego_quality(0.01, 1.0) == 255  # 0.015 rad/s: below what PX4 can be told
+    # the same velocity error is a larger angular error low over the floor
+    sigma = 0.02
+    qs = [ego_quality(sigma, h) for h in (2.0, 1.0, 0.6, 0.3, 0.2)]
+    assert qs == sorted(qs, reverse=True) and qs[0] == 255 and qs[-1] < 200
+    n = cfg.ego_noise_scale * sigma / 0.3
+    assert abs(_ekf2_flow_noise(qs[3]) - n) < 0.001
+    assert ego_quality(sigma, 0.1) == 0 and ego_quality(float("nan"), 1.0) == 0
+    assert ego_quality(1.0, 1.0) == 1  # valid but very noisy: fused at PX4's worst noise
+
+
 def test_quality_factors() -> None:
+    cfg = QualityConfig()
     good = _est((0.5, 0.0), 0.5)
-    assert flow_quality((0.5, 0.0), good, 1.0) == 255
+    full = px4_quality(cfg.learned_noise_m_s / 1.0, 1.0)
+    assert flow_quality((0.5, 0.0), good, 1.0) == full
+    assert flow_quality((0.5, 0.0), good, 0.5) == px4_quality(cfg.learned_noise_m_s / 0.5, 0.5)
     assert flow_quality((0.5, 0.0), good, 0.05) == 0  # below min altitude
     assert flow_quality((0.5, 0.0), good, 9.0) == 0  # above max altitude
     assert flow_quality((0.5, 0.0), good, float("nan")) == 0
     assert flow_quality((float("nan"), 0.0), good, 1.0) == 0
     assert flow_quality((0.5, 0.0), _est((0.5, 0.0), 0.01), 1.0) == 0  # no signal
-    half = QualityConfig().contrast_low + 0.5 * (0.30 - 0.05)
-    assert flow_quality((0.5, 0.0), _est((0.5, 0.0), half), 1.0) in (127, 128)
+    half = cfg.contrast_low + 0.5 * (cfg.contrast_high - cfg.contrast_low)
+    assert flow_quality((0.5, 0.0), _est((0.5, 0.0), half), 1.0) == px4_quality(
+        cfg.learned_noise_m_s / 0.5, 1.0)  # half the signal: twice the noise
     far = flow_quality((0.5, 0.0), _est((-1.5, 1.0), 0.5), 1.0)
-    assert far == round(255 * QualityConfig().disagree_floor)
+    assert far == px4_quality(cfg.learned_noise_m_s / cfg.disagree_floor, 1.0)
 
 
 @settings(max_examples=60, deadline=None)
