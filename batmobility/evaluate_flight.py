@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from batmobility.demo import Demo, arena_walls, start_demo
+from onboard_agent.jobs import JobRunner, PoolRunner
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
 EXPLAIN_CLEARANCE_M = 0.2
@@ -194,20 +195,58 @@ def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None
     return result
 
 
+FLIGHT_CPUS = 2.0
+"""CPUs one flight job asks for: a real-time flight is the whole stack (simulated world and
+radars, agent, PX4 stand-in); two on this two-core machine, so flights here run one at a
+time as they always did, and a cluster runs one per two-CPU slot."""
+
+
+def flight_job(kind: str, arg: Any, hold_s: float, mission_s: float,
+               models_dir: Path | None) -> MissionResult | SwitchResult | LoiterResult:
+    """One flight of the evaluation: ``mission`` (``arg`` = seed), ``switch`` or ``loiter``
+    (``arg`` = profile)."""
+    if kind == "mission":
+        return explore_mission(int(arg), mission_s, models_dir)
+    if kind == "switch":
+        return profile_switch(models_dir=models_dir)
+    return loiter(str(arg), hold_s, models_dir)
+
+
 def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float = 20.0,
                     mission_s: float = 30.0, models_dir: Path | None = None,
-                    progress: Callable[[str], None] = print) -> FlightEvaluation:
+                    progress: Callable[[str], None] = print, runner: JobRunner | None = None,
+                    cpus: float = FLIGHT_CPUS) -> FlightEvaluation:
+    """Every flight one job on ``runner`` (default: one local process, one flight after
+    another); the report is rewritten as flights finish, in job order (missions by seed,
+    the switch, loiters by rate)."""
+    models_dir = models_dir.resolve() if models_dir is not None else None
+    jobs: list[tuple[Any, ...]] = [("mission", seed, hold_s, mission_s, models_dir)
+                                   for seed in range(missions)]
+    jobs.append(("switch", "40hz->50hz", hold_s, mission_s, models_dir))
+    jobs += [("loiter", p, hold_s, mission_s, models_dir) for p in profiles]
+    done: dict[int, Any] = {}
+
+    def report(i: int, result: Any) -> None:
+        done[i] = result
+        progress(f"{jobs[i][0]} {jobs[i][1]} done")
+        write_report(_evaluation(done), out)
+
+    stats = (runner or PoolRunner(1)).run("flight", flight_job, jobs, report, cpus=cpus)
+    for line in stats.summary():
+        progress(line)
+    return _evaluation(done)
+
+
+def _evaluation(done: dict[int, Any]) -> FlightEvaluation:
     ev = FlightEvaluation()
-    for seed in range(missions):
-        progress(f"arena mission seed {seed}")
-        ev.missions.append(explore_mission(seed, mission_s, models_dir))
-        write_report(ev, out)
-    progress("profile switch 40hz -> 50hz in hover")
-    ev.switch = profile_switch(models_dir=models_dir)
-    for p in profiles:
-        progress(f"loiter {p} ({hold_s:g} s hold)")
-        ev.loiter.append(loiter(p, hold_s, models_dir))
-        write_report(ev, out)
+    for i in sorted(done):
+        r = done[i]
+        if isinstance(r, MissionResult):
+            ev.missions.append(r)
+        elif isinstance(r, SwitchResult):
+            ev.switch = r
+        else:
+            ev.loiter.append(r)
     return ev
 
 

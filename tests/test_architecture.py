@@ -8,7 +8,8 @@ three packages (lazy ones inside functions included) is parsed with ``ast`` and 
   :data:`AGENT_LAYERS` allows it, so no package imports one above it; inside
   ``onboard_agent.sim`` its parts (radar, px4, datasets) import each other only as
   :data:`SIM_LAYERS` allows;
-- ``torch`` only in ``onboard_agent.learn``;
+- ``torch`` only in ``onboard_agent.learn``; ``ray`` only in ``batmobility.scale`` (and
+  :func:`test_the_agent_imports_no_ray` checks that importing the agent loads no Ray);
 - no ``importlib`` in the agent or the station (a module loaded by name is an edge this
   check cannot see);
 - no cycle between units (``onboard_agent.<x>``, ``groundstation[.<x>]``,
@@ -32,6 +33,7 @@ AGENT_BASE = frozenset({
     "onboard_agent", "onboard_agent.errors", "onboard_agent.names", "onboard_agent.paths",
     "onboard_agent.tomlio", "onboard_agent.inputs", "onboard_agent.sectors",
     "onboard_agent.protocol", "onboard_agent.heatmap_frame", "onboard_agent.background",
+    "onboard_agent.jobs",
 })
 _B = AGENT_BASE
 AGENT_LAYERS: dict[str, frozenset[str]] = {
@@ -65,6 +67,7 @@ STATION_MAY_IMPORT = frozenset({
 
 TORCH_ALLOWED = ("onboard_agent.learn",)
 TORCH_EXCEPTIONS = frozenset({"batmobility.cli.train"})  # only asks whether torch is installed
+RAY_ALLOWED = ("batmobility.scale",)
 
 
 def _module_name(path: Path, root: Path) -> str:
@@ -122,6 +125,8 @@ def violations(root: Path = ROOT) -> list[str]:
             if ttop == "torch" and not mod.startswith(TORCH_ALLOWED) \
                     and mod not in TORCH_EXCEPTIONS:
                 bad.append(f"{mod} imports torch (only onboard_agent.learn may)")
+            if ttop == "ray" and not mod.startswith(RAY_ALLOWED):
+                bad.append(f"{mod} imports ray (only batmobility.scale may)")
             if ttop == "importlib" and top != "batmobility":
                 bad.append(f"{mod} imports importlib (modules loaded by name hide edges)")
             if ttop not in PACKAGES:
@@ -190,7 +195,8 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
         "onboard_agent/dsp/__init__.py": "from onboard_agent.runtime import agent\n",
         "onboard_agent/runtime/__init__.py": "",
         "onboard_agent/runtime/agent.py": "def f():\n    from onboard_agent.dsp import x\n",
-        "onboard_agent/dsp/x.py": "import groundstation.app\nimport torch\nimport importlib\n",
+        "onboard_agent/dsp/x.py": "import groundstation.app\nimport torch\nimport importlib\n"
+                                  "import ray\n",
         "groundstation/__init__.py": "",
         "groundstation/app.py": "from onboard_agent.runtime.agent import f\n"
                                 "from batmobility import cli\n",
@@ -209,6 +215,7 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
     for want in ("onboard_agent.dsp.x imports groundstation.app",
                  "onboard_agent.dsp.x imports torch",
                  "onboard_agent.dsp.x imports importlib",
+                 "onboard_agent.dsp.x imports ray",
                  "groundstation.app imports onboard_agent.runtime.agent",
                  "groundstation.app imports batmobility.cli",
                  "onboard_agent.dsp imports onboard_agent.runtime.agent",
@@ -218,6 +225,32 @@ def test_the_checker_sees_forbidden_edges_and_cycles(tmp_path: Path) -> None:
     assert len(cycle) == 1 and "onboard_agent.dsp -> " in cycle[0] \
         and "onboard_agent.runtime" in cycle[0], found
     assert cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+AGENT_ENTRY_MODULES = (
+    "onboard_agent.runtime.agent", "onboard_agent.runtime.pipeline", "onboard_agent.flight",
+    "onboard_agent.inference", "onboard_agent.jobs", "onboard_agent.sim.datasets.dataset",
+    "onboard_agent.sim.datasets.visibility", "onboard_agent.learn.sweep",
+)
+"""Imported together in a fresh interpreter by :func:`test_the_agent_imports_no_ray`: the
+flight path, and the agent's modules whose jobs run on Ray from ``batmobility``."""
+
+
+def test_the_agent_imports_no_ray() -> None:
+    """Ray is installed here (the dev extra includes ``scale``), so this would see an import
+    of it anywhere below the agent's modules, third-party ones included."""
+    import subprocess
+
+    code = ("import importlib, sys\n"
+            f"for m in {AGENT_ENTRY_MODULES!r}:\n    importlib.import_module(m)\n"
+            "print(sorted(n for n in sys.modules if n == 'ray' or n.startswith('ray.')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]", out.stdout
+    probe = subprocess.run([sys.executable, "-c", "import batmobility.scale.ray_runner, sys; "
+                            "print('ray' in sys.modules)"], capture_output=True, text=True,
+                           check=True, cwd=ROOT)
+    assert probe.stdout.strip() == "True"  # the probe sees a module that does import it
 
 
 if __name__ == "__main__":

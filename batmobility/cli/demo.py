@@ -11,6 +11,12 @@ from typing import Annotated
 
 import typer
 
+from batmobility.cli.scale_options import (
+    MAX_RETRIES_DEFAULT,
+    MaxRetriesOpt,
+    RayAddressOpt,
+    WorkersOpt,
+)
 from onboard_agent.errors import UserError
 from onboard_agent.flight.arming import arming_hints, readiness_hints
 
@@ -143,14 +149,23 @@ def evaluate_flight_command(
     hold: Annotated[float, typer.Option(min=5, max=300, help="loiter hold, s")] = 20.0,
     mission_seconds: Annotated[float, typer.Option(min=5, max=600, help="explore, s")] = 30.0,
     models: Annotated[Path | None, typer.Option(help="folder with the ONNX models")] = None,
+    cpus: Annotated[float, typer.Option(min=0.5, max=64, help="CPUs one flight asks for")]
+    = 2.0,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
     """Closed-loop flight evaluation in the simulated arena, in real time: loiter per profile,
     deviation vs update rate, seeded explore missions with avoidance, a profile switch in
-    hover. Writes a markdown report with plots."""
+    hover. Writes a markdown report with plots. Every flight is one job (a Ray task asking
+    for --cpus CPUs: one at a time on this machine, one per slot on a cluster)."""
     from batmobility.evaluate_flight import evaluate_flight
+    from batmobility.scale import open_runner
 
     profiles = profile or ["15hz", "30hz", "40hz", "50hz"]
-    evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo)
+    with open_runner(ray_address, workers, max_retries) as runner:
+        evaluate_flight(out, profiles, missions, hold, mission_seconds, models,
+                        progress=typer.echo, runner=runner, cpus=cpus)
     typer.echo(f"report: {out / 'report.md'}")
 
 

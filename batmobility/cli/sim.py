@@ -7,6 +7,12 @@ from typing import Annotated
 
 import typer
 
+from batmobility.cli.scale_options import (
+    MAX_RETRIES_DEFAULT,
+    MaxRetriesOpt,
+    RayAddressOpt,
+    WorkersOpt,
+)
 from onboard_agent.errors import UserError
 from onboard_agent.radar.profile import load_profile
 
@@ -73,9 +79,15 @@ def make(
     collision_frames: Annotated[int, typer.Option(min=1, max=200000,
                                                   help="train+val frames")] = 2000,
     collision_test_frames: Annotated[int, typer.Option(min=1, max=200000)] = 500,
-    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
-    """Write <root>/flow_<profile>/ and/or <root>/collision_<profile>/ (resumable)."""
+    """Write <root>/flow_<profile>/ and/or <root>/collision_<profile>/ (resumable: a rerun
+    keeps the finished shards). Jobs run as Ray tasks (locally, or on --ray-address; --root
+    must then be a path every node sees only if other commands read it there: the shards are
+    written by this process)."""
+    from batmobility.scale import open_runner
     from onboard_agent.sim.datasets.dataset import DatasetSizes, make_collision, make_flow
 
     if kind not in ("flow", "collision", "both"):
@@ -83,10 +95,11 @@ def make(
     prof = load_profile(profile)
     sizes = DatasetSizes(flow_train, flow_val, flow_test, collision_frames,
                          collision_test_frames)
-    if kind in ("flow", "both"):
-        make_flow(root, prof, seed, sizes, workers)
-    if kind in ("collision", "both"):
-        make_collision(root, prof, seed, sizes, workers)
+    with open_runner(ray_address, workers, max_retries) as runner:
+        if kind in ("flow", "both"):
+            make_flow(root, prof, seed, sizes, runner=runner)
+        if kind in ("collision", "both"):
+            make_collision(root, prof, seed, sizes, runner=runner)
 
 
 @dataset_app.command("merge")

@@ -11,6 +11,12 @@ from typing import Annotated, Any
 
 import typer
 
+from batmobility.cli.scale_options import (
+    MAX_RETRIES_DEFAULT,
+    MaxRetriesOpt,
+    RayAddressOpt,
+    WorkersOpt,
+)
 from onboard_agent.errors import UserError
 from onboard_agent.learn.data import DEFAULT_ROOT, collision_dir, flow_dir
 from onboard_agent.paths import (
@@ -30,6 +36,9 @@ ProfileOpt = Annotated[
 DataOpt = Annotated[Path, typer.Option("--data", help="dataset root (flow_<p>/, collision_<p>/)")]
 CollisionDataOpt = Annotated[
     str, typer.Option(help="profile whose collision_<p>/ dataset trains / scores the model")
+]
+DeviceOpt = Annotated[
+    str, typer.Option(help="auto (CUDA when torch sees a GPU, else CPU) | cpu | cuda")
 ]
 
 
@@ -101,13 +110,21 @@ def train_command(
     weight_decay: Annotated[float, typer.Option(help="AdamW decoupled weight decay (0: Adam)")]
     = 0.0,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
-    threads: Annotated[int, typer.Option(help="torch threads")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads per model (CPUs per task)")] = 1,
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per model, s")] = 420.0,
     ship: Annotated[bool, typer.Option("--ship", help="copy to --models + write model card")]
     = False,
     models: Annotated[Path, typer.Option(help="where --ship puts models")] = MODELS,
+    device: DeviceOpt = "auto",
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
-    """Train flow models (one per profile) and the collision model with the paper's recipe."""
+    """Train flow models (one per profile) and the collision model with the paper's recipe.
+
+    Each model is one job (a Ray task with --threads CPUs, and a GPU with --device auto when
+    the cluster has one); several train at once (--workers). On a cluster --data and --runs
+    must be paths every node sees."""
     names = available_profiles() if all_ else list(profile or [])
     for n in names:
         load_profile(n)  # unknown profile -> clear error before any work
@@ -130,7 +147,9 @@ def train_command(
                         f"generate it with `batmobility dataset make --profile "
                         f"{collision_data}`")
     _need_torch()
+    from batmobility.scale import open_runner
     from onboard_agent.inference import collision_model, flow_model
+    from onboard_agent.jobs import collect
     from onboard_agent.learn.data import load_collision_split, load_flow_split
     from onboard_agent.learn.evaluate import (
         collision_table_md,
@@ -142,19 +161,27 @@ def train_command(
     from onboard_agent.learn.ship import ship as ship_run
     from onboard_agent.learn.train import TrainConfig, train
 
+    # absolute paths: a worker's working folder need not be the driver's
     common: dict[str, Any] = {
-        "data_root": data, "runs_root": runs, "batch_size": batch_size, "lr": lr,
-        "seed": seed, "threads": threads, "time_budget_s": time_budget, "lr_plateau": lr_plateau,
-        "weight_decay": weight_decay,
+        "data_root": data.resolve(), "runs_root": runs.resolve(), "batch_size": batch_size,
+        "lr": lr, "seed": seed, "threads": threads, "time_budget_s": time_budget,
+        "lr_plateau": lr_plateau, "weight_decay": weight_decay, "device": device, "progress": False,
     }
-    for n in names:
-        kw = dict(common, task="flow", profile=n, arch=load_profile(n).model, loss=loss,
-                  augment=augment)
-        if epochs is not None:
-            kw["epochs"] = epochs
-        if patience is not None:
-            kw["patience"] = patience
-        res = train(TrainConfig(**kw))
+    if epochs is not None:
+        common["epochs"] = epochs
+    if patience is not None:
+        common["patience"] = patience
+    cfgs = [TrainConfig(**{**common, "task": "flow", "profile": n,
+                           "arch": load_profile(n).model, "loss": loss, "augment": augment})
+            for n in names]
+    if do_collision:
+        cfgs.append(TrainConfig.collision_defaults(collision_data, augment=augment,
+                                                   mirror=mirror, **common))
+    with open_runner(ray_address, workers, max_retries) as runner:
+        gpus = 1.0 if device != "cpu" and runner.gpus >= 1 else 0.0
+        results = collect(runner, "train", train, [(c,) for c in cfgs], cpus=threads,
+                          gpus=gpus)
+    for n, res in zip(names, results, strict=False):
         print(f"{flow_model_name(n)}: best epoch {res.best_epoch}, val flow RMSE "
               f"{res.val_metric:.4f} rad/s, test "
               + ", ".join(f"{k} {v:.4f}" for k, v in res.test_metrics.items())
@@ -166,14 +193,7 @@ def train_command(
             dst = ship_run(res.run_dir, flow_model_name(n), params, models, flow_table_md(ev))
             print(f"  shipped {dst}")
     if do_collision:
-        ckw = dict(common)
-        if epochs is not None:
-            ckw["epochs"] = epochs
-        if patience is not None:
-            ckw["patience"] = patience
-        cfg = TrainConfig.collision_defaults(collision_data, augment=augment, mirror=mirror,
-                                              **ckw)
-        res = train(cfg)
+        cfg, res = cfgs[-1], results[-1]
         print(f"collision: best epoch {res.best_epoch}, val accuracy {res.val_metric:.4f}, "
               f"test accuracy {res.test_metrics.get('accuracy', float('nan')):.4f} "
               f"-> {res.run_dir}")
@@ -238,14 +258,23 @@ def sweep_command(
     time_budget: Annotated[float, typer.Option(help="wall-clock cap per run, s")] = 300.0,
     lr: Annotated[float, typer.Option(help="Adam learning rate (paper: 1e-4)")] = 1e-4,
     seed: Annotated[int, typer.Option(help="torch / shuffling seed")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads per run (CPUs per task)")] = 1,
+    device: DeviceOpt = "auto",
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
-    """The paper's Table 2 grid: preprocessing variants of 15hz x (ResNet18, Mini)."""
+    """The paper's Table 2 grid: preprocessing variants of 15hz x (ResNet18, Mini), one job
+    (Ray task) per grid cell."""
     _need_torch()
+    from batmobility.scale import open_runner
     from onboard_agent.learn.sweep import run_sweep, write_variants
 
     tomls = write_variants(data)
-    md, missing = run_sweep(data, out, {"epochs": epochs, "time_budget_s": time_budget,
-                                        "lr": lr, "seed": seed})
+    with open_runner(ray_address, workers, max_retries) as runner:
+        overrides = {"epochs": epochs, "time_budget_s": time_budget, "lr": lr, "seed": seed,
+                     "threads": threads, "device": device}
+        md, missing = run_sweep(data.resolve(), out.resolve(), overrides, runner=runner)
     for name in missing:
         toml = next(p for p in tomls if p.stem == name)
         print(f"no dataset for {name}: make it with `batmobility dataset make --profile {toml}`")
@@ -259,7 +288,9 @@ def evaluate_visibility_command(
                                       "frames)")] = 1200,
     seed: Annotated[int, typer.Option(min=0, help="generator seed of the scenes")] = 77,
     models: Annotated[Path, typer.Option(help="folder with collision.onnx")] = MODELS,
-    workers: Annotated[int, typer.Option(min=1, max=64, help="worker processes")] = 2,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
     """Detection rate of the collision model against each obstacle's own SNR in its sector.
 
@@ -270,13 +301,15 @@ def evaluate_visibility_command(
     """
     import numpy as np
 
+    from batmobility.scale import open_runner
     from onboard_agent.inference import collision_model
     from onboard_agent.learn.evaluate import collision_probabilities
     from onboard_agent.sim.datasets.visibility import VisibilityTable, measure_visibility
 
     profile = COLLISION_DATA_PROFILE
     model = collision_model(collision_model_file(models))
-    arrays = measure_visibility(profile, seed, jobs, workers)
+    with open_runner(ray_address, workers, max_retries) as runner:
+        arrays = measure_visibility(profile, seed, jobs, runner=runner, progress=typer.echo)
     if arrays["crops"].shape[0] == 0:
         raise UserError(f"evaluate visibility: no obstacle crop in {jobs} jobs; use more")
     prob = collision_probabilities(model, arrays["crops"])

@@ -18,6 +18,7 @@ from typing import Any
 
 import tomli_w
 
+from onboard_agent.jobs import JobRunner, PoolRunner, collect
 from onboard_agent.learn.data import flow_dir
 from onboard_agent.radar.profile import load_profile, profile_from_dict
 
@@ -76,36 +77,47 @@ def write_variants(root: Path, rows: tuple[GridRow, ...] = TABLE2) -> list[Path]
     return paths
 
 
+def sweep_cell(cfg: Any) -> float:
+    """Train one grid cell (a ``TrainConfig``); its validation flow RMSE (rad/s)."""
+    from onboard_agent.learn.train import train
+
+    res = train(cfg)
+    return float(json.loads((res.run_dir / "metrics.json").read_text())["val"]
+                 ["flow_rmse_rad_s"])
+
+
 def run_sweep(root: Path, out: Path, overrides: dict[str, Any],
-              rows: tuple[GridRow, ...] = TABLE2) -> tuple[Path, list[str]]:
-    """Train every (row, architecture) with data; write ``out/sweep.md`` and ``.json``.
+              rows: tuple[GridRow, ...] = TABLE2, runner: JobRunner | None = None
+              ) -> tuple[Path, list[str]]:
+    """Train every (row, architecture) with data, one job per cell on ``runner`` (default:
+    one local process, one cell after another); write ``out/sweep.md`` and ``.json``.
 
     Returns the markdown path and the variants that still need a dataset.
     """
-    from onboard_agent.learn.train import TrainConfig, train
+    from onboard_agent.learn.train import TrainConfig
 
     out.mkdir(parents=True, exist_ok=True)
-    missing: list[str] = []
+    missing = [row.name for row in rows if not flow_dir(root, row.name).exists()]
+    cells: list[tuple[str, str]] = [(row.name, arch) for row in rows
+                                    if row.name not in missing for arch in SWEEP_ARCHS]
+    cfgs = [(TrainConfig(**{"progress": False, **overrides, "task": "flow", "profile": name,
+                            "arch": arch, "data_root": root, "runs_root": out / "runs"}),)
+            for name, arch in cells]
+    threads = int(overrides.get("threads", 1))
+    run = runner or PoolRunner(1)
+    gpus = 1.0 if overrides.get("device", "cpu") != "cpu" and run.gpus >= 1 else 0.0
+    rmse = collect(run, "sweep", sweep_cell, cfgs, cpus=threads, gpus=gpus)
     results: dict[str, dict[str, float]] = {}
-    for row in rows:
-        if not flow_dir(root, row.name).exists():
-            missing.append(row.name)
-            continue
-        results[row.name] = {}
-        for arch in SWEEP_ARCHS:
-            cfg = TrainConfig(task="flow", profile=row.name, arch=arch, data_root=root,
-                              runs_root=out / "runs", **overrides)
-            res = train(cfg)
-            results[row.name][arch] = float(json.loads(
-                (res.run_dir / "metrics.json").read_text())["val"]["flow_rmse_rad_s"])
+    for (name, arch), value in zip(cells, rmse, strict=True):
+        results.setdefault(name, {})[arch] = value
     lines = ["# Flow ablation (paper Table 2), validation flow RMSE (rad/s)", "",
              "| T_int | theta_res | theta_max | K | M, N | ResNet18 | Mini | paper ResNet18 "
              "| paper Mini |", "|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         got = results.get(row.name, {})
-        cells = [f"{got[a]:.3f}" if a in got else "no data" for a in SWEEP_ARCHS]
+        shown = [f"{got[a]:.3f}" if a in got else "no data" for a in SWEEP_ARCHS]
         lines.append(f"| {row.t_int_ms:g} ms | {row.theta_res_deg:g} | {row.theta_max_deg:g} "
-                     f"| {row.k} | {row.m}, {row.n} | {cells[0]} | {cells[1]} "
+                     f"| {row.k} | {row.m}, {row.n} | {shown[0]} | {shown[1]} "
                      f"| {row.paper[0]:.3f} | {row.paper[1]:.3f} |")
     md = out / "sweep.md"
     md.write_text("\n".join(lines) + "\n")

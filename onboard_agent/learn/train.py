@@ -106,6 +106,10 @@ class TrainConfig(BaseModel):
         "slower on a shared 2-core machine)",
     )
     time_budget_s: float = Field(default=420.0, gt=0, description="wall-clock cap per run")
+    device: Literal["cpu", "cuda", "auto"] = Field(
+        default="cpu", description="auto: CUDA when torch sees a GPU, else the CPU (same "
+        "seeds either way; the numbers agree to float rounding, not bit for bit)",
+    )
     progress: bool = True
 
     @model_validator(mode="after")
@@ -173,7 +177,7 @@ class _Flow:
 
     def augment(self, batch: tuple[torch.Tensor, ...], gen: torch.Generator) -> None:
         x, vel, _, flow = batch
-        flip = torch.rand((x.shape[0], 2), generator=gen) < 0.5
+        flip = (torch.rand((x.shape[0], 2), generator=gen) < 0.5).to(x.device)
         for c in range(2):
             idx = flip[:, c]
             if idx.any():
@@ -223,7 +227,7 @@ class _Collision:
         # the crop pixels by that over the crop window; clipped to [0, 1] as the DSP clips.
         x = batch[0]
         lo, hi = COLLISION_GAIN_DB
-        g = lo + (hi - lo) * torch.rand((x.shape[0], 1, 1, 1), generator=gen)
+        g = (lo + (hi - lo) * torch.rand((x.shape[0], 1, 1, 1), generator=gen)).to(x.device)
         x.add_(g * (math.log(10.0) / 10.0) / (CROP_LOG_RANGE[1] - CROP_LOG_RANGE[0]))
         x.clamp_(0.0, 1.0)
 
@@ -232,7 +236,7 @@ class _Collision:
         # map mirrored in angle; the crops are padded on their outer side (see
         # CaponProcessor.model_input), so a mirrored left crop has the right crop's layout.
         x = batch[0]
-        flip = torch.rand(x.shape[0], generator=gen) < 0.5
+        flip = (torch.rand(x.shape[0], generator=gen) < 0.5).to(x.device)
         x[flip] = x[flip].flip(dims=(3,))
 
     def metrics(self, out: torch.Tensor, batch: tuple[torch.Tensor, ...]) -> dict[str, float]:
@@ -306,14 +310,25 @@ def new_run_dir(root: Path, name: str) -> Path:
     raise UserError(f"{root}: 999 runs named {base} already")
 
 
+def resolve_device(device: str) -> str:
+    """``cpu`` or ``cuda`` for a :attr:`TrainConfig.device` (``auto``: CUDA when torch sees a
+    GPU); ``cuda`` without one is a :class:`UserError`."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device cuda: torch sees no CUDA GPU here (use --device auto or cpu)")
+    return device
+
+
 def train(cfg: TrainConfig) -> TrainResult:
     """Run one training job (see module doc); returns the run folder and metrics."""
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
+    device = torch.device(resolve_device(cfg.device))
     task: _Flow | _Collision = _Flow(cfg) if cfg.task == "flow" else _Collision(cfg)
-    model = task.model()
-    train_t, val_t, test_t = (task.tensors(s) for s in SPLITS)
+    model = task.model().to(device)
+    train_t, val_t, test_t = (tuple(t.to(device) for t in task.tensors(s)) for s in SPLITS)
     n = train_t[0].shape[0]
     if n == 0 or val_t[0].shape[0] == 0:
         raise UserError(f"{cfg.data_root}: {cfg.name} train and val splits must not be empty")
@@ -328,7 +343,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         )
     gen = torch.Generator().manual_seed(cfg.seed)
     # A fixed random subset for the BatchNorm statistics: evaluations differ only by weights.
-    bn_inputs = train_t[0][torch.randperm(n, generator=gen)[:BN_SAMPLES]]
+    bn_inputs = train_t[0][torch.randperm(n, generator=gen)[:BN_SAMPLES].to(device)]
     drop_last = n > cfg.batch_size  # BatchNorm needs > 1 sample per batch
     metric_key = "flow_rmse_rad_s" if cfg.task == "flow" else "accuracy"
     history: list[dict[str, float]] = []
@@ -340,7 +355,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     bar = tqdm(range(1, cfg.epochs + 1), desc=cfg.name, unit="epoch", disable=not cfg.progress)
     for epoch in bar:
         model.train()
-        order = torch.randperm(n, generator=gen)
+        order = torch.randperm(n, generator=gen).to(device)
         total, count = 0.0, 0
         for i in range(0, n, cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
@@ -383,6 +398,8 @@ def train(cfg: TrainConfig) -> TrainResult:
     model.eval()
     val_best = task.metrics(_predict(model, val_t[0]), val_t)
     test = task.metrics(_predict(model, test_t[0]), test_t) if test_t[0].shape[0] else {}
+    model.to("cpu")
+    best_state = {k: v.cpu() for k, v in best_state.items()}
     torch.save(best_state, run_dir / "model.pt")
     onnx_path = export_onnx(
         model, cfg.task, task.input_shape, run_dir / "model.onnx",
@@ -392,7 +409,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     _plot_curves(history, metric_key, run_dir / "curves.png")
     metrics = {
         "name": cfg.name, "best_epoch": best_epoch, "epochs_run": len(history),
-        "stopped": stopped, "train_seconds": time.monotonic() - start,
+        "stopped": stopped, "train_seconds": time.monotonic() - start, "device": str(device),
         "counts": {s: int(t[0].shape[0]) for s, t in zip(SPLITS, (train_t, val_t, test_t),
                                                          strict=True)},
         "val": val_best, "test": test, "data_meta": task.meta, "history": history,

@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from batmobility.cli import app
 from onboard_agent.errors import UserError
+from onboard_agent.jobs import PoolRunner
 from onboard_agent.learn.data import load_collision_split, load_flow_split
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.datasets import dataset
@@ -108,12 +109,20 @@ def test_merge_joins_two_seeds_split_by_split(tmp_path: Path) -> None:
 def test_resume_skips_finished_jobs(tmp_path: Path) -> None:
     jobs = [("flow", "40hz", 0, "train", 0), ("flow", "40hz", 0, "train", 1)]
     parts = tmp_path / "parts"
-    dataset._run_jobs(jobs[:1], parts, 1, "t")
+    runner = PoolRunner(1, show=False)
+    dataset._run_jobs(jobs[:1], parts, runner, "t", lambda _: None)
     first = parts / "flow_train_000000.npz"
     stamp = first.stat().st_mtime_ns
-    dataset._run_jobs(jobs, parts, 1, "t")
+    lines: list[str] = []
+    dataset._run_jobs(jobs, parts, runner, "t", lines.append)
     assert first.stat().st_mtime_ns == stamp  # kept, not recomputed
     assert (parts / "flow_train_000001.npz").exists()
+    assert lines[0].startswith("t: 1 jobs done (1 already on disk), 0 failed, 0 retried")
+    assert sorted(dataset.read_manifest(parts)) == ["flow_train_000000.npz",
+                                                    "flow_train_000001.npz"]
+    other = [("flow", "40hz", 5, "train", 0)]  # another seed must not mix with these shards
+    with pytest.raises(UserError, match=r"flow_train_000000\.npz was made for job"):
+        dataset._run_jobs(other, parts, runner, "t", lines.append)
 
 
 def test_cli_sim_writes_a_replayable_capture(tmp_path: Path) -> None:

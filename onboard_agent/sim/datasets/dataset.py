@@ -27,30 +27,32 @@ seeds (or sizes) split by split into a new root, so a dataset can grow without r
 what exists; its meta.json lists the sources' meta under ``merged_from``.
 
 Determinism: job ``j`` of split ``s`` uses ``default_rng([seed, s, j])`` whichever worker runs
-it; jobs always run in spawned single-threaded-BLAS workers, so the bytes do not depend on
-the number of workers. Resumable: each job's arrays are saved under ``<dir>/.parts/`` and
-skipped when present.
+it, in a worker with single-threaded BLAS, and the splits are joined in job order, so the
+bytes depend neither on the number of workers nor on where they run (a local pool or Ray,
+:mod:`onboard_agent.jobs`). Resumable: each job's arrays come back to the driver (through
+Ray's object store on Ray), which saves them as a shard under ``<dir>/.parts/`` and appends a
+line to ``.parts/manifest.jsonl``; a rerun skips the shards listed there, and a job that
+fails is retried.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import shutil
+import zipfile
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from onboard_agent.dsp.capon import CROP_LOG_RANGE, CaponProcessor, collision_input_shape
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.errors import UserError
+from onboard_agent.jobs import JobRunner, PoolRunner
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.sim.radar import motion
@@ -68,8 +70,13 @@ FLOW_SPLITS: dict[str, tuple[str, ...]] = {
 }
 SPLIT_IDS = {"train": 0, "val": 1, "test": 2}
 SAMPLES_PER_JOB = 8
-SINGLE_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 FRAMES_PER_COLLISION_JOB = 4
+MANIFEST = "manifest.jsonl"
+"""The shards finished so far, one JSON line each, under ``<dataset>/.parts/``."""
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+"""The timestamp of every member of the .npz files written (the zip format's earliest)."""
+JobSpec = tuple[str, str, int, str, int]
+"""A dataset job: (kind, profile, seed, split, index)."""
 
 
 @dataclass(frozen=True)
@@ -194,55 +201,67 @@ def collision_job(profile_name: str, seed: int, split: str, job: int
     }
 
 
-def _run_job(args: tuple[str, str, int, str, int]) -> str:
-    kind, profile_name, seed, split, job = args
-    part = Path(os.environ["BATMOBILITY_PARTS"]) / f"{kind}_{split}_{job:06d}.npz"
-    if part.exists():
-        return str(part)
+def run_job(kind: str, profile_name: str, seed: int, split: str, job: int
+            ) -> dict[str, np.ndarray]:
+    """One dataset job's arrays: :func:`flow_job` or :func:`collision_job`."""
     fn = flow_job if kind == "flow" else collision_job
-    arrays = fn(profile_name, seed, split, job)
-    tmp = part.with_name(part.name + ".tmp.npz")
-    np.savez(tmp, **arrays)  # type: ignore[arg-type]
-    os.replace(tmp, part)
-    return str(part)
+    return fn(profile_name, seed, split, job)
 
 
-def _init_worker(parts: str) -> None:
-    os.environ["BATMOBILITY_PARTS"] = parts
+def part_name(job: JobSpec) -> str:
+    """The shard file of ``job`` (kind, profile, seed, split, index) under ``.parts/``."""
+    kind, _, _, split, index = job
+    return f"{kind}_{split}_{index:06d}.npz"
 
 
-def _run_jobs(jobs: list[tuple[str, str, int, str, int]], parts: Path, workers: int,
-              desc: str) -> None:
+def read_manifest(parts: Path) -> dict[str, dict[str, Any]]:
+    """Shard name -> its manifest entry (``job``: the job's arguments, ``samples``) for every
+    finished shard of ``parts`` (a line cut short by a crash is ignored, its shard redone)."""
+    path = parts / MANIFEST
+    out: dict[str, dict[str, Any]] = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if (parts / entry["part"]).exists():
+            out[entry["part"]] = entry
+    return out
+
+
+def _run_jobs(jobs: list[JobSpec], parts: Path, runner: JobRunner, desc: str,
+              progress: Callable[[str], None]) -> None:
+    """Run the jobs whose shard is not in ``parts``' manifest; each result is written to
+    its shard (and the manifest) on the driver as it arrives, so a crash loses only the
+    jobs in flight. A shard made with other arguments (another seed) is a :class:`UserError`."""
     parts.mkdir(parents=True, exist_ok=True)
-    todo = [j for j in jobs if not (parts / f"{j[0]}_{j[3]}_{j[4]:06d}.npz").exists()]
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job")
-    try:
-        if not todo:
-            return
-        with single_thread_blas():
-            ctx = mp.get_context("spawn")
-            n = max(1, min(workers, len(todo)))
-            with ctx.Pool(n, initializer=_init_worker, initargs=(str(parts),)) as pool:
-                for _ in pool.imap_unordered(_run_job, todo, chunksize=1):
-                    bar.update()
-    finally:
-        bar.close()
+    done = read_manifest(parts)
+    for j in jobs:
+        entry = done.get(part_name(j))
+        if entry is not None and tuple(entry["job"]) != j:
+            raise UserError(f"{parts}: {entry['part']} was made for job {entry['job']}, not "
+                            f"{list(j)}; delete {parts} or use the same arguments")
+    todo = [j for j in jobs if part_name(j) not in done]
+    with (parts / MANIFEST).open("a") as manifest:
+
+        def keep(i: int, arrays: dict[str, np.ndarray]) -> None:
+            job = todo[i]
+            _save(parts / part_name(job), arrays)
+            n = int(next(iter(arrays.values())).shape[0])
+            manifest.write(json.dumps({"part": part_name(job), "job": list(job),
+                                       "samples": n}) + "\n")
+            manifest.flush()
+            os.fsync(manifest.fileno())
+
+        stats = runner.run(desc, run_job, todo, keep, _samples, initial=len(jobs) - len(todo))
+    for line in stats.summary():
+        progress(line)
 
 
-@contextmanager
-def single_thread_blas() -> Iterator[None]:
-    """Within: processes spawned get single-threaded BLAS / OpenMP, so their results do not
-    depend on the number of workers (threaded BLAS sums in a different order)."""
-    saved = {v: os.environ.get(v) for v in SINGLE_THREAD_VARS}
-    os.environ.update({v: "1" for v in SINGLE_THREAD_VARS})
-    try:
-        yield
-    finally:
-        for v, val in saved.items():
-            if val is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = val
+def _samples(arrays: dict[str, np.ndarray]) -> int:
+    return int(next(iter(arrays.values())).shape[0])
 
 
 def _concat(paths: list[Path]) -> dict[str, np.ndarray]:
@@ -263,8 +282,14 @@ def _concat(paths: list[Path]) -> dict[str, np.ndarray]:
 
 
 def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)  # type: ignore[arg-type]
+    """``np.savez`` with fixed zip timestamps (the file's bytes depend only on the arrays),
+    written to a temporary name and renamed into place."""
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_TIME)
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
     os.replace(tmp, path)
 
 
@@ -313,18 +338,20 @@ def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
 
 
 def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, workers: int = 2,
-              progress: Callable[[str], None] = print) -> Path:
-    """Write ``<root>/flow_<profile>/`` (resumable); returns the folder."""
+              progress: Callable[[str], None] = print, runner: JobRunner | None = None
+              ) -> Path:
+    """Write ``<root>/flow_<profile>/`` (resumable); returns the folder. Jobs run on
+    ``runner`` (default: a local pool of ``workers`` processes)."""
     out = Path(root) / f"flow_{profile.name}"
     parts = out / ".parts"
     wanted = {"train": sizes.flow_train, "val": sizes.flow_val, "test": sizes.flow_test}
-    jobs = [("flow", profile.name, seed, split, j) for split, n in wanted.items()
-            for j in range(math.ceil(n / SAMPLES_PER_JOB))]
-    _run_jobs(jobs, parts, workers, f"flow {profile.name}")
+    jobs: list[JobSpec] = [("flow", profile.name, seed, split, j)
+                           for split, n in wanted.items()
+                           for j in range(math.ceil(n / SAMPLES_PER_JOB))]
+    _run_jobs(jobs, parts, runner or PoolRunner(workers), f"flow {profile.name}", progress)
     counts: dict[str, int] = {}
     for split, n in wanted.items():
-        files = sorted(parts.glob(f"flow_{split}_*.npz"))
-        arrays = _concat(files)
+        arrays = _concat([parts / part_name(j) for j in jobs if j[3] == split])
         arrays = {k: v[:n] for k, v in arrays.items()}
         _save(out / f"{split}.npz", arrays)
         counts[split] = int(arrays["heatmaps"].shape[0])
@@ -352,23 +379,27 @@ def _balance(arrays: dict[str, np.ndarray], rng: np.random.Generator) -> dict[st
 
 
 def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
-                   workers: int = 2, progress: Callable[[str], None] = print) -> Path:
-    """Write ``<root>/collision_<profile>/`` (resumable); returns the folder."""
+                   workers: int = 2, progress: Callable[[str], None] = print,
+                   runner: JobRunner | None = None) -> Path:
+    """Write ``<root>/collision_<profile>/`` (resumable); returns the folder. Jobs run on
+    ``runner`` (default: a local pool of ``workers`` processes)."""
     out = Path(root) / f"collision_{profile.name}"
     parts = out / ".parts"
     n_jobs = math.ceil(sizes.collision_frames / FRAMES_PER_COLLISION_JOB)
     n_test = math.ceil(sizes.collision_test_frames / FRAMES_PER_COLLISION_JOB)
-    jobs = [("collision", profile.name, seed, "train", j) for j in range(n_jobs)]
+    jobs: list[JobSpec] = [("collision", profile.name, seed, "train", j)
+                           for j in range(n_jobs)]
     jobs += [("collision", profile.name, seed, "test", j) for j in range(n_test)]
-    _run_jobs(jobs, parts, workers, f"collision {profile.name}")
+    _run_jobs(jobs, parts, runner or PoolRunner(workers), f"collision {profile.name}",
+              progress)
     rng = np.random.default_rng([seed, 99])
-    train_files = sorted(parts.glob("collision_train_*.npz"))
+    train_files = [parts / part_name(j) for j in jobs if j[3] == "train"]
     order = rng.permutation(len(train_files))
     n_val = min(len(train_files) - 1, max(1, round(len(train_files) / 5)))
     groups = {
         "train": [train_files[i] for i in sorted(order[n_val:])],
         "val": [train_files[i] for i in sorted(order[:n_val])],
-        "test": sorted(parts.glob("collision_test_*.npz")),
+        "test": [parts / part_name(j) for j in jobs if j[3] == "test"],
     }
     counts: dict[str, int] = {}
     positives: dict[str, float] = {}

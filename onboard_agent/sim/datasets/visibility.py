@@ -20,20 +20,15 @@ from __future__ import annotations
 
 import itertools
 import math
-import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from onboard_agent.dsp.capon import CaponProcessor, collision_input_shape
+from onboard_agent.jobs import JobRunner, PoolRunner, collect
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.datasets.dataset import (
-    SPLIT_IDS,
-    collision_frames,
-    collision_sim,
-    single_thread_blas,
-)
+from onboard_agent.sim.datasets.dataset import SPLIT_IDS, collision_frames, collision_sim
 from onboard_agent.sim.radar.obstacles import Obstacle
 from onboard_agent.sim.radar.scenes import FrontScene
 from onboard_agent.sim.radar.simulator import RadarSim
@@ -101,20 +96,19 @@ def visibility_job(profile_name: str, seed: int, job: int) -> dict[str, np.ndarr
     }
 
 
-def _job(args: tuple[str, int, int]) -> dict[str, np.ndarray]:
-    return visibility_job(*args)
+def _crops(arrays: dict[str, np.ndarray]) -> int:
+    return int(arrays["crops"].shape[0])
 
 
-def measure_visibility(profile_name: str, seed: int, jobs: int, workers: int = 2
-                       ) -> dict[str, np.ndarray]:
-    """:func:`visibility_job` for jobs 0 .. ``jobs - 1``, joined in job order (spawned
-    single-threaded workers, so the numbers do not depend on ``workers``)."""
+def measure_visibility(profile_name: str, seed: int, jobs: int, workers: int = 2,
+                       runner: JobRunner | None = None,
+                       progress: Callable[[str], None] | None = print) -> dict[str, np.ndarray]:
+    """:func:`visibility_job` for jobs 0 .. ``jobs - 1``, joined in job order, on ``runner``
+    (default: a local pool of ``workers``; single-threaded workers either way, so the numbers
+    depend neither on the workers nor on their placement)."""
     args = [(profile_name, seed, j) for j in range(jobs)]
-    with single_thread_blas():
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(max(1, min(workers, jobs))) as pool:
-            parts = list(tqdm(pool.imap(_job, args), total=jobs, desc="visibility",
-                              unit="job"))
+    parts = collect(runner or PoolRunner(workers), "visibility", visibility_job, args, _crops,
+                    progress=progress)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
