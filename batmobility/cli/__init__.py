@@ -34,7 +34,7 @@ app = typer.Typer(
 COMMAND_MODULES: tuple[str, ...] = (
     "profiles", "groundstation", "vehicles", "mission", "px4", "record", "calibrate", "sim",
     "train", "agent", "demo", "evaluate_ego", "evaluate_level", "evaluate_heldout", "bench",
-    "bench_radar", "bench_models",
+    "bench_radar", "bench_models", "bench_scale",
 )
 
 

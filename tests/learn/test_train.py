@@ -167,3 +167,37 @@ def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path: Path) -
     dirs = [new_run_dir(tmp_path / "runs", "flow_50hz") for _ in range(5)]
     assert len({d.name for d in dirs}) == 5
     assert all(d.is_dir() and d.name.startswith("flow_50hz-") for d in dirs)
+
+
+def test_device_auto_is_the_cpu_without_a_gpu_and_cuda_must_exist() -> None:
+    import torch
+
+    from onboard_agent.learn.train import resolve_device
+
+    assert resolve_device("cpu") == "cpu"
+    if torch.cuda.is_available():
+        assert resolve_device("auto") == "cuda"
+    else:
+        assert resolve_device("auto") == "cpu"
+        with pytest.raises(UserError, match="torch sees no CUDA GPU"):
+            resolve_device("cuda")
+
+
+@pytest.mark.skipif("not __import__('torch').cuda.is_available()", reason="no CUDA GPU")
+@pytest.mark.parametrize("task", ["flow", "collision"])
+def test_cpu_and_gpu_losses_agree(task: str, data_root: Path, tmp_path: Path) -> None:
+    """Same seeds on both devices: the training loss of two epochs (a few batches each, with
+    the augmentations that draw random numbers) agrees to float rounding."""
+    kw: dict[str, Any] = {"data_root": data_root, "epochs": 2, "batch_size": 64,
+                          "lr": 1e-3, "augment": True, "progress": False, "seed": 4}
+    losses = {}
+    for device in ("cpu", "cuda"):
+        kw["runs_root"] = tmp_path / device
+        cfg = (TrainConfig(task="flow", profile="50hz", arch="nano", device=device, **kw)
+               if task == "flow" else
+               TrainConfig.collision_defaults("40hz", mirror=True, device=device, **kw))
+        res = train(cfg)
+        losses[device] = [h["train_loss"] for h in res.history]
+        assert json.loads((res.run_dir / "metrics.json").read_text())["device"] \
+            .startswith(device)
+    assert losses["cuda"] == pytest.approx(losses["cpu"], rel=2e-3)

@@ -1,0 +1,143 @@
+"""Jobs on Ray on this machine (one local Ray session of 2 CPUs for the module) and in the
+local process pool: placement-independent dataset bytes, retries after a real worker death,
+resume after the driver is killed, the message without Ray."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray", reason="ray (the `scale` extra) is not installed")
+
+from scale_helpers import ROOT, SEED, dataset_hashes, make_both, workers_of  # noqa: E402
+
+from batmobility.scale.ray_runner import RayRunner, ray_session  # noqa: E402
+from onboard_agent.jobs import JobFailed, PoolRunner, collect  # noqa: E402
+from onboard_agent.sim.datasets.dataset import read_manifest  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    """The datasets made by one local pool process (no Ray)."""
+    root = tmp_path_factory.mktemp("pool1")
+    make_both(root, PoolRunner(1, show=False))
+    return dataset_hashes(root)
+
+
+@pytest.fixture(scope="module")
+def session() -> Iterator[None]:
+    """One local Ray instance of 2 CPUs for the module (start-up takes seconds)."""
+    with ray_session(None, 2):
+        yield
+
+
+def test_local_ray_one_and_two_workers_make_the_same_bytes(
+        session: None, reference: dict[str, str], tmp_path: Path) -> None:
+    for workers in (1, 2):
+        root = tmp_path / f"ray{workers}"
+        lines = make_both(root, RayRunner(workers, show=False))
+        assert dataset_hashes(root) == reference, workers
+        assert len(workers_of(lines, "flow 40hz")) == workers, lines
+    assert set(reference) >= {"flow_40hz/train.npz", "collision_40hz/test.npz",
+                              "flow_40hz/meta.json"}
+
+
+def test_a_two_worker_pool_makes_the_same_bytes(reference: dict[str, str],
+                                                 tmp_path: Path) -> None:
+    make_both(tmp_path, PoolRunner(2, show=False))
+    assert dataset_hashes(tmp_path) == reference
+
+
+def square_or_die_once(marker: str, x: int) -> int:
+    """x squared; the first call of all (the one that creates ``marker``) kills its own
+    process instead, as a crashed worker would."""
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return x * x
+    os.close(fd)
+    os._exit(3)
+
+
+def always_fails(x: int) -> int:
+    raise ValueError(f"job {x} is broken")
+
+
+ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+@pytest.mark.parametrize("kind", ["ray", "pool"])
+def test_a_dead_worker_is_retried(kind: str, session: None, tmp_path: Path) -> None:
+    runner = RayRunner(2, show=False) if kind == "ray" else PoolRunner(2, show=False)
+    got: dict[int, int] = {}
+    stats = runner.run("t", square_or_die_once, [(str(tmp_path / "m"), x) for x in range(5)],
+                       got.__setitem__)
+    assert [got[i] for i in range(5)] == [0, 1, 4, 9, 16]
+    assert stats.done == 5 and stats.failed >= 1 and stats.retried == stats.failed
+    if kind == "ray":  # one task died; the pool loses every job in flight with it
+        assert stats.failed == 1
+
+
+def test_a_job_failing_every_time_stops_the_stage(session: None) -> None:
+    with pytest.raises(JobFailed, match=r"job 1 \(1,\) failed 2 times.*job 1 is broken"):
+        collect(RayRunner(1, max_retries=1, show=False), "t", always_fails, [(1,)],
+                progress=None)
+
+
+def _cli(args: list[str]) -> list[str]:
+    return [sys.executable, "-c", "from batmobility.cli import main; main()", *args]
+
+
+def test_killed_driver_resumes_to_the_same_bytes(reference: dict[str, str],
+                                                 tmp_path: Path) -> None:
+    args = ["dataset", "make", "--root", str(tmp_path), "--seed", str(SEED), "--kind", "flow",
+            "--flow-train", "16", "--flow-val", "8", "--flow-test", "8", "--workers", "1"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(_cli(args), cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    parts = tmp_path / "flow_40hz" / ".parts"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None and not read_manifest(parts):
+        time.sleep(0.05)
+    assert proc.poll() is None, "finished before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and the Ray instance it started
+    proc.wait()
+    finished = len(read_manifest(parts))
+    assert 1 <= finished < 6
+    again = subprocess.run(_cli(args), cwd=ROOT, env=env, capture_output=True, text=True,
+                           check=False)
+    assert again.returncode == 0, again.stderr
+    assert f"({finished} already on disk)" in again.stdout
+    flow = {k: v for k, v in reference.items() if k.startswith("flow_40hz/")}
+    assert dataset_hashes(tmp_path) == flow
+
+
+def test_a_ray_address_without_ray_is_a_clear_error(tmp_path: Path) -> None:
+    no_ray = "import sys; sys.modules['ray'] = None; from batmobility.cli import main; main()"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("RAY_ADDRESS", None)
+    out = subprocess.run([sys.executable, "-c", no_ray, "dataset", "make", "--root",
+                          str(tmp_path), "--ray-address", "127.0.0.1:6379"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, check=False)
+    assert out.returncode == 2
+    assert "--ray-address needs Ray, which is not installed: `pip install '.[scale]'`" \
+        in out.stderr
+    env["RAY_ADDRESS"] = "127.0.0.1:6379"
+    out = subprocess.run([sys.executable, "-c", no_ray, "dataset", "make", "--root",
+                          str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True,
+                         check=False)
+    assert out.returncode == 2 and "RAY_ADDRESS=127.0.0.1:6379 needs Ray" in out.stderr
+    local = ("import sys; sys.modules['ray'] = None\n"
+             "from batmobility.scale import open_runner\n"
+             "with open_runner(workers=3) as r: print(type(r).__name__, r.workers)")
+    env.pop("RAY_ADDRESS")
+    out = subprocess.run([sys.executable, "-c", local], cwd=ROOT, env=env,
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["PoolRunner", "3"]
