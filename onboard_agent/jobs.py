@@ -212,25 +212,26 @@ class PoolRunner:
         """One pool's life: run ``todo`` until done or the pool breaks; returns the jobs
         still to run."""
         again: list[int] = []
-        with single_thread_blas():
-            pool = cf.ProcessPoolExecutor(max(1, min(slots, len(todo))),
-                                          mp_context=mp.get_context("spawn"))
-        try:
+        # the executor starts its processes on demand: the environment must hold throughout
+        with single_thread_blas(), cf.ProcessPoolExecutor(
+                max(1, min(slots, len(todo))), mp_context=mp.get_context("spawn")) as pool:
             pending = {pool.submit(call_job, fn, args[i]): i for i in todo}
-            for fut in cf.as_completed(pending):
-                i = pending[fut]
-                try:
-                    out = fut.result()
-                except Exception as exc:
-                    attempts[i] += 1
-                    if attempts[i] > self.max_retries:
-                        raise JobFailed(f"{stats.stage}: job {i} {args[i]} failed "
-                                        f"{attempts[i]} times, last: {exc!r}") from exc
-                    stats.failure(will_retry=True)
-                    again.append(i)  # a dead worker fails every job in flight: all retry
-                    continue
-                on_result(i, out.result)
-                stats.finished(out, 1 if count is None else count(out.result))
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            try:
+                for fut in cf.as_completed(pending):
+                    i = pending[fut]
+                    try:
+                        out = fut.result()
+                    except Exception as exc:
+                        attempts[i] += 1
+                        if attempts[i] > self.max_retries:
+                            raise JobFailed(f"{stats.stage}: job {i} {args[i]} failed "
+                                            f"{attempts[i]} times, last: {exc!r}") from exc
+                        stats.failure(will_retry=True)
+                        again.append(i)  # a dead worker fails every job in flight: all retry
+                        continue
+                    on_result(i, out.result)
+                    stats.finished(out, 1 if count is None else count(out.result))
+            finally:
+                for fut in pending:
+                    fut.cancel()
         return sorted(again)
