@@ -122,8 +122,9 @@ class RayRunner:
                     except ray.exceptions.RayError as exc:
                         attempts[i] += 1
                         if attempts[i] > self.max_retries:
+                            cause = getattr(exc, "cause", None) or exc  # the job's own error
                             raise JobFailed(f"{stage}: job {i} {args[i]} failed "
-                                            f"{attempts[i]} times, last: {exc}") from exc
+                                            f"{attempts[i]} times, last: {cause!r}") from exc
                         stats.failure(will_retry=True)
                         queue.append(i)
                         continue

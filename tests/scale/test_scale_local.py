@@ -86,7 +86,8 @@ def test_a_dead_worker_is_retried(kind: str, session: None, tmp_path: Path) -> N
 
 
 def test_a_job_failing_every_time_stops_the_stage(session: None) -> None:
-    with pytest.raises(JobFailed, match=r"job 1 \(1,\) failed 2 times.*job 1 is broken"):
+    with pytest.raises(JobFailed, match=r"^t: job 0 \(1,\) failed 2 times, last: "
+                       r"ValueError\('job 1 is broken'\)$"):
         collect(RayRunner(1, max_retries=1, show=False), "t", always_fails, [(1,)],
                 progress=None)
 
