@@ -5,9 +5,11 @@ resume after the driver is killed, the message without Ray."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -100,7 +102,8 @@ def test_killed_driver_resumes_to_the_same_bytes(reference: dict[str, str],
                                                  tmp_path: Path) -> None:
     args = ["dataset", "make", "--root", str(tmp_path), "--seed", str(SEED), "--kind", "flow",
             "--flow-train", "16", "--flow-val", "8", "--flow-test", "8", "--workers", "1"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    temp = tempfile.mkdtemp(prefix="bmk-")  # the killed Ray's folder (short: socket paths)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TMPDIR": temp}
     proc = subprocess.Popen(_cli(args), cwd=ROOT, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     parts = tmp_path / "flow_40hz" / ".parts"
@@ -114,6 +117,7 @@ def test_killed_driver_resumes_to_the_same_bytes(reference: dict[str, str],
     assert 1 <= finished < 6
     again = subprocess.run(_cli(args), cwd=ROOT, env=env, capture_output=True, text=True,
                            check=False)
+    shutil.rmtree(temp, ignore_errors=True)
     assert again.returncode == 0, again.stderr
     assert f"({finished} already on disk)" in again.stdout
     flow = {k: v for k, v in reference.items() if k.startswith("flow_40hz/")}
