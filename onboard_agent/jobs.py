@@ -80,6 +80,9 @@ class StageProgress:
     samples: dict[str, int] = field(default_factory=dict)
     started: float = field(default_factory=time.perf_counter)
     wall_s: float = 0.0
+    outside_s: float = 0.0
+    """Submit-to-result seconds not spent in the job function, summed over jobs (runners
+    that submit a job only when a worker is free: scheduling, transfers, waits)."""
 
     def __post_init__(self) -> None:
         self.bar = tqdm(total=self.total, initial=self.initial, desc=self.stage, unit="job",
@@ -89,8 +92,11 @@ class StageProgress:
     def _postfix(self) -> None:
         self.bar.set_postfix_str(f"failed {self.failed}, retried {self.retried}")
 
-    def finished(self, out: Outcome, samples: int) -> None:
+    def finished(self, out: Outcome, samples: int, latency_s: float | None = None) -> None:
+        """Count a finished job; ``latency_s`` = its submit-to-result time on the driver."""
         self.done += 1
+        if latency_s is not None:
+            self.outside_s += max(0.0, latency_s - out.seconds)
         self.busy_s[out.worker] = self.busy_s.get(out.worker, 0.0) + out.seconds
         self.samples[out.worker] = self.samples.get(out.worker, 0) + samples
         self.bar.update()

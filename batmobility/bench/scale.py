@@ -4,10 +4,13 @@ Ray's overhead per task. Prints JSON.
 
 Every placement first runs one warm-up job per worker (imports, numba's cached kernels),
 then the timed jobs ``0 .. jobs - 1`` of one seed (the same work in every placement).
-Overhead per task = (workers x wall time - seconds inside the job functions) / jobs: what
-scheduling, moving arguments and results and the driver's waits cost, idle workers at the
-end of the stage included; it is given as a share of the mean job time. The machine's load
-average is logged beside each placement: on a loaded machine the ratios mean little.
+Two overheads per task, as shares of the mean job time: *in Ray* = submit-to-result time on
+the driver minus the job function's own time (scheduling, moving arguments and results; a
+task is submitted only when a worker is free, so no queueing is in it), and *idle* =
+(workers x wall time - seconds inside the job functions) / jobs, which adds the workers
+waiting at the end of the stage (fewer jobs than a multiple of the workers, unequal jobs).
+The machine's load average is logged beside each placement: on a loaded machine the ratios
+mean little.
 """
 
 from __future__ import annotations
@@ -55,12 +58,14 @@ def placement(name: str, address: Callable[[], AbstractContextManager[Any]], wor
         stats: StageProgress = runner.run(name, run_job, args, _discard, _samples)
     n = sum(stats.samples.values())
     overhead_s = (workers * stats.wall_s - stats.job_s) / jobs
+    in_ray_s = stats.outside_s / jobs
     mean_job_s = stats.job_s / jobs
     return {
         "placement": name, "workers": workers, "jobs": jobs, "samples": n,
         "wall_s": stats.wall_s, "samples_per_s": n / stats.wall_s,
         "job_s_mean": mean_job_s, "overhead_per_task_s": overhead_s,
         "overhead_pct": 100.0 * overhead_s / mean_job_s, "ray_start_s": start_s,
+        "in_ray_per_task_s": in_ray_s, "in_ray_pct": 100.0 * in_ray_s / mean_job_s,
         "per_worker": {w: {"samples": stats.samples[w], "job_s": stats.busy_s[w]}
                        for w in sorted(stats.busy_s)},
         "load_before": load_before, "load_after": os.getloadavg(),

@@ -46,16 +46,17 @@ def scale_command(
     print(f"dataset throughput on Ray, flow jobs of {r['profile']} ({jobs} timed jobs per "
           f"placement), {r['cpus']} CPUs")
     print(f"{'placement':<28}{'samples/s':>10}{'x 1 worker':>11}{'job s':>8}"
-          f"{'overhead/task':>15}{'load before/after (1 min)':>27}")
+          f"{'in Ray/task':>17}{'idle/task':>17}{'load before/after':>19}")
     for p in r["placements"]:
         print(f"{p['placement']:<28}{p['samples_per_s']:>10.2f}{p['speedup_vs_1']:>10.2f}x"
-              f"{p['job_s_mean']:>8.2f}{p['overhead_per_task_s'] * 1e3:>9.0f} ms "
-              f"{p['overhead_pct']:>4.1f}%{p['load_before'][0]:>19.2f} / "
+              f"{p['job_s_mean']:>8.2f}{p['in_ray_per_task_s'] * 1e3:>8.0f} ms "
+              f"{p['in_ray_pct']:>5.1f}%{p['overhead_per_task_s'] * 1e3:>8.0f} ms "
+              f"{p['overhead_pct']:>5.1f}%{p['load_before'][0]:>11.2f} / "
               f"{p['load_after'][0]:.2f}")
     two = r["placements"][1]
-    worst = max(p["overhead_pct"] for p in r["placements"][:2])
+    worst = max(p["in_ray_pct"] for p in r["placements"][:2])
     print(f"bar: 2 workers {two['speedup_vs_1']:.2f}x (>= {MIN_SPEEDUP_2}) "
-          f"{'ok' if two['speedup_vs_1'] >= MIN_SPEEDUP_2 else 'MISSED'}; local overhead "
+          f"{'ok' if two['speedup_vs_1'] >= MIN_SPEEDUP_2 else 'MISSED'}; local in-Ray overhead "
           f"<= {worst:.1f}% (< {MAX_OVERHEAD_PCT}) "
           f"{'ok' if worst < MAX_OVERHEAD_PCT else 'MISSED'}; a load average above the "
           "CPUs makes both meaningless")

@@ -7,9 +7,10 @@ single-threaded BLAS / OpenMP through the job's runtime environment, so a job's 
 depend on where it runs.
 
 :class:`RayRunner` keeps at most ``workers`` tasks in flight, each asking for the job's
-``cpus`` / ``gpus``. Ray's own task retries are off (``max_retries=0``): a task that raises
-or whose worker or node dies is resubmitted by the driver, which counts it (failed /
-retried on the stage's bar).
+``cpus`` / ``gpus``, and times each from submission to result (a task is submitted only
+when a slot is free, so what is not job time is Ray's). Ray's own task retries are off
+(``max_retries=0``): a task that raises or whose worker or node dies is resubmitted by the
+driver, which counts it (failed / retried on the stage's bar).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import logging
 import os
 import shutil
 import tempfile
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -109,10 +111,12 @@ class RayRunner:
         queue = deque(range(len(args)))
         attempts = [0] * len(args)
         pending: dict[Any, int] = {}
+        submitted = [0.0] * len(args)
         try:
             while queue or pending:
                 while queue and len(pending) < limit:
                     i = queue.popleft()
+                    submitted[i] = time.perf_counter()
                     pending[task.remote(fn, args[i])] = i
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
                 for ref in ready:
@@ -128,8 +132,9 @@ class RayRunner:
                         stats.failure(will_retry=True)
                         queue.append(i)
                         continue
+                    latency = time.perf_counter() - submitted[i]
                     on_result(i, out.result)
-                    stats.finished(out, 1 if count is None else count(out.result))
+                    stats.finished(out, 1 if count is None else count(out.result), latency)
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)

@@ -249,9 +249,8 @@ def _run_jobs(jobs: list[JobSpec], parts: Path, runner: JobRunner, desc: str,
         def keep(i: int, arrays: dict[str, np.ndarray]) -> None:
             job = todo[i]
             _save(parts / part_name(job), arrays)
-            n = int(next(iter(arrays.values())).shape[0])
             manifest.write(json.dumps({"part": part_name(job), "job": list(job),
-                                       "samples": n}) + "\n")
+                                       "samples": _samples(arrays)}) + "\n")
             manifest.flush()
             os.fsync(manifest.fileno())
 
