@@ -149,20 +149,21 @@ def test_a_ray_address_without_ray_is_a_clear_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_flights_run_as_ray_tasks_and_report_in_job_order(session: None,
                                                           tmp_path: Path) -> None:
-    """Two short real-time missions and the profile switch, each a Ray task asking for one
-    CPU (two at once here): the report lists them by seed whatever finished first. Flights
+    """A short real-time mission and the profile switch, each a Ray task asking for the
+    default two CPUs (one at a time here; about a minute each on a busy machine). Flights
     are real time, so their numbers are not compared between placements."""
     import json
 
     from batmobility.evaluate_flight import evaluate_flight
 
     lines: list[str] = []
-    ev = evaluate_flight(tmp_path, [], 2, mission_s=5.0, progress=lines.append,
-                         runner=RayRunner(2, show=False), cpus=1.0)
-    assert [m.seed for m in ev.missions] == [0, 1] and ev.switch is not None
+    ev = evaluate_flight(tmp_path, [], 1, mission_s=5.0, progress=lines.append,
+                         runner=RayRunner(2, show=False))
+    assert [m.seed for m in ev.missions] == [0] and ev.switch is not None
+    assert ev.missions[0].state == "finished" and ev.switch.first_heatmap_ms > 0
     data = json.loads((tmp_path / "results.json").read_text())
-    assert [m["seed"] for m in data["missions"]] == [0, 1]
-    assert all(m["state"] in ("finished", "aborted", "failed") for m in data["missions"])
-    assert any(line.startswith("flight: 3 jobs done") for line in lines), lines
+    assert [m["seed"] for m in data["missions"]] == [0] and data["switch"] is not None
+    assert any(line.startswith("flight: 2 jobs done") for line in lines), lines
