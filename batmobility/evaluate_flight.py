@@ -32,6 +32,7 @@ import numpy as np
 
 from batmobility.demo import Demo, arena_walls, start_demo
 from batmobility.evaluate_profiles import SegmentRun, segment_flight, segment_report
+from onboard_agent.jobs import JobRunner, PoolRunner
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
 EXPLAIN_CLEARANCE_M = 0.2
@@ -200,37 +201,73 @@ def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None
     return result
 
 
+FLIGHT_CPUS = 2.0
+"""CPUs one flight job asks for: a real-time flight is the whole stack (simulated world and
+radars, agent, PX4 stand-in); two on this two-core machine, so flights here run one at a
+time as they always did, and a cluster runs one per two-CPU slot."""
+
+
+def flight_job(kind: str, arg: Any, hold_s: float, mission_s: float, models_dir: Path | None
+               ) -> MissionResult | SwitchResult | LoiterResult | SegmentRun:
+    """One flight of the evaluation: ``mission`` (``arg`` = seed), ``switch``, ``loiter``
+    (``arg`` = profile) or ``segment`` (``arg`` = (profile, floor, seed)); a segment mission
+    that did not get off the ground (e.g. a radar stall at start-up) is flown once more."""
+    if kind == "mission":
+        return explore_mission(int(arg), mission_s, models_dir)
+    if kind == "switch":
+        return profile_switch(models_dir=models_dir)
+    if kind == "segment":
+        profile, floor, seed = arg
+        run = segment_flight(profile, floor, int(seed), models_dir)
+        return run if run.segments else segment_flight(profile, floor, int(seed), models_dir)
+    return loiter(str(arg), hold_s, models_dir)
+
+
 def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float = 20.0,
                     mission_s: float = 30.0, models_dir: Path | None = None,
                     progress: Callable[[str], None] = print, segment_seeds: int = 0,
                     floors: tuple[str, ...] = ("carpet", "wood"), loiter_runs: bool = True,
-                    switch_run: bool = True, command: str = "") -> FlightEvaluation:
-    """``profiles`` may name ``auto``: it flies the segment mission with the adaptive policy
-    (the loiter runs are per fixed profile and skip it)."""
-    ev = FlightEvaluation(command=command)
-    for seed in range(missions):
-        progress(f"arena mission seed {seed}")
-        ev.missions.append(explore_mission(seed, mission_s, models_dir))
-        write_report(ev, out)
+                    switch_run: bool = True, command: str = "", runner: JobRunner | None = None,
+                    cpus: float = FLIGHT_CPUS) -> FlightEvaluation:
+    """Every flight one job on ``runner`` (default: one local process, one flight after
+    another); the report is rewritten as flights finish, in job order (missions by seed,
+    the switch, loiters by rate, segment missions by seed, floor and profile). ``profiles``
+    may name ``auto``: it flies the segment mission with the adaptive policy (the loiter runs
+    are per fixed profile and skip it)."""
+    models_dir = models_dir.resolve() if models_dir is not None else None
+    jobs: list[tuple[Any, ...]] = [("mission", seed, hold_s, mission_s, models_dir)
+                                   for seed in range(missions)]
     if switch_run:
-        progress("profile switch 40hz -> 50hz in hover")
-        ev.switch = profile_switch(models_dir=models_dir)
-    for p in profiles if loiter_runs else []:
-        if p == "auto":
-            continue
-        progress(f"loiter {p} ({hold_s:g} s hold)")
-        ev.loiter.append(loiter(p, hold_s, models_dir))
-        write_report(ev, out)
-    for seed in range(segment_seeds):
-        for floor in floors:
-            for p in profiles:
-                progress(f"segment mission {p} on {floor}, seed {seed}")
-                run = segment_flight(p, floor, seed, models_dir)
-                if not run.segments:  # did not get off the ground (e.g. a radar stall): again
-                    progress(f"  {run.state} before any segment; flying it again")
-                    run = segment_flight(p, floor, seed, models_dir)
-                ev.segments.append(run)
-                write_report(ev, out)
+        jobs.append(("switch", "40hz->50hz", hold_s, mission_s, models_dir))
+    jobs += [("loiter", p, hold_s, mission_s, models_dir)
+             for p in (profiles if loiter_runs else []) if p != "auto"]
+    jobs += [("segment", (p, floor, seed), hold_s, mission_s, models_dir)
+             for seed in range(segment_seeds) for floor in floors for p in profiles]
+    done: dict[int, Any] = {}
+
+    def report(i: int, result: Any) -> None:
+        done[i] = result
+        progress(f"{jobs[i][0]} {jobs[i][1]} done")
+        write_report(_evaluation(done, command), out)
+
+    stats = (runner or PoolRunner(1)).run("flight", flight_job, jobs, report, cpus=cpus)
+    for line in stats.summary():
+        progress(line)
+    return _evaluation(done, command)
+
+
+def _evaluation(done: dict[int, Any], command: str = "") -> FlightEvaluation:
+    ev = FlightEvaluation(command=command)
+    for i in sorted(done):
+        r = done[i]
+        if isinstance(r, MissionResult):
+            ev.missions.append(r)
+        elif isinstance(r, SwitchResult):
+            ev.switch = r
+        elif isinstance(r, SegmentRun):
+            ev.segments.append(r)
+        else:
+            ev.loiter.append(r)
     return ev
 
 

@@ -13,6 +13,12 @@ from typing import Annotated, Any
 
 import typer
 
+from batmobility.cli.scale_options import (
+    MAX_RETRIES_DEFAULT,
+    MaxRetriesOpt,
+    RayAddressOpt,
+    WorkersOpt,
+)
 from onboard_agent.errors import UserError
 from onboard_agent.flight.arming import arming_hints, readiness_hints
 
@@ -164,28 +170,37 @@ def evaluate_flight_command(
         help="floors of the segment missions (repeat; default carpet and wood)")] = None,
     loiter: Annotated[bool, typer.Option(help="loiter runs per fixed profile")] = True,
     switch: Annotated[bool, typer.Option(help="the 40 -> 50 Hz switch in hover")] = True,
+    cpus: Annotated[float, typer.Option(min=0.5, max=64, help="CPUs one flight asks for")]
+    = 2.0,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
     """Closed-loop flight evaluation in the simulated arena, in real time: loiter per profile,
     deviation vs update rate, seeded explore missions with avoidance, a profile switch in
-    hover. Writes a markdown report with plots."""
+    hover. Writes a markdown report with plots. Every flight is one job (a Ray task asking
+    for --cpus CPUs: one at a time on this machine, one per slot on a cluster)."""
     from batmobility.evaluate_flight import evaluate_flight
+    from batmobility.scale import open_runner
     from onboard_agent.radar.profile import available_profiles
+    from onboard_agent.sim.radar.materials import SURFACES
 
     profiles = profile or ["15hz", "30hz", "40hz", "50hz"]
     unknown = [p for p in profiles if p != "auto" and p not in available_profiles()]
     if unknown:
         raise typer.BadParameter(f"unknown profile(s) {', '.join(unknown)}; known: "
                                  f"{', '.join(available_profiles())}, auto", param_hint="--profile")
-    from onboard_agent.sim.radar.materials import SURFACES
-
     floors = tuple(floor or ["carpet", "wood"])
     bad = [f for f in floors if f not in SURFACES]
     if bad:
         raise typer.BadParameter(f"unknown floor(s) {', '.join(bad)}; known: "
                                  f"{', '.join(SURFACES)}", param_hint="--floor")
-    evaluate_flight(out, profiles, missions, hold, mission_seconds, models, progress=typer.echo,
-                    segment_seeds=segment_seeds, floors=floors, loiter_runs=loiter,
-                    switch_run=switch, command=shlex.join(["batmobility", *sys.argv[1:]]))
+    with open_runner(ray_address, workers, max_retries) as runner:
+        evaluate_flight(out, profiles, missions, hold, mission_seconds, models,
+                        progress=typer.echo, segment_seeds=segment_seeds, floors=floors,
+                        loiter_runs=loiter, switch_run=switch,
+                        command=shlex.join(["batmobility", *sys.argv[1:]]), runner=runner,
+                        cpus=cpus)
     typer.echo(f"report: {out / 'report.md'}")
 
 
