@@ -16,11 +16,22 @@ Velocity: PX4 fills the int16 cm/s fields with ``lpos.vx * 1e2f``
 truncates toward zero, so any motion slower than 1 cm/s arrives as 0 and every speed up to
 1 cm/s low. Rendering the radar from that value hides a hover's slow drift from the radar,
 and so from EKF2. The accelerations do not help (PX4 writes m/s^2 into the mG fields, whole
-numbers). :class:`QuantizedAxis` recovers the velocity per axis: a second-order observer
-tracks the quantized position (1e-7 deg, about 1.1 cm, horizontally; 1 mm vertically) and
-its velocity state is held inside the interval the truncated velocity allows ([n, n + 1)
-cm/s for n > 0, (n - 1, n] for n < 0, (-1, 1) for n = 0). A constant drift is recovered
-exactly; position quantization leaves a ripple of a few mm/s at drifts of a few mm/s.
+numbers). The attitude does: the quaternion is SIH's true attitude as float32, and a SIH
+multicopter accelerates only by tilting its thrust against SIH's linear drag
+(``equations_of_motion``: thrust along body -z, drag -SIH_KDV x velocity, gravity), so
+:func:`thrust_accel` gives the horizontal acceleration from it. :class:`AidedAxis` (north,
+east) integrates that acceleration and corrects it with the quantized position (1e-7 deg,
+about 1.1 cm) through a third-order observer (position, velocity, acceleration bias); its
+velocity is held inside the interval the truncated velocity allows ([n, n + 1) cm/s for
+n > 0, (n - 1, n] for n < 0, (-1, 1) for n = 0). Vertically :class:`QuantizedAxis` (a
+second-order observer on the 1 mm altitude, same interval) is enough. On a first message
+the link asks PX4 for HIL_STATE_QUATERNION at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL;
+SIH's startup script streams it at 25 Hz): each sample adds attitude information.
+
+Why it matters: the radar in the loop sees this velocity. The position-only observer this
+replaced (0.7 rad/s on the 1.1 cm steps) erred by about 7 mm/s rms on a hover's jitter,
+more than EKF2's own velocity error, and PX4 holds the radar's velocity, so SITL's loiter
+figures up to 2026-12-21 measured the harness as much as PX4 (docs/px4.md).
 """
 
 from __future__ import annotations
@@ -35,12 +46,18 @@ from pymavlink import mavutil
 
 from onboard_agent.background import Background
 from onboard_agent.errors import UserError
+from onboard_agent.flight import px4
 from onboard_agent.sim.px4.vehicle import TrueState
 
 EARTH_RADIUS_M = 6_378_137.0
 SIH_TRUTH_CONNECTION = "udpin:127.0.0.1:19410"
 CM_S = 0.01  # the velocity fields' unit, m/s
-OBSERVER_RAD_S = 0.7  # the position observer's natural frequency (critically damped)
+OBSERVER_RAD_S = 0.7  # the vertical position observer's natural frequency (critically damped)
+AIDED_RAD_S = 0.5  # the horizontal aided observer's triple pole, rad/s
+G = 9.80665
+SIH_DRAG_PER_S = 1.0  # SIH's linear drag over its mass: SIH_KDV 1.0 N/(m/s) / SIH_MASS 1.0 kg
+TRUTH_RATE_HZ = 250.0  # HIL_STATE_QUATERNION rate asked of PX4 (SIH steps at 250 Hz)
+MSG_HIL_STATE_QUATERNION = 115
 RESET_M = 0.2  # a position error beyond this resets the observer to the message (a jump)
 
 
@@ -76,6 +93,49 @@ class QuantizedAxis:
         return self.p, self.v
 
 
+class AidedAxis:
+    """One horizontal axis of true motion from a quantized position, a truncated velocity and
+    the acceleration the attitude implies (module doc). ``update`` returns (position m,
+    velocity m/s)."""
+
+    def __init__(self, omega: float = AIDED_RAD_S) -> None:
+        self.k = (3.0 * omega, 3.0 * omega ** 2, omega ** 3)  # poles at -omega (triple)
+        self.p: float | None = None
+        self.v = 0.0
+        self.bias = 0.0  # acceleration the attitude model misses, m/s^2
+        self._thrust = 0.0
+
+    def update(self, p_meas: float, v_trunc: float, thrust_acc: float, drag_per_s: float,
+               dt: float) -> tuple[float, float]:
+        """``thrust_acc``: this axis' thrust acceleration at the message (m/s^2); the drag
+        ``-drag_per_s x v`` is added here; between messages the thrust term is linear."""
+        lo, hi = QuantizedAxis.bounds(v_trunc)
+        if self.p is None or dt <= 0.0 or dt > 1.0 or abs(p_meas - self.p) > RESET_M:
+            self.p, self.v, self.bias, self._thrust = p_meas, v_trunc, 0.0, thrust_acc
+            return self.p, self.v
+        a = 0.5 * (self._thrust + thrust_acc) + self.bias - drag_per_s * self.v
+        self._thrust = thrust_acc
+        self.p += self.v * dt + 0.5 * a * dt * dt
+        self.v += a * dt
+        err = p_meas - self.p
+        k1, k2, k3 = self.k
+        self.p += k1 * err * dt
+        self.v = min(max(self.v + k2 * err * dt, lo), hi)
+        self.bias += k3 * err * dt
+        return self.p, self.v
+
+
+def thrust_accel(q: tuple[float, float, float, float], v_down: float,
+                 drag_per_s: float = SIH_DRAG_PER_S) -> tuple[float, float]:
+    """North and east acceleration (m/s^2) of SIH's thrust at attitude ``q`` (w, x, y, z,
+    body -> NED), its magnitude taken from the vertical balance (vertical acceleration
+    neglected): thrust / mass = (g - drag x v_down) / R33, acting along -(R13, R23)."""
+    w, x, y, z = q
+    r13, r23, r33 = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
+    f = (G - drag_per_s * v_down) / max(r33, 0.2)
+    return -f * r13, -f * r23
+
+
 def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
     """(w, x, y, z) body -> NED -> (roll, pitch, yaw) rad (ZYX)."""
     w, x, y, z = q
@@ -89,8 +149,11 @@ class HilTruth:
     """Listens for HIL_STATE_QUATERNION and serves the newest true state (thread-safe)."""
 
     def __init__(self, connection: str = SIH_TRUTH_CONNECTION,
-                 on_state: Callable[[TrueState], None] | None = None) -> None:
+                 on_state: Callable[[TrueState], None] | None = None,
+                 rate_hz: float = TRUTH_RATE_HZ, drag_per_s: float = SIH_DRAG_PER_S) -> None:
         self.on_state = on_state
+        self.rate_hz = rate_hz
+        self.drag_per_s = drag_per_s
         try:
             self._conn: Any = mavutil.mavlink_connection(connection, source_system=255)
         except (OSError, ValueError) as exc:
@@ -99,7 +162,9 @@ class HilTruth:
         self._origin: tuple[float, float, float] | None = None
         self._state: TrueState | None = None
         self._at = 0.0  # time.monotonic() of the newest message
-        self._axes = (QuantizedAxis(), QuantizedAxis(), QuantizedAxis())
+        self._axes = (AidedAxis(), AidedAxis())
+        self._up = QuantizedAxis()
+        self._asks: list[tuple[float, int]] = []  # (monotonic time, messages) per request
         self._t_msg: float | None = None  # the newest message's time, s
         self.messages = 0
         self._reader = Background("hil-truth", self._run)
@@ -132,6 +197,25 @@ class HilTruth:
         return TrueState(now, pos, s.velocity, s.roll, s.pitch, s.yaw + s.yaw_rate * dt,  # type: ignore[arg-type]
                          s.yaw_rate, s.armed)
 
+    def _maybe_ask_rate(self, m: Any, now: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION at ``rate_hz``, sent back to
+        the sender (SIH's link answers on the port it sends from): on the first message, and
+        twice more 2 s apart while fewer than half as many arrive."""
+        if self.rate_hz <= 0 or len(self._asks) >= 3:
+            return
+        if self._asks:
+            t_ask, n_ask = self._asks[-1]
+            if now - t_ask < 2.0 or (self.messages - n_ask) / (now - t_ask) >= 0.5 * self.rate_hz:
+                return
+        self._asks.append((now, self.messages))
+        try:
+            self._conn.mav.command_long_send(
+                m.get_srcSystem(), m.get_srcComponent(), px4.CMD_SET_MESSAGE_INTERVAL, 0,
+                MSG_HIL_STATE_QUATERNION,
+                1e6 / self.rate_hz, 0, 0, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no return address (a connection that cannot send): keep PX4's rate
+
     def _run(self) -> None:
         while not self._stop.is_set():
             msg = self._conn.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=0.2)
@@ -150,10 +234,13 @@ class HilTruth:
         t_msg = m.time_usec * 1e-6 if m.time_usec > 0 else now  # PX4's time when it has one
         dt = t_msg - self._t_msg if self._t_msg is not None else 0.0
         self._t_msg = t_msg
-        track = [ax.update(p, v / 100.0, dt) for ax, p, v in zip(
-            self._axes, (north, east, -(alt - alt0)), (m.vx, m.vy, m.vz), strict=True)]
-        state = TrueState(now, (track[0][0], track[1][0], track[2][0]),
-                          (track[0][1], track[1][1], track[2][1]), roll, pitch, yaw,
+        self._maybe_ask_rate(m, now)
+        down = self._up.update(-(alt - alt0), m.vz * CM_S, dt)
+        acc = thrust_accel(tuple(m.attitude_quaternion), down[1], self.drag_per_s)
+        track = [ax.update(p, v * CM_S, a, self.drag_per_s, dt) for ax, p, v, a in zip(
+            self._axes, (north, east), (m.vx, m.vy), acc, strict=True)]
+        state = TrueState(now, (track[0][0], track[1][0], down[0]),
+                          (track[0][1], track[1][1], down[1]), roll, pitch, yaw,
                           float(m.yawspeed), True)
         with self._lock:
             self._state, self._at = state, state.t
