@@ -41,7 +41,7 @@ from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.runtime.station_telemetry import yaw_quaternion
-from onboard_agent.sim.px4.hil_truth import SIH_TRUTH_CONNECTION, HilTruth
+from onboard_agent.sim.px4.hil_truth import SIH_DRAG_PER_S, SIH_TRUTH_CONNECTION, HilTruth
 from onboard_agent.sim.px4.ideal import Wall
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
 from onboard_agent.sim.radar.closed_loop import RadarRenderer
@@ -218,8 +218,10 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
         # SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2 settings
         px4_params = {prm.name: prm.value for prm in recommended_for_rate(prof.update_rate_hz)}
         # at PX4's default SITL home (47.398 N, 8.546 E, declination about 3.3 deg east), which
-        # EKF2 without GPS does not know (EKF2_MAG_DECL 0): SITL's heading ran 3-4 deg off
-        vehicle = SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=3.3),
+        # EKF2 without GPS does not know (EKF2_MAG_DECL 0): SITL's heading ran 3-4 deg off;
+        # SIH's linear drag (SIH_KDV / SIH_MASS, 1/s)
+        vehicle = SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=3.3,
+                                              drag_per_s=SIH_DRAG_PER_S),
                              WallClock(), params=px4_params)
         vehicle.on_step(log.record)
         vehicle.start()

@@ -82,9 +82,11 @@ class Dynamics(VehicleState):
             self.yaw_rate = 0.0
         if not self.on_floor:  # the thrust vector tilts with the attitude loop's lag
             lag = min(1.0, dt * self.param("MC_ROLL_P"))
-            ax = self.a[0] + (ax - self.a[0]) * lag
-            ay = self.a[1] + (ay - self.a[1]) * lag
-        self.a = [ax, ay, az]
+            ax = self.a_thrust[0] + (ax - self.a_thrust[0]) * lag
+            ay = self.a_thrust[1] + (ay - self.a_thrust[1]) * lag
+        self.a_thrust = [ax, ay]
+        kd = cfg.drag_per_s if not self.on_floor else 0.0  # SIH's linear drag
+        self.a = [ax - kd * self.v[0], ay - kd * self.v[1], az - kd * self.v[2]]
         for i in range(3):
             self.v[i] += self.a[i] * dt
             self.p[i] += self.v[i] * dt

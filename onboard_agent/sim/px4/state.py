@@ -55,6 +55,10 @@ class SimVehicleConfig(BaseModel):
     sysid: int = Field(default=1, ge=1, le=255)
     physics_hz: float = Field(default=200.0, ge=50, le=2000)
     max_accel_z: float = Field(default=4.0, gt=0, le=20, description="m/s^2")
+    drag_per_s: float = Field(
+        default=0.0, ge=0, le=10,
+        description="linear drag over mass, 1/s: acceleration -drag x velocity against the "
+                    "thrust (SIH: SIH_KDV 1.0 N/(m/s) / SIH_MASS 1.0 kg = 1.0)")
     yaw_tau_s: float = Field(default=0.15, gt=0, le=2, description="yaw-rate time constant")
     accel_bias_xy: tuple[float, float] = Field(
         default=(0.02, -0.015), description="IMU bias (N, E), m/s^2: drift when flow is absent"
@@ -137,7 +141,8 @@ class VehicleState:
         # true state
         self.p = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
-        self.a = [0.0, 0.0, 0.0]
+        self.a = [0.0, 0.0, 0.0]  # true acceleration, NED m/s^2
+        self.a_thrust = [0.0, 0.0]  # horizontal thrust acceleration (the attitude's lean)
         self.yaw = 0.0
         self.yaw_rate = 0.0
         self.armed = False
@@ -205,9 +210,11 @@ class VehicleState:
         return Attitude(self._truth.roll, self._truth.pitch, self.yaw + self.yaw_error)
 
     def _make_truth(self) -> TrueState:
+        """Roll and pitch lean the thrust: along the horizontal thrust acceleration (the
+        true acceleration plus the drag it works against)."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        a_fwd = c * self.a[0] + s * self.a[1]
-        a_right = -s * self.a[0] + c * self.a[1]
+        a_fwd = c * self.a_thrust[0] + s * self.a_thrust[1]
+        a_right = -s * self.a_thrust[0] + c * self.a_thrust[1]
         pitch = -math.atan2(a_fwd, G) if self.armed else 0.0
         roll = math.atan2(a_right, G) if self.armed else 0.0
         return TrueState(self._t, (self.p[0], self.p[1], self.p[2]),
