@@ -12,9 +12,9 @@ from helpers import free_port
 from pymavlink.dialects.v20 import common as mavlink
 
 from onboard_agent.sim.px4.hil_truth import (
-    G,
     MSG_HIL_STATE_QUATERNION,
     SIH_DRAG_PER_S,
+    G,
     HilTruth,
     quaternion_to_euler,
 )

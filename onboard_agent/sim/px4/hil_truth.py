@@ -36,6 +36,7 @@ figures up to 2026-12-21 measured the harness as much as PX4 (docs/px4.md).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -208,13 +209,11 @@ class HilTruth:
             if now - t_ask < 2.0 or (self.messages - n_ask) / (now - t_ask) >= 0.5 * self.rate_hz:
                 return
         self._asks.append((now, self.messages))
-        try:
+        # without a return address (a connection that cannot send) PX4's rate stays
+        with contextlib.suppress(OSError, AttributeError):
             self._conn.mav.command_long_send(
                 m.get_srcSystem(), m.get_srcComponent(), px4.CMD_SET_MESSAGE_INTERVAL, 0,
-                MSG_HIL_STATE_QUATERNION,
-                1e6 / self.rate_hz, 0, 0, 0, 0, 0)
-        except (OSError, AttributeError):
-            pass  # no return address (a connection that cannot send): keep PX4's rate
+                MSG_HIL_STATE_QUATERNION, 1e6 / self.rate_hz, 0, 0, 0, 0, 0)
 
     def _run(self) -> None:
         while not self._stop.is_set():
