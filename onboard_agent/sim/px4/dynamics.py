@@ -1,6 +1,7 @@
 """The simulated PX4's controller and physics: velocity setpoint per mode, PX4's horizontal
-velocity PID on the estimate, the take-off ramp and vertical thrust loop, attitude lag, yaw,
-the floor; each step feeds the estimator and the land detector and publishes the truth."""
+velocity PID on the estimate, the take-off ramp and vertical thrust loop, attitude lag, SIH's
+linear drag, yaw, the floor; each step feeds the estimator and the land detector and
+publishes the truth."""
 
 from __future__ import annotations
 

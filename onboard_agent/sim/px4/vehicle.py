@@ -33,8 +33,9 @@ What it does (docs/px4.md lists the PX4 behaviours it copies):
   land detector says "in air" about 2.5 s before the vehicle leaves the ground.
 - Quadrotor dynamics: PX4's horizontal velocity PID on the *estimate* (MPC_XY_VEL_P/I/D_ACC,
   limited to MPC_ACC_HOR), the thrust vector following the commanded acceleration with the
-  attitude loop's time constant 1 / MC_ROLL_P (tilt from the achieved acceleration),
-  first-order yaw rate, a flat floor at z = 0 (NED, z down), free fall when disarmed in air.
+  attitude loop's time constant 1 / MC_ROLL_P (tilt from the thrust's lean), SIH's linear
+  drag (``drag_per_s``, SIH_KDV / SIH_MASS), first-order yaw rate, a flat floor at z = 0
+  (NED, z down), free fall when disarmed in air.
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET over the table in
   :mod:`onboard_agent.sim.px4.params`; behaviour reads those values.
 
