@@ -49,6 +49,8 @@ Key = Annotated[str, Field(pattern=KEY_PATTERN)]
 Time = Annotated[float, Field(ge=0, description="Unix time, s")]
 Prob = Annotated[float, Field(ge=0.0, le=1.0)]
 Vec3 = tuple[float, float, float]
+Coord = Annotated[float, Field(ge=-1e4, le=1e4, description="m")]
+MEMORY_POINTS_MAX = 2000
 
 
 # ---- session --------------------------------------------------------------------------------
@@ -107,7 +109,8 @@ class Obstacles(_Msg):
 
 
 class Avoidance(_Msg):
-    """An avoidance decision and the body-frame setpoint it produced."""
+    """The newest avoidance decision, the body-frame setpoint last sent to PX4 and the
+    remembered obstacle points (the agent sends one with every ``state``)."""
 
     type: Literal["avoidance"] = "avoidance"
     t: Time
@@ -117,6 +120,10 @@ class Avoidance(_Msg):
     vz: float = Field(ge=-20, le=20, description="body down, m/s")
     yaw_rate: float = Field(ge=-10, le=10, description="rad/s")
     reason: str = Field(default="", max_length=200)
+    memory: list[tuple[Coord, Coord]] = Field(
+        default_factory=list, max_length=MEMORY_POINTS_MAX,
+        description="the agent's remembered obstacle points (its ObstacleMap), NED north / "
+        "east m")
 
 
 class Aiding(_Msg):

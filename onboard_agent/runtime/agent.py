@@ -373,6 +373,10 @@ class Agent:
             pose = telemetry.estimate_pose(self.stack.telemetry.state)
             if pose is not None:
                 gs.send(pose)
+            av = self.stack.avoidance
+            gs.send(telemetry.avoidance(av.log[-1] if av.log else None,
+                                        self.stack.offboard.last_sent,
+                                        av.map.points(self.stack.clock.now())))
             values = dict(self.counters.values)
             values.update({f"gs_{k}": v for k, v in gs.stats().items()})
             values.update(self.recorder.stats())

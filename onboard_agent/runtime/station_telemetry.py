@@ -18,6 +18,8 @@ from pydantic import BaseModel
 
 from onboard_agent import protocol as proto
 from onboard_agent.dsp.flow_quality import HeatmapAxes
+from onboard_agent.flight.avoidance import Decision
+from onboard_agent.flight.offboard import Setpoint
 from onboard_agent.flight.px4 import EST_POS_HORIZ_REL, EST_POS_VERT_ABS, EST_POS_VERT_AGL
 from onboard_agent.flight.telemetry import VehicleState
 from onboard_agent.heatmap_frame import Heatmap, HeatmapKind, quantize
@@ -133,6 +135,25 @@ def estimate_pose(s: VehicleState) -> proto.Pose | None:
         return None
     return proto.Pose(t=time.time(), source="estimate", position=(s.x, s.y, s.z),
                       q_wxyz=euler_quaternion(s.roll, s.pitch, s.yaw))
+
+
+def avoidance(decision: Decision | None, sent: Setpoint | None, memory: np.ndarray
+              ) -> proto.Avoidance:
+    """The newest decision (``none`` before the first), the setpoint last sent to PX4 (zeros
+    before the first) and the remembered points ((K, 2) north, east m; the newest
+    :data:`proto.MEMORY_POINTS_MAX` cells)."""
+    sp = sent or Setpoint()
+    pts = np.asarray(memory, dtype=np.float64).reshape(-1, 2)
+    pts = pts[np.all(np.isfinite(pts) & (np.abs(pts) <= 1e4), axis=1)][-proto.MEMORY_POINTS_MAX:]
+    reason = ""
+    if decision is not None:
+        blocked = [n for n, b in zip(("left", "center", "right"), decision.blocked,
+                                     strict=True) if b]
+        reason = f"blocked: {', '.join(blocked) or 'none'}"
+    return proto.Avoidance(t=time.time(), action=decision.action if decision else "none",
+                           vx=clip(sp.vx, 20), vy=clip(sp.vy, 20), vz=clip(sp.vz, 20),
+                           yaw_rate=clip(sp.yaw_rate, 10), reason=reason,
+                           memory=[(float(n), float(e)) for n, e in pts])
 
 
 def counters(values: dict[str, int]) -> proto.Counters:

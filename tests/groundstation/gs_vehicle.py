@@ -269,6 +269,7 @@ class SyntheticVehicle:
                     vz=0.0,
                     yaw_rate=0.0,
                     reason=f"p_center={p_center:.2f}",
+                    memory=[(north + 1.0, east + 0.05 * i) for i in range(-4, 5)],
                 )
             )
         if k % 20 == 0:

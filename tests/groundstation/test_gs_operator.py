@@ -109,6 +109,8 @@ def test_the_map_shows_the_vehicle_moving(page: Page):
     number = r"-?\d+\.\d\d"
     expect(pg.locator("#st-position")).to_have_text(re.compile(rf"^{number} / {number} / 1\.50$"))
     expect(pg.locator("#st-attitude")).to_have_text(re.compile(r"^0\.0 / 0\.0 / -?\d+\.\d$"))
+    # the agent's remembered obstacle points (its avoidance memory) are drawn
+    wait_js(pg, "Number(document.querySelector('#map').dataset.points) === 9", timeout=10_000)
     # dragging pans the map and stops following the vehicle
     box = pg.locator("#map").bounding_box()
     assert box is not None

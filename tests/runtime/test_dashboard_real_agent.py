@@ -69,6 +69,10 @@ def test_operator_flies_the_real_agent_from_the_browser(demo: Demo) -> None:
         for canvas in ("#hm-down_x", "#hm-down_y", "#hm-front"):
             wait_js(page, f"Number(document.querySelector('{canvas}').dataset.frames) > 5", 15.0)
         sync_api.expect(page.locator("#st-profile")).to_have_text("40hz", timeout=10_000)
+        # the agent's avoidance (decision + the setpoint last sent) reaches the Vehicle panel
+        # and the map (the real agent used to send none: only the synthetic vehicle did)
+        sync_api.expect(page.locator("#st-avoidance")).to_contain_text("(vx ", timeout=10_000)
+        wait_js(page, "document.querySelector('#map').dataset.points !== undefined", 10.0)
         # profile switch, answered by the agent's real radar restart
         page.locator("#profile-buttons button[data-profile='50hz']").click()
         # the detail (and its switch button) is re-rendered once the 50hz profile has loaded

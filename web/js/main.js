@@ -135,7 +135,7 @@ function main(role) {
       if (!view) return;
       view.update(m);
       view.axes(m, m.kind === "front" ? "m" : "m/s");
-      if (m.kind === "front") { sectors.layout(m.colRange); map.onFrontHeatmap(m); }
+      if (m.kind === "front") sectors.layout(m.colRange);
     }],
     flow: [(m) => { plots.onFlow(m); status.onFlow(m); }],
     obstacles: [(m) => { plots.onObstacles(m); sectors.update(m); map.onObstacles(m); }],

@@ -2,15 +2,13 @@
 // (PX4's local position, from `pose` estimate), the simulator's true trail (`pose` truth),
 // the current velocity command (`avoidance`, body frame turned by the heading), the three
 // forward sectors coloured by their obstacle probability, the scene's obstacles (`scene`)
-// and remembered obstacle points: the peak of each forward range-angle heatmap whose sector
-// probability is at least OBSTACLE_P, placed from the pose at that moment. Follows the
-// vehicle (until dragged), wheel or +/- to zoom. Redrawn at most once per animation frame.
+// and the agent's remembered obstacle points (`avoidance` memory: the surface returns of
+// blocked sectors its avoidance keeps, NED). Follows the vehicle (until dragged), wheel or
+// +/- to zoom. Redrawn at most once per animation frame.
 import { SECTORS } from "./sectors.js";
 
 const TRAIL_MAX = 3000; // points per trail
 const TRAIL_STEP_M = 0.03; // a new trail point once the vehicle moved this far
-const POINTS_MAX = 600;
-const OBSTACLE_P = 0.5;
 const SECTOR_R_M = 1.5; // drawn radius of the sector wedges
 
 const css = (name) => getComputedStyle(document.documentElement).getPropertyValue(name).trim();
@@ -99,29 +97,15 @@ export class MapView {
 
   onAvoidance(m) {
     this.command = { vx: m.vx, vy: m.vy, yaw_rate: m.yaw_rate };
+    if (m.memory) {
+      this.points = m.memory;
+      this.canvas.dataset.points = String(this.points.length);
+    }
     this.dirty = true;
   }
 
   onObstacles(m) {
     this.p = { left: m.p_left, center: m.p_center, right: m.p_right };
-    this.dirty = true;
-  }
-
-  // the forward heatmap's strongest cell becomes an obstacle point when its sector is likely blocked
-  onFrontHeatmap(hm) {
-    if (!this.pose || !this.p) return;
-    let best = 0, at = 0;
-    const px = hm.pixels;
-    for (let i = 0; i < px.length; i++) if (px[i] > best) { best = px[i]; at = i; }
-    const row = Math.floor(at / hm.cols), col = at % hm.cols;
-    const range = hm.rowRange[0] + ((hm.rowRange[1] - hm.rowRange[0]) * row) / Math.max(1, hm.rows - 1);
-    const az = hm.colRange[0] + ((hm.colRange[1] - hm.colRange[0]) * col) / Math.max(1, hm.cols - 1);
-    const sector = Object.entries(SECTORS).find(([, [a, b]]) => az >= a && az <= b);
-    if (!sector || this.p[sector[0]] < OBSTACLE_P || range <= 0) return;
-    const h = this.pose.yaw + (az * Math.PI) / 180;
-    this.points.push([this.pose.n + range * Math.cos(h), this.pose.e + range * Math.sin(h)]);
-    if (this.points.length > POINTS_MAX) this.points.splice(0, this.points.length - POINTS_MAX);
-    this.canvas.dataset.points = String(this.points.length);
     this.dirty = true;
   }
 
