@@ -4,10 +4,13 @@ response (a unique module name, so other test folders' conftest files never shad
 
 from __future__ import annotations
 
+import shutil
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import pytest
 from gs_helpers import LiveStation
 
 CHROMIUM = "/usr/bin/chromium"
@@ -22,6 +25,24 @@ ARGS = [
     "--disable-sync",
     "--disable-quic",
 ]
+
+
+CHROMIUM_MARKS = [
+    pytest.mark.browser,
+    pytest.mark.skipif(shutil.which(CHROMIUM) is None,
+                       reason=f"{CHROMIUM} not installed (apt-get install -y chromium)"),
+]
+"""``pytestmark`` of every Chromium test module."""
+
+
+def launch_chromium() -> Iterator[Any]:
+    """Debian's headless Chromium through Playwright (a module-scoped fixture's body)."""
+    from playwright import sync_api
+
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
 
 
 def wait_js(pg: Any, expression: str, timeout: float = 10_000) -> None:

@@ -8,25 +8,18 @@ Makefile's test target installs chromium). Screenshots go to tests/artifacts/.
 from __future__ import annotations
 
 import re
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from gs_browser import ARGS, ARTIFACTS, CHROMIUM, Page, wait_js
+from gs_browser import ARTIFACTS, CHROMIUM_MARKS, Page, launch_chromium, wait_js
 from gs_helpers import AGENT, OPERATOR, VIEWER, LiveStation, agent_key, make_settings, serve
 from gs_vehicle import SyntheticVehicle, connected_vehicle
 
 from groundstation.app import create_app
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(
-        shutil.which(CHROMIUM) is None,
-        reason=f"{CHROMIUM} not installed (apt-get install -y chromium)",
-    ),
-]
+pytestmark = CHROMIUM_MARKS
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
 
 
@@ -41,12 +34,7 @@ def vehicle(live: LiveStation) -> Iterator[SyntheticVehicle]:
     yield from connected_vehicle(live.agent_url, AGENT)
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
+browser = pytest.fixture(scope="module")(launch_chromium)
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import socket
 import subprocess
@@ -19,15 +18,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from gs_browser import ARGS, ARTIFACTS, CHROMIUM, wait_js
+from gs_browser import ARGS, ARTIFACTS, CHROMIUM, CHROMIUM_MARKS, wait_js
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(
-        shutil.which(CHROMIUM) is None,
-        reason=f"{CHROMIUM} not installed (apt-get install -y chromium)",
-    ),
-]
+pytestmark = CHROMIUM_MARKS
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
 expect = sync_api.expect
 BATMOBILITY = Path(sys.executable).with_name("batmobility")
