@@ -86,7 +86,7 @@ def test_dashboard_shows_the_auto_switch_and_its_reason(live: LiveStation,
                                                          vehicle: SyntheticVehicle):
     sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is "
                                    "missing")
-    from test_gs_browser import ARGS, wait_js
+    from gs_browser import ARGS, wait_js
 
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
