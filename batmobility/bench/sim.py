@@ -69,7 +69,7 @@ def run(profile_name: str, frames: int, ref_frames: int, jobs: int) -> dict[str,
         def fast_frame(synth: FmcwSynth = synth, adc: AdcStage = adc,
                        traj: motion.SampledTrajectory = traj,
                        groups: list[Scatterers] = groups, imp: Impairments = imp) -> bytes:
-            return adc.encode(synth.frame(traj, 0.0, groups, imp), 8.0, rng)
+            return adc.encode(synth.frame(traj, 0.0, groups, imp), imp, rng)
 
         def ref_frame(synth: FmcwSynth = synth, traj: motion.SampledTrajectory = traj,
                       groups: list[Scatterers] = groups, imp: Impairments = imp

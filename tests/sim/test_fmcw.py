@@ -31,7 +31,7 @@ def _point(role: str, rng_m: float, vr: float, u_radar: np.ndarray, noise: float
     p = np.array([0.0, 0.0, -1.0]) + rng_m * u_w
     sc = Scatterers(p[None], (vr * u_w)[None], np.array([0.05 + 0j]))
     cube = FmcwSynth(radar).frame(traj, 0.0, [sc], Impairments())
-    raw = AdcStage(radar).encode(cube, noise, np.random.default_rng(seed))
+    raw = AdcStage(radar).encode(cube, Impairments(noise_counts=noise), np.random.default_rng(seed))
     return CubeAssembler(radar).frame_bytes(raw, 0).cube
 
 
@@ -109,11 +109,12 @@ def test_adc_saturates_and_quantises() -> None:
     stage = AdcStage(radar)
     shape = (radar.loops_per_frame, 12, radar.samples)
     big = np.full(shape, 1e6 + 0.4j, np.complex128)
-    dec = decode_frame(stage.encode(big, 0.0, np.random.default_rng(0)), radar)
+    quiet = Impairments(noise_counts=0.0)
+    dec = decode_frame(stage.encode(big, quiet, np.random.default_rng(0)), radar)
     assert np.all(np.abs(dec.real) >= 32767) and np.all(dec.imag == 0)
     small = np.full(shape, 3.3 + 1.6j, np.complex128)
     cube = CubeAssembler(radar).calibrate(
-        decode_frame(stage.encode(small, 0.0, np.random.default_rng(0)), radar))
+        decode_frame(stage.encode(small, quiet, np.random.default_rng(0)), radar))
     assert np.all(cube == np.complex64(3 + 2j))
 
 

@@ -55,7 +55,7 @@ from onboard_agent.errors import UserError
 from onboard_agent.jobs import JobRunner, PoolRunner
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import Profile, load_profile
-from onboard_agent.sim.radar import motion
+from onboard_agent.sim.radar import motion, variation
 from onboard_agent.sim.radar.adc import sample_impairments
 from onboard_agent.sim.radar.fmcw import Pose
 from onboard_agent.sim.radar.materials import SURFACES
@@ -75,8 +75,8 @@ MANIFEST = "manifest.jsonl"
 """The shards finished so far, one JSON line each, under ``<dataset>/.parts/``."""
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 """The timestamp of every member of the .npz files written (the zip format's earliest)."""
-JobSpec = tuple[str, str, int, str, int]
-"""A dataset job: (kind, profile, seed, split, index)."""
+JobSpec = tuple[str, str, int, str, int, str]
+"""A dataset job: (kind, profile, seed, split, index, physics)."""
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,11 @@ class DatasetSizes:
     collision_test_frames: int = 500
 
 
-def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int = 2000
-             ) -> dict[str, np.ndarray]:
-    """One flow job's samples (arrays keyed as in the dataset contract)."""
+def flow_job(profile_name: str, seed: int, split: str, job: int, physics: str = "nominal",
+             n_ground: int = 2000) -> dict[str, np.ndarray]:
+    """One flow job's samples (arrays keyed as in the dataset contract). ``physics`` "wide"
+    draws the scene's, the vehicle's and the radar unit's physics from
+    :data:`~onboard_agent.sim.radar.variation.DOWN_SPANS` with a stream of its own."""
     prof = load_profile(profile_name)
     down = prof.down
     rng = np.random.default_rng([seed, SPLIT_IDS[split], job])
@@ -105,9 +107,15 @@ def flow_job(profile_name: str, seed: int, split: str, job: int, n_ground: int =
     kind = str(rng.choice(list(motion.MOTIONS)))
     traj = motion.MOTIONS[kind](rng, seconds, 0.95 * down.v_max_m_s)
     p0 = traj.position(np.array([0.0]))[0]
-    scene = make_down_scene(surface, rng, int(n_ground * rng.uniform(0.75, 1.25)),
-                            center=(p0[0], p0[1]))
-    sim = RadarSim(down, scene, traj, sample_impairments(rng, down), rng)
+    n = int(n_ground * rng.uniform(0.75, 1.25))
+    if physics == "wide":
+        prng = np.random.default_rng([seed, SPLIT_IDS[split], job, variation.PHYSICS_STREAM])
+        sim = RadarSim(down, variation.wide_down_scene(surface, prng, n, (p0[0], p0[1])),
+                       variation.vibrating(traj, prng),
+                       variation.wide_impairments(prng, down), rng)
+    else:
+        scene = make_down_scene(surface, rng, n, center=(p0[0], p0[1]))
+        sim = RadarSim(down, scene, traj, sample_impairments(rng, down), rng)
     asm = CubeAssembler(down)
     proc = FlowProcessor(prof)
     out: dict[str, list[Any]] = {k: [] for k in ("heatmaps", "velocity", "altitude",
@@ -201,16 +209,19 @@ def collision_job(profile_name: str, seed: int, split: str, job: int
     }
 
 
-def run_job(kind: str, profile_name: str, seed: int, split: str, job: int
-            ) -> dict[str, np.ndarray]:
-    """One dataset job's arrays: :func:`flow_job` or :func:`collision_job`."""
-    fn = flow_job if kind == "flow" else collision_job
-    return fn(profile_name, seed, split, job)
+def run_job(kind: str, profile_name: str, seed: int, split: str, job: int,
+            physics: str = "nominal") -> dict[str, np.ndarray]:
+    """One dataset job's arrays: :func:`flow_job` or :func:`collision_job` (nominal physics
+    only)."""
+    if kind == "flow":
+        return flow_job(profile_name, seed, split, job, physics)
+    return collision_job(profile_name, seed, split, job)
 
 
 def part_name(job: JobSpec) -> str:
-    """The shard file of ``job`` (kind, profile, seed, split, index) under ``.parts/``."""
-    kind, _, _, split, index = job
+    """The shard file of ``job`` (kind, profile, seed, split, index, physics) under
+    ``.parts/``."""
+    kind, _, _, split, index, *_ = job
     return f"{kind}_{split}_{index:06d}.npz"
 
 
@@ -337,14 +348,17 @@ def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
 
 
 def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, workers: int = 2,
-              progress: Callable[[str], None] = print, runner: JobRunner | None = None
-              ) -> Path:
+              progress: Callable[[str], None] = print, runner: JobRunner | None = None,
+              physics: str = "nominal") -> Path:
     """Write ``<root>/flow_<profile>/`` (resumable); returns the folder. Jobs run on
-    ``runner`` (default: a local pool of ``workers`` processes)."""
+    ``runner`` (default: a local pool of ``workers`` processes); ``physics``: "nominal" or
+    "wide" (:mod:`onboard_agent.sim.radar.variation`)."""
+    if physics not in variation.PHYSICS:
+        raise UserError(f"--physics {physics!r}: must be one of {', '.join(variation.PHYSICS)}")
     out = Path(root) / f"flow_{profile.name}"
     parts = out / ".parts"
     wanted = {"train": sizes.flow_train, "val": sizes.flow_val, "test": sizes.flow_test}
-    jobs: list[JobSpec] = [("flow", profile.name, seed, split, j)
+    jobs: list[JobSpec] = [("flow", profile.name, seed, split, j, physics)
                            for split, n in wanted.items()
                            for j in range(math.ceil(n / SAMPLES_PER_JOB))]
     _run_jobs(jobs, parts, runner or PoolRunner(workers), f"flow {profile.name}", progress)
@@ -359,6 +373,7 @@ def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, work
         "surfaces": {k: list(v) for k, v in FLOW_SPLITS.items()},
         "surface_classes": {k: SURFACES[k].klass for k in SURFACES},
         "heatmap_shape": list(profile.heatmap_shape), "generator": GENERATOR_VERSION,
+        "physics": physics,
         "labels": "velocity: mean radar-frame (X=col, Y=row) velocity over the FIFO, m/s; "
                   "altitude: true height over the newest frame, m; altitude_radar: DSP "
                   "estimate, -1 if invalid",
@@ -386,9 +401,9 @@ def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
     parts = out / ".parts"
     n_jobs = math.ceil(sizes.collision_frames / FRAMES_PER_COLLISION_JOB)
     n_test = math.ceil(sizes.collision_test_frames / FRAMES_PER_COLLISION_JOB)
-    jobs: list[JobSpec] = [("collision", profile.name, seed, "train", j)
+    jobs: list[JobSpec] = [("collision", profile.name, seed, "train", j, "nominal")
                            for j in range(n_jobs)]
-    jobs += [("collision", profile.name, seed, "test", j) for j in range(n_test)]
+    jobs += [("collision", profile.name, seed, "test", j, "nominal") for j in range(n_test)]
     _run_jobs(jobs, parts, runner or PoolRunner(workers), f"collision {profile.name}",
               progress)
     rng = np.random.default_rng([seed, 99])

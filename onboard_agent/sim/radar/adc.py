@@ -44,16 +44,39 @@ class AdcStage:
         self.assembler = CubeAssembler(radar)
         self._scale = 2.0 ** (radar.adc_bits - 16)
 
-    def codes(self, cube: np.ndarray, noise_counts: float, rng: np.random.Generator
+    def codes(self, cube: np.ndarray, imp: Impairments, rng: np.random.Generator
               ) -> np.ndarray:
-        """Physical cube -> un-rounded ADC values (complex, ``adc_bits`` scale) with noise."""
+        """Physical cube -> un-rounded ADC values (complex, ``adc_bits`` scale): the board's
+        raw values, then the receiver-chain errors of ``imp`` (LO phase noise per chirp,
+        thermal noise, IQ imbalance, DC offset per RX), in the order a receiver makes them."""
         adc = self.assembler.to_adc(cube, saturate=False)
-        if noise_counts > 0:
+        r = self.radar
+        if imp.phase_noise_deg > 0:  # one LO: the same phase error on every RX of a chirp
+            phi = np.radians(imp.phase_noise_deg) * rng.standard_normal(
+                (r.loops_per_frame, r.num_tx))
+            rot = np.exp(1j * np.repeat(phi, r.num_rx, axis=1)).astype(np.complex64)
+            adc = adc * rot[:, :, None]
+        if imp.noise_counts > 0:
             noise = rng.standard_normal((*adc.shape, 2), dtype=np.float32)
-            adc = adc + noise.view(np.complex64)[..., 0] * np.float32(noise_counts)
+            adc = adc + noise.view(np.complex64)[..., 0] * np.float32(imp.noise_counts)
+        if r.is_complex and (imp.iq_gain_db is not None or imp.iq_phase_deg is not None):
+            g = 10 ** (_per_rx(imp.iq_gain_db, r) / 20)
+            ph = np.radians(_per_rx(imp.iq_phase_deg, r))
+            i, q = adc.real, adc.imag
+            q_out = g[None, :, None] * (q * np.cos(ph)[None, :, None]
+                                        - i * np.sin(ph)[None, :, None])
+            adc = (i + 1j * q_out).astype(np.complex64)
+        if imp.dc_offset is not None:
+            adc = adc + _per_rx(imp.dc_offset, r).astype(np.complex64)[None, :, None]
         return adc * np.float32(self._scale)
 
-    def encode(self, cube: np.ndarray, noise_counts: float, rng: np.random.Generator) -> bytes:
+    def encode(self, cube: np.ndarray, imp: Impairments, rng: np.random.Generator) -> bytes:
         """Physical cube -> the frame's raw bytes (rounded, saturated, hardware layout)."""
-        return encode_frame(self.codes(cube, noise_counts, rng), self.radar)
+        return encode_frame(self.codes(cube, imp, rng), self.radar)
 
+
+def _per_rx(values: np.ndarray | None, radar: RadarConfig) -> np.ndarray:
+    """Per-RX values (num_rx,) spread over the virtual channels (TX slot major), 0 if None."""
+    if values is None:
+        return np.zeros(radar.num_virtual)
+    return np.tile(np.asarray(values), radar.num_tx)

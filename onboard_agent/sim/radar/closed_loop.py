@@ -102,7 +102,7 @@ class RadarRenderer:
         traj = Extrapolated(state, self.mount)
         groups = self.scene.scatterers(Pose.of(traj, state.t + self._t_mid))
         cube = self.synth.frame(traj, state.t, groups, self.imp)
-        raw = self.adc.encode(cube, self.imp.noise_counts, self.rng)
+        raw = self.adc.encode(cube, self.imp, self.rng)
         self.last_ms = (time.perf_counter() - t0) * 1e3
         return raw
 

@@ -148,12 +148,28 @@ class Impairments:
     assembler's inverse applies the ``1 / comp``). ``range_bias_m``: the delay offset the cfg's
     compRangeBiasAndRxChanPhase range bias corrects (apparent range = true + bias).
     ``gain_db``: overall gain deviation of this unit.
+
+    Receiver-chain errors (applied by :class:`~onboard_agent.sim.radar.adc.AdcStage` to the
+    raw ADC values, per physical RX): ``iq_gain_db`` / ``iq_phase_deg`` (num_rx,) the Q
+    branch's gain and quadrature error against I (an image at the negative beat frequency);
+    ``dc_offset`` (num_rx,) complex counts added to every sample; ``phase_noise_deg`` the rms
+    LO phase error of each chirp, common to all channels. Antenna errors (applied by
+    :class:`FmcwSynth`): ``position_error`` (V, 2) row/col offsets of each virtual element in
+    lambda/2 units (a direction-dependent phase error), ``pattern_scale`` (col, row) factors on
+    the element pattern's exponents (a wider or narrower beam). The defaults are an ideal
+    receiver.
     """
 
     noise_counts: float = 8.0
     channel_error: np.ndarray | None = None
     range_bias_m: float = 0.0
     gain_db: float = 0.0
+    iq_gain_db: np.ndarray | None = None
+    iq_phase_deg: np.ndarray | None = None
+    dc_offset: np.ndarray | None = None
+    phase_noise_deg: float = 0.0
+    position_error: np.ndarray | None = None
+    pattern_scale: tuple[float, float] = (1.0, 1.0)
 
 
 def chirp_times(radar: RadarConfig) -> np.ndarray:
@@ -213,12 +229,14 @@ class FmcwSynth:
     def chirp_times_s(self) -> np.ndarray:
         return self._t_chirp
 
-    def element_gain(self, u: np.ndarray) -> np.ndarray:
-        """Two-way amplitude pattern for radar-frame unit vectors u (S,3) -> (S,)."""
+    def element_gain(self, u: np.ndarray, scale: tuple[float, float] = (1.0, 1.0)
+                     ) -> np.ndarray:
+        """Two-way amplitude pattern for radar-frame unit vectors u (S,3) -> (S,); ``scale``
+        multiplies the (col, row) exponents (:attr:`Impairments.pattern_scale`)."""
         bore = u[:, 2]
         cc = np.clip(bore / np.maximum(np.hypot(u[:, 0], bore), 1e-12), 0.0, 1.0)
         cr = np.clip(bore / np.maximum(np.hypot(u[:, 1], bore), 1e-12), 0.0, 1.0)
-        g = cc**self.antenna.q_col * cr**self.antenna.q_row
+        g = cc ** (self.antenna.q_col * scale[0]) * cr ** (self.antenna.q_row * scale[1])
         return np.where(bore > 0, g, 0.0)
 
     def if_response(self, fb: np.ndarray) -> np.ndarray:
@@ -283,13 +301,14 @@ class FmcwSynth:
         amp = (
             amp_all
             * (self._gain * 10 ** (imp.gain_db / 20))
-            * self.element_gain(u)
+            * self.element_gain(u, imp.pattern_scale)
             / np.maximum(rm, 1e-3) ** 2
             * self.if_response(fb[len(fb) // 2])
         ).astype(np.complex64)
         carrier = np.mod(4.0 * math.pi * self._fc / C * R, 2.0 * math.pi)
+        rowcol = self._rowcol if imp.position_error is None else self._rowcol + imp.position_error
         steer = -math.pi * self._pitch * (
-            np.outer(self._rowcol[:, 1], u[:, 0]) + np.outer(self._rowcol[:, 0], u[:, 1])
+            np.outer(rowcol[:, 1], u[:, 0]) + np.outer(rowcol[:, 0], u[:, 1])
         )
         return FrameTerms(amp, carrier, fb, steer, vr)
 

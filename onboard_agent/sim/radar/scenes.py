@@ -23,7 +23,7 @@ Frames: world NED (z down, floor z = 0); radar frame (col, row, boresight) as in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -101,6 +101,9 @@ class DownScene:
     """Floor slope (rad) through the origin, rising along ``tilt_azimuth_rad`` (NED, from
     +x toward +y); the datasets' floors are level."""
     tilt_azimuth_rad: float = 0.0
+    unevenness_m: float = 0.0
+    """Rms height (m) of the diffuse facets off the plane (bumps, rugs, uneven ground); the
+    glints, the plane's coherent reflection, stay on it. The datasets' floors are flat."""
     _patch: SampledPlane | None = None
 
     @property
@@ -117,7 +120,11 @@ class DownScene:
 
     def scatterers(self, pose: Pose) -> list[Scatterers]:
         if self._patch is None or self._patch.needs_resample(pose.position):
-            self._patch = SampledPlane.sample(self.plane, pose.position, self.n_ground, self.rng)
+            patch = SampledPlane.sample(self.plane, pose.position, self.n_ground, self.rng)
+            if self.unevenness_m > 0:
+                dz = self.rng.normal(0.0, self.unevenness_m, len(patch.pos))
+                patch = replace(patch, pos=patch.pos + dz[:, None] * patch.plane.normal[None])
+            self._patch = patch
         facets, glints = self._patch.scatterers(pose)
         world = [facets, glints, self.clutter]
         if self.occlusion is not None:

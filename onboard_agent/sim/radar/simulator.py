@@ -70,7 +70,7 @@ class RadarSim:
 
     def raw(self, index: int) -> bytes:
         """Raw LVDS bytes of frame ``index`` (noise and quantisation included)."""
-        return self.adc.encode(self.cube(index), self.impairments.noise_counts, self.rng)
+        return self.adc.encode(self.cube(index), self.impairments, self.rng)
 
     def truth(self, index: int) -> FrameTruth:
         t = self.frame_t0(index) + self.synth.chirp_times_s
