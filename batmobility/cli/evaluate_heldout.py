@@ -46,6 +46,7 @@ class Physics:
     clutter_objects: int | None = None
     texture_scale: float = 1.0  # Material.texture_db times this
     exponent_scale: float = 1.0  # Material.diffuse_exp times this
+    wide: bool = False  # scene and radar unit drawn from sim.radar.variation's spans
 
 
 CONDITIONS: dict[str, Physics] = {
@@ -59,6 +60,10 @@ CONDITIONS: dict[str, Physics] = {
     "cluttered": Physics("20 clutter objects within 2.5 m (training: 0-6)", clutter_objects=20),
     "textured": Physics("floor texture 3x and angular exponent 0.5x the material's (outside "
                         "the training jitter)", texture_scale=3.0, exponent_scale=0.5),
+    "varied": Physics("the spans of dataset make --physics wide (floor statistics, clutter, "
+                      "tilt, leakage, multipath, antenna and receiver errors, gain -20..+10 "
+                      "dB; no vibration): held out for nominal-trained models, in the "
+                      "training range of wide-trained ones", wide=True),
 }
 
 
@@ -104,8 +109,9 @@ class HeldOutResult:
 
 
 def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, seeds: int,
-                      progress: bool = True) -> HeldOutResult:
-    """Fly every (condition, floor, height, speed, direction, seed)."""
+                      progress: bool = True, models: Path | None = None) -> HeldOutResult:
+    """Fly every (condition, floor, height, speed, direction, seed); the flow model from
+    ``models`` (a folder holding ``flow_<profile>.onnx``; default the shipped one)."""
     from tqdm import tqdm
 
     from onboard_agent.dsp.ego_motion import EgoMotionEstimator
@@ -115,11 +121,12 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
     from onboard_agent.runtime.pipeline import DownwardPipeline
     from onboard_agent.sim.px4.vehicle import TrueState
     from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+    from onboard_agent.sim.radar import variation
     from onboard_agent.sim.radar.scenes import make_down_scene
 
     prof = load_profile(profile_name)
     gated, learned = prof.with_velocity("gated"), prof.with_velocity("learned")
-    model = flow_model(prof)
+    model = flow_model(prof, None if models is None else models / f"flow_{prof.name}.onnx")
     period = prof.down.frame_period_ms / 1000
     skip = math.ceil(prof.fifo_loops / prof.down.loops_per_frame)
     runs = [(c, k, h, s, d, seed) for c in conditions for k in FLOORS
@@ -130,14 +137,22 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
             tqdm(runs, desc="held-out runs", unit="run", disable=not progress)):
         phys = CONDITIONS[cond]
         rng = np.random.default_rng([seed, i])
-        scene = make_down_scene(FLOORS[klass], rng, 400, clutter_objects=phys.clutter_objects)
+        imp = None
+        if phys.wide:
+            scene = variation.wide_down_scene(FLOORS[klass], rng, 400, (0.0, 0.0))
+            imp = variation.wide_impairments(rng, prof.down)
+        else:
+            scene = make_down_scene(FLOORS[klass], rng, 400,
+                                    clutter_objects=phys.clutter_objects)
         scene.surface = replace(scene.surface,
                                 texture_db=scene.surface.texture_db * phys.texture_scale,
                                 diffuse_exp=scene.surface.diffuse_exp * phys.exponent_scale)
-        scene.tilt_rad = math.radians(phys.tilt_deg)
-        scene.tilt_azimuth_rad = float(rng.uniform(0, 2 * math.pi))
+        if not phys.wide:
+            scene.tilt_rad = math.radians(phys.tilt_deg)
+            scene.tilt_azimuth_rad = float(rng.uniform(0, 2 * math.pi))
         world = ClosedLoopRadars(prof, FLOORS[klass], "open", seed=10_000 + i, budget_ms=0.0,
-                                 down_scene=scene, severity=phys.severity)
+                                 down_scene=scene, severity=phys.severity,
+                                 down_impairments=imp)
         a = math.radians(direction)
         vx, vy = speed * math.cos(a), speed * math.sin(a)
         pipes = (DownwardPipeline(gated, model), DownwardPipeline(learned, model))
@@ -228,8 +243,9 @@ class ForwardResult:
 
 
 def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
-                     progress: bool = True) -> ForwardResult:
-    """The first ``jobs`` collision test scenes (seed 0) under each forward condition."""
+                     progress: bool = True, models: Path | None = None) -> ForwardResult:
+    """The first ``jobs`` collision test scenes (seed 0) under each forward condition; the
+    collision model from ``models`` (default the shipped one)."""
     from batmobility.cli.evaluate_level import collision_test_frames, sector_decisions
     from onboard_agent.dsp.capon import CaponProcessor
     from onboard_agent.inference import collision_model
@@ -237,7 +253,7 @@ def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
     from onboard_agent.radar.profile import load_profile
 
     prof = load_profile(profile_name)
-    model = collision_model()
+    model = collision_model(None if models is None else models / "collision.onnx")
     out = ForwardResult()
     for cond in conditions:
         _, severity, density = FORWARD_CONDITIONS[cond]
@@ -290,6 +306,9 @@ def held_out_command(
     jobs: Annotated[int, typer.Option(min=0, help="forward test scenes per forward condition "
                                       "(4 frames each; 0 = no forward part)")] = 60,
     out: Annotated[Path | None, typer.Option(help="also write the medians as JSON")] = None,
+    models: Annotated[Path | None, typer.Option(
+        help="folder with flow_<profile>.onnx and collision.onnx to score instead of the "
+             "shipped models")] = None,
 ) -> None:
     """Downward angular-flow error of the shipped (gated), learned and ego-motion estimates
     on physics never in the training data, against the nominal (trained) physics: held-out
@@ -305,12 +324,12 @@ def held_out_command(
         raise UserError(f"--condition {', '.join(unknown)}: unknown; known: "
                         f"{', '.join(CONDITIONS)}")
     single_threaded_blas()
-    res = evaluate_held_out(profile, chosen, frames, seeds)
+    res = evaluate_held_out(profile, chosen, frames, seeds, models=models)
     for c in chosen:
         typer.echo(f"{c}: {CONDITIONS[c].description}")
     typer.echo(format_report(res, chosen))
     if jobs:
-        forward = forward_held_out(profile, list(FORWARD_CONDITIONS), jobs)
+        forward = forward_held_out(profile, list(FORWARD_CONDITIONS), jobs, models=models)
         for c, (what, _, _) in FORWARD_CONDITIONS.items():
             typer.echo(f"forward {c}: {what}")
         typer.echo(format_forward(forward))

@@ -30,7 +30,7 @@ from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile
 from onboard_agent.sim.radar import motion
 from onboard_agent.sim.radar.adc import AdcStage, sample_impairments
-from onboard_agent.sim.radar.fmcw import FmcwSynth, Pose
+from onboard_agent.sim.radar.fmcw import FmcwSynth, Impairments, Pose
 from onboard_agent.sim.radar.scenes import DownScene, FrontScene, make_down_scene, make_front_scene
 
 
@@ -86,11 +86,12 @@ class RadarRenderer:
 
     def __init__(self, radar: RadarConfig, role: str, scene: DownScene | FrontScene,
                  rng: np.random.Generator, min_points: int = 150,
-                 max_points: int = 2000, severity: float = 1.0) -> None:
+                 max_points: int = 2000, severity: float = 1.0,
+                 impairments: Impairments | None = None) -> None:
         self.radar, self.role, self.scene, self.rng = radar, role, scene, rng
         self.synth = FmcwSynth(radar)
         self.adc = AdcStage(radar)
-        self.imp = sample_impairments(rng, radar, severity)
+        self.imp = impairments or sample_impairments(rng, radar, severity)
         self.mount = motion.MOUNT_DOWN if role == "down" else motion.MOUNT_FRONT
         self.min_points, self.max_points = min_points, max_points
         self.last_ms = 0.0
@@ -124,9 +125,11 @@ class ClosedLoopRadars:
     def __init__(self, profile: Profile, surface: str = "carpet", layout: str = "open",
                  seed: int = 0, budget_ms: float = 6.0, min_points: int = 150,
                  max_points: int = 2000, front_scene: FrontScene | None = None,
-                 down_scene: DownScene | None = None, severity: float = 1.0) -> None:
+                 down_scene: DownScene | None = None, severity: float = 1.0,
+                 down_impairments: Impairments | None = None) -> None:
         self.profile = profile
         self.down_scene = down_scene
+        self.down_impairments = down_impairments
         self.severity = severity
         self.rng = np.random.default_rng(seed)
         self.budget_ms = budget_ms
@@ -149,7 +152,8 @@ class ClosedLoopRadars:
             scene = self.down_scene or make_down_scene(self.surface, self.rng,
                                                        self._start_points, center=(p[0], p[1]))
             self.down = RadarRenderer(self.profile.down, "down", scene, self.rng,
-                                      self.min_points, self.max_points, self.severity)
+                                      self.min_points, self.max_points, self.severity,
+                                      self.down_impairments)
         if self.front is None:
             if self.front_scene is None:
                 start = Pose.of(Extrapolated(state, motion.MOUNT_FRONT), state.t)
