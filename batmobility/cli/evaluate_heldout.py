@@ -32,7 +32,7 @@ import typer
 FLOORS: dict[str, str] = {"rough": "asphalt", "moderate": "foam", "smooth": "polished_floor"}
 SPEEDS_M_S = (0.15, 0.4)
 DIRECTIONS_DEG = (0.0, 135.0)
-ESTIMATES = ("gated", "learned", "ego")
+ESTIMATES = ("gated", "fused", "learned", "ego")
 
 
 @dataclass(frozen=True)
@@ -120,12 +120,12 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
     from onboard_agent.radar.profile import load_profile
     from onboard_agent.runtime.pipeline import DownwardPipeline
     from onboard_agent.sim.px4.vehicle import TrueState
-    from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
     from onboard_agent.sim.radar import variation
+    from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
     from onboard_agent.sim.radar.scenes import make_down_scene
 
     prof = load_profile(profile_name)
-    gated, learned = prof.with_velocity("gated"), prof.with_velocity("learned")
+    velocities = [prof.with_velocity(v) for v in ("gated", "fused", "learned")]
     model = flow_model(prof, None if models is None else models / f"flow_{prof.name}.onnx")
     period = prof.down.frame_period_ms / 1000
     skip = math.ceil(prof.fifo_loops / prof.down.loops_per_frame)
@@ -155,10 +155,10 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
                                  down_impairments=imp)
         a = math.radians(direction)
         vx, vy = speed * math.cos(a), speed * math.sin(a)
-        pipes = (DownwardPipeline(gated, model), DownwardPipeline(learned, model))
+        pipes = [DownwardPipeline(p, model) for p in velocities]
         ego, asm = EgoMotionEstimator(prof.down), CubeAssembler(prof.down)
         errs = out.errors.setdefault((cond, klass), {e: [] for e in ESTIMATES})
-        quality = out.quality.setdefault((cond, klass), {"gated": [], "learned": []})
+        quality = out.quality.setdefault((cond, klass), {e: [] for e in ESTIMATES[:3]})
         for k in range(frames + skip):
             t = k * period
             state = TrueState(t, (vx * t, vy * t, -h), (vx, vy, 0.0), 0.0, 0.0, 0.0, 0.0, True)
@@ -168,24 +168,25 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
             e = ego.estimate_frame(frame, alt)
             if k < skip:
                 continue
-            estimates = [(ups[0].vx, ups[0].vy), (ups[1].vx, ups[1].vy), (e.vx, e.vy)]
+            estimates = [*((u.vx, u.vy) for u in ups), (e.vx, e.vy)]
             for name, (ex, ey) in zip(ESTIMATES, estimates, strict=True):
                 errs[name].append(math.hypot(ex - vx, ey - vy) / h)
-            quality["gated"].append(ups[0].quality)
-            quality["learned"].append(ups[1].quality)
+            for name, u in zip(ESTIMATES, ups, strict=False):
+                quality[name].append(u.quality)
     return out
 
 
 def format_report(res: HeldOutResult, conditions: list[str]) -> str:
-    """Markdown: median error (rad/s) per condition and estimate, per class for gated."""
-    lines = ["| condition | gated | learned | ego | ego declined | gated rough | gated "
-             "moderate | gated smooth | learned rough | learned moderate | learned smooth |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    """Markdown: median error (rad/s) per condition and estimate, per floor class for the
+    three the pipeline can send."""
+    by_class = ("gated", "fused", "learned")
+    lines = ["| condition | " + " | ".join(ESTIMATES) + " | ego declined | "
+             + " | ".join(f"{e} {k}" for e in by_class for k in FLOORS) + " |",
+             "|---|" + "---:|" * (len(ESTIMATES) + 1 + len(by_class) * len(FLOORS))]
     for c in conditions:
         cells = [f"{res.median(c, e):.3f}" for e in ESTIMATES]
         cells.append(f"{res.declined(c, 'ego'):.0%}")
-        cells += [f"{res.median(c, 'gated', k):.3f}" for k in FLOORS]
-        cells += [f"{res.median(c, 'learned', k):.3f}" for k in FLOORS]
+        cells += [f"{res.median(c, e, k):.3f}" for e in by_class for k in FLOORS]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     lines += ["\n| condition | gated quality, median | p10 | learned quality, median | p10 |",
               "|---|---:|---:|---:|---:|"]
@@ -196,7 +197,7 @@ def format_report(res: HeldOutResult, conditions: list[str]) -> str:
             cells += [f"{np.median(q):.0f}", f"{np.percentile(q, 10):.0f}"] if q.size else ["-"] * 2
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     held = [c for c in conditions if c != "nominal"] or conditions
-    for est in ("gated", "learned"):
+    for est in by_class:
         hi, lo, n_hi, n_lo = res.by_quality(held, est)
         e, q = res.sent(held, est)
         rho = spearman(q, e) if e.size > 2 else math.nan

@@ -207,32 +207,53 @@ def px4_quality(noise_rad_s: float, altitude_m: float, config: QualityConfig | N
     return round(qmin + (255 - qmin) * w)
 
 
+def learned_noise(model_velocity: tuple[float, float] | np.ndarray, baseline: BaselineEstimate,
+                  config: QualityConfig | None = None) -> float:
+    """Predicted per-axis velocity noise (m/s) of one learned estimate, inf when it carries
+    no signal: ``learned_noise_m_s / (signal x agreement)``. Signal ramps the heatmap band
+    contrast from ``contrast_low`` (0) to ``contrast_high`` (1); agreement with the physics
+    baseline is 1 when the velocity difference is well inside ``agree_tol_m_s + agree_tol_rel
+    * |v|``, falling smoothly to ``disagree_floor``."""
+    cfg = config or QualityConfig()
+    v = np.asarray(model_velocity, dtype=np.float64).reshape(2)
+    if not np.all(np.isfinite(v)):
+        return math.inf
+    span = max(cfg.contrast_high - cfg.contrast_low, 1e-9)
+    signal = min(max((float(baseline.contrast) - cfg.contrast_low) / span, 0.0), 1.0)
+    if signal <= 0.0:
+        return math.inf
+    diff = float(np.linalg.norm(v - np.asarray(baseline.velocity, dtype=np.float64)))
+    tol = cfg.agree_tol_m_s + cfg.agree_tol_rel * float(np.linalg.norm(v))
+    agree = cfg.disagree_floor + (1.0 - cfg.disagree_floor) * math.exp(-((diff / tol) ** 2))
+    return cfg.learned_noise_m_s / (signal * agree)
+
+
 def flow_quality(
     model_velocity: tuple[float, float] | np.ndarray,
     baseline: BaselineEstimate,
     altitude_m: float,
     config: QualityConfig | None = None,
 ) -> int:
-    """Quality 0..255 of one learned flow estimate for PX4 (:func:`px4_quality`).
-
-    Its predicted noise is ``learned_noise_m_s / (altitude x signal x agreement)`` (rad/s):
-    signal ramps the heatmap band contrast from ``contrast_low`` (0: quality 0) to
-    ``contrast_high`` (1); agreement with the physics baseline is 1 when the velocity
-    difference is well inside ``agree_tol_m_s + agree_tol_rel * |v|``, falling smoothly to
-    ``disagree_floor``.
-    """
+    """Quality 0..255 of one learned flow estimate for PX4 (:func:`px4_quality`): its
+    predicted angular-flow noise :func:`learned_noise` / altitude (rad/s); 0 without signal."""
     cfg = config or QualityConfig()
-    v = np.asarray(model_velocity, dtype=np.float64).reshape(2)
-    if not (math.isfinite(altitude_m) and np.all(np.isfinite(v))):
+    noise = learned_noise(model_velocity, baseline, cfg)
+    if not (math.isfinite(altitude_m) and altitude_m > 0.0 and math.isfinite(noise)):
         return 0
-    span = max(cfg.contrast_high - cfg.contrast_low, 1e-9)
-    signal = min(max((float(baseline.contrast) - cfg.contrast_low) / span, 0.0), 1.0)
-    if signal <= 0.0 or altitude_m <= 0.0:
-        return 0
-    diff = float(np.linalg.norm(v - np.asarray(baseline.velocity, dtype=np.float64)))
-    tol = cfg.agree_tol_m_s + cfg.agree_tol_rel * float(np.linalg.norm(v))
-    agree = cfg.disagree_floor + (1.0 - cfg.disagree_floor) * math.exp(-((diff / tol) ** 2))
-    return px4_quality(cfg.learned_noise_m_s / (altitude_m * signal * agree), altitude_m, cfg)
+    return px4_quality(noise / altitude_m, altitude_m, cfg)
+
+
+def fuse(ego_v: tuple[float, float], ego_noise_m_s: float, model_v: tuple[float, float],
+         model_noise_m_s: float) -> tuple[tuple[float, float], float]:
+    """Inverse-variance combination of the ego-motion and the learned velocity (per axis,
+    m/s) by their predicted noises (m/s): (velocity, its predicted noise). A non-finite
+    model noise leaves the ego-motion alone."""
+    if not math.isfinite(model_noise_m_s) or model_noise_m_s <= 0.0:
+        return ego_v, ego_noise_m_s
+    we, wm = 1.0 / ego_noise_m_s ** 2, 1.0 / model_noise_m_s ** 2
+    v = ((we * ego_v[0] + wm * model_v[0]) / (we + wm), (we * ego_v[1] + wm * model_v[1])
+         / (we + wm))
+    return v, 1.0 / math.sqrt(we + wm)
 
 
 def ego_quality(sigma_m_s: float, altitude_m: float, config: QualityConfig | None = None) -> int:

@@ -67,10 +67,11 @@ class FlowPreprocessing(BaseModel):
         description="radial velocity span [low, high) of the M rows, m/s; None: the FIFO's "
         "own doppler axis (+-v_max), area-resized",
     )
-    velocity: Literal["gated", "learned"] = Field(
+    velocity: Literal["gated", "fused", "learned"] = Field(
         default="gated",
         description="velocity sent to PX4: 'gated' = the Doppler ego-motion (physics) of each "
-        "frame whenever it is valid, the learned model otherwise; 'learned' = the paper's "
+        "frame whenever it is valid, the learned model otherwise; 'fused' = both, weighted "
+        "by their predicted noise where the ego-motion is valid; 'learned' = the paper's "
         "heatmap network alone (for comparison)",
     )
 
@@ -195,7 +196,7 @@ class Profile(BaseModel):
         """Fast-time samples kept after subsampling by K (samples 0, K, 2K, ...)."""
         return math.ceil(self.down.samples / self.flow.range_subsample)
 
-    def with_velocity(self, velocity: Literal["gated", "learned"]) -> Profile:
+    def with_velocity(self, velocity: Literal["gated", "fused", "learned"]) -> Profile:
         """This profile with ``flow.velocity`` set (what the downward pipeline sends)."""
         return self.model_copy(update={"flow": self.flow.model_copy(update={"velocity": velocity})})
 

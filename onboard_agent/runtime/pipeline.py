@@ -4,7 +4,9 @@
 Doppler ego-motion (the physics estimator, :mod:`onboard_agent.dsp.ego_motion`), which with
 the profile's ``flow.velocity = "gated"`` (the default) is the velocity and quality whenever
 it is valid; otherwise (or with "learned") the flow model (onnxruntime) with the physics
-baseline and flow quality; stage "inference" times whichever ran -> :class:`DownUpdate`
+baseline and flow quality; with "fused" both run and a valid ego-motion is combined with the
+model by their predicted noises (:func:`~onboard_agent.dsp.flow_quality.fuse`); stage
+"inference" times whichever ran -> :class:`DownUpdate`
 (velocity in the array frame of architecture.md 4.1, angular flow = v / altitude, quality
 0..255 as sent to
 PX4). :class:`ForwardPipeline`: RadarFrame -> Capon range-angle map -> sector crops ->
@@ -34,6 +36,8 @@ from onboard_agent.dsp.flow_quality import (
     baseline_velocity,
     ego_quality,
     flow_quality,
+    fuse,
+    learned_noise,
 )
 from onboard_agent.errors import ConfigError
 from onboard_agent.inference import CollisionModel, FlowModel
@@ -78,7 +82,7 @@ class DownUpdate:
     baseline: tuple[float, float] | None = None  # physics-baseline velocity, m/s
     stages: dict[str, float] = field(default_factory=dict)  # perf_counter seconds
     health: str = ""  # input-health failure (onboard_agent.radar.health), "" when healthy
-    source: str = ""  # which estimate vx, vy are: "ego-motion" or "model" ("" when none)
+    source: str = ""  # which estimate vx, vy are: "ego-motion", "model" or "fused" ("" if none)
 
 
 @dataclass(frozen=True)
@@ -164,7 +168,8 @@ class DownwardPipeline:
         self.health = InputHealth(profile.down, "down")
         self.axes = HeatmapAxes.from_profile(profile)
         self.quality = quality or QualityConfig()
-        self.ego = EgoMotionEstimator(profile.down) if profile.flow.velocity == "gated" else None
+        self.ego = (EgoMotionEstimator(profile.down) if profile.flow.velocity != "learned"
+                    else None)
 
     def reset(self) -> None:
         """Flush the FIFO: the next update uses only frames that arrive after this call."""
@@ -187,20 +192,28 @@ class DownwardPipeline:
             return _invalid_down(frame, hm.reason, altitude, stages)
         heatmap = hm.heatmap  # a fresh array per update (FlowProcessor allocates it)
         ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
-        if ego is not None and ego.valid:  # the model runs only where the physics is not sure
+        fused = self.profile.flow.velocity == "fused"
+        base = None
+        if ego is not None and ego.valid and not fused:  # the physics is sure: no model run
             vx, vy, source, sigma = ego.vx, ego.vy, "ego-motion", ego.sigma_m_s
         else:
             v = self.model.predict(heatmap)
             vx, vy, source, sigma = float(v[0]), float(v[1]), "model", NAN
+            if ego is not None and ego.valid:  # fused: weigh both by their predicted noise
+                base = baseline_velocity(heatmap, self.axes)
+                (vx, vy), noise = fuse(
+                    (ego.vx, ego.vy), self.quality.ego_noise_scale * ego.sigma_m_s, (vx, vy),
+                    learned_noise((vx, vy), base, self.quality))
+                source, sigma = "fused", noise / self.quality.ego_noise_scale
         stages["inference"] = time.perf_counter()
         if not (math.isfinite(vx) and math.isfinite(vy)):
             return _invalid_down(frame, "flow model output is not finite", altitude, stages)
-        base = baseline_velocity(heatmap, self.axes)
+        base = base or baseline_velocity(heatmap, self.axes)
         if not alt.valid:
             q, reason = 0, f"altitude: {alt.reason}"
             fx = fy = NAN
         else:
-            q = (ego_quality(sigma, altitude, self.quality) if source == "ego-motion"
+            q = (ego_quality(sigma, altitude, self.quality) if source != "model"
                  else flow_quality((vx, vy), base, altitude, self.quality))
             reason = "" if q > 0 else "flow quality 0"
             fx, fy = vx / altitude, vy / altitude

@@ -16,6 +16,8 @@ from onboard_agent.dsp.flow_quality import (
     baseline_velocity,
     ego_quality,
     flow_quality,
+    fuse,
+    learned_noise,
     px4_quality,
 )
 from onboard_agent.dsp.resize import area_weights
@@ -182,3 +184,25 @@ def test_compiled_single_heatmap_baseline_equals_the_numpy_batch(profile: str, s
     for name in ("velocity", "v_z", "contrast", "residual"):
         np.testing.assert_allclose(np.asarray(getattr(one, name)),
                                    np.asarray(getattr(batch, name))[0], rtol=1e-5, atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-2, 2), st.floats(-2, 2), st.floats(0.001, 0.5), st.floats(-2, 2),
+       st.floats(-2, 2), st.floats(0.001, 0.5))
+def test_fuse_is_the_inverse_variance_mean(ex: float, ey: float, se: float, mx: float,
+                                           my: float, sm: float) -> None:
+    (vx, vy), s = fuse((ex, ey), se, (mx, my), sm)
+    w = (1 / se**2) / (1 / se**2 + 1 / sm**2)
+    assert vx == pytest.approx(w * ex + (1 - w) * mx, abs=1e-9)
+    assert vy == pytest.approx(w * ey + (1 - w) * my, abs=1e-9)
+    assert s <= min(se, sm) + 1e-12
+    assert s == pytest.approx((se**-2 + sm**-2) ** -0.5)
+
+
+def test_fuse_ignores_a_model_without_signal() -> None:
+    flat = BaselineEstimate(np.zeros(2), 0.0, 0.0, 0.0)  # contrast 0: no signal
+    noise = learned_noise((0.4, 0.1), flat)
+    assert noise == float("inf")
+    assert fuse((0.3, 0.0), 0.01, (0.4, 0.1), noise) == ((0.3, 0.0), 0.01)
+    full = BaselineEstimate(np.array([0.4, 0.1]), 0.0, 0.5, 0.0)
+    assert learned_noise((0.4, 0.1), full) == pytest.approx(QualityConfig().learned_noise_m_s)

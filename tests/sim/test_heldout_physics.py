@@ -57,7 +57,7 @@ def test_evaluate_held_out_scores_every_estimate() -> None:
     res = evaluate_held_out("40hz", ["nominal", "tilted"], frames=2, seeds=1, progress=False)
     assert isinstance(res, HeldOutResult)
     for cond in ("nominal", "tilted"):
-        for est in ("gated", "learned", "ego"):
+        for est in ("gated", "fused", "learned", "ego"):
             assert 0.0 <= res.median(cond, est) < 0.3, (cond, est)
     hi, _lo, n_hi, _n_lo = res.by_quality(["tilted"])
     assert n_hi > 0 and hi < 0.05
