@@ -214,10 +214,13 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(spearmanr(a, b).statistic)
 
 
-FORWARD_CONDITIONS: dict[str, tuple[str, float, float | None]] = {
-    "nominal": ("as trained (the collision test scenes)", 1.0, None),
-    "miscalibrated": ("channel residuals 3x the training spread", 3.0, None),
-    "sparse": ("obstacle and floor facets at 0.3x density (training 0.7-1.3x)", 1.0, 0.3),
+FORWARD_CONDITIONS: dict[str, tuple[str, float, float | None, str]] = {
+    "nominal": ("as trained (the collision test scenes)", 1.0, None, "nominal"),
+    "miscalibrated": ("channel residuals 3x the training spread", 3.0, None, "nominal"),
+    "sparse": ("obstacle and floor facets at 0.3x density (training 0.7-1.3x)", 1.0, 0.3,
+               "nominal"),
+    "varied": ("the spans of dataset make --physics wide (obstacle levels, partial occlusion, "
+               "ceilings, multipath, leakage, antenna and receiver errors)", 1.0, None, "wide"),
 }
 DISTANCE_BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5),
                                                      (1.5, math.inf))
@@ -257,10 +260,10 @@ def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
     model = collision_model(None if models is None else models / "collision.onnx")
     out = ForwardResult()
     for cond in conditions:
-        _, severity, density = FORWARD_CONDITIONS[cond]
+        _, severity, density, physics = FORWARD_CONDITIONS[cond]
         asm, capon = CubeAssembler(prof.front), CaponProcessor(prof)
         frames = collision_test_frames(prof, jobs, severity, density, progress,
-                                       f"forward {cond}")
+                                       f"forward {cond}", physics)
         out.decisions[cond] = np.concatenate(
             [sector_decisions(capon, model, asm.frame_bytes(raw, k))
              for k, (raw, _) in enumerate(frames)])
@@ -331,7 +334,7 @@ def held_out_command(
     typer.echo(format_report(res, chosen))
     if jobs:
         forward = forward_held_out(profile, list(FORWARD_CONDITIONS), jobs, models=models)
-        for c, (what, _, _) in FORWARD_CONDITIONS.items():
+        for c, (what, *_) in FORWARD_CONDITIONS.items():
             typer.echo(f"forward {c}: {what}")
         typer.echo(format_forward(forward))
     if out is not None:

@@ -164,16 +164,17 @@ class CollisionLevelResult:
 
 def collision_test_frames(profile: Profile, jobs: int, severity: float = 1.0,
                           density: float | None = None, progress: bool = True,
-                          desc: str = "forward scenes") -> list[tuple[bytes, FrameTruth]]:
+                          desc: str = "forward scenes", physics: str = "nominal"
+                          ) -> list[tuple[bytes, FrameTruth]]:
     """Raw frames and truth of the first ``jobs`` collision test scenes (seed 0;
-    ``collision_sim``'s ``severity`` and ``density`` for held-out physics)."""
+    ``collision_sim``'s ``severity``, ``density`` and ``physics`` for held-out physics)."""
     from tqdm import tqdm
 
     from onboard_agent.sim.datasets.dataset import FRAMES_PER_COLLISION_JOB, collision_sim
 
     out = []
     for j in tqdm(range(jobs), desc=desc, unit="scene", disable=not progress):
-        sim = collision_sim(profile, 0, "test", j, severity, density)
+        sim = collision_sim(profile, 0, "test", j, severity, density, physics)
         for k in range(FRAMES_PER_COLLISION_JOB):
             truth = sim.truth(k)
             assert truth.labels is not None

@@ -80,9 +80,9 @@ def make(
                                                   help="train+val frames")] = 2000,
     collision_test_frames: Annotated[int, typer.Option(min=1, max=200000)] = 500,
     physics: Annotated[str, typer.Option(
-        help="flow physics: nominal (the simulator as documented) or wide (every floor, "
-             "vehicle and radar-unit quantity drawn per scene from the spans of "
-             "docs/simulator.md 'Physics variation')")] = "nominal",
+        help="nominal (the simulator as documented) or wide (every scene, vehicle and "
+             "radar-unit quantity drawn per job from the spans of docs/simulator.md "
+             "'Physics variation')")] = "nominal",
     workers: WorkersOpt = None,
     ray_address: RayAddressOpt = None,
     max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
@@ -103,7 +103,7 @@ def make(
         if kind in ("flow", "both"):
             make_flow(root, prof, seed, sizes, runner=runner, physics=physics)
         if kind in ("collision", "both"):
-            make_collision(root, prof, seed, sizes, runner=runner)
+            make_collision(root, prof, seed, sizes, runner=runner, physics=physics)
 
 
 @dataset_app.command("merge")

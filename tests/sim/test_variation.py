@@ -11,10 +11,13 @@ import pytest
 
 from batmobility.cli.evaluate_heldout import CONDITIONS
 from onboard_agent.radar.profile import load_profile
-from onboard_agent.sim.datasets.dataset import flow_job
+from onboard_agent.sim.datasets.dataset import collision_sim, flow_job
 from onboard_agent.sim.radar import motion, variation
 from onboard_agent.sim.radar.adc import AdcStage
-from onboard_agent.sim.radar.fmcw import FmcwSynth, Impairments, Scatterers
+from onboard_agent.sim.radar.fmcw import FmcwSynth, Impairments, Pose, Scatterers
+from onboard_agent.sim.radar.materials import OBSTACLE_MATERIALS
+from onboard_agent.sim.radar.scenes import FrontScene
+from onboard_agent.sim.radar.surfaces import Plane
 
 RADAR = load_profile("40hz").down
 
@@ -121,3 +124,43 @@ def test_wide_physics_changes_the_frames_not_the_labels() -> None:
     assert not np.allclose(a["heatmaps"], b["heatmaps"], atol=0.02)
     c = flow_job("40hz", 2, "train", 5, "wide", n_ground=600)
     assert all(np.array_equal(b[k], c[k]) for k in b)
+
+
+def test_wide_forward_scene_keeps_the_labels_and_changes_the_returns() -> None:
+    prof = load_profile("40hz")
+    nominal = collision_sim(prof, 0, "train", 3)
+    wide = collision_sim(prof, 0, "train", 3, physics="wide")
+    assert isinstance(wide.scene, FrontScene)
+    assert len(wide.scene.obstacle_gain) == len(wide.scene.obstacles)
+    for k in range(2):  # the same walk: the labels of the same frame are the walk's
+        assert np.array_equal(nominal.truth(k).velocity, wide.truth(k).velocity)
+    cube = wide.cube(0)
+    assert np.all(np.isfinite(cube)) and np.abs(cube).max() > 0
+
+
+def test_shadow_and_ceiling_act_where_they_should() -> None:
+    rng = np.random.default_rng(0)
+    start = Pose(0.0, np.array([0.0, 0.0, -1.0]), motion.MOUNT_FRONT, np.zeros(3))
+    scene = variation.wide_front_scene(rng, start)
+    scene.shadow, scene.ceiling, scene.obstacle_gain = None, None, ()
+    scene.bounce_gain = 0.0
+    base = sum(len(g) for g in scene.scatterers(start))
+    amp = np.concatenate([g.amp for g in scene.obstacles[0].scatterers(start)])
+    scene.obstacle_gain = (2.0,) + (1.0,) * (len(scene.obstacles) - 1)
+    scaled = np.concatenate([g.amp for g in scene.scatterers(start)[:len(
+        scene.obstacles[0].scatterers(start))]])
+    assert np.allclose(np.abs(scaled), 2.0 * np.abs(amp))
+    scene.obstacle_gain = ()
+    scene.shadow = (-math.pi, 2 * math.pi, 20.0)  # everything in front: 20 dB down
+    shaded = np.concatenate([g.amp for g in scene.scatterers(start)[:len(
+        scene.obstacles[0].scatterers(start))]])
+    assert np.allclose(np.abs(shaded), 0.1 * np.abs(amp))
+    scene.shadow = None
+    scene.ceiling = Plane(np.array([0.0, 0.0, -2.5]), np.array([1.0, 0, 0]),
+                          np.array([0, 1.0, 0]), OBSTACLE_MATERIALS["drywall"])
+    groups = scene.scatterers(start)
+    assert sum(len(g) for g in groups) > base
+    on_ceiling = [g for g in groups if len(g) and np.allclose(g.pos[:, 2], -2.5)]
+    assert len(on_ceiling) == 1 and len(on_ceiling[0]) > 50
+    ahead = start.to_radar(on_ceiling[0].pos)[:, 2]
+    assert np.all(ahead > 0)  # drawn in the forward sector, as the floor

@@ -151,18 +151,25 @@ def flow_job(profile_name: str, seed: int, split: str, job: int, physics: str = 
 
 
 def collision_sim(prof: Profile, seed: int, split: str, job: int, severity: float = 1.0,
-                  density: float | None = None) -> RadarSim:
+                  density: float | None = None, physics: str = "nominal") -> RadarSim:
     """The forward radar of collision job ``job``: its random scene, hand-held walk of
     :data:`FRAMES_PER_COLLISION_JOB` frames and radar unit (deterministic per argument).
     ``severity`` scales the unit's channel residuals and ``density`` replaces the scene's
     facet density factor (drawn from 0.7-1.3), for held-out physics; the defaults are the
-    datasets'."""
+    datasets'. ``physics`` "wide" draws the scene and the unit from
+    :mod:`~onboard_agent.sim.radar.variation` (a stream of its own; the walk is the nominal
+    job's)."""
     front = prof.front
     rng = np.random.default_rng([seed, SPLIT_IDS[split] + 10, job])
     seconds = FRAMES_PER_COLLISION_JOB * front.frame_period_ms * 1e-3 + 0.05
     height = float(rng.uniform(0.5, 1.8))
     traj = motion.hand_sweep(rng, seconds, float(rng.uniform(0.05, 1.0)), height,
                              motion.MOUNT_FRONT)
+    if physics == "wide":
+        prng = np.random.default_rng([seed, SPLIT_IDS[split] + 10, job,
+                                      variation.PHYSICS_STREAM])
+        return RadarSim(front, variation.wide_front_scene(prng, Pose.of(traj, 0.0)), traj,
+                        variation.wide_impairments(prng, front), rng)
     n_scale = float(rng.uniform(0.7, 1.3))
     scene = make_front_scene(rng, Pose.of(traj, 0.0),
                              n_scale=n_scale if density is None else density)
@@ -180,11 +187,11 @@ def collision_frames(prof: Profile, sim: RadarSim) -> Iterator[tuple[int, np.nda
             yield k, proc.model_input(res)
 
 
-def collision_job(profile_name: str, seed: int, split: str, job: int
-                  ) -> dict[str, np.ndarray]:
+def collision_job(profile_name: str, seed: int, split: str, job: int,
+                  physics: str = "nominal") -> dict[str, np.ndarray]:
     """One collision job's crops (3 per frame)."""
     prof = load_profile(profile_name)
-    sim = collision_sim(prof, seed, split, job)
+    sim = collision_sim(prof, seed, split, job, physics=physics)
     crops: list[np.ndarray] = []
     labels: list[int] = []
     sectors: list[str] = []
@@ -211,11 +218,9 @@ def collision_job(profile_name: str, seed: int, split: str, job: int
 
 def run_job(kind: str, profile_name: str, seed: int, split: str, job: int,
             physics: str = "nominal") -> dict[str, np.ndarray]:
-    """One dataset job's arrays: :func:`flow_job` or :func:`collision_job` (nominal physics
-    only)."""
-    if kind == "flow":
-        return flow_job(profile_name, seed, split, job, physics)
-    return collision_job(profile_name, seed, split, job)
+    """One dataset job's arrays: :func:`flow_job` or :func:`collision_job`."""
+    fn = flow_job if kind == "flow" else collision_job
+    return fn(profile_name, seed, split, job, physics)
 
 
 def part_name(job: JobSpec) -> str:
@@ -353,8 +358,7 @@ def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, work
     """Write ``<root>/flow_<profile>/`` (resumable); returns the folder. Jobs run on
     ``runner`` (default: a local pool of ``workers`` processes); ``physics``: "nominal" or
     "wide" (:mod:`onboard_agent.sim.radar.variation`)."""
-    if physics not in variation.PHYSICS:
-        raise UserError(f"--physics {physics!r}: must be one of {', '.join(variation.PHYSICS)}")
+    _check_physics(physics)
     out = Path(root) / f"flow_{profile.name}"
     parts = out / ".parts"
     wanted = {"train": sizes.flow_train, "val": sizes.flow_val, "test": sizes.flow_test}
@@ -384,6 +388,11 @@ def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, work
     return out
 
 
+def _check_physics(physics: str) -> None:
+    if physics not in variation.PHYSICS:
+        raise UserError(f"--physics {physics!r}: must be one of {', '.join(variation.PHYSICS)}")
+
+
 def _balance(arrays: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
     lab = arrays["label"]
     pos, neg = np.flatnonzero(lab == 1), np.flatnonzero(lab == 0)
@@ -394,16 +403,18 @@ def _balance(arrays: dict[str, np.ndarray], rng: np.random.Generator) -> dict[st
 
 def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
                    workers: int = 2, progress: Callable[[str], None] = print,
-                   runner: JobRunner | None = None) -> Path:
+                   runner: JobRunner | None = None, physics: str = "nominal") -> Path:
     """Write ``<root>/collision_<profile>/`` (resumable); returns the folder. Jobs run on
-    ``runner`` (default: a local pool of ``workers`` processes)."""
+    ``runner`` (default: a local pool of ``workers`` processes); ``physics`` as
+    :func:`make_flow`'s."""
+    _check_physics(physics)
     out = Path(root) / f"collision_{profile.name}"
     parts = out / ".parts"
     n_jobs = math.ceil(sizes.collision_frames / FRAMES_PER_COLLISION_JOB)
     n_test = math.ceil(sizes.collision_test_frames / FRAMES_PER_COLLISION_JOB)
-    jobs: list[JobSpec] = [("collision", profile.name, seed, "train", j, "nominal")
+    jobs: list[JobSpec] = [("collision", profile.name, seed, "train", j, physics)
                            for j in range(n_jobs)]
-    jobs += [("collision", profile.name, seed, "test", j, "nominal") for j in range(n_test)]
+    jobs += [("collision", profile.name, seed, "test", j, physics) for j in range(n_test)]
     _run_jobs(jobs, parts, runner or PoolRunner(workers), f"collision {profile.name}",
               progress)
     rng = np.random.default_rng([seed, 99])
@@ -427,6 +438,7 @@ def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
         "frames": {"train_val": sizes.collision_frames, "test": sizes.collision_test_frames},
         "positive_fraction": positives, "crop_log_range": list(CROP_LOG_RANGE),
         "sectors": [s[0] for s in SECTORS], "generator": GENERATOR_VERSION,
+        "physics": physics,
         "split": "train/val 80/20 by scene, test = separate scenes; balanced per split",
         "label": "1 = an obstacle surface within 1 m in the sector (architecture.md 4.2)",
     }

@@ -196,12 +196,26 @@ class FrontScene:
     n_floor: int = 400
     bounce_gain: float = 0.3
     obstacle_range_m: float = 1.0
+    obstacle_gain: tuple[float, ...] = ()
+    """Amplitude factor per obstacle (reflectivity beyond its material; empty: all 1)."""
+    shadow: tuple[float, float, float] | None = None
+    """(azimuth start rad, width rad, attenuation dB) in the radar's horizontal plane: a
+    partial occlusion of the obstacles (something low in front of them); labels unchanged."""
+    ceiling: Plane | None = None
+    """A ceiling (horizontal plane above the radar), seen in the forward sector like the
+    floor; not an obstacle."""
     _floor_patch: SampledPlane | None = None
+    _ceiling_patch: SampledPlane | None = None
 
     def scatterers(self, pose: Pose) -> list[Scatterers]:
         out: list[Scatterers] = []
-        for ob in self.obstacles:
-            out += ob.scatterers(pose)
+        for i, ob in enumerate(self.obstacles):
+            groups = ob.scatterers(pose)
+            if i < len(self.obstacle_gain):
+                groups = [replace(g, amp=g.amp * self.obstacle_gain[i]) for g in groups]
+            out += groups
+        if self.shadow is not None:
+            out = [self._shade(g, pose) for g in out]
         if self.bounce_gain > 0:
             out += [self.bounce(g) for g in out if len(g)]
         fl = Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.floor)
@@ -213,8 +227,26 @@ class FrontScene:
                 fl, pose.position, self.n_floor, self.rng, n_glint=0,
                 sector=(heading, math.radians(80), 0.2, 6.0))
         out += list(self._floor_patch.scatterers(pose))
+        if self.ceiling is not None:
+            if self._ceiling_patch is None or self._ceiling_patch.needs_resample(pose.position):
+                heading = pose.rotation[:, 2].copy()
+                heading[2] = 0.0
+                heading /= max(float(np.linalg.norm(heading)), 1e-9)
+                self._ceiling_patch = SampledPlane.sample(
+                    self.ceiling, pose.position, self.n_floor, self.rng, n_glint=0,
+                    sector=(heading, math.radians(80), 0.2, 6.0))
+            out += list(self._ceiling_patch.scatterers(pose))
         out.append(self.body)
         return out
+
+    def _shade(self, g: Scatterers, pose: Pose) -> Scatterers:
+        if len(g) == 0 or self.shadow is None:
+            return g
+        a0, width, atten_db = self.shadow
+        x = pose.to_radar(g.pos)
+        az = np.mod(np.arctan2(x[:, 0], x[:, 2]) - a0, 2 * math.pi)
+        gain = np.where(az < width, 10 ** (-atten_db / 20), 1.0)
+        return replace(g, amp=g.amp * gain)
 
     def bounce(self, g: Scatterers) -> Scatterers:
         """Floor-bounce image of obstacle scatterers (mirrored in z = 0)."""

@@ -1,7 +1,8 @@
 """Physics variation for training data: what the simulator abstracts and a real radar varies.
 
 ``batmobility dataset make --physics wide`` draws, per job (one scene and one trajectory),
-every quantity of :data:`DOWN_SPANS` from its span (uniform, or log-uniform where ``log``),
+every quantity of :data:`DOWN_SPANS` (flow) or :data:`FRONT_SPANS` and the radar unit's
+spans of :data:`DOWN_SPANS` (collision) from its span (uniform, or log-uniform where ``log``),
 from a random stream of its own (``[seed, split, job, PHYSICS_STREAM]``), so the nominal
 datasets keep their bytes. Each span says why it is plausible. The held-out conditions of
 ``batmobility evaluate held-out`` lie outside these spans by construction (0.3 m height,
@@ -18,10 +19,17 @@ import numpy as np
 
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.sim.radar.adc import sample_impairments
-from onboard_agent.sim.radar.fmcw import Impairments
-from onboard_agent.sim.radar.materials import SURFACES, Material
+from onboard_agent.sim.radar.fmcw import Impairments, Pose
+from onboard_agent.sim.radar.materials import OBSTACLE_MATERIALS, SURFACES, Material, jitter
 from onboard_agent.sim.radar.motion import SampledTrajectory
-from onboard_agent.sim.radar.scenes import DownScene, body_scatterers, make_down_scene
+from onboard_agent.sim.radar.scenes import (
+    DownScene,
+    FrontScene,
+    body_scatterers,
+    make_down_scene,
+    make_front_scene,
+)
+from onboard_agent.sim.radar.surfaces import Plane
 
 PHYSICS = ("nominal", "wide")
 """Values of ``dataset make --physics``."""
@@ -95,6 +103,28 @@ DOWN_SPANS: dict[str, Span] = {
 }
 
 
+FRONT_SPANS: dict[str, Span] = {
+    "density": Span(0.4, 1.6, True, "facets per obstacle and floor x: sparse to dense "
+                    "scatterers; nominal 0.7-1.3, held out at 0.3"),
+    "obstacle_db": Span(-6.0, 6.0, False, "each obstacle's level: paint, moisture, wire "
+                        "density, clothing; the materials' own spread beyond the jitter"),
+    "shadow_width_deg": Span(10.0, 40.0, False, "azimuth width of a partial occlusion of "
+                             "the obstacles (a chair, a plant in front of them), in "
+                             "SHADOW_CHANCE of the scenes"),
+    "shadow_db": Span(6.0, 20.0, False, "its attenuation"),
+    "ceiling_above_m": Span(1.0, 2.0, False, "the ceiling's height above the radar (>= 1 m, "
+                            "so the 1 m labels stay true)"),
+    "bounce_gain": Span(0.0, 0.8, False, "floor-bounce multipath gain; nominal 0.1-0.5"),
+    "leakage": Span(0.1, 1.0, True, "TX->RX leakage and airframe returns (nominal 0.3)"),
+}
+"""The forward radar's scene spans (collision datasets); its radar unit draws the receiver
+and antenna spans of :data:`DOWN_SPANS`."""
+SHADOW_CHANCE = 0.3
+"""Share of the wide forward scenes with a partial occlusion of the obstacles."""
+CEILING_CHANCE = 0.5
+"""Share of the wide forward scenes with a ceiling (indoor flight)."""
+
+
 def _vary(m: Material, rng: np.random.Generator) -> Material:
     s = DOWN_SPANS
     return replace(
@@ -125,6 +155,25 @@ def wide_down_scene(surface: str, rng: np.random.Generator, n_ground: int,
     scene.unevenness_m = s["unevenness_m"].draw(rng)
     scene.body = body_scatterers(rng, s["leakage"].draw(rng))
     scene.ghost_gain = s["ghost_gain"].draw(rng)
+    return scene
+
+
+def wide_front_scene(rng: np.random.Generator, start: Pose) -> FrontScene:
+    """A forward scene as :func:`make_front_scene` lays it out, with the quantities of
+    :data:`FRONT_SPANS` drawn from ``rng``."""
+    s = FRONT_SPANS
+    scene = make_front_scene(rng, start, n_scale=s["density"].draw(rng))
+    scene.obstacle_gain = tuple(10 ** (s["obstacle_db"].draw(rng) / 20)
+                                for _ in scene.obstacles)
+    if rng.uniform() < SHADOW_CHANCE:
+        scene.shadow = (float(rng.uniform(-math.radians(60), math.radians(20))),
+                        math.radians(s["shadow_width_deg"].draw(rng)), s["shadow_db"].draw(rng))
+    if rng.uniform() < CEILING_CHANCE:
+        z = float(start.position[2]) - s["ceiling_above_m"].draw(rng)  # NED: up is -z
+        scene.ceiling = Plane(np.array([0.0, 0.0, z]), np.array([1.0, 0, 0]),
+                              np.array([0, 1.0, 0]), jitter(OBSTACLE_MATERIALS["drywall"], rng))
+    scene.bounce_gain = s["bounce_gain"].draw(rng)
+    scene.body = body_scatterers(rng, s["leakage"].draw(rng))
     return scene
 
 
