@@ -34,8 +34,10 @@ def _make_line(profile: str, root: str, kind: str, meta: dict[str, Any]) -> list
                  f"--collision-test-frames {frames['test']}")
     else:
         return []
+    physics = meta.get("physics", "nominal")
+    wide = f" --physics {physics}" if physics != "nominal" else ""
     return [f"    batmobility dataset make --profile {profile} --root {root} "
-            f"--kind {kind} --seed {meta.get('seed', 0)} {sizes}"]
+            f"--kind {kind} --seed {meta.get('seed', 0)} {sizes}{wide}"]
 
 
 def _dataset_command(cfg: dict[str, Any], met: dict[str, Any]) -> list[str]:

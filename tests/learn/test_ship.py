@@ -16,6 +16,7 @@ def test_card_of_a_merged_dataset_regenerates_each_source(collision_run, tmp_pat
     met = json.loads((run / "metrics.json").read_text())
     sources = [{"seed": s, "root": f"data/s{s}", "frames": {"train_val": 80 * (s + 1),
                                                             "test": 20}} for s in (0, 1)]
+    sources[1]["physics"] = "wide"  # a source made with the wide physics says so
     met["data_meta"] = {"seed": [0, 1], "merged_from": sources}
     (run / "metrics.json").write_text(json.dumps(met))
     cfg = json.loads((run / "config.json").read_text())
@@ -27,7 +28,7 @@ def test_card_of_a_merged_dataset_regenerates_each_source(collision_run, tmp_pat
         "batmobility dataset make --profile 40hz --root data/s0 --kind collision --seed 0 "
         "--collision-frames 80 --collision-test-frames 20",
         "batmobility dataset make --profile 40hz --root data/s1 --kind collision --seed 1 "
-        "--collision-frames 160 --collision-test-frames 20",
+        "--collision-frames 160 --collision-test-frames 20 --physics wide",
     ]
     merge = [x.strip() for x in lines if "dataset merge" in x]
     assert merge == [f"batmobility dataset merge data/s0 data/s1 --out {cfg['data_root']} "
