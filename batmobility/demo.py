@@ -33,7 +33,7 @@ import numpy as np
 from onboard_agent import protocol as proto
 from onboard_agent.background import Background
 from onboard_agent.errors import UserError
-from onboard_agent.flight.clock import WallClock
+from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.mission import Mission, MissionLimits, step_seconds
 from onboard_agent.flight.params import recommended_for_rate
 from onboard_agent.radar.capture import CaptureReader
@@ -46,6 +46,7 @@ from onboard_agent.runtime.station_telemetry import euler_quaternion
 from onboard_agent.sim.px4.hil_truth import SIH_DRAG_PER_S, SIH_TRUTH_CONNECTION, HilTruth
 from onboard_agent.sim.px4.ideal import Wall
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
+from onboard_agent.sim.px4.wire import MemoryWire
 from onboard_agent.sim.radar.closed_loop import RadarRenderer
 from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, FrameBytes
 from onboard_agent.sim.radar.obstacles import nominal_thickness
@@ -201,6 +202,28 @@ class ClosedLoopWorld:
         return make
 
 
+def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None) -> SimVehicle:
+    """The demo's simulated PX4 for ``prof`` (on a free UDP port, or on ``wire``)."""
+    # the parameters `batmobility px4 params --apply` writes to a real PX4 (and that the
+    # SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2 settings
+    px4_params = {prm.name: prm.value for prm in recommended_for_rate(prof.update_rate_hz)}
+    # at PX4's default SITL home (47.398 N, 8.546 E, declination about 3.3 deg east), which
+    # EKF2 without GPS does not know (EKF2_MAG_DECL 0): SITL's heading ran 3-4 deg off;
+    # SIH's linear drag (SIH_KDV / SIH_MASS, 1/s)
+    return SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=3.3,
+                                       drag_per_s=SIH_DRAG_PER_S),
+                      clock, params=px4_params, wire=wire)
+
+
+def world_state(tr: TrueState, flow_counts: list[int],
+                frame_period_ms: dict[str, float | None]) -> dict[str, Any]:
+    """The world's answer to a query: true state, flow messages PX4 received (quality 0 /
+    > 0), radar frame periods."""
+    return {"t": tr.t, "position": tr.position, "velocity": tr.velocity,
+            "altitude_m": tr.altitude_m, "roll": tr.roll, "pitch": tr.pitch, "yaw": tr.yaw,
+            "armed": tr.armed, "flow_counts": flow_counts, "frame_period_ms": frame_period_ms}
+
+
 def _replayed(path: Path) -> Callable[[RadarConfig], FrameBytes]:
     """``EmulatedRadar`` callback streaming a capture folder's raw frames in a loop."""
     frames = [raw.data for raw in CaptureReader(path).raw_frames()]
@@ -231,15 +254,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     vehicle: SimVehicle | None = None
     hil: HilTruth | None = None
     if px4_truth is None:
-        # the parameters `batmobility px4 params --apply` writes to a real PX4 (and that the
-        # SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2 settings
-        px4_params = {prm.name: prm.value for prm in recommended_for_rate(prof.update_rate_hz)}
-        # at PX4's default SITL home (47.398 N, 8.546 E, declination about 3.3 deg east), which
-        # EKF2 without GPS does not know (EKF2_MAG_DECL 0): SITL's heading ran 3-4 deg off;
-        # SIH's linear drag (SIH_KDV / SIH_MASS, 1/s)
-        vehicle = SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=3.3,
-                                              drag_per_s=SIH_DRAG_PER_S),
-                             WallClock(), params=px4_params)
+        vehicle = demo_vehicle(prof, WallClock())
         vehicle.on_step(log.record)
         vehicle.start()
         truth = vehicle.truth
@@ -259,16 +274,10 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
         while True:
             msg = conn.recv()
             if msg[0] == "query":
-                tr = truth()
                 radars = {k: r.sensor.radar for k, r in rigs.items()}
-                conn.send({
-                    "t": tr.t, "position": tr.position, "velocity": tr.velocity,
-                    "altitude_m": tr.altitude_m, "roll": tr.roll, "pitch": tr.pitch,
-                    "yaw": tr.yaw, "armed": tr.armed,
-                    "flow_counts": list(vehicle.flow_quality_counts) if vehicle else [0, 0],
-                    "frame_period_ms": {k: (r.frame_period_ms if r else None)
-                                        for k, r in radars.items()},
-                })
+                conn.send(world_state(
+                    truth(), list(vehicle.flow_quality_counts) if vehicle else [0, 0],
+                    {k: (r.frame_period_ms if r else None) for k, r in radars.items()}))
             elif msg[0] == "hover":
                 log.hover_window = (float(msg[1]), float(msg[2]))
                 conn.send(True)
@@ -404,6 +413,25 @@ class StationThread:
         self.thread.stop()
 
 
+def demo_agent_config(profile: str, sources: SourcesConfig, connection: str,
+                      models_dir: Path | None, data_dir: Path, max_speed_m_s: float = 0.6,
+                      profile_auto: dict[str, Any] | None = None,
+                      station: GroundStationConfig | None = None) -> AgentConfig:
+    """The demo agent's configuration (vehicle ``bat1``, the demo's setpoint limits)."""
+    return AgentConfig(
+        vehicle_id="bat1",
+        profile=profile,
+        models_dir=models_dir,
+        sources=sources,
+        mavlink={"connection": connection},  # type: ignore[arg-type]
+        groundstation=station or GroundStationConfig(),
+        limits={"max_horizontal_m_s": max_speed_m_s,  # type: ignore[arg-type]
+                "max_vertical_m_s": 0.6},
+        profile_auto=profile_auto or {},  # type: ignore[arg-type]
+        recording={"dir": data_dir / "recordings"},  # type: ignore[arg-type]
+    )
+
+
 def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
                seed: int = 0, station: bool = True, viser: bool = True,
                data_dir: Path = Path("data/demo"), budget_ms: float = 8.0,
@@ -427,20 +455,12 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
 
         key = VehicleKeys.in_dir(data_dir).enrol("bat1")
     gs = StationThread(port, data_dir, tokens, viser) if station else None
-    cfg = AgentConfig(
-        vehicle_id="bat1",
-        profile=profile,
-        models_dir=models_dir,
-        sources=SourcesConfig(down=world.urls["down"], front=world.urls["front"]),
-        mavlink={"connection": connection},  # type: ignore[arg-type]
-        groundstation=GroundStationConfig(
-            url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
-            token=key),
-        limits={"max_horizontal_m_s": max_speed_m_s,  # type: ignore[arg-type]
-                "max_vertical_m_s": 0.6},
-        profile_auto=profile_auto or {},  # type: ignore[arg-type]
-        recording={"dir": data_dir / "recordings"},  # type: ignore[arg-type]
-    )
+    cfg = demo_agent_config(profile, SourcesConfig(down=world.urls["down"],
+                                                   front=world.urls["front"]),
+                            connection, models_dir, data_dir, max_speed_m_s, profile_auto,
+                            GroundStationConfig(
+                                url=f"ws://127.0.0.1:{port}/api/agent" if station else None,
+                                token=key))
     agent = Agent(cfg).start()
     url = f"http://127.0.0.1:{port}/#token={tokens['operator']}"
     return Demo(prof, world, agent, gs, url, tokens)

@@ -1,7 +1,11 @@
 """``batmobility evaluate flight``: closed-loop evaluation in the simulated arena.
 
-Every run is the demo's full stack (:func:`batmobility.demo.start_demo` without the
-station): the simulated PX4 flies on the agent's radar flow alone, in real time.
+Every run is the demo's full stack without the station: the simulated PX4 flies on the
+agent's radar flow alone. By default in lockstep (:mod:`batmobility.lockstep`: simulated
+time, one thread at a time, the same flight for the same seed on any computer); with
+``lockstep=False`` (``--realtime``) in real time (:func:`batmobility.demo.start_demo`). The
+profile switch and ``auto`` segment missions always fly in real time (the switch time is the
+radar's wall-clock restart; ``auto`` switches radars live).
 
 - loiter: take off to 1 m, hold ``hold_s`` seconds, land; deviation of the true position
   from the position at the start of the hold (median, p95), per profile;
@@ -32,6 +36,7 @@ import numpy as np
 
 from batmobility.demo import Demo, arena_walls, start_demo
 from batmobility.evaluate_profiles import SegmentRun, segment_flight, segment_report
+from batmobility.lockstep import LockstepDemo, start_lockstep
 from onboard_agent.jobs import JobRunner, PoolRunner
 
 PAPER = {"loiter_radar_40hz_m": 0.19, "loiter_optical_flow_m": 0.07}
@@ -84,22 +89,35 @@ class FlightEvaluation:
     segments: list[SegmentRun] = field(default_factory=list)
     command: str = ""
     """The command line that made it (the report's "Reproduce" line)."""
+    lockstep: bool = True
+    """Flown in simulated time (the switch and ``auto`` runs in real time regardless)."""
 
 
-def _fly(demo: Demo, mission: dict[str, Any], on_step: Callable[[int, float], None] | None,
-         timeout_s: float) -> str:
+def open_flight(profile: str, lockstep: bool, seed: int = 0, models_dir: Path | None = None,
+                **kw: Any) -> Demo | LockstepDemo:
+    """The demo's stack without the station, lockstep or real time (``kw``: the floor, the
+    setpoint limit, ``profile_auto`` for real time)."""
+    if lockstep:
+        return start_lockstep(profile, seed=seed, models_dir=models_dir, **kw)
+    return start_demo(profile, station=False, viser=False, models_dir=models_dir, seed=seed,
+                      data_dir=Path("data/eval"), **kw)
+
+
+def _fly(demo: Demo | LockstepDemo, mission: dict[str, Any],
+         on_step: Callable[[int, float], None] | None, timeout_s: float) -> str:
     agent = demo.agent
+    clock = agent.stack.clock  # polls in the flight's time (lockstep: simulated)
     agent.missions.upload(str(mission["name"]), mission)
     agent.missions.start()
     ex = agent.missions.executor
     assert ex is not None
     last_step = -2
-    deadline = time.monotonic() + timeout_s
-    while ex.state in ("running", "paused") and time.monotonic() < deadline:
+    deadline = clock.now() + timeout_s
+    while ex.state in ("running", "paused") and clock.now() < deadline:
         if ex.step != last_step and on_step is not None:
             on_step(ex.step, float(demo.world.query()["t"]))
         last_step = ex.step
-        time.sleep(0.05)
+        clock.sleep(0.05)
     if ex.state in ("running", "paused"):
         ex.abort("evaluation timeout")
         ex.wait(30)
@@ -113,9 +131,8 @@ def _hover_mission(hold_s: float) -> dict[str, Any]:
 
 
 def loiter(profile: str, hold_s: float = 20.0, models_dir: Path | None = None,
-           settle_s: float = 2.0) -> LoiterResult:
-    demo = start_demo(profile, station=False, viser=False, models_dir=models_dir,
-                      data_dir=Path("data/eval"))
+           settle_s: float = 2.0, lockstep: bool = True) -> LoiterResult:
+    demo = open_flight(profile, lockstep, models_dir=models_dir)
     window: dict[str, float] = {}
 
     def on_step(step: int, t: float) -> None:
@@ -138,10 +155,9 @@ def loiter(profile: str, hold_s: float = 20.0, models_dir: Path | None = None,
                         float(dev.max()), len(hold), state)
 
 
-def explore_mission(seed: int, duration_s: float = 30.0, models_dir: Path | None = None
-                    ) -> MissionResult:
-    demo = start_demo("40hz", station=False, viser=False, models_dir=models_dir, seed=seed,
-                      data_dir=Path("data/eval"))
+def explore_mission(seed: int, duration_s: float = 30.0, models_dir: Path | None = None,
+                    lockstep: bool = True) -> MissionResult:
+    demo = open_flight("40hz", lockstep, seed, models_dir)
     mission = {"name": f"explore-{seed}", "limits": {"max_speed_m_s": 0.5,
                                                       "max_altitude_m": 2.0},
                "steps": [{"type": "takeoff", "altitude_m": 1.0},
@@ -202,25 +218,31 @@ def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None
 
 
 FLIGHT_CPUS = 2.0
-"""CPUs one flight job asks for: a real-time flight is the whole stack (simulated world and
-radars, agent, PX4 stand-in); two on this two-core machine, so flights here run one at a
-time as they always did, and a cluster runs one per two-CPU slot."""
+"""CPUs one real-time flight job asks for: the whole stack (simulated world and radars,
+agent, PX4 stand-in) on its threads at once; two on this two-core machine, so real-time
+flights here run one at a time as they always did, and a cluster runs one per two-CPU
+slot."""
+LOCKSTEP_CPUS = 1.0
+"""CPUs one lockstep flight asks for: its threads run one at a time."""
 
 
-def flight_job(kind: str, arg: Any, hold_s: float, mission_s: float, models_dir: Path | None
-               ) -> MissionResult | SwitchResult | LoiterResult | SegmentRun:
+def flight_job(kind: str, arg: Any, hold_s: float, mission_s: float, models_dir: Path | None,
+               lockstep: bool = True) -> MissionResult | SwitchResult | LoiterResult | SegmentRun:
     """One flight of the evaluation: ``mission`` (``arg`` = seed), ``switch``, ``loiter``
     (``arg`` = profile) or ``segment`` (``arg`` = (profile, floor, seed)); a segment mission
-    that did not get off the ground (e.g. a radar stall at start-up) is flown once more."""
+    that did not get off the ground (e.g. a radar stall at start-up) is flown once more
+    (in lockstep it would fly the same again: once)."""
     if kind == "mission":
-        return explore_mission(int(arg), mission_s, models_dir)
+        return explore_mission(int(arg), mission_s, models_dir, lockstep)
     if kind == "switch":
         return profile_switch(models_dir=models_dir)
     if kind == "segment":
         profile, floor, seed = arg
-        run = segment_flight(profile, floor, int(seed), models_dir)
-        return run if run.segments else segment_flight(profile, floor, int(seed), models_dir)
-    return loiter(str(arg), hold_s, models_dir)
+        run = segment_flight(profile, floor, int(seed), models_dir, lockstep=lockstep)
+        if run.segments or (lockstep and profile != "auto"):
+            return run
+        return segment_flight(profile, floor, int(seed), models_dir, lockstep=lockstep)
+    return loiter(str(arg), hold_s, models_dir, lockstep=lockstep)
 
 
 def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float = 20.0,
@@ -228,36 +250,38 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
                     progress: Callable[[str], None] = print, segment_seeds: int = 0,
                     floors: tuple[str, ...] = ("carpet", "wood"), loiter_runs: bool = True,
                     switch_run: bool = True, command: str = "", runner: JobRunner | None = None,
-                    cpus: float = FLIGHT_CPUS) -> FlightEvaluation:
+                    cpus: float | None = None, lockstep: bool = True) -> FlightEvaluation:
     """Every flight one job on ``runner`` (default: one local process, one flight after
     another); the report is rewritten as flights finish, in job order (missions by seed,
     the switch, loiters by rate, segment missions by seed, floor and profile). ``profiles``
     may name ``auto``: it flies the segment mission with the adaptive policy (the loiter runs
-    are per fixed profile and skip it)."""
+    are per fixed profile and skip it). ``lockstep``: simulated time (module doc); ``cpus``
+    per flight, default :data:`LOCKSTEP_CPUS` or :data:`FLIGHT_CPUS`."""
     models_dir = models_dir.resolve() if models_dir is not None else None
-    jobs: list[tuple[Any, ...]] = [("mission", seed, hold_s, mission_s, models_dir)
-                                   for seed in range(missions)]
+    cpus = cpus if cpus is not None else LOCKSTEP_CPUS if lockstep else FLIGHT_CPUS
+    common = (hold_s, mission_s, models_dir, lockstep)
+    jobs: list[tuple[Any, ...]] = [("mission", seed, *common) for seed in range(missions)]
     if switch_run:
-        jobs.append(("switch", "40hz->50hz", hold_s, mission_s, models_dir))
-    jobs += [("loiter", p, hold_s, mission_s, models_dir)
-             for p in (profiles if loiter_runs else []) if p != "auto"]
-    jobs += [("segment", (p, floor, seed), hold_s, mission_s, models_dir)
+        jobs.append(("switch", "40hz->50hz", *common))
+    jobs += [("loiter", p, *common) for p in (profiles if loiter_runs else []) if p != "auto"]
+    jobs += [("segment", (p, floor, seed), *common)
              for seed in range(segment_seeds) for floor in floors for p in profiles]
     done: dict[int, Any] = {}
 
     def report(i: int, result: Any) -> None:
         done[i] = result
         progress(f"{jobs[i][0]} {jobs[i][1]} done")
-        write_report(_evaluation(done, command), out)
+        write_report(_evaluation(done, command, lockstep), out)
 
     stats = (runner or PoolRunner(1)).run("flight", flight_job, jobs, report, cpus=cpus)
     for line in stats.summary():
         progress(line)
-    return _evaluation(done, command)
+    return _evaluation(done, command, lockstep)
 
 
-def _evaluation(done: dict[int, Any], command: str = "") -> FlightEvaluation:
-    ev = FlightEvaluation(command=command)
+def _evaluation(done: dict[int, Any], command: str = "", lockstep: bool = True
+                ) -> FlightEvaluation:
+    ev = FlightEvaluation(command=command, lockstep=lockstep)
     for i in sorted(done):
         r = done[i]
         if isinstance(r, MissionResult):
@@ -282,10 +306,13 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
     data = {"loiter": [asdict(r) for r in ev.loiter],
             "missions": [{**asdict(m), "success": m.success} for m in ev.missions],
             "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER,
-            "segments": [asdict(r) for r in ev.segments]}
+            "segments": [asdict(r) for r in ev.segments],
+            "clock": "lockstep" if ev.lockstep else "realtime"}
     (out / "results.json").write_text(json.dumps(data, indent=2))
     command = ev.command or f"batmobility evaluate flight --out {out}"
-    lines = ["# Closed-loop flight evaluation (simulated arena, real time)", "",
+    timing = ("lockstep: simulated time, the switch and auto in real time" if ev.lockstep
+              else "real time")
+    lines = [f"# Closed-loop flight evaluation (simulated arena, {timing})", "",
              f"Reproduce: `{command}`", ""]
     if ev.loiter:
         lines += ["## Loiter (position hold at 1 m on radar flow alone)", "",

@@ -12,8 +12,9 @@ The mission's speed rule (horizontal speed <= the profile's v_max) would refuse 
 cruise for the 15 and 30 Hz profiles; the evaluation waives it for them (the mission is
 validated against the fastest profile) so that every profile flies the same mission and the
 fast segment shows what the rule protects against. ``auto`` is uploaded the normal way.
-Runs are real time: on a loaded computer late updates and radar stalls change the result,
-so each run records the load average.
+Fixed profiles fly in lockstep by default (:mod:`batmobility.lockstep`: simulated time, the
+same run for the same seed); ``auto`` and ``lockstep=False`` runs are real time: on a loaded
+computer late updates and radar stalls change the result, so each records the load average.
 """
 
 from __future__ import annotations
@@ -21,14 +22,15 @@ from __future__ import annotations
 import math
 import os
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from batmobility.demo import start_demo
+from batmobility.demo import Demo, start_demo
+from batmobility.lockstep import LockstepDemo, start_lockstep
+from onboard_agent.background import Background
 from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.mission import mission_from_dict
 from onboard_agent.radar.profile import load_profile
@@ -101,7 +103,7 @@ class SegmentRun:
     switch_times_s: list[float] = field(default_factory=list)
     min_switch_gap_s: float = math.inf
     closest: str = ""  # where the closest approach to a wall was (vehicle NE, m)
-    load_avg: float = math.nan  # 1-min load average of the computer at the end of the run
+    load_avg: float = math.nan  # 1-min load average at the end of a real-time run
     timeline: list[tuple[float, float, float, float]] = field(default_factory=list)
     """(t s from take-off, update rate Hz, true speed m/s, flow error m/s or NaN)."""
 
@@ -128,27 +130,35 @@ def _array_velocity(state: dict[str, Any], mount: FlowMount) -> tuple[float, flo
 
 
 def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None = None,
-                   auto: dict[str, Any] | None = None, timeout_s: float = 150.0) -> SegmentRun:
+                   auto: dict[str, Any] | None = None, timeout_s: float = 150.0,
+                   lockstep: bool = True) -> SegmentRun:
     """Fly :func:`segment_mission` once. ``profile``: a fixed profile, or ``"auto"`` (the
     policy on, starting on ``auto["start"]``, default the first hold preference; ``auto``'s
-    other keys go to the agent's ``[profile_auto]`` table)."""
+    other keys go to the agent's ``[profile_auto]`` table; always real time).
+    ``lockstep``: a fixed profile flies in simulated time (``timeout_s`` of it)."""
     mission, kinds = segment_mission()
     opts = dict(auto or {})
     start = profile
     if profile == "auto":
         start = str(opts.pop("start", AutoProfileConfig(**opts).prefer_hold[0]))
     table = {**opts, "enabled": True} if profile == "auto" else {}
-    demo = start_demo(start, floor=floor, station=False, viser=False, models_dir=models_dir,
-                      seed=seed, data_dir=Path("data/eval"), max_speed_m_s=FAST_M_S + 0.1,
-                      profile_auto=table)
+    lockstep = lockstep and profile != "auto"
+    demo: Demo | LockstepDemo
+    if lockstep:
+        demo = start_lockstep(start, floor, seed, models_dir, max_speed_m_s=FAST_M_S + 0.1)
+    else:
+        demo = start_demo(start, floor=floor, station=False, viser=False,
+                          models_dir=models_dir, seed=seed, data_dir=Path("data/eval"),
+                          max_speed_m_s=FAST_M_S + 0.1, profile_auto=table)
     agent = demo.agent
+    clock = agent.stack.clock  # the sampler and the polling run on the flight's clock
     samples: list[_Sample] = []
     stop = threading.Event()
     t_takeoff = [math.nan]
 
     def sample() -> None:
         mount = agent.config.mount
-        while not stop.wait(1.0 / SAMPLE_HZ):
+        while not clock.wait(stop, 1.0 / SAMPLE_HZ):
             ex = agent.missions.executor
             st = demo.world.query()
             if ex is None or ex.step < 0:
@@ -158,7 +168,7 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
             up, prof = agent.last_down, agent.profile
             period = 1.0 / prof.update_rate_hz
             err = math.nan
-            fresh = time.monotonic() - agent.last_down_t < STALE_PERIODS * period
+            fresh = clock.now() - agent.last_down_t < STALE_PERIODS * period
             if up is not None and up.valid and fresh:
                 ax, ay = _array_velocity(st, mount)
                 err = math.hypot(up.vx - ax, up.vy - ay)
@@ -166,7 +176,7 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
                                    math.hypot(st["velocity"][0], st["velocity"][1]), err,
                                    agent.counters.values.get("down_late", 0)))
 
-    sampler = threading.Thread(target=sample, name="eval-sampler", daemon=True)
+    sampler = Background("eval-sampler", sample, clock=clock)
     try:
         if profile == "auto":
             agent.missions.upload(mission["name"], mission)
@@ -178,17 +188,17 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
         agent.missions.start()
         ex = agent.missions.executor
         assert ex is not None
-        deadline = time.monotonic() + timeout_s
-        while ex.state in ("running", "paused") and time.monotonic() < deadline:
-            time.sleep(0.1)
+        deadline = clock.now() + timeout_s
+        while ex.state in ("running", "paused") and clock.now() < deadline:
+            clock.sleep(0.1)
         if ex.state in ("running", "paused"):
             ex.abort("evaluation timeout")
             ex.wait(30)
         state = ex.state
         stop.set()
-        sampler.join(5)
+        sampler.stop(5)
         summary = demo.world.summary()
-        load = os.getloadavg()[0]
+        load = math.nan if lockstep else os.getloadavg()[0]
         track = demo.world.track(-math.inf)
         events = [e for e in agent.events if e.source == "profile" and e.text.startswith("auto ")]
     finally:

@@ -7,6 +7,8 @@ stopping.is_set()``, or ``clock.wait(stopping, period)``); :meth:`~Background.st
 twice, and a restart after a stop runs a fresh thread. ``nice`` runs the thread above (< 0)
 or below (> 0) the default priority; with ``report`` an exception that ends the loop, or a
 priority the system refuses, is reported as ``report(level, text)`` instead of only logged.
+With ``clock`` (a :class:`Threads`: the flight code's clock) the thread is started and joined
+through it, so that a simulated clock can schedule it.
 
 :class:`Worker`: a thread fed by a bounded queue that never blocks the producer.
 
@@ -20,7 +22,7 @@ import os
 import threading
 from collections import deque
 from collections.abc import Callable
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
@@ -40,13 +42,22 @@ def set_nice(tid: int, nice: int) -> str | None:
     return None
 
 
+class Threads(Protocol):
+    """What starts and joins a :class:`Background` thread (``onboard_agent.flight.clock``'s
+    clocks have it)."""
+
+    def start_thread(self, thread: threading.Thread) -> None: ...
+    def join_thread(self, thread: threading.Thread, timeout_s: float | None) -> None: ...
+
+
 class Background:
     """One named daemon thread running ``target(*args)``; see the module doc."""
 
     def __init__(self, name: str, target: Callable[..., Any], *args: Any,
                  join_timeout_s: float | None = 2.0, nice: int = 0,
-                 report: Report | None = None) -> None:
+                 report: Report | None = None, clock: Threads | None = None) -> None:
         self.name = name
+        self.clock = clock
         self.stopping = threading.Event()
         self.join_timeout_s = join_timeout_s
         self.nice = nice
@@ -78,7 +89,10 @@ class Background:
         target = self._target if not (self.nice or self._report) else self._guarded
         self._thread = threading.Thread(target=target, args=args or self._args,
                                         name=self.name, daemon=True)
-        self._thread.start()
+        if self.clock is None:
+            self._thread.start()
+        else:
+            self.clock.start_thread(self._thread)
         return True
 
     def _guarded(self, *args: Any) -> None:
@@ -105,7 +119,11 @@ class Background:
         if t is threading.current_thread():
             self._thread = None
             return False
-        t.join(self.join_timeout_s if timeout_s is None else timeout_s)
+        timeout = self.join_timeout_s if timeout_s is None else timeout_s
+        if self.clock is None:
+            t.join(timeout)
+        else:
+            self.clock.join_thread(t, timeout)
         self._thread = None
         return not t.is_alive()
 

@@ -170,16 +170,23 @@ def evaluate_flight_command(
         help="floors of the segment missions (repeat; default carpet and wood)")] = None,
     loiter: Annotated[bool, typer.Option(help="loiter runs per fixed profile")] = True,
     switch: Annotated[bool, typer.Option(help="the 40 -> 50 Hz switch in hover")] = True,
-    cpus: Annotated[float, typer.Option(min=0.5, max=64, help="CPUs one flight asks for")]
-    = 2.0,
+    cpus: Annotated[float | None, typer.Option(
+        min=0.5, max=64, help="CPUs one flight asks for (default 1 in lockstep, 2 real time)")]
+    = None,
+    lockstep: Annotated[bool, typer.Option(
+        "--lockstep/--realtime",
+        help="fly in simulated time, one thread at a time: the same numbers for the same "
+        "seeds on any computer and load (the switch and auto runs stay real time); "
+        "--realtime: the demo's real-time stack")] = True,
     workers: WorkersOpt = None,
     ray_address: RayAddressOpt = None,
     max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
 ) -> None:
-    """Closed-loop flight evaluation in the simulated arena, in real time: loiter per profile,
-    deviation vs update rate, seeded explore missions with avoidance, a profile switch in
-    hover. Writes a markdown report with plots. Every flight is one job (a Ray task asking
-    for --cpus CPUs: one at a time on this machine, one per slot on a cluster)."""
+    """Closed-loop flight evaluation in the simulated arena: loiter per profile, deviation
+    vs update rate, seeded explore missions with avoidance, a profile switch in hover.
+    Lockstep (simulated time) by default, --realtime for the demo's real-time stack. Writes
+    a markdown report with plots. Every flight is one job (a Ray task asking for --cpus
+    CPUs; a cluster runs one per slot)."""
     from batmobility.evaluate_flight import evaluate_flight
     from batmobility.scale import open_runner
     from onboard_agent.radar.profile import available_profiles
@@ -200,7 +207,7 @@ def evaluate_flight_command(
                         progress=typer.echo, segment_seeds=segment_seeds, floors=floors,
                         loiter_runs=loiter, switch_run=switch,
                         command=shlex.join(["batmobility", *sys.argv[1:]]), runner=runner,
-                        cpus=cpus)
+                        cpus=cpus, lockstep=lockstep)
     typer.echo(f"report: {out / 'report.md'}")
 
 

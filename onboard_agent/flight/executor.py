@@ -98,7 +98,7 @@ class MissionExecutor:
         self._abort = threading.Event()
         self._abort_reason = ""
         self._done = threading.Event()
-        self._thread = Background("mission", self._run)
+        self._thread = Background("mission", self._run, clock=self.clock)
         self._fs_action = Action.NONE
         self._last_progress = -math.inf
         self._in_offboard = False  # True from take-off until the land step ends

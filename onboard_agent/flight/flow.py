@@ -218,7 +218,7 @@ class FlowSender:
         # called with each sent range (m; None when invalid): the ground estimate of Telemetry
         self.on_range: Callable[[float | None], None] | None = None
         self._lock = threading.Lock()
-        self._keeper = Background("flow-keepalive", self._keepalive)
+        self._keeper = Background("flow-keepalive", self._keepalive, clock=self.clock)
         self._stop = self._keeper.stopping
 
     def send(

@@ -144,9 +144,13 @@ class CommandFailed(UserError):
 class MavLink:
     """One MAVLink connection to PX4 with heartbeat, link watch and acknowledged commands."""
 
-    def __init__(self, config: LinkConfig | None = None, clock: Clock | None = None) -> None:
+    def __init__(self, config: LinkConfig | None = None, clock: Clock | None = None,
+                 connect: Callable[[LinkConfig], Any] | None = None) -> None:
         self.config = config or LinkConfig()
         self.clock = clock or WallClock()
+        # opens the pymavlink connection; None: ``config.connection`` (a simulator passes
+        # one of its own, e.g. an in-memory link: onboard_agent.sim.px4.wire)
+        self._connect = connect
         self.encoder = mavlink2.MAVLink(
             None, srcSystem=self.config.source_system, srcComponent=self.config.source_component
         )
@@ -156,7 +160,7 @@ class MavLink:
         self._link_handlers: list[Callable[[bool], None]] = []
         self._acks: dict[int, Message] = {}
         self._ack_cv = threading.Condition()
-        self._io = Background("mavlink-io", self._run)
+        self._io = Background("mavlink-io", self._run, clock=self.clock)
         self._stop = self._io.stopping
         self.target_system = 0
         self.target_component = 0
@@ -171,13 +175,16 @@ class MavLink:
         if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
             mavutil.set_dialect(mavutil.current_dialect)
         try:
-            self._conn = mavutil.mavlink_connection(
-                self.config.connection,
-                baud=self.config.baud,
-                source_system=self.config.source_system,
-                source_component=self.config.source_component,
-                autoreconnect=True,
-            )
+            if self._connect is not None:
+                self._conn = self._connect(self.config)
+            else:
+                self._conn = mavutil.mavlink_connection(
+                    self.config.connection,
+                    baud=self.config.baud,
+                    source_system=self.config.source_system,
+                    source_component=self.config.source_component,
+                    autoreconnect=True,
+                )
         except (OSError, ValueError) as exc:
             raise UserError(
                 f"link.connection {self.config.connection!r}: cannot open ({exc})"
@@ -330,7 +337,7 @@ class MavLink:
                 left = end - self.clock.now()
                 if left <= 0:
                     return None
-                self._ack_cv.wait(min(left, 0.05) / self.clock.scale)
+                self.clock.wait_cv(self._ack_cv, min(left, 0.05))
 
     def _heartbeat(self) -> None:
         self.send(

@@ -103,7 +103,7 @@ class Offboard:
         self.last_sent: Setpoint | None = None
         self.sent = 0
         self._stream_since = math.inf
-        self._stream = Background("setpoints", self._run)
+        self._stream = Background("setpoints", self._run, clock=self.clock)
         self._stop = self._stream.stopping
 
     # ---- stream -------------------------------------------------------------------------

@@ -133,7 +133,7 @@ class ParamClient:
                 left = end - clock.now()
                 if left <= 0:
                     return None
-                self._cv.wait(min(left, 0.05) / clock.scale)
+                clock.wait_cv(self._cv, min(left, 0.05))
             return self._values[name]
 
     def read(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:

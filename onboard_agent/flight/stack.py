@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import Any
 
 from onboard_agent.background import Background
 from onboard_agent.flight.avoidance import Avoidance, AvoidanceConfig
@@ -52,8 +53,9 @@ class FlightStack:
         avoidance: AvoidanceConfig | None = None,
         failsafe: FailsafeConfig | None = None,
         gs_last_seen: Callable[[], float] | None = None,
+        connect: Callable[[LinkConfig], Any] | None = None,
     ) -> None:
-        self.link = MavLink(link_config, clock)
+        self.link = MavLink(link_config, clock, connect)
         self.clock = self.link.clock
         self.telemetry = Telemetry(self.link)
         self.flow = FlowSender(self.link, flow_rate_hz, mount, flow_limits)
@@ -63,7 +65,7 @@ class FlightStack:
         self.failsafes = Failsafes(self.link, self.telemetry, self.flow, gs_last_seen, failsafe)
         self.rate_results: dict[int, CommandResult] = {}
         self._rates_done = threading.Event()
-        self._rates = Background("px4-rates", self._request_rates)
+        self._rates = Background("px4-rates", self._request_rates, clock=self.clock)
         self.link.on_link_change(self._on_link)
 
     def _pose(self) -> Pose2D | None:

@@ -134,7 +134,7 @@ class Telemetry:
                 left = end - self.clock.now()
                 if left <= 0:
                     return False
-                self._cv.wait(min(left, 0.05) / self.clock.scale)
+                self.clock.wait_cv(self._cv, min(left, 0.05))
             return True
 
     def _set(self, **changes: Any) -> None:

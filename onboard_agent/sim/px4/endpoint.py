@@ -30,12 +30,21 @@ class MavlinkEndpoint(Modes):
                 return
             if not self._latched:
                 self._peer, self._latched = addr, True
-            try:
-                msgs = self._mav.parse_buffer(data) or []
-            except mavlink2.MAVError:
-                continue
-            for m in msgs:
-                self._handle(m)
+            self._receive(data)
+
+    def _drain_wire(self) -> None:
+        assert self.wire is not None
+        while (data := self.wire.to_vehicle.take()) is not None:
+            self._receive(data)
+
+    def _receive(self, data: bytes) -> None:
+        """Handle the messages of one datagram."""
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except mavlink2.MAVError:
+            return
+        for m in msgs:
+            self._handle(m)
 
     def _handle(self, m: Any) -> None:
         t = m.get_type()

@@ -33,7 +33,7 @@ class _Periodic:
         self.rate_hz = rate_hz
         self.vehicle = vehicle
         self.clock = vehicle.clock
-        self._loop = Background(type(self).__name__, self._run)
+        self._loop = Background(type(self).__name__, self._run, clock=self.clock)
         self._stop = self._loop.stopping
 
     def start(self) -> _Periodic:

@@ -2,7 +2,7 @@
 
 :class:`VehicleState` holds what the services of :class:`~onboard_agent.sim.px4.vehicle.SimVehicle`
 read and write (true state, mode, arming, setpoint, parameters, estimator, land detector,
-stream rates, the MAVLink socket) and the helpers they all use: ``param``, sending
+stream rates, the MAVLink socket or memory wire) and the helpers they all use: ``param``, sending
 (``_send``, ``_text``), EKF2's heading frame and the truth snapshot. The services:
 :mod:`.endpoint` (MAVLink messages in and out, the parameter protocol), :mod:`.modes` (modes,
 arming, failsafes, auto-disarm), :mod:`.dynamics` (controller and physics), with the
@@ -27,6 +27,7 @@ from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.sim.px4.estimator import Attitude, Estimator
 from onboard_agent.sim.px4.land import G, LandDetector, VerticalThrust
 from onboard_agent.sim.px4.params import PX4_DEFAULTS
+from onboard_agent.sim.px4.wire import MemoryWire
 
 LOOPBACK = "127.0.0.1"
 # message id -> default rate (Hz) on an onboard link; PX4's onboard defaults, thinned
@@ -119,8 +120,9 @@ class VehicleState:
     """State and shared helpers of the simulated PX4 (module docstring)."""
 
     def __init__(self, config: SimVehicleConfig | None = None, clock: Clock | None = None,
-                 params: dict[str, float] | None = None) -> None:
+                 params: dict[str, float] | None = None, wire: MemoryWire | None = None) -> None:
         self.config = config or SimVehicleConfig()
+        self.wire = wire  # None: UDP on 127.0.0.1 (config's ports)
         self.clock = clock or WallClock()
         self.params: dict[str, tuple[float, int]] = dict(PX4_DEFAULTS)
         for name, value in (params or {}).items():
@@ -132,7 +134,8 @@ class VehicleState:
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] = (LOOPBACK, self.config.peer_port)
         self._latched = False
-        self._loop = Background("sim-px4", self._run)  # the loop SimVehicle defines
+        # the loop SimVehicle defines
+        self._loop = Background("sim-px4", self._run, clock=self.clock)
         self._stop = self._loop.stopping
         self._step_handlers: list[Callable[[TrueState], None]] = []
         self.statustexts: list[str] = []
@@ -185,7 +188,12 @@ class VehicleState:
         return self.params[name][0]
 
     def _send(self, msg: Any) -> None:
-        if self._sock is None or self.mute:
+        if self.mute:
+            return
+        if self.wire is not None:
+            self.wire.to_agent.put(msg.pack(self._mav))
+            return
+        if self._sock is None:
             return
         with contextlib.suppress(OSError):
             self._sock.sendto(msg.pack(self._mav), self._peer)

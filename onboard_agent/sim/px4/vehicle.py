@@ -3,7 +3,9 @@
 What it does (docs/px4.md lists the PX4 behaviours it copies):
 
 - UDP like PX4 SITL's onboard link: binds ``127.0.0.1:listen_port`` (14580), sends to
-  ``127.0.0.1:peer_port`` (14540) until a peer writes, then latches that peer.
+  ``127.0.0.1:peer_port`` (14540) until a peer writes, then latches that peer; or, with
+  ``wire``, the same bytes over an in-memory :class:`~onboard_agent.sim.px4.wire.MemoryWire`
+  (lockstep flights).
 - HEARTBEAT 1 Hz (sysid 1, compid 1, quadrotor, autopilot PX4, custom_mode main/sub,
   armed bit, system_status STANDBY/ACTIVE/CRITICAL); ATTITUDE, LOCAL_POSITION_NED,
   ESTIMATOR_STATUS, EXTENDED_SYS_STATE, SYS_STATUS, BATTERY_STATUS streams whose rates
@@ -97,10 +99,11 @@ class SimVehicle(MavlinkEndpoint, Dynamics):
     def start(self) -> SimVehicle:
         if self._loop.running:
             return self
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind((LOOPBACK, self.config.listen_port))
-        sock.setblocking(False)
-        self._sock = sock
+        if self.wire is None:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind((LOOPBACK, self.config.listen_port))
+            sock.setblocking(False)
+            self._sock = sock
         self._t = self.clock.now()
         self._loop.start()
         return self
@@ -120,13 +123,18 @@ class SimVehicle(MavlinkEndpoint, Dynamics):
     # ---- loop ---------------------------------------------------------------------------
     def _run(self) -> None:
         step = 1.0 / self.config.physics_hz
+        wire = self.wire
         while not self._stop.is_set():
-            sock = self._sock
-            if sock is None:
-                break
-            ready, _, _ = select.select([sock], [], [], 0.002)
-            if ready:
-                self._drain(sock)
+            if wire is not None:
+                if self.clock.wait(wire.to_vehicle.ready, 0.002):
+                    self._drain_wire()
+            else:
+                sock = self._sock
+                if sock is None:
+                    break
+                ready, _, _ = select.select([sock], [], [], 0.002)
+                if ready:
+                    self._drain(sock)
             now = self.clock.now()
             elapsed = min(now - self._t, 0.1)
             while elapsed >= step:

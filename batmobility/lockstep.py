@@ -1,0 +1,194 @@
+"""Lockstep flights: the demo's stack on one simulated clock, the same flight every time.
+
+What flies is what the demo flies (:mod:`batmobility.demo`), on a
+:class:`~onboard_agent.flight.clock.LockstepClock` instead of the wall clock:
+
+- the demo's simulated PX4 (:func:`~batmobility.demo.demo_vehicle`: vehicle, estimator,
+  dynamics, land detector), its MAVLink 2 bytes over an in-memory
+  :class:`~onboard_agent.sim.px4.wire.MemoryWire` instead of loopback UDP;
+- the demo's arena and radars (:class:`~batmobility.demo.ClosedLoopWorld`: the raw DCA1000
+  bytes of each frame rendered from the vehicle's true state at the frame's start), with a
+  fixed floor density (no render-time budget: the demo adapts it to the wall clock);
+- the agent's pipelines, mission control and flight stack, built by
+  :class:`~onboard_agent.runtime.agent.Agent` from the demo's configuration (never started:
+  its radar threads are replaced by one thread per radar below); the flight stack's threads
+  (MAVLink I/O, setpoints, flow keep-alive, mission, PX4 rates) and the vehicle's run as
+  they do in flight, scheduled by the clock one at a time.
+
+Per radar one thread does, in simulated time: at each frame start (every frame period
+from the radar's start) render the frame; when the frame's chirps are over
+(``active_time_ms``) plus :data:`PROCESSING_S` of modelled processing, assemble it (the
+agent's ``CubeAssembler``), run the agent's pipeline on it and hand the update to PX4
+(``FlowSender.send``) or to the avoidance (``Avoidance.update``). So the wall time the
+computer takes counts for nothing: the same seed flies the same flight on any computer,
+under any load, and as fast as the CPU allows.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from batmobility.demo import (
+    ClosedLoopWorld,
+    FlightLog,
+    arena_walls,
+    demo_agent_config,
+    demo_vehicle,
+    world_state,
+)
+from onboard_agent.background import Background
+from onboard_agent.flight.avoidance import ObstacleReading
+from onboard_agent.flight.clock import LockstepClock
+from onboard_agent.flight.stack import FlightStack
+from onboard_agent.radar.cube import CubeAssembler, RadarFrame
+from onboard_agent.radar.profile import load_profile
+from onboard_agent.radar.receiver import RawFrame
+from onboard_agent.runtime.agent import Agent
+from onboard_agent.runtime.config import SourcesConfig
+from onboard_agent.sim.px4.wire import MemoryWire
+
+PROCESSING_S = {"down": 0.004, "front": 0.004}
+"""Modelled time from a frame's last chirp to its update leaving the pipeline (s), per radar:
+the downward latency's median on the gated SITL flights (3.5-3.7 ms, docs/results.md),
+rounded up; the forward pipeline is given the same (it only feeds the avoidance)."""
+SHUTDOWN_S = 30.0
+"""Real seconds the threads get to stop after a flight."""
+
+
+class LockstepWorld:
+    """The demo world's bookkeeping (:class:`~batmobility.demo.SimWorld`'s queries) for a
+    lockstep flight: true-state log, summary, track."""
+
+    def __init__(self, flight: LockstepDemo) -> None:
+        self._flight = flight
+        self.log = FlightLog()
+
+    def query(self) -> dict[str, Any]:
+        """True state (NED m, m/s, rad), flow messages received by PX4, frame periods."""
+        f = self._flight
+        return world_state(f.vehicle.truth(), list(f.vehicle.flow_quality_counts),
+                           {r: f.profile.radar(r).frame_period_ms for r in ("down", "front")})
+
+    def set_hover_window(self, t0: float, t1: float) -> None:
+        self.log.hover_window = (t0, t1)
+
+    def summary(self) -> dict[str, float]:
+        return self.log.summary(arena_walls())
+
+    def track(self, since_t: float = -math.inf) -> np.ndarray:
+        """True track since vehicle time ``since_t``: rows (t, north, east, down), 20 Hz."""
+        rows = [(s.t, *s.position) for s in self.log.track if s.t >= since_t]
+        return np.asarray(rows, dtype=float).reshape(-1, 4)
+
+
+class LockstepDemo:
+    """One lockstep flight's stack (module doc): ``start()``, fly through ``agent.missions``
+    while the calling thread waits on ``clock``, then ``close()``. The thread that builds it
+    is the clock's first member: it must wait through the clock only."""
+
+    def __init__(self, profile: str = "40hz", floor: str = "carpet", seed: int = 0,
+                 models_dir: Path | None = None, max_speed_m_s: float = 0.6) -> None:
+        self.profile = load_profile(profile)
+        self.clock = LockstepClock()
+        self.wire = MemoryWire(self.clock)
+        self.vehicle = demo_vehicle(self.profile, self.clock, self.wire)
+        self.world = LockstepWorld(self)
+        self.vehicle.on_step(self.world.log.record)
+        self._scene = ClosedLoopWorld(self.vehicle.truth, floor, seed, budget_ms=0.0)
+        cfg = demo_agent_config(profile, SourcesConfig(down="lockstep://down",
+                                                       front="lockstep://front"),
+                                "memory:lockstep", models_dir, Path("data/eval"), max_speed_m_s)
+        stack = FlightStack(cfg.mavlink, self.profile.update_rate_hz, self.clock,
+                            mount=cfg.mount, setpoint_limits=cfg.limits,
+                            avoidance=cfg.avoidance, failsafe=cfg.failsafe,
+                            connect=self.wire.connection)
+        self.agent = Agent(cfg, stack=stack)
+        self._radars = [Background(f"lockstep-{role}", self._radar, role, clock=self.clock)
+                        for role in ("down", "front")]
+
+    def start(self, wait_px4_s: float = 10.0) -> LockstepDemo:
+        """The vehicle, the flight stack (waits for PX4, simulated time), then the radars."""
+        self.vehicle.start()
+        self.agent.stack.start(wait_px4_s)
+        for radar in self._radars:
+            radar.start()
+        return self
+
+    def close(self) -> None:
+        """End the lockstep and stop every thread (what the flight measured stays)."""
+        self.clock.release()
+        self.agent.missions.shutdown()
+        ex = self.agent.missions.executor
+        if ex is not None:
+            ex.wait(SHUTDOWN_S)
+        for radar in self._radars:
+            radar.stop()
+        self.agent.stack.close()
+        self.vehicle.close()
+
+    # ---- the radars ------------------------------------------------------------------
+    def _radar(self, role: str) -> None:
+        """Frames of one radar, rendered at their start and delivered when processed."""
+        radar = self.profile.radar(role)
+        render = self._scene.frames_for(role)(radar)
+        asm = CubeAssembler(radar)
+        period = radar.frame_period_ms / 1000
+        ready_after = radar.active_time_ms / 1000 + PROCESSING_S[role]
+        deliver = self._down if role == "down" else self._front
+        stop = self._radars[0 if role == "down" else 1].stopping
+        t0, k = self.clock.now(), 0
+        pending: deque[tuple[float, RawFrame]] = deque()  # (time it is processed, frame)
+        while True:
+            t_frame = t0 + k * period
+            t_next = min(t_frame, pending[0][0]) if pending else t_frame
+            if self.clock.wait(stop, t_next - self.clock.now()):
+                return
+            if pending and pending[0][0] <= self.clock.now():
+                deliver(asm.frame(pending.popleft()[1]))
+            elif t_frame <= self.clock.now():
+                pending.append((t_frame + ready_after, RawFrame(k, render(k), 0)))
+                k += 1
+
+    def _down(self, frame: RadarFrame) -> None:
+        """The agent's downward step (``Agent._run_down``) without its wall-clock
+        bookkeeping: pipeline, flow to PX4, counters, newest update."""
+        agent, c = self.agent, self.agent.counters
+        pipe = agent.down_pipe
+        c.inc("down_frames")
+        up = pipe.process(frame)
+        agent.stack.flow.send(int(self.clock.now() * 1e6), up.vx, up.vy, up.altitude,
+                              up.quality, round(1e6 / pipe.profile.update_rate_hz))
+        c.inc("flow_sent")
+        c.inc("down_updates")
+        if up.health:
+            c.inc("down_unhealthy")
+        if up.valid:
+            c.inc("down_valid")
+        agent.last_down = up
+        agent.last_down_t = self.clock.now()
+
+    def _front(self, frame: RadarFrame) -> None:
+        """The agent's forward step (``Agent._run_front``): obstacle probabilities to the
+        avoidance."""
+        agent = self.agent
+        pipe = agent.front_pipe
+        assert pipe is not None
+        agent.counters.inc("front_frames")
+        up = pipe.process(frame)
+        if up.health:
+            agent.counters.inc("front_unhealthy")
+        agent.stack.avoidance.update(ObstacleReading(self.clock.now(), *up.probabilities,
+                                                     up.returns))
+        agent.counters.inc("front_updates")
+        agent.last_front_t = self.clock.now()
+
+
+def start_lockstep(profile: str = "40hz", floor: str = "carpet", seed: int = 0,
+                   models_dir: Path | None = None, max_speed_m_s: float = 0.6) -> LockstepDemo:
+    """Build and start a lockstep flight (:class:`LockstepDemo`)."""
+    return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s).start()
