@@ -103,8 +103,10 @@ def open_flight(profile: str, lockstep: bool, seed: int = 0, models_dir: Path | 
                       data_dir=Path("data/eval"), **kw)
 
 
-def _fly(demo: Demo | LockstepDemo, mission: dict[str, Any],
-         on_step: Callable[[int, float], None] | None, timeout_s: float) -> str:
+def fly_mission(demo: Demo | LockstepDemo, mission: dict[str, Any],
+                on_step: Callable[[int, float], None] | None, timeout_s: float) -> str:
+    """Upload and fly ``mission``; ``on_step(step, vehicle t)`` at each new step; aborted
+    (PX4 lands it) after ``timeout_s`` of the flight's clock. Returns the final state."""
     agent = demo.agent
     clock = agent.stack.clock  # polls in the flight's time (lockstep: simulated)
     agent.missions.upload(str(mission["name"]), mission)
@@ -124,7 +126,7 @@ def _fly(demo: Demo | LockstepDemo, mission: dict[str, Any],
     return ex.state
 
 
-def _hover_mission(hold_s: float) -> dict[str, Any]:
+def hover_mission(hold_s: float) -> dict[str, Any]:
     return {"name": "loiter", "limits": {"max_speed_m_s": 0.5, "max_altitude_m": 2.0},
             "steps": [{"type": "takeoff", "altitude_m": 1.0},
                       {"type": "hover", "duration_s": hold_s}, {"type": "land"}]}
@@ -142,7 +144,7 @@ def loiter(profile: str, hold_s: float = 20.0, models_dir: Path | None = None,
             window["t1"] = t
 
     try:
-        state = _fly(demo, _hover_mission(hold_s + settle_s), on_step, hold_s + 60)
+        state = fly_mission(demo, hover_mission(hold_s + settle_s), on_step, hold_s + 60)
         track = demo.world.track(window.get("t0", math.inf))
     finally:
         demo.close()
@@ -165,7 +167,7 @@ def explore_mission(seed: int, duration_s: float = 30.0, models_dir: Path | None
                          {"type": "explore", "speed_m_s": 0.4, "duration_s": duration_s},
                          {"type": "land"}]}
     try:
-        state = _fly(demo, mission, None, duration_s + 90)
+        state = fly_mission(demo, mission, None, duration_s + 90)
         s = demo.world.summary()
         offset = demo.agent.stack.clock.now() - float(demo.world.query()["t"])
         log = list(demo.agent.stack.avoidance.log)
@@ -207,7 +209,7 @@ def profile_switch(src: str = "40hz", dst: str = "50hz", models_dir: Path | None
                 result.first_heatmap_ms = demo.agent.switch_times_ms[-1]
 
     try:
-        _fly(demo, _hover_mission(12.0), on_step, 90)
+        fly_mission(demo, hover_mission(12.0), on_step, 90)
         track = demo.world.track(marks.get("t", math.inf))
     finally:
         demo.close()

@@ -92,7 +92,8 @@ class LockstepDemo:
     is the clock's first member: it must wait through the clock only."""
 
     def __init__(self, profile: str = "40hz", floor: str = "carpet", seed: int = 0,
-                 models_dir: Path | None = None, max_speed_m_s: float = 0.6) -> None:
+                 models_dir: Path | None = None, max_speed_m_s: float = 0.6,
+                 front: bool = True) -> None:
         self.profile = load_profile(profile)
         self.clock = LockstepClock()
         self.wire = MemoryWire(self.clock)
@@ -100,22 +101,24 @@ class LockstepDemo:
         self.world = LockstepWorld(self)
         self.vehicle.on_step(self.world.log.record)
         self._scene = ClosedLoopWorld(self.vehicle.truth, floor, seed, budget_ms=0.0)
+        roles = ("down", "front") if front else ("down",)  # no front: no avoidance input
         cfg = demo_agent_config(profile, SourcesConfig(down="lockstep://down",
-                                                       front="lockstep://front"),
+                                                       front="lockstep://front" if front
+                                                       else None),
                                 "memory:lockstep", models_dir, Path("data/eval"), max_speed_m_s)
         stack = FlightStack(cfg.mavlink, self.profile.update_rate_hz, self.clock,
                             mount=cfg.mount, setpoint_limits=cfg.limits,
                             avoidance=cfg.avoidance, failsafe=cfg.failsafe,
                             connect=self.wire.connection)
         self.agent = Agent(cfg, stack=stack)
-        self._radars = [Background(f"lockstep-{role}", self._radar, role, clock=self.clock)
-                        for role in ("down", "front")]
+        self._radars = {role: Background(f"lockstep-{role}", self._radar, role,
+                                         clock=self.clock) for role in roles}
 
     def start(self, wait_px4_s: float = 10.0) -> LockstepDemo:
         """The vehicle, the flight stack (waits for PX4, simulated time), then the radars."""
         self.vehicle.start()
         self.agent.stack.start(wait_px4_s)
-        for radar in self._radars:
+        for radar in self._radars.values():
             radar.start()
         return self
 
@@ -126,7 +129,7 @@ class LockstepDemo:
         ex = self.agent.missions.executor
         if ex is not None:
             ex.wait(SHUTDOWN_S)
-        for radar in self._radars:
+        for radar in self._radars.values():
             radar.stop()
         self.agent.stack.close()
         self.vehicle.close()
@@ -140,7 +143,7 @@ class LockstepDemo:
         period = radar.frame_period_ms / 1000
         ready_after = radar.active_time_ms / 1000 + PROCESSING_S[role]
         deliver = self._down if role == "down" else self._front
-        stop = self._radars[0 if role == "down" else 1].stopping
+        stop = self._radars[role].stopping
         t0, k = self.clock.now(), 0
         pending: deque[tuple[float, RawFrame]] = deque()  # (time it is processed, frame)
         while True:
@@ -189,6 +192,8 @@ class LockstepDemo:
 
 
 def start_lockstep(profile: str = "40hz", floor: str = "carpet", seed: int = 0,
-                   models_dir: Path | None = None, max_speed_m_s: float = 0.6) -> LockstepDemo:
-    """Build and start a lockstep flight (:class:`LockstepDemo`)."""
-    return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s).start()
+                   models_dir: Path | None = None, max_speed_m_s: float = 0.6,
+                   front: bool = True) -> LockstepDemo:
+    """Build and start a lockstep flight (:class:`LockstepDemo`; ``front`` False: without
+    the forward radar, for flights that need no avoidance)."""
+    return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s, front).start()

@@ -102,7 +102,7 @@ class LockstepClock(Clock):
         self._seq = 0
         self._local = threading.local()
         self._local.member = True
-        self._finished: set[threading.Thread] = set()
+        self._done: dict[threading.Thread, threading.Event] = {}  # set when a body returned
         self._released_at: float | None = None
 
     # ---- time -------------------------------------------------------------------------
@@ -159,6 +159,7 @@ class LockstepClock(Clock):
             return
         with self._lock:
             rec = self._enqueue(self._t, None)
+            done = self._done[thread] = threading.Event()
         body = thread.run
 
         def run() -> None:
@@ -168,7 +169,7 @@ class LockstepClock(Clock):
                 body()
             finally:
                 with self._lock:
-                    self._finished.add(thread)
+                    done.set()
                     self._local.member = False
                     self._dispatch()
 
@@ -177,12 +178,11 @@ class LockstepClock(Clock):
 
     def join_thread(self, thread: threading.Thread, timeout_s: float | None) -> None:
         """Wait (simulated time, at most ``timeout_s``) until a member's body has returned."""
-        if not self._member():
+        done = self._done.get(thread)
+        if done is None or not self._member():
             thread.join(timeout_s)
             return
-        end = self._t + (timeout_s if timeout_s is not None else float("inf"))
-        while thread not in self._finished and thread.is_alive() and self._t < end:
-            self._park(min(end, self._t + LOCKSTEP_CV_POLL_S), None)
+        self.wait(done, timeout_s if timeout_s is not None else float("inf"))
 
     def release(self) -> None:
         """End the lockstep: every member runs free, the clock continues in real time."""

@@ -1,4 +1,5 @@
-"""What the Ray tests share: a small seeded dataset of both kinds, and its file hashes."""
+"""What the Ray tests share: a small seeded dataset of both kinds, and its file hashes; a
+small lockstep flight evaluation, and its results.json."""
 
 from __future__ import annotations
 
@@ -43,4 +44,17 @@ def workers_of(lines: list[str], stage: str) -> set[str]:
             out.add(line.split()[1].rstrip(":"))
     return out
 
+
+
+
+def fly_lockstep(out: Path, runner: JobRunner) -> tuple[str, list[str]]:
+    """A lockstep evaluation of three flights (an explore mission with avoidance, a 40 Hz
+    loiter, a segment mission of evaluate_profiles), each a job: results.json's text and
+    the progress lines."""
+    from batmobility.evaluate_flight import evaluate_flight
+
+    lines: list[str] = []
+    evaluate_flight(out, ["40hz"], 1, hold_s=5.0, mission_s=5.0, progress=lines.append,
+                    segment_seeds=1, floors=("carpet",), switch_run=False, runner=runner)
+    return (out / "results.json").read_text(), lines
 

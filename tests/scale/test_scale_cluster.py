@@ -1,6 +1,6 @@
 """The same datasets on a two-node Ray cluster in this machine (``ray.cluster_utils.Cluster``,
 one CPU per node, everything on 127.0.0.1): byte-identical to one local process, with jobs
-on both nodes."""
+on both nodes; likewise the summaries of lockstep flights."""
 
 from __future__ import annotations
 
@@ -11,7 +11,12 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="ray (the `scale` extra) is not installed")
 
-from scale_helpers import dataset_hashes, make_both, workers_of  # noqa: E402
+from scale_helpers import (  # noqa: E402
+    dataset_hashes,
+    fly_lockstep,
+    make_both,
+    workers_of,
+)
 
 from batmobility.scale import open_runner  # noqa: E402
 from batmobility.scale.local_cluster import simulated_cluster  # noqa: E402
@@ -36,3 +41,15 @@ def test_two_nodes_make_the_same_bytes_as_one_process(cluster: str, tmp_path: Pa
     assert len(nodes) == 2, lines  # both nodes ran flow jobs
     make_both(tmp_path / "pool", PoolRunner(1, show=False))
     assert dataset_hashes(tmp_path / "cluster") == dataset_hashes(tmp_path / "pool")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_two_nodes_fly_the_summaries_of_one_process(cluster: str, flight_reference: str,
+                                                    tmp_path: Path) -> None:
+    """Three lockstep flights on the two nodes: results.json byte-identical to one local
+    process's, flights on both nodes."""
+    with open_runner(cluster, show=False) as runner:
+        text, lines = fly_lockstep(tmp_path, runner)
+    assert text == flight_reference
+    assert len({w.split(":")[0] for w in workers_of(lines, "flight")}) == 2, lines

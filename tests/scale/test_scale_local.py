@@ -18,7 +18,14 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="ray (the `scale` extra) is not installed")
 
-from scale_helpers import ROOT, SEED, dataset_hashes, make_both, workers_of  # noqa: E402
+from scale_helpers import (  # noqa: E402
+    ROOT,
+    SEED,
+    dataset_hashes,
+    fly_lockstep,
+    make_both,
+    workers_of,
+)
 
 from batmobility.scale.ray_runner import RayRunner, ray_session  # noqa: E402
 from onboard_agent.jobs import JobFailed, PoolRunner, collect  # noqa: E402
@@ -149,21 +156,37 @@ def test_a_ray_address_without_ray_is_a_clear_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_flights_on_two_ray_workers_give_the_summaries_of_one_process(
+        session: None, flight_reference: str, tmp_path: Path) -> None:
+    """Three lockstep flights as Ray tasks on 2 workers (one CPU each: both fly at once):
+    results.json is byte-identical to one local process's (``flight_reference``), the
+    report in job order."""
+    import json
+
+    text, lines = fly_lockstep(tmp_path, RayRunner(2, show=False))
+    assert text == flight_reference
+    data = json.loads(text)
+    assert data["clock"] == "lockstep"
+    assert [m["seed"] for m in data["missions"]] == [0]
+    assert data["missions"][0]["state"] == "finished"
+    assert [r["profile"] for r in data["loiter"]] == ["40hz"] and data["segments"]
+    assert any(line.startswith("flight: 3 jobs done") for line in lines), lines
+    assert len(workers_of(lines, "flight")) == 2, lines
+
+
+@pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_flights_run_as_ray_tasks_and_report_in_job_order(session: None,
-                                                          tmp_path: Path) -> None:
-    """A short real-time mission and the profile switch, each a Ray task asking for the
-    default two CPUs (one at a time here; about a minute each on a busy machine). Flights
-    are real time, so their numbers are not compared between placements."""
+def test_the_real_time_switch_runs_as_a_ray_task(session: None, tmp_path: Path) -> None:
+    """The profile switch flies in real time (its switch time is the radar's wall-clock
+    restart), as a Ray task asking for the real-time two CPUs; its numbers are not compared
+    between placements."""
     import json
 
     from batmobility.evaluate_flight import evaluate_flight
 
     lines: list[str] = []
-    ev = evaluate_flight(tmp_path, [], 1, mission_s=5.0, progress=lines.append,
-                         runner=RayRunner(2, show=False))
-    assert [m.seed for m in ev.missions] == [0] and ev.switch is not None
-    assert ev.missions[0].state == "finished" and ev.switch.first_heatmap_ms > 0
-    data = json.loads((tmp_path / "results.json").read_text())
-    assert [m["seed"] for m in data["missions"]] == [0] and data["switch"] is not None
-    assert any(line.startswith("flight: 2 jobs done") for line in lines), lines
+    ev = evaluate_flight(tmp_path, [], 0, progress=lines.append, runner=RayRunner(2, show=False))
+    assert ev.switch is not None and ev.switch.first_heatmap_ms > 0
+    assert json.loads((tmp_path / "results.json").read_text())["switch"] is not None
+    assert any(line.startswith("flight: 1 jobs done") for line in lines), lines

@@ -1,0 +1,65 @@
+"""Lockstep flights (:mod:`batmobility.lockstep`): the demo's stack on one simulated clock
+flies the same flight twice, and flies: a take-off to 1 m, a hover and a landing on the
+agent's radar flow (DCA1000 bytes rendered from the true state, the downward pipeline,
+MAVLink to the simulated PX4). Without the forward radar (a hover needs no avoidance) so
+that a flight (19 s simulated) takes about 10 s."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+import pytest
+
+from batmobility.evaluate_flight import fly_mission, hover_mission
+from batmobility.lockstep import start_lockstep
+
+
+def _flight(profile: str, seed: int) -> dict[str, Any]:
+    demo = start_lockstep(profile, seed=seed, front=False)
+    try:
+        state = fly_mission(demo, hover_mission(1.0), None, 60.0)
+        track = demo.world.track()
+        summary = demo.world.summary()
+        counters = dict(demo.agent.counters.values)
+        t_end = demo.clock.now()
+        last = demo.agent.last_down
+        ex = demo.agent.missions.executor
+        events = [asdict(e) for e in ex.events] if ex is not None else []
+    finally:
+        demo.close()
+    return {"state": state, "summary": summary, "counters": counters, "t_end": t_end,
+            "height_m": float(-track[:, 3].min()), "final_down_m": float(track[-1, 3]),
+            "track": track.tolist(), "events": events,
+            "last_flow": None if last is None else (last.vx, last.vy, last.altitude)}
+
+
+def test_a_lockstep_flight_is_the_same_flight_twice_and_flies() -> None:
+    t0 = time.perf_counter()
+    a = _flight("40hz", seed=3)
+    wall_s = time.perf_counter() - t0
+    b = _flight("40hz", seed=3)
+    assert json.dumps(a, default=str) == json.dumps(b, default=str)  # identical, bit for bit
+    assert a["state"] == "finished"
+    assert 0.9 < a["height_m"] < 1.15  # took off to the 1 m of the mission
+    assert abs(a["final_down_m"]) < 0.01  # and landed
+    assert 10.0 < a["t_end"] < 40.0  # simulated seconds of the flight
+    kinds = [e["kind"] for e in a["events"]]
+    assert kinds[0] == "started" and kinds[-1] == "finished" and kinds.count("step") == 3
+    c = a["counters"]  # the downward radar ran at 40 Hz of simulated time, every frame used
+    assert c["down_frames"] == c["flow_sent"] and abs(c["down_frames"] / a["t_end"] - 40) < 2
+    assert c["down_valid"] > 0.2 * c["down_frames"]  # the pipeline gave valid flow in the air
+    assert a["summary"]["distance_m"] > 0.0  # it moved (drift of the hover included)
+    assert np.isfinite(a["summary"]["min_clearance_m"])
+    print(f"lockstep flight: {a['t_end']:.1f} s simulated in {wall_s:.1f} s")
+
+
+@pytest.mark.slow
+def test_another_seed_is_another_flight() -> None:
+    """The seed reaches the flight (scene and radar noise): not one fixed answer."""
+    a, b = _flight("40hz", seed=3), _flight("40hz", seed=4)
+    assert a["state"] == b["state"] == "finished"
+    assert a["track"] != b["track"]
