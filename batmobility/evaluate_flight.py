@@ -257,10 +257,11 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
     another); the report is rewritten as flights finish, in job order (missions by seed,
     the switch, loiters by rate, segment missions by seed, floor and profile). ``profiles``
     may name ``auto``: it flies the segment mission with the adaptive policy (the loiter runs
-    are per fixed profile and skip it). ``lockstep``: simulated time (module doc); ``cpus``
-    per flight, default :data:`LOCKSTEP_CPUS` or :data:`FLIGHT_CPUS`."""
+    are per fixed profile and skip it). ``lockstep``: simulated time (module doc); the
+    flights that stay real time (the switch, ``auto``) then run as a second stage,
+    ``flight real-time``. ``cpus`` per flight, default :data:`LOCKSTEP_CPUS` in lockstep,
+    :data:`FLIGHT_CPUS` in real time."""
     models_dir = models_dir.resolve() if models_dir is not None else None
-    cpus = cpus if cpus is not None else LOCKSTEP_CPUS if lockstep else FLIGHT_CPUS
     common = (hold_s, mission_s, models_dir, lockstep)
     jobs: list[tuple[Any, ...]] = [("mission", seed, *common) for seed in range(missions)]
     if switch_run:
@@ -275,9 +276,21 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
         progress(f"{jobs[i][0]} {jobs[i][1]} done")
         write_report(_evaluation(done, command, lockstep), out)
 
-    stats = (runner or PoolRunner(1)).run("flight", flight_job, jobs, report, cpus=cpus)
-    for line in stats.summary():
-        progress(line)
+    def real_time(job: tuple[Any, ...]) -> bool:
+        return not lockstep or job[0] == "switch" or (job[0] == "segment" and job[1][0] == "auto")
+
+    stages = [("flight", [i for i, j in enumerate(jobs) if not real_time(j)], LOCKSTEP_CPUS),
+              ("flight real-time" if lockstep else "flight",
+               [i for i, j in enumerate(jobs) if real_time(j)], FLIGHT_CPUS)]
+    for stage, index, stage_cpus in stages:
+        if not index:
+            continue
+        stats = (runner or PoolRunner(1)).run(
+            stage, flight_job, [jobs[i] for i in index],
+            lambda k, result, index=index: report(index[k], result),  # type: ignore[misc]
+            cpus=cpus if cpus is not None else stage_cpus)
+        for line in stats.summary():
+            progress(line)
     return _evaluation(done, command, lockstep)
 
 

@@ -189,4 +189,4 @@ def test_the_real_time_switch_runs_as_a_ray_task(session: None, tmp_path: Path) 
     ev = evaluate_flight(tmp_path, [], 0, progress=lines.append, runner=RayRunner(2, show=False))
     assert ev.switch is not None and ev.switch.first_heatmap_ms > 0
     assert json.loads((tmp_path / "results.json").read_text())["switch"] is not None
-    assert any(line.startswith("flight: 1 jobs done") for line in lines), lines
+    assert any(line.startswith("flight real-time: 1 jobs done") for line in lines), lines
