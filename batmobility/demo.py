@@ -174,15 +174,20 @@ class FlightLog:
         return out
 
 
+FLOOR_POINTS = 400
+"""Floor scatterers of the downward scene at the start (the render budget then adapts it)."""
+
+
 class ClosedLoopWorld:
-    """The arena, both radars rendered from the vehicle's true state on request."""
+    """The arena, both radars rendered from the vehicle's true state on request;
+    ``floor_points`` floor scatterers (``budget_ms`` 0: that many for the whole flight)."""
 
     def __init__(self, truth: Callable[[], TrueState], floor: str, seed: int,
-                 budget_ms: float) -> None:
+                 budget_ms: float, floor_points: int = FLOOR_POINTS) -> None:
         self.truth = truth
         self.seeds = np.random.SeedSequence(seed)
         rng = np.random.default_rng(self.seeds.spawn(1)[0])
-        self.down_scene = make_down_scene(floor, rng, 400, center=(0.0, 0.0))
+        self.down_scene = make_down_scene(floor, rng, floor_points, center=(0.0, 0.0))
         self.front_scene = walls_scene([(m, w.a, w.b) for m, w in arena_walls()], rng, floor)
         self.budget_ms = budget_ms
 

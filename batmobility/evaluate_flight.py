@@ -4,8 +4,9 @@ Every run is the demo's full stack without the station: the simulated PX4 flies 
 agent's radar flow alone. By default in lockstep (:mod:`batmobility.lockstep`: simulated
 time, one thread at a time, the same flight for the same seed on any computer); with
 ``lockstep=False`` (``--realtime``) in real time (:func:`batmobility.demo.start_demo`). The
-profile switch and ``auto`` segment missions always fly in real time (the switch time is the
-radar's wall-clock restart; ``auto`` switches radars live).
+profile switch always flies in real time (the switch time is the radar's wall-clock
+restart), and so do the segment missions of an evaluation that names ``auto`` (``auto``
+switches radars live, and the fixed profiles it is compared with fly the same way).
 
 - loiter: take off to 1 m, hold ``hold_s`` seconds, land; deviation of the true position
   from the position at the start of the hold (median, p95), per profile;
@@ -90,7 +91,8 @@ class FlightEvaluation:
     command: str = ""
     """The command line that made it (the report's "Reproduce" line)."""
     lockstep: bool = True
-    """Flown in simulated time (the switch and ``auto`` runs in real time regardless)."""
+    """Flown in simulated time (the switch, and segment missions compared with ``auto``, in
+    real time regardless; a real-time segment run has its ``load_avg``)."""
 
 
 def open_flight(profile: str, lockstep: bool, seed: int = 0, models_dir: Path | None = None,
@@ -257,8 +259,9 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
     another); the report is rewritten as flights finish, in job order (missions by seed,
     the switch, loiters by rate, segment missions by seed, floor and profile). ``profiles``
     may name ``auto``: it flies the segment mission with the adaptive policy (the loiter runs
-    are per fixed profile and skip it). ``lockstep``: simulated time (module doc); the
-    flights that stay real time (the switch, ``auto``) then run as a second stage,
+    are per fixed profile and skip it; with ``auto`` all segment missions fly in real time).
+    ``lockstep``: simulated time (module doc); the flights that stay real time (the switch,
+    segment missions with ``auto``) then run as a second stage,
     ``flight real-time``. ``cpus`` per flight, default :data:`LOCKSTEP_CPUS` in lockstep,
     :data:`FLIGHT_CPUS` in real time."""
     models_dir = models_dir.resolve() if models_dir is not None else None
@@ -267,7 +270,9 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
     if switch_run:
         jobs.append(("switch", "40hz->50hz", *common))
     jobs += [("loiter", p, *common) for p in (profiles if loiter_runs else []) if p != "auto"]
-    jobs += [("segment", (p, floor, seed), *common)
+    # fixed profiles against auto (real time) is compared like for like: all in real time
+    seg = (*common[:3], lockstep and "auto" not in profiles)
+    jobs += [("segment", (p, floor, seed), *seg)
              for seed in range(segment_seeds) for floor in floors for p in profiles]
     done: dict[int, Any] = {}
 
@@ -277,7 +282,7 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
         write_report(_evaluation(done, command, lockstep), out)
 
     def real_time(job: tuple[Any, ...]) -> bool:
-        return not lockstep or job[0] == "switch" or (job[0] == "segment" and job[1][0] == "auto")
+        return job[0] == "switch" or not job[-1]
 
     stages = [("flight", [i for i, j in enumerate(jobs) if not real_time(j)], LOCKSTEP_CPUS),
               ("flight real-time" if lockstep else "flight",
@@ -325,8 +330,8 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
             "clock": "lockstep" if ev.lockstep else "realtime"}
     (out / "results.json").write_text(json.dumps(data, indent=2))
     command = ev.command or f"batmobility evaluate flight --out {out}"
-    timing = ("lockstep: simulated time, the switch and auto in real time" if ev.lockstep
-              else "real time")
+    timing = ("lockstep: simulated time; the switch, and segment missions with auto, in real "
+              "time" if ev.lockstep else "real time")
     lines = [f"# Closed-loop flight evaluation (simulated arena, {timing})", "",
              f"Reproduce: `{command}`", ""]
     if ev.loiter:

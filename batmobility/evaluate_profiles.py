@@ -12,8 +12,9 @@ The mission's speed rule (horizontal speed <= the profile's v_max) would refuse 
 cruise for the 15 and 30 Hz profiles; the evaluation waives it for them (the mission is
 validated against the fastest profile) so that every profile flies the same mission and the
 fast segment shows what the rule protects against. ``auto`` is uploaded the normal way.
-Fixed profiles fly in lockstep by default (:mod:`batmobility.lockstep`: simulated time, the
-same run for the same seed); ``auto`` and ``lockstep=False`` runs are real time: on a loaded
+Fixed profiles may fly in lockstep (:mod:`batmobility.lockstep`: simulated time, the same
+run for the same seed; ``evaluate flight`` does when no ``auto`` is compared); ``auto``
+and ``lockstep=False`` runs are real time: on a loaded
 computer late updates and radar stalls change the result, so each records the load average.
 """
 

@@ -8,7 +8,8 @@ What flies is what the demo flies (:mod:`batmobility.demo`), on a
   :class:`~onboard_agent.sim.px4.wire.MemoryWire` instead of loopback UDP;
 - the demo's arena and radars (:class:`~batmobility.demo.ClosedLoopWorld`: the raw DCA1000
   bytes of each frame rendered from the vehicle's true state at the frame's start), with a
-  fixed floor density (no render-time budget: the demo adapts it to the wall clock);
+  fixed floor density (``floor_points``, by default the demo's starting 400; the demo adapts
+  it to its render budget in wall time);
 - the agent's pipelines, mission control and flight stack, built by
   :class:`~onboard_agent.runtime.agent.Agent` from the demo's configuration (never started:
   its radar threads are replaced by one thread per radar below); the flight stack's threads
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from batmobility.demo import (
+    FLOOR_POINTS,
     ClosedLoopWorld,
     FlightLog,
     arena_walls,
@@ -93,14 +95,15 @@ class LockstepDemo:
 
     def __init__(self, profile: str = "40hz", floor: str = "carpet", seed: int = 0,
                  models_dir: Path | None = None, max_speed_m_s: float = 0.6,
-                 front: bool = True) -> None:
+                 front: bool = True, floor_points: int = FLOOR_POINTS) -> None:
         self.profile = load_profile(profile)
         self.clock = LockstepClock()
         self.wire = MemoryWire(self.clock)
         self.vehicle = demo_vehicle(self.profile, self.clock, self.wire)
         self.world = LockstepWorld(self)
         self.vehicle.on_step(self.world.log.record)
-        self._scene = ClosedLoopWorld(self.vehicle.truth, floor, seed, budget_ms=0.0)
+        self._scene = ClosedLoopWorld(self.vehicle.truth, floor, seed, budget_ms=0.0,
+                                      floor_points=floor_points)
         roles = ("down", "front") if front else ("down",)  # no front: no avoidance input
         cfg = demo_agent_config(profile, SourcesConfig(down="lockstep://down",
                                                        front="lockstep://front" if front
@@ -193,7 +196,9 @@ class LockstepDemo:
 
 def start_lockstep(profile: str = "40hz", floor: str = "carpet", seed: int = 0,
                    models_dir: Path | None = None, max_speed_m_s: float = 0.6,
-                   front: bool = True) -> LockstepDemo:
+                   front: bool = True, floor_points: int = FLOOR_POINTS) -> LockstepDemo:
     """Build and start a lockstep flight (:class:`LockstepDemo`; ``front`` False: without
-    the forward radar, for flights that need no avoidance)."""
-    return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s, front).start()
+    the forward radar, for flights that need no avoidance; ``floor_points``: the floor's
+    scatterers, fixed)."""
+    return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s, front,
+                        floor_points).start()

@@ -176,7 +176,8 @@ def evaluate_flight_command(
     lockstep: Annotated[bool, typer.Option(
         "--lockstep/--realtime",
         help="fly in simulated time, one thread at a time: the same numbers for the same "
-        "seeds on any computer and load (the switch and auto runs stay real time); "
+        "seeds on any computer and load (the switch, and segment missions with auto, stay "
+        "real time); "
         "--realtime: the demo's real-time stack")] = True,
     workers: WorkersOpt = None,
     ray_address: RayAddressOpt = None,

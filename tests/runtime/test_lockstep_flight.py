@@ -1,8 +1,8 @@
 """Lockstep flights (:mod:`batmobility.lockstep`): the demo's stack on one simulated clock
 flies the same flight twice, and flies: a take-off to 1 m, a hover and a landing on the
 agent's radar flow (DCA1000 bytes rendered from the true state, the downward pipeline,
-MAVLink to the simulated PX4). Without the forward radar (a hover needs no avoidance) so
-that a flight (19 s simulated) takes about 10 s."""
+MAVLink to the simulated PX4). Without the forward radar (a hover needs no avoidance) and
+on a sparse floor so that a flight (19 s simulated) takes a few seconds."""
 
 from __future__ import annotations
 
@@ -17,9 +17,13 @@ import pytest
 from batmobility.evaluate_flight import fly_mission, hover_mission
 from batmobility.lockstep import start_lockstep
 
+FLOOR_POINTS = 150
+"""The renderer's least floor density (the demo's adaptive one goes down to it under load):
+a third of the downward rendering of the default 400."""
+
 
 def _flight(profile: str, seed: int) -> dict[str, Any]:
-    demo = start_lockstep(profile, seed=seed, front=False)
+    demo = start_lockstep(profile, seed=seed, front=False, floor_points=FLOOR_POINTS)
     try:
         state = fly_mission(demo, hover_mission(1.0), None, 60.0)
         track = demo.world.track()
