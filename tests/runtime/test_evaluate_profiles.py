@@ -1,6 +1,7 @@
 """The fixed-vs-auto evaluation's bookkeeping (batmobility.evaluate_profiles): the bar check
 catches each way auto can miss it, and the report holds the table, the switches and the PNG.
-The flights themselves are ``batmobility evaluate flight --segment-seeds N`` (real time)."""
+The flights themselves are ``batmobility evaluate flight --segment-seeds N`` (lockstep
+unless ``auto`` is compared or ``--realtime`` is given)."""
 
 from __future__ import annotations
 
