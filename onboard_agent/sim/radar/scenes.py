@@ -219,25 +219,24 @@ class FrontScene:
         if self.bounce_gain > 0:
             out += [self.bounce(g) for g in out if len(g)]
         fl = Plane(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), self.floor)
-        if self._floor_patch is None or self._floor_patch.needs_resample(pose.position):
-            heading = pose.rotation[:, 2].copy()
-            heading[2] = 0.0
-            heading /= max(float(np.linalg.norm(heading)), 1e-9)
-            self._floor_patch = SampledPlane.sample(
-                fl, pose.position, self.n_floor, self.rng, n_glint=0,
-                sector=(heading, math.radians(80), 0.2, 6.0))
+        self._floor_patch = self._ahead(fl, self._floor_patch, pose)
         out += list(self._floor_patch.scatterers(pose))
         if self.ceiling is not None:
-            if self._ceiling_patch is None or self._ceiling_patch.needs_resample(pose.position):
-                heading = pose.rotation[:, 2].copy()
-                heading[2] = 0.0
-                heading /= max(float(np.linalg.norm(heading)), 1e-9)
-                self._ceiling_patch = SampledPlane.sample(
-                    self.ceiling, pose.position, self.n_floor, self.rng, n_glint=0,
-                    sector=(heading, math.radians(80), 0.2, 6.0))
+            self._ceiling_patch = self._ahead(self.ceiling, self._ceiling_patch, pose)
             out += list(self._ceiling_patch.scatterers(pose))
         out.append(self.body)
         return out
+
+    def _ahead(self, plane: Plane, patch: SampledPlane | None, pose: Pose) -> SampledPlane:
+        """``patch``, or a new sample of ``plane`` over the forward 160 deg (0.2-6 m) when
+        there is none or the radar has moved too far from it (grazing views)."""
+        if patch is not None and not patch.needs_resample(pose.position):
+            return patch
+        heading = pose.rotation[:, 2].copy()
+        heading[2] = 0.0
+        heading /= max(float(np.linalg.norm(heading)), 1e-9)
+        return SampledPlane.sample(plane, pose.position, self.n_floor, self.rng, n_glint=0,
+                                   sector=(heading, math.radians(80), 0.2, 6.0))
 
     def _shade(self, g: Scatterers, pose: Pose) -> Scatterers:
         if len(g) == 0 or self.shadow is None:
