@@ -34,17 +34,25 @@ def received(sock: socket.socket) -> list[Any]:
                 out.append(msg)
 
 
+def agent_config(tmp_path: Path, vehicle_id: str, down: str, px4_port: int, **extra: Any
+                 ) -> AgentConfig:
+    """An agent with one downward source ``down`` whose MAVLink goes to ``px4_port``."""
+    return AgentConfig(
+        vehicle_id=vehicle_id, preload_profiles=[], sources=SourcesConfig(down=down),
+        mavlink={"connection": f"udpout:127.0.0.1:{px4_port}"},  # type: ignore[arg-type]
+        recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
+        **extra,
+    )
+
+
 def test_saturated_stream_gives_an_event_and_quality_zero(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:  # PX4's MAVLink port
         px4.bind(("127.0.0.1", 0))
         px4.settimeout(5.0)
         port = px4.getsockname()[1]
-        cfg = AgentConfig(
-            vehicle_id="sat", profile="40hz", preload_profiles=[],
-            sources=SourcesConfig(down="sim://point?amplitude=32767&noise=2000&realtime=1"),
-            mavlink={"connection": f"udpout:127.0.0.1:{port}"},  # type: ignore[arg-type]
-            recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
-        )
+        cfg = agent_config(tmp_path, "sat",
+                           "sim://point?amplitude=32767&noise=2000&realtime=1", port,
+                           profile="40hz")
         # no PX4 answers: flow is sent regardless
         agent = Agent(cfg, open_url=open_source).start(wait_px4_s=0.1)
         try:
@@ -89,12 +97,8 @@ def test_a_profile_from_the_lab_cfg_flies(tmp_path: Path, own_models: bool) -> N
     toml.write_text(tomli_w.dumps(prof.to_toml_dict()))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:
         px4.bind(("127.0.0.1", 0))
-        cfg = AgentConfig(
-            vehicle_id="lab", profile=str(toml), preload_profiles=[], models_dir=models_dir,
-            sources=SourcesConfig(down="sim://carpet?motion=steps&realtime=1"),
-            mavlink={"connection": f"udpout:127.0.0.1:{px4.getsockname()[1]}"},  # type: ignore[arg-type]
-            recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
-        )
+        cfg = agent_config(tmp_path, "lab", "sim://carpet?motion=steps&realtime=1",
+                           px4.getsockname()[1], profile=str(toml), models_dir=models_dir)
         agent = Agent(cfg, open_url=open_source).start(wait_px4_s=0.1)
         try:
             deadline = time.monotonic() + 20
@@ -130,12 +134,8 @@ def test_a_radar_silence_does_not_end_the_downward_pipeline(tmp_path: Path) -> N
     with EmulatedRadar("xwr6843isk-ods", frames_for, speed=1.0) as rig, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4:
         px4.bind(("127.0.0.1", 0))
-        cfg = AgentConfig(
-            vehicle_id="quiet", profile="40hz", preload_profiles=[],
-            sources=SourcesConfig(down=rig.url("profile=40hz&role=down&timeout_s=0.3")),
-            mavlink={"connection": f"udpout:127.0.0.1:{px4.getsockname()[1]}"},  # type: ignore[arg-type]
-            recording={"dir": tmp_path / "rec"},  # type: ignore[arg-type]
-        )
+        cfg = agent_config(tmp_path, "quiet", rig.url("profile=40hz&role=down&timeout_s=0.3"),
+                           px4.getsockname()[1], profile="40hz")
         agent = Agent(cfg, open_url=open_source).start(wait_px4_s=0.1)
         try:
             deadline = time.monotonic() + 30
