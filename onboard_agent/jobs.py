@@ -73,6 +73,9 @@ class StageProgress:
     total: int
     initial: int = 0
     show: bool = True
+    counted: bool = True
+    """Jobs report a sample count (datasets); False: each job is one unit of its own (a
+    flight, a model), and the summary gives seconds per job instead of samples per second."""
     done: int = 0
     failed: int = 0
     retried: int = 0
@@ -117,16 +120,21 @@ class StageProgress:
         return sum(self.busy_s.values())
 
     def summary(self) -> list[str]:
-        """The end-of-stage lines: totals, then samples/s per worker."""
+        """The end-of-stage lines: totals, then per worker samples/s (or s per job)."""
         n = sum(self.samples.values())
-        lines = [f"{self.stage}: {self.done} jobs done ({self.initial} already on disk), "
-                 f"{self.failed} failed, {self.retried} retried; {n} samples in "
-                 f"{self.wall_s:.1f} s = {n / self.wall_s if self.wall_s else 0.0:.2f} "
-                 "samples/s"]
+        head = (f"{self.stage}: {self.done} jobs done ({self.initial} already on disk), "
+                f"{self.failed} failed, {self.retried} retried; ")
+        if self.counted:
+            lines = [head + f"{n} samples in {self.wall_s:.1f} s = "
+                     f"{n / self.wall_s if self.wall_s else 0.0:.2f} samples/s"]
+        else:
+            lines = [head + f"{self.wall_s:.1f} s"]
         for w in sorted(self.busy_s):
-            s = self.busy_s[w]
-            lines.append(f"  worker {w}: {self.samples[w]} samples, {s:.1f} s in jobs, "
-                         f"{self.samples[w] / s if s else 0.0:.2f} samples/s")
+            s, k = self.busy_s[w], self.samples[w]
+            rate = (f"{k / s if s else 0.0:.2f} samples/s" if self.counted
+                    else f"{s / k if k else 0.0:.1f} s per job")
+            lines.append(f"  worker {w}: {k} {'samples' if self.counted else 'jobs'}, "
+                         f"{s:.1f} s in jobs, {rate}")
         return lines
 
 
@@ -201,7 +209,7 @@ class PoolRunner:
     def run(self, stage: str, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]],
             on_result: OnResult, count: Count | None = None, initial: int = 0,
             cpus: float = 1.0, gpus: float = 0.0) -> StageProgress:
-        stats = StageProgress(stage, initial + len(args), initial, self.show)
+        stats = StageProgress(stage, initial + len(args), initial, self.show, count is not None)
         attempts = [0] * len(args)
         todo = list(range(len(args)))
         slots = max(1, int(self.workers // max(cpus, 1e-9)))

@@ -104,7 +104,7 @@ class RayRunner:
     def run(self, stage: str, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]],
             on_result: OnResult, count: Count | None = None, initial: int = 0,
             cpus: float = 1.0, gpus: float = 0.0) -> StageProgress:
-        stats = StageProgress(stage, initial + len(args), initial, self.show)
+        stats = StageProgress(stage, initial + len(args), initial, self.show, count is not None)
         task = _remote_task.options(num_cpus=cpus, num_gpus=gpus, max_retries=0,
                                     retry_exceptions=False, name=f"batmobility:{stage}")
         limit = max(1, self.workers)
