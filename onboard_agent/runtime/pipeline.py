@@ -170,6 +170,7 @@ class DownwardPipeline:
         self.quality = quality or QualityConfig()
         self.ego = (EgoMotionEstimator(profile.down) if profile.flow.velocity != "learned"
                     else None)
+        self.fused = profile.flow.velocity == "fused"
 
     def reset(self) -> None:
         """Flush the FIFO: the next update uses only frames that arrive after this call."""
@@ -192,9 +193,8 @@ class DownwardPipeline:
             return _invalid_down(frame, hm.reason, altitude, stages)
         heatmap = hm.heatmap  # a fresh array per update (FlowProcessor allocates it)
         ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
-        fused = self.profile.flow.velocity == "fused"
         base = None
-        if ego is not None and ego.valid and not fused:  # the physics is sure: no model run
+        if ego is not None and ego.valid and not self.fused:  # the physics is sure: no model run
             vx, vy, source, sigma = ego.vx, ego.vy, "ego-motion", ego.sigma_m_s
         else:
             v = self.model.predict(heatmap)
@@ -208,7 +208,8 @@ class DownwardPipeline:
         stages["inference"] = time.perf_counter()
         if not (math.isfinite(vx) and math.isfinite(vy)):
             return _invalid_down(frame, "flow model output is not finite", altitude, stages)
-        base = base or baseline_velocity(heatmap, self.axes)
+        if base is None:  # the fused branch has it already
+            base = baseline_velocity(heatmap, self.axes)
         if not alt.valid:
             q, reason = 0, f"altitude: {alt.reason}"
             fx = fy = NAN
