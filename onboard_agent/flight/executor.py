@@ -44,6 +44,10 @@ from onboard_agent.flight.telemetry import Telemetry
 log = logging.getLogger(__name__)
 HEIGHT_GAIN = 1.0  # height hold, 1/s (m/s of vz per m of height error)
 HEIGHT_HOLD_M_S = 0.3  # largest vz the height hold commands, m/s
+POSITION_GAIN = 0.95  # position hold, 1/s (m/s per m of error: PX4's MPC_XY_P default)
+POSITION_HOLD_M_S = 0.3  # largest horizontal speed the position hold commands, m/s
+POSITION_MAX_AGE_S = 0.5  # an older LOCAL_POSITION_NED is not held on, s
+BRAKE_TAU_S = 1 / 1.8  # PX4's velocity loop time constant (1 / MPC_XY_VEL_P_ACC), s
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,7 @@ class MissionExecutor:
         self._in_offboard = False  # True from take-off until the land step ends
         self._px4_landing = False  # PX4 took the land step over (its own mode)
         self._hold_m = math.nan  # height above the ground that level flight holds, m
+        self._hold_xy: tuple[float, float] | None = None  # local (x, y) a stop holds, m
         self._taking_off = False  # the take-off step runs (the flow rule waits for 0.3 m)
 
     @property
@@ -220,18 +225,22 @@ class MissionExecutor:
             raise _Px4TookOver(f"PX4 left OFFBOARD (now {s.mode_name}, "
                                f"{'armed' if s.armed else 'disarmed'})")
         if (action == Action.HOVER or self._paused.is_set()) and allow_hover:
+            self._hold_xy = None  # a pause or failsafe hover holds velocity, as PX4 does
             self.ob.hold()
             return False
         return True
 
     def _fly(self, sp: Setpoint) -> None:
-        """Send ``sp`` with vertical motion held inside the mission's altitude limits.
+        """Send ``sp`` with position held where it asks for none, and vertical motion held
+        inside the mission's altitude limits.
 
-        PX4 in OFFBOARD velocity control holds vertical *velocity*, so its height drifts with
-        its baro and estimate; a setpoint without vertical motion therefore holds the height
-        above the ground reached last (the take-off height, or where a climb or descent
-        ended): ``vz = HEIGHT_GAIN x (height - held)``, at most ``HEIGHT_HOLD_M_S``.
+        PX4 in OFFBOARD velocity control holds *velocity*, so its height drifts with its baro
+        and estimate; a setpoint without vertical motion therefore holds the height above
+        the ground reached last (the take-off height, or where a climb or descent ended):
+        ``vz = HEIGHT_GAIN x (height - held)``, at most ``HEIGHT_HOLD_M_S``. Horizontally,
+        see :meth:`_hold_position`.
         """
+        sp = self._hold_position(sp)
         lim = self.mission.limits
         h = self.tel.state.height_m
         if sp.vz != 0.0 or not math.isfinite(self._hold_m):
@@ -243,6 +252,37 @@ class MissionExecutor:
         if (sp.vz < 0 and h >= lim.max_altitude_m) or (sp.vz > 0 and h <= lim.min_altitude_m):
             sp = Setpoint(sp.vx, sp.vy, 0.0, sp.yaw_rate)
         self.ob.set(sp)
+
+    def _hold_position(self, sp: Setpoint) -> Setpoint:
+        """A setpoint without horizontal motion holds PX4's local position where the vehicle
+        comes to rest: the position when the motion stopped plus the estimated velocity x
+        ``BRAKE_TAU_S`` (where PX4's velocity loop alone brings it to rest on an airframe
+        without drag). ``v = POSITION_GAIN x (held - position)``, at most
+        ``POSITION_HOLD_M_S``, in the body frame of PX4's yaw; zero while that points along
+        the motion (the vehicle is still braking toward the point).
+
+        PX4's velocity loop carries a drag-compensating integral out of a cruise, and it
+        unwinds with a time constant of about 7 s (MPC_XY_VEL_P/I_ACC 1.8 / 0.4 against
+        SIH's drag of 1/s): a bare zero-velocity stop creeps on by half a metre, toward the
+        obstacle that stopped it. Without a fresh valid estimate it sends ``sp`` as is.
+        """
+        s = self.tel.state
+        fresh = s.velocity_valid and self.clock.now() - s.t_position <= POSITION_MAX_AGE_S
+        if sp.vx != 0.0 or sp.vy != 0.0 or not fresh:
+            self._hold_xy = None
+            return sp
+        if self._hold_xy is None:
+            self._hold_xy = (s.x + s.vx * BRAKE_TAU_S, s.y + s.vy * BRAKE_TAU_S)
+        vn = POSITION_GAIN * (self._hold_xy[0] - s.x)
+        ve = POSITION_GAIN * (self._hold_xy[1] - s.y)
+        if vn * s.vx + ve * s.vy > 0:  # still braking toward the point: PX4's own stop
+            vn = ve = 0.0
+        most = min(POSITION_HOLD_M_S, self.ob.limits.max_horizontal_m_s,
+                   self.mission.limits.max_speed_m_s)
+        scale = min(1.0, most / max(math.hypot(vn, ve), 1e-12))
+        c, si = math.cos(s.yaw), math.sin(s.yaw)
+        return Setpoint(scale * (c * vn + si * ve), scale * (-si * vn + c * ve), sp.vz,
+                        sp.yaw_rate)
 
     def _progress(self, done: float, total: float) -> None:
         now = self.clock.now()

@@ -7,7 +7,7 @@ positive = clockwise from above; durations in s; altitudes in m above the take-o
 
 =====================  ====================================================================
 ``takeoff``            ``altitude_m``, ``climb_m_s`` (0.5) — arm in OFFBOARD and climb
-``hover``              ``duration_s`` — hold position (zero velocity)
+``hover``              ``duration_s`` — hold position (the executor's position hold)
 ``velocity``           ``vx``, ``vy``, ``vz``, ``yaw_rate_deg_s``, ``duration_s``
 ``turn``               ``angle_deg`` (+ = right), ``rate_deg_s`` (30) — yaw in place
 ``forward_until_blocked``  ``speed_m_s``, ``timeout_s`` — fly forward until the center

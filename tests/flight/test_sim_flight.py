@@ -11,6 +11,7 @@ import pytest
 from onboard_agent.flight.clock import ScaledClock
 from onboard_agent.flight.mission import load_mission, mission_from_dict
 from onboard_agent.paths import CONFIGS
+from onboard_agent.sim.px4.hil_truth import SIH_DRAG_PER_S
 from onboard_agent.sim.px4.ideal import room
 from onboard_agent.sim.px4.run import SimRun
 
@@ -70,6 +71,24 @@ def test_explore_in_a_room_never_reaches_a_wall() -> None:
     travelled = sum(math.dist(a.position[:2], b.position[:2])
                     for a, b in zip(r.track, r.track[1:], strict=False))
     assert travelled > 4.0
+
+
+def test_a_stop_before_a_wall_holds_instead_of_creeping_on() -> None:
+    """PX4's velocity loop carries its drag-compensating integral out of a cruise (about a
+    7 s unwind with SIH's drag): a zero-velocity stop crept 0.45 m on toward the wall that
+    stopped it. The stop holds where it came to rest instead."""
+    m = _mission({"type": "forward_until_blocked", "speed_m_s": 0.5, "timeout_s": 20},
+                 {"type": "hover", "duration_s": 8})
+    r = SimRun(m, 40.0, ScaledClock(SCALE), walls=room(6.0, 4.0),
+               drag_per_s=SIH_DRAG_PER_S).run(timeout_s=120)
+    assert r.state == "finished", r.events[-3:]
+    blocked = next(e for e in r.events if e.kind == "blocked").t
+    hover_end = next(e.t for e in r.events if e.kind == "step" and e.message == "land")
+    north = [t.position[0] for t in r.track if blocked <= t.t <= hover_end]
+    # blocked within 1 m of the wall at x = 3; braking from 0.5 m/s overshoots by ~0.3 m
+    assert 3.0 - max(north) > 0.55, max(north)
+    rest = next(i for i, t in enumerate(r.track) if t.t >= blocked + 3.0)  # braked by then
+    assert max(north) - r.track[rest].position[0] < 0.05  # no creep after it
 
 
 def test_cli_mission_run_sim_end_to_end() -> None:

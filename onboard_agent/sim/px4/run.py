@@ -50,11 +50,15 @@ class SimRun:
         gs_last_seen: Callable[[], float] | None = None,
         failsafe: FailsafeConfig | None = None,
         flow_bias_body_m_s: tuple[float, float] = (0.0, 0.0),
+        drag_per_s: float = 0.0,
     ) -> None:
+        """``drag_per_s``: the airframe's linear drag over its mass (1/s); 0 by default, an
+        airframe that keeps its speed, SIH's is ``hil_truth.SIH_DRAG_PER_S``."""
         self.mission = mission
         self.clock = clock or WallClock()
         self.walls = walls or []
-        self.vehicle = SimVehicle(SimVehicleConfig(listen_port=0), self.clock)
+        self.vehicle = SimVehicle(SimVehicleConfig(listen_port=0, drag_per_s=drag_per_s),
+                                  self.clock)
         lim = mission.limits
         self.stack = FlightStack(
             LinkConfig(connection="udpout:127.0.0.1:1"),  # port set in run()
