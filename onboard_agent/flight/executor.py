@@ -46,7 +46,6 @@ HEIGHT_GAIN = 1.0  # height hold, 1/s (m/s of vz per m of height error)
 HEIGHT_HOLD_M_S = 0.3  # largest vz the height hold commands, m/s
 POSITION_GAIN = 0.95  # position hold, 1/s (m/s per m of error: PX4's MPC_XY_P default)
 POSITION_HOLD_M_S = 0.3  # largest horizontal speed the position hold commands, m/s
-POSITION_MAX_AGE_S = 0.5  # an older LOCAL_POSITION_NED is not held on, s
 BRAKE_TAU_S = 1 / 1.8  # PX4's velocity loop time constant (1 / MPC_XY_VEL_P_ACC), s
 
 
@@ -267,8 +266,7 @@ class MissionExecutor:
         obstacle that stopped it. Without a fresh valid estimate it sends ``sp`` as is.
         """
         s = self.tel.state
-        fresh = s.velocity_valid and self.clock.now() - s.t_position <= POSITION_MAX_AGE_S
-        if sp.vx != 0.0 or sp.vy != 0.0 or not fresh:
+        if sp.vx != 0.0 or sp.vy != 0.0 or not (s.velocity_valid and self.tel.position_fresh()):
             self._hold_xy = None
             return sp
         if self._hold_xy is None:

@@ -35,7 +35,6 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
     1: 2.0,  # SYS_STATUS
     147: 1.0,  # BATTERY_STATUS
 }
-POSE_MAX_AGE_S = 0.5  # older LOCAL_POSITION_NED: no pose for the avoidance memory
 MEMORY_MIN_ALTITUDE_M = 0.5  # m above the ground
 
 
@@ -73,7 +72,7 @@ class FlightStack:
         is fresh and the vehicle is above :data:`MEMORY_MIN_ALTITUDE_M` (lower, the forward
         radar sees the floor, which is not an obstacle)."""
         s = self.telemetry.state
-        if self.clock.now() - s.t_position > POSE_MAX_AGE_S or s.height_m < MEMORY_MIN_ALTITUDE_M:
+        if not self.telemetry.position_fresh() or s.height_m < MEMORY_MIN_ALTITUDE_M:
             return None
         return (s.x, s.y, s.yaw)
 

@@ -31,6 +31,7 @@ from onboard_agent.flight.link import MavLink
 
 LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 GROUND_TAU_S = 0.2  # time constant of the ground estimate from radar ranges, s
+POSITION_MAX_AGE_S = 0.5  # an older LOCAL_POSITION_NED is not flown on (hold, memory), s
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,10 @@ class Telemetry:
     @property
     def state(self) -> VehicleState:
         return self._state
+
+    def position_fresh(self) -> bool:
+        """PX4's local position arrived within :data:`POSITION_MAX_AGE_S`."""
+        return self.clock.now() - self._state.t_position <= POSITION_MAX_AGE_S
 
     def on_update(self, listener: Callable[[VehicleState], None]) -> None:
         """Call ``listener(state)`` after every update (on the link's I/O thread)."""
