@@ -26,7 +26,8 @@ def params(
                                                    "frame period")] = -1.0,
     baud: Annotated[int, typer.Option(help="serial baud rate")] = 921600,
 ) -> None:
-    """Print the parameters (name, value, why); with --apply, write and verify each."""
+    """Print the parameters (name, value, why); with --apply, write and verify each, then save
+    them to PX4's storage (MAV_CMD_PREFLIGHT_STORAGE) so a reboot keeps them."""
     p = load_profile(profile)
     plist = recommended_for_rate(p.update_rate_hz, latency_ms)
     if not apply:
@@ -42,6 +43,8 @@ def params(
         for prm in plist:
             got = client.set(prm)
             typer.echo(f"set {prm.name:18s} = {got:g}")
+        client.save()
+        typer.echo("saved to PX4's parameter storage")
         if any(prm.reboot for prm in plist):
             typer.echo("some parameters take effect after a PX4 reboot")
     finally:

@@ -3,7 +3,9 @@
 :func:`recommended_params` lists what to set on an unmodified PX4 (v1.16+) so that EKF2 fuses
 our OPTICAL_FLOW_RAD + DISTANCE_SENSOR without GPS and offboard loss lands the vehicle
 (docs/px4.md, Parameters). :class:`ParamClient` writes them with
-PARAM_SET and confirms each by the PARAM_VALUE echo, or reads them with PARAM_REQUEST_READ.
+PARAM_SET and confirms each by the PARAM_VALUE echo, or reads them with PARAM_REQUEST_READ,
+and saves them with MAV_CMD_PREFLIGHT_STORAGE: PX4's own autosave runs a moment after the
+last change, so a reboot right after the writes would otherwise lose them.
 Integer parameters travel bytewise in the float field (PX4's convention): :func:`encode_param`.
 """
 
@@ -16,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from onboard_agent.errors import UserError
+from onboard_agent.flight import px4
 from onboard_agent.flight.link import MavLink
 
 PARAM_INT32 = 6  # MAV_PARAM_TYPE_INT32
@@ -163,3 +166,9 @@ class ParamClient:
                 raise UserError(f"parameter {p.name}: set {p.shown}, PX4 kept {got[0]:g}")
             return got[0]
         raise UserError(f"parameter {p.name}: no PARAM_VALUE echo after {retries} PARAM_SETs")
+
+    def save(self) -> None:
+        """Ask PX4 to write its parameters to storage now (MAV_CMD_PREFLIGHT_STORAGE, param1
+        1; PX4 refuses while armed); CommandFailed (a UserError) when it does not accept."""
+        self.link.command(px4.CMD_PREFLIGHT_STORAGE, (1.0,), check=True,
+                          what="saving the parameters (MAV_CMD_PREFLIGHT_STORAGE)")

@@ -57,6 +57,11 @@ def test_cli_prints_and_applies_params_to_the_simulated_px4() -> None:
         assert v.param("SENS_FLOW_MAXR") == 8.0
         assert v.param("SENS_FLOW_MINHGT") == pytest.approx(0.1)  # float32 on the wire
         assert v.param("EKF2_OF_DELAY") == 25  # one 40 Hz frame
+        # saved to PX4's storage, so a reboot right after keeps them (a SITL check once
+        # flew on defaults: PX4 was shut down before its autosave ran)
+        assert "saved" in res.output
+        assert v.stored_params["EKF2_OF_N_MIN"][0] == pytest.approx(0.05)
+        assert v.stored_params["EKF2_GPS_CTRL"][0] == 0
     finally:
         v.close()
 

@@ -87,8 +87,23 @@ class MavlinkEndpoint(Modes):
             self._ack(m, cmd, px4.RESULT_ACCEPTED)
         elif cmd == px4.CMD_SET_MESSAGE_INTERVAL:
             self._ack(m, cmd, self._interval(m))
+        elif cmd == px4.CMD_PREFLIGHT_STORAGE:
+            self._ack(m, cmd, self._storage(int(m.param1)))
         else:
             self._ack(m, cmd, px4.RESULT_UNSUPPORTED)
+
+    def _storage(self, action: int) -> int:
+        """MAV_CMD_PREFLIGHT_STORAGE as PX4's commander answers it: refused while armed; 0
+        loads the stored parameters, 1 stores the current ones; others unsupported here."""
+        if self.armed:
+            return px4.RESULT_TEMPORARILY_REJECTED
+        if action == 0:  # in place: the estimator and land detector read the same dict
+            self.params.update(self.stored_params)
+        elif action == 1:
+            self.stored_params = dict(self.params)
+        else:
+            return px4.RESULT_UNSUPPORTED
+        return px4.RESULT_ACCEPTED
 
     def _interval(self, m: Any) -> int:
         msg_id, interval = int(m.param1), float(m.param2)

@@ -129,6 +129,7 @@ class VehicleState:
             if name not in self.params:
                 raise ValueError(f"unknown simulated PX4 parameter {name!r}")
             self.params[name] = (value, self.params[name][1])
+        self.stored_params = dict(self.params)  # what a reboot would load (PREFLIGHT_STORAGE)
         self._mav = mavlink2.MAVLink(None, srcSystem=self.config.sysid,
                                      srcComponent=px4.COMP_ID_AUTOPILOT)
         self._sock: socket.socket | None = None
