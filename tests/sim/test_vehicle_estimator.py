@@ -16,7 +16,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from onboard_agent.sim.px4.estimator import Attitude, Estimator
+from onboard_agent.sim.px4.estimator import HORIZON_S, Attitude, Estimator
 from onboard_agent.sim.px4.params import PX4_DEFAULTS
 
 DT = 0.005  # the simulated PX4's physics step
@@ -31,12 +31,14 @@ def _flow(v_north: float, height: float = 1.0) -> SimpleNamespace:
                            integrated_xgyro=0.0, integrated_ygyro=0.0, distance=height)
 
 
-def _step_response(n_min: float, seconds: float = 4.0) -> list[tuple[float, float]]:
+def _step_response(n_min: float, seconds: float = 4.0,
+                   tau_vel: float = 0.25) -> list[tuple[float, float]]:
     """(time after the step, estimated north velocity) for flow stepping 0 -> 0.1 m/s,
     after 20 s of hover on zero flow; IMU without noise or bias (true acceleration 0)."""
     params = dict(PX4_DEFAULTS)
     params["EKF2_OF_N_MIN"] = (n_min, params["EKF2_OF_N_MIN"][1])
     params["EKF2_OF_DELAY"] = (0.0, params["EKF2_OF_DELAY"][1])
+    params["EKF2_TAU_VEL"] = (tau_vel, params["EKF2_TAU_VEL"][1])
     est = Estimator(params, (0.0, 0.0), 0.0, 0.0, 0.0, gyro_noise=0.0)
     out: list[tuple[float, float]] = []
     t, next_flow = 0.0, 0.0
@@ -78,3 +80,20 @@ def test_a_flow_step_is_partly_explained_as_tilt_or_bias() -> None:
     resp = _step_response(0.15, seconds=8.0)
     assert max(v for _, v in resp) > 0.1 * 1.02
     assert resp[-1][1] == pytest.approx(0.1, abs=0.01)
+
+
+def test_flow_waits_for_ekf2s_fusion_horizon() -> None:
+    """EKF2 fuses at a horizon HORIZON_S behind the IMU (152 ms in PX4 SITL), so a flow
+    step moves the estimate only once the horizon reaches its first sample (sample time
+    arrival - 12.5 ms); the simulated PX4 before fused at arrival."""
+    first = next(t for t, v in _step_response(0.05) if v > 0.001)
+    assert HORIZON_S - 0.02 <= first <= HORIZON_S + 0.03
+
+
+def test_output_predictor_tracks_the_delayed_state_with_ekf2_tau_vel() -> None:
+    """What PX4's controllers read follows the delayed state through EKF2's output
+    complementary filter (EKF2_TAU_VEL 0.25 s): slower than with a gain of one per step,
+    the lag that added 2-4 mm/s of slow velocity error to SITL's hovers."""
+    tight = _rise_time(_step_response(0.05, tau_vel=0.001), 0.63)
+    default = _rise_time(_step_response(0.05), 0.63)
+    assert default > tight + 0.1

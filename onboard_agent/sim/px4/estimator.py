@@ -24,9 +24,15 @@ Not EKF2's mathematics, its observable behaviour (PX4 parameters in brackets):
   below EKF2_OF_QMIN (on the ground EKF2_OF_QMIN_GND) is not fused.
 - Delay: EKF2 fuses every measurement against the state at the time it says the
   measurement was taken: a flow sample at ``arrival - integration / 2 - EKF2_OF_DELAY``, a
-  range at ``arrival - EKF2_RNG_DELAY``. The innovation is formed against the buffered state
-  of that time and the correction is applied to the current state (EKF2's output
-  predictor). A delay set wrong against the real sensor latency costs accuracy, as on PX4.
+  range at ``arrival - EKF2_RNG_DELAY``. A delay set wrong against the real sensor latency
+  costs accuracy, as on PX4. The horizontal filter runs, as EKF2's does, at a delayed
+  horizon :data:`HORIZON_S` behind the IMU: each IMU sample and each flow sample waits in
+  a buffer until the horizon reaches it. What PX4's controllers read is EKF2's output
+  predictor (``OutputPredictor``): the IMU integrated up to now, pulled towards the
+  delayed state by a complementary filter (velocity and position gains ``dt / EKF2_TAU_VEL``
+  and ``dt / EKF2_TAU_POS`` on the error at the horizon, plus 0.1 x gain^2 times its
+  running sum, applied to the whole output history). In PX4 SITL's hovers that filter
+  added 2-4 mm/s of slow velocity error on top of the delayed state's (docs/px4.md).
 - Height: the local z follows the barometer (EKF2_HGT_REF = 0), which reads the true height
   plus ``baro_offset_m`` (PX4 SITL rests at z = -0.10 m: its origin is not the ground) plus
   a slow random walk; with EKF2_HGT_REF = 2 it follows the range (ground at z = 0). The
@@ -47,7 +53,10 @@ from typing import Any
 
 import numpy as np
 
-HISTORY_S = 0.5  # buffered state, s: longer than any fusion delay (EKF2_DELAY_MAX)
+HISTORY_S = 0.5  # buffered height, s: longer than any fusion delay (EKF2_DELAY_MAX)
+# EKF2's fusion horizon behind the IMU, s: timestamp - timestamp_sample of
+# estimator_states in PX4 SITL (EKF2_DELAY_MAX 200 ms, SIH's IMU at 250 Hz)
+HORIZON_S = 0.152
 G = 9.80665
 ZVU_SIGMA_M_S = 0.2  # EKF2's zero-velocity update at rest once tilt-aligned (ZeroVelocityUpdate)
 ZVU_PERIOD_S = 0.2
@@ -105,6 +114,17 @@ class HorizontalAxis:
 
 
 @dataclass(frozen=True)
+class FlowSample:
+    """A flow measurement waiting for the fusion horizon: sample time ``t_s`` (s), the
+    velocity it implies (north, east, m/s) and its variance ((m/s)^2)."""
+
+    t_s: float
+    north: float
+    east: float
+    var: float
+
+
+@dataclass(frozen=True)
 class Attitude:
     """Roll, pitch, yaw (rad) of the vehicle when a measurement arrives."""
 
@@ -152,7 +172,19 @@ class Estimator:
         self.started = False
         self.valid = False
         self._baro_drift = 0.0
-        self._history: deque[tuple[float, float, float, float]] = deque()  # t, vn, ve, pd
+        self._history: deque[tuple[float, float]] = deque()  # t, pd
+        # the delayed horizon: IMU samples (t, dt, accel N/E, tilt increments N/E, landed)
+        # and flow samples waiting for it, its time and NE position
+        self._imu: deque[tuple[float, float, tuple[float, float], tuple[float, float],
+                               bool]] = deque()
+        self._flows: deque[FlowSample] = deque()
+        self._t_d = 0.0
+        self._p_d = [0.0, 0.0]
+        # the output predictor's history (t, vn, ve, pn, pe) stored minus ``_offset``,
+        # the sum of the corrections applied to the whole history, and its error sums
+        self._out: deque[tuple[float, float, float, float, float]] = deque()
+        self._offset = [0.0, 0.0, 0.0, 0.0]
+        self._err_sum = [0.0, 0.0, 0.0, 0.0]
 
     def p(self, name: str) -> float:
         return self.params[name][0]
@@ -171,48 +203,39 @@ class Estimator:
     def dist_bottom_valid_at(self, t: float) -> bool:
         return math.isfinite(self.terrain_z) and t - self.t_range < 1.0
 
-    def _at(self, t: float) -> tuple[float, float, float]:
-        """Buffered (vn, ve, pd) at time ``t`` (the oldest kept when ``t`` is older)."""
-        best = self._history[0] if self._history else (t, self.vn, self.ve, self.pd)
+    def _pd_at(self, t: float) -> float:
+        """Buffered local z (m) at time ``t`` (the oldest kept when ``t`` is older)."""
+        best = self._history[0] if self._history else (t, self.pd)
         for entry in reversed(self._history):
             if entry[0] <= t:
                 best = entry
                 break
-        return best[1], best[2], best[3]
+        return best[1]
 
     # ---- prediction ---------------------------------------------------------------------
     def predict(self, t: float, dt: float, accel: tuple[float, float, float],
                 true_pd: float, landed: bool) -> None:
-        """Advance to ``t`` with the true NED acceleration (m/s^2) and true z (m)."""
+        """Advance to ``t`` with the true NED acceleration (m/s^2) and true z (m): the IMU
+        sample joins the buffer, the output predictor integrates it, and the delayed
+        horizon advances to ``t - HORIZON_S``."""
         self._t = t
         noise = self.rng.standard_normal(5)
         an, ae, nd = self.accel_noise * noise[:3]
-        for k, ax in enumerate(self.axes):
-            ax.tilt_err += self.gyro_noise * float(noise[3 + k]) * dt  # SIH's gyro noise
-            ax.predict_state(accel[k] + self.bias[k] + (an, ae)[k], 0.0 if landed else dt)
-        ekf_dt = self.p("EKF2_PREDICT_US") * 1e-6
-        if t - self._t_cov >= ekf_dt:
-            self._t_cov = t
-            q_vel = (self.p("EKF2_ACC_NOISE") * ekf_dt) ** 2
-            q_tilt = (self.p("EKF2_GYR_NOISE") * ekf_dt) ** 2
-            q_bias = (self.p("EKF2_ACC_B_NOISE") * ekf_dt) ** 2
-            cap = self.p("EKF2_ACC_NOISE") ** 2
-            for ax, b_true in zip(self.axes, self.bias, strict=True):
-                ax.predict_covariance(ekf_dt, q_vel, q_tilt, q_bias, cap)
-                if landed:  # gravity fusion: the accelerometer's horizontal reading explained
-                    grav = (G * self.p("EKF2_GRAV_NOISE")) ** 2
-                    ax.fuse(-(b_true + G * ax.tilt_err - ax.bias), grav, (0.0, G, -1.0))
+        meas = (accel[0] + self.bias[0] + an, accel[1] + self.bias[1] + ae)
+        tilt = (self.gyro_noise * float(noise[3]) * dt, self.gyro_noise * float(noise[4]) * dt)
+        self._imu.append((t, dt, meas, tilt, landed))
         if landed:
-            if t - self._t_zvu >= ZVU_PERIOD_S:  # EKF2's zero-velocity update at rest
-                self._t_zvu = t
-                for ax in self.axes:
-                    ax.fuse(-ax.v, ZVU_SIGMA_M_S ** 2, (1.0, 0.0, 0.0))
             self.vn = self.ve = self.vd = 0.0
-        else:
-            self.vn, self.ve = self.axes[0].v, self.axes[1].v
+        else:  # the IMU corrected by EKF2's bias estimate, rotated by its attitude
+            self.vn += (meas[0] + G * self.axes[0].tilt_err - self.axes[0].bias) * dt
+            self.ve += (meas[1] + G * self.axes[1].tilt_err - self.axes[1].bias) * dt
             self.vd += (accel[2] + nd) * dt
         self.pn += self.vn * dt
         self.pe += self.ve * dt
+        o = self._offset
+        self._out.append((t, self.vn - o[0], self.ve - o[1], self.pn - o[2], self.pe - o[3]))
+        while self._imu and self._imu[0][0] <= t - HORIZON_S:
+            self._advance(*self._imu.popleft())
         self.pd += self.vd * dt
         self._baro_drift += self.baro_walk * math.sqrt(dt) * float(self.rng.standard_normal())
         if self.p("EKF2_HGT_REF") == 2:
@@ -225,7 +248,7 @@ class Estimator:
             self.vd += 16.0 * err * dt
         if landed and self.p("EKF2_HGT_REF") == 2:
             self.pd = 0.0
-        self._history.append((t, self.vn, self.ve, self.pd))
+        self._history.append((t, self.pd))
         while self._history and self._history[0][0] < t - HISTORY_S:
             self._history.popleft()
         range_ok = self._fresh_range(t) or landed
@@ -236,6 +259,81 @@ class Estimator:
         if landed and t - self.t_flow_msg < 1.0:
             self.t_flow_fused = t
         self.valid = self.started and t - self.t_flow_fused < self.p("EKF2_NOAID_TOUT") * 1e-6
+
+    def _advance(self, ts: float, dt: float, meas: tuple[float, float],
+                 tilt: tuple[float, float], landed: bool) -> None:
+        """Move the delayed horizon to ``ts`` with one buffered IMU sample: fuse the flow
+        samples it has reached, predict, and at each EKF2_PREDICT_US step grow the
+        covariance, fuse gravity and zero velocity on the ground and correct the output."""
+        while self._flows and self._flows[0].t_s <= ts:
+            self._fuse_flow(self._flows.popleft())
+        self._t_d = ts
+        while len(self._out) > 1 and self._out[1][0] <= ts:  # the output history at ts first
+            self._out.popleft()
+        for k, ax in enumerate(self.axes):
+            ax.tilt_err += tilt[k]  # SIH's gyro noise
+            ax.predict_state(meas[k], 0.0 if landed else dt)
+            self._p_d[k] += (0.0 if landed else ax.v) * dt
+        ekf_dt = self.p("EKF2_PREDICT_US") * 1e-6
+        if ts - self._t_cov >= ekf_dt:
+            self._t_cov = ts
+            q_vel = (self.p("EKF2_ACC_NOISE") * ekf_dt) ** 2
+            q_tilt = (self.p("EKF2_GYR_NOISE") * ekf_dt) ** 2
+            q_bias = (self.p("EKF2_ACC_B_NOISE") * ekf_dt) ** 2
+            cap = self.p("EKF2_ACC_NOISE") ** 2
+            for ax, b_true in zip(self.axes, self.bias, strict=True):
+                ax.predict_covariance(ekf_dt, q_vel, q_tilt, q_bias, cap)
+                if landed:  # gravity fusion: the accelerometer's horizontal reading explained
+                    grav = (G * self.p("EKF2_GRAV_NOISE")) ** 2
+                    ax.fuse(-(b_true + G * ax.tilt_err - ax.bias), grav, (0.0, G, -1.0))
+            if landed and ts - self._t_zvu >= ZVU_PERIOD_S:  # EKF2's zero-velocity update
+                self._t_zvu = ts
+                for ax in self.axes:
+                    ax.fuse(-ax.v, ZVU_SIGMA_M_S ** 2, (1.0, 0.0, 0.0))
+            self._correct_output(ekf_dt)
+
+    def _correct_output(self, ekf_dt: float) -> None:
+        """EKF2's OutputPredictor::correctOutputStates for the horizontal velocity and
+        position: the error between the delayed state and the output history at the
+        horizon, through the complementary filter, added to the whole history."""
+        _, vn, ve, pn, pe = self._out[0] if self._out else (0.0, self.vn, self.ve, self.pn,
+                                                           self.pe)
+        o = self._offset
+        err = (self.axes[0].v - (vn + o[0]), self.axes[1].v - (ve + o[1]),
+               self._p_d[0] - (pn + o[2]), self._p_d[1] - (pe + o[3]))
+        gv = ekf_dt / min(max(self.p("EKF2_TAU_VEL"), ekf_dt), 10.0)
+        gp = ekf_dt / min(max(self.p("EKF2_TAU_POS"), ekf_dt), 10.0)
+        corr = []
+        for k in range(4):
+            self._err_sum[k] += err[k]
+            g = gv if k < 2 else gp
+            corr.append(err[k] * g + self._err_sum[k] * g * g * 0.1)
+            o[k] += corr[k]
+        self.vn += corr[0]
+        self.ve += corr[1]
+        self.pn += corr[2]
+        self.pe += corr[3]
+
+    def _fuse_flow(self, f: FlowSample) -> None:
+        """Fuse one buffered flow sample at the horizon (gate, or reset after 1 s without
+        fusion); a reset moves the output predictor by the same step, as EKF2's does."""
+        inn = (f.north - self.axes[0].v, f.east - self.axes[1].v)
+        gate = self.p("EKF2_OF_GATE")
+        if any(i * i > gate * gate * (ax.P[0][0] + f.var)
+               for i, ax in zip(inn, self.axes, strict=True)):
+            if self._t - self.t_flow_fused < 1.0:
+                return  # gated
+            for k, (ax, mv) in enumerate(zip(self.axes, (f.north, f.east), strict=True)):
+                self._offset[k] += mv - ax.v  # reset the velocity to the flow
+                ax.v = mv
+                ax.P[0][0], ax.P[0][1], ax.P[0][2] = f.var, 0.0, 0.0
+                ax.P[1][0] = ax.P[2][0] = 0.0
+            self.vn += inn[0]
+            self.ve += inn[1]
+            inn = (0.0, 0.0)
+        for ax, i in zip(self.axes, inn, strict=True):
+            ax.fuse(i, f.var, (1.0, 0.0, 0.0))
+        self.t_flow_fused = self._t
 
     def _fresh_range(self, t: float) -> bool:
         return t - self.t_range < 1.0
@@ -248,7 +346,7 @@ class Estimator:
             return
         if self.p("EKF2_RNG_CTRL") < 1:
             return
-        _, _, pd_then = self._at(t - self.p("EKF2_RNG_DELAY") * 1e-3)
+        pd_then = self._pd_at(t - self.p("EKF2_RNG_DELAY") * 1e-3)
         hagl = cur * att.tilt_cos
         ground = pd_then + hagl
         if not math.isfinite(self.terrain_z) or t - self.t_range > 1.0:
@@ -258,7 +356,8 @@ class Estimator:
         self.hagl_m, self.t_range, self.range_seen = hagl, t, True
 
     def flow(self, m: Any, t: float, att: Attitude, landed: bool) -> bool:
-        """OPTICAL_FLOW_RAD arrived at ``t``; True when it was fused."""
+        """OPTICAL_FLOW_RAD arrived at ``t``; True when it was buffered for fusion at the
+        horizon (:meth:`_fuse_flow`)."""
         self.t_flow_msg = t
         self.flow_samples += 1
         dt = int(m.integration_time_us) * 1e-6
@@ -290,22 +389,8 @@ class Estimator:
         n_min, n_max = self.p("EKF2_OF_N_MIN"), self.p("EKF2_OF_N_MAX")
         w = min(max((m.quality - qmin) / max(255 - qmin, 1), 0.0), 1.0)
         sigma_v = (n_max + (n_min - n_max) * w) * r
-        r_var = sigma_v * sigma_v
-        vn_then, ve_then, _ = self._at(t - dt / 2 - self.p("EKF2_OF_DELAY") * 1e-3)
-        inn = (mn - vn_then, me - ve_then)
-        gate = self.p("EKF2_OF_GATE")
-        if any(i * i > gate * gate * (ax.P[0][0] + r_var)
-               for i, ax in zip(inn, self.axes, strict=True)):
-            if t - self.t_flow_fused < 1.0:
-                return False  # gated
-            for ax, mv in zip(self.axes, (mn, me), strict=True):  # reset the velocity to the flow
-                ax.v = mv
-                ax.P[0][0], ax.P[0][1], ax.P[0][2] = r_var, 0.0, 0.0
-                ax.P[1][0] = ax.P[2][0] = 0.0
-            inn = (0.0, 0.0)
-        for ax, i in zip(self.axes, inn, strict=True):
-            ax.fuse(i, r_var, (1.0, 0.0, 0.0))
-        if not landed:
-            self.vn, self.ve = self.axes[0].v, self.axes[1].v
-        self.t_flow_fused = t
+        t_s = t - dt / 2 - self.p("EKF2_OF_DELAY") * 1e-3
+        if self._flows and t_s < self._flows[-1].t_s:
+            return False  # older than one already buffered (EKF2's ring buffer)
+        self._flows.append(FlowSample(t_s, mn, me, sigma_v * sigma_v))
         return True
