@@ -382,6 +382,36 @@ class Demo:
                            q_wxyz=euler_quaternion(state["roll"], state["pitch"],
                                                    state["yaw"])))
 
+    def land_before_closing(self, stop: threading.Event, timeout_s: float = 60.0) -> str:
+        """Bring the vehicle down before :meth:`close` if it is still in the air.
+
+        This covers a mission that failed or was cut off, or a PX4 that took over. PX4 is
+        asked to land (MAV_CMD_NAV_LAND) unless a mission step is landing it already. The
+        radars and the agent keep feeding PX4 flow and range until PX4 reports the vehicle
+        on the ground (EXTENDED_SYS_STATE). Closing at once would leave a real PX4 landing
+        blind on its distance-sensor failsafe, as a SITL flight showed.
+
+        Returns ``"on ground"``, ``"landed"``, ``"stopped"`` (``stop`` was set) or
+        ``"timeout"``. The timeout is in seconds.
+        """
+        tel = self.agent.stack.telemetry
+        if not tel.state.in_air:
+            return "on ground"
+        ex = self.agent.missions.executor
+        if ex is None or ex.state != "landing":
+            with contextlib.suppress(UserError):
+                self.agent.missions.land()
+        end = time.monotonic() + timeout_s
+        while not tel.state.landed:
+            if stop.wait(0.2):
+                return "stopped"
+            if time.monotonic() > end:
+                return "timeout"
+        ex = self.agent.missions.executor
+        if ex is not None:  # let the mission see the touchdown and end
+            ex.wait(5.0)
+        return "landed"
+
     def close(self) -> None:
         self.agent.stop()
         self.world.close()

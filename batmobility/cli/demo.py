@@ -110,9 +110,12 @@ def demo_command(
             if data is not None and ex is not None and not agent.missions.active:
                 break
             if duration is not None and now > duration + (0 if idle else 30):
-                if agent.stack.telemetry.state.in_air:
-                    agent.missions.land()
                 break
+        if agent.stack.telemetry.state.in_air:
+            typer.echo("landing before the demo ends: the radars keep feeding PX4 until it "
+                       "is on the ground (Ctrl-C quits at once)")
+            stop.clear()
+            typer.echo(f"landing: {demo.land_before_closing(stop)}")
     except UserError:
         raise
     finally:

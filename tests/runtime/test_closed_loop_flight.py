@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +51,36 @@ def test_take_off_hold_explore_land_on_radar_flow(tmp_path: Path) -> None:
     drift = np.linalg.norm(flying[:, 1:3] - flying[0, 1:3], axis=1)
     assert drift.max() < 1.5  # it holds roughly where it is; the report measures precision
     assert c["down_valid"] > 0.5 * c["down_updates"]
+
+
+def test_a_demo_that_ends_in_the_air_lands_before_it_closes(tmp_path: Path) -> None:
+    """The demo ends mid-hover (its duration ran out, the mission failed, PX4 took over):
+    it lands the vehicle while the radars and the agent still feed PX4. Before, it closed
+    at once, and a real PX4 landed blind on its distance-sensor failsafe (SITL,
+    2026-12-24)."""
+    demo = start_demo("40hz", station=False, viser=False, models_dir=MODELS, data_dir=tmp_path)
+    agent = demo.agent
+    mission = {"name": "long", "limits": {"max_speed_m_s": 0.4, "max_altitude_m": 2.0},
+               "steps": [{"type": "takeoff", "altitude_m": 1.0},
+                         {"type": "hover", "duration_s": 120}, {"type": "land"}]}
+    try:
+        agent.missions.upload("long", mission)
+        agent.missions.start()
+        ex = agent.missions.executor
+        assert ex is not None
+        end = time.monotonic() + 60
+        while ex.step < 1 and time.monotonic() < end:
+            time.sleep(0.2)
+        assert ex.step == 1, [e.message for e in ex.events]
+        flows_before = sum(demo.world.query()["flow_counts"])
+        outcome = demo.land_before_closing(threading.Event(), timeout_s=45)
+        q = demo.world.query()
+    finally:
+        demo.close()
+    assert outcome == "landed"
+    assert ex.state == "aborted"  # ended on the ground, not left "landing"
+    assert q["altitude_m"] < 0.05
+    assert sum(q["flow_counts"]) > flows_before + 40  # flow kept coming during the descent
 
 
 def test_report_explains_a_close_approach(tmp_path: Path) -> None:
