@@ -174,30 +174,3 @@ def test_asks_sih_for_the_truth_rate() -> None:
     assert got is not None
     assert (got.command, got.target_system, got.target_component) == (511, 1, 1)
     assert (got.param1, got.param2) == (MSG_HIL_STATE_QUATERNION, 4000.0)
-
-
-def test_the_rendered_position_moves_as_the_truth_does() -> None:
-    # A radar's Doppler is the change of range between chirps and frames, so the position
-    # the radars are rendered from must move as the vehicle does. The observer's position
-    # also moves to follow PX4's 1.1 cm steps: rendered directly (before), that read as
-    # 3-4 mm/s of flow error in SITL's hovers.
-    rows = _sih_hover(60.0)
-    truth = HilTruth(f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}")
-    seen = []
-    try:
-        for t, p, v, pitch in rows:  # 250 Hz, as the demo asks SIH for
-            truth._update(_encode(t, p, v, pitch))
-            if t > 20.0:
-                seen.append((p, truth.truth().position[0], truth._state.position[0]))  # type: ignore[union-attr]
-    finally:
-        truth.close()
-    step = 6  # 24 ms, about one 40 Hz frame
-
-    def rate_error(col: int) -> float:
-        d = [((b[col] - a[col]) - (b[0] - a[0])) / (step * 0.004)
-             for a, b in zip(seen[:-step:step], seen[step::step])]
-        return math.sqrt(sum(x * x for x in d) / len(d))
-
-    assert rate_error(1) < 0.001  # m/s: the rendered position
-    assert rate_error(2) > 2 * rate_error(1)  # the observer's, what was rendered before
-    assert max(abs(r - p) for p, r, _ in seen) < 0.03  # and it stays near the vehicle

@@ -28,16 +28,6 @@ second-order observer on the 1 mm altitude, same interval) is enough. On a first
 the link asks PX4 for HIL_STATE_QUATERNION at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL;
 SIH's startup script streams it at 25 Hz): each sample adds attitude information.
 
-What the radars are rendered from (:meth:`HilTruth.truth`) is not the observer's position.
-A radar's Doppler is the change of range, so every correction the observer makes to its
-position towards the 1.1 cm steps would read as motion: up to about 5 mm/s while it moves
-1.1 cm over ~2 s after each step, and SITL's hover flow erred by 3-4 mm/s rms with a 1-3.5
-mm/s mean. The rendered position therefore moves with the observer's velocity, pulled
-towards the observer's position with a :data:`RENDER_ANCHOR_S` time constant: at most a few
-cm away, and the pull moves it by well under 1 mm/s. The observer's own state, which is
-more accurate in absolute terms, is what ``on_state`` gets (the demo's flight log, its
-loiter and drift figures).
-
 Why it matters: the radar in the loop sees this velocity. The position-only observer this
 replaced (0.7 rad/s on the 1.1 cm steps) erred by about 7 mm/s rms on a hover's jitter,
 more than EKF2's own velocity error, and PX4 holds the radar's velocity, so SITL's loiter
@@ -70,7 +60,6 @@ SIH_DRAG_PER_S = 1.0  # SIH's linear drag over its mass: SIH_KDV 1.0 N/(m/s) / S
 TRUTH_RATE_HZ = 250.0  # HIL_STATE_QUATERNION rate asked of PX4 (SIH steps at 250 Hz)
 MSG_HIL_STATE_QUATERNION = 115
 RESET_M = 0.2  # a position error beyond this resets the observer to the message (a jump)
-RENDER_ANCHOR_S = 30.0  # the rendered position's pull towards the observer's, time constant
 
 
 class QuantizedAxis:
@@ -172,8 +161,7 @@ class HilTruth:
             raise UserError(f"px4 truth link {connection!r}: cannot open ({exc})") from None
         self._lock = threading.Lock()
         self._origin: tuple[float, float, float] | None = None
-        self._state: TrueState | None = None  # the observer's (on_state, the flight log)
-        self._render: list[float] | None = None  # NED position the radars see, m
+        self._state: TrueState | None = None
         self._at = 0.0  # time.monotonic() of the newest message
         self._axes = (AidedAxis(), AidedAxis())
         self._up = QuantizedAxis()
@@ -199,27 +187,16 @@ class HilTruth:
         return self._state is not None
 
     def truth(self) -> TrueState:
-        """What the radars render: the newest state with the rendered position (module doc),
-        extrapolated to now (vehicle at rest at the origin before any)."""
+        """The newest state, extrapolated to now (vehicle at rest at the origin before any)."""
         with self._lock:
-            s, at, render = self._state, self._at, self._render
+            s, at = self._state, self._at
         now = time.monotonic()
-        if s is None or render is None:
+        if s is None:
             return TrueState(now, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, False)
         dt = min(now - at, 0.2)
-        pos = tuple(p + v * dt for p, v in zip(render, s.velocity, strict=True))
+        pos = tuple(p + v * dt for p, v in zip(s.position, s.velocity, strict=True))
         return TrueState(now, pos, s.velocity, s.roll, s.pitch, s.yaw + s.yaw_rate * dt,  # type: ignore[arg-type]
                          s.yaw_rate, s.armed)
-
-    def _rendered(self, state: TrueState, dt: float) -> list[float]:
-        """The rendered position after a message ``dt`` s after the last (module doc)."""
-        r = self._render
-        if r is None or dt <= 0.0 or dt > 1.0 or any(
-                abs(a - b) > RESET_M for a, b in zip(r, state.position, strict=True)):
-            return list(state.position)
-        g = min(1.0, dt / RENDER_ANCHOR_S)
-        return [p + v * dt + (o - (p + v * dt)) * g
-                for p, v, o in zip(r, state.velocity, state.position, strict=True)]
 
     def _maybe_ask_rate(self, m: Any, now: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION at ``rate_hz``, sent back to
@@ -264,9 +241,8 @@ class HilTruth:
         state = TrueState(now, (track[0][0], track[1][0], down[0]),
                           (track[0][1], track[1][1], down[1]), roll, pitch, yaw,
                           float(m.yawspeed), True)
-        render = self._rendered(state, dt)
         with self._lock:
-            self._state, self._render, self._at = state, render, state.t
+            self._state, self._at = state, state.t
             self.messages += 1
         if self.on_state is not None:
             self.on_state(state)
