@@ -44,9 +44,21 @@ from onboard_agent.flight.telemetry import Telemetry
 log = logging.getLogger(__name__)
 HEIGHT_GAIN = 1.0  # height hold, 1/s (m/s of vz per m of height error)
 HEIGHT_HOLD_M_S = 0.3  # largest vz the height hold commands, m/s
-POSITION_GAIN = 0.95  # position hold, 1/s (m/s per m of error: PX4's MPC_XY_P default)
 POSITION_HOLD_M_S = 0.3  # largest horizontal speed the position hold commands, m/s
-BRAKE_TAU_S = 1 / 1.8  # PX4's velocity loop time constant (1 / MPC_XY_VEL_P_ACC), s
+
+
+@dataclass(frozen=True)
+class HoldTuning:
+    """The position hold's gains, from the vehicle's PX4 (FlightStack reads them at each
+    link-up; PX4's defaults until then or when PX4 does not answer).
+
+    ``position_gain``: m/s per m of position error (MPC_XY_P), 1/s. ``brake_tau_s``: PX4's
+    velocity-loop time constant, 1 / MPC_XY_VEL_P_ACC, s: where a vehicle moving at v comes
+    to rest is about v x brake_tau_s ahead.
+    """
+
+    position_gain: float = 0.95
+    brake_tau_s: float = 1 / 1.8
 
 
 @dataclass(frozen=True)
@@ -84,8 +96,10 @@ class MissionExecutor:
         on_event: Callable[[MissionEvent], None] | None = None,
         ready_timeout_s: float = 30.0,
         on_state: Callable[[str], None] | None = None,
+        tuning: HoldTuning | None = None,
     ) -> None:
         self.mission = mission
+        self.tuning = tuning or HoldTuning()
         self.ob = offboard
         self.tel = telemetry
         self.avoid = avoidance
@@ -255,8 +269,8 @@ class MissionExecutor:
     def _hold_position(self, sp: Setpoint) -> Setpoint:
         """A setpoint without horizontal motion holds PX4's local position where the vehicle
         comes to rest: the position when the motion stopped plus the estimated velocity x
-        ``BRAKE_TAU_S`` (where PX4's velocity loop alone brings it to rest on an airframe
-        without drag). ``v = POSITION_GAIN x (held - position)``, at most
+        ``tuning.brake_tau_s`` (where PX4's velocity loop alone brings it to rest on an
+        airframe without drag). ``v = tuning.position_gain x (held - position)``, at most
         ``POSITION_HOLD_M_S``, in the body frame of PX4's yaw; zero while that points along
         the motion (the vehicle is still braking toward the point).
 
@@ -269,10 +283,11 @@ class MissionExecutor:
         if sp.vx != 0.0 or sp.vy != 0.0 or not (s.velocity_valid and self.tel.position_fresh()):
             self._hold_xy = None
             return sp
+        tau, gain = self.tuning.brake_tau_s, self.tuning.position_gain
         if self._hold_xy is None:
-            self._hold_xy = (s.x + s.vx * BRAKE_TAU_S, s.y + s.vy * BRAKE_TAU_S)
-        vn = POSITION_GAIN * (self._hold_xy[0] - s.x)
-        ve = POSITION_GAIN * (self._hold_xy[1] - s.y)
+            self._hold_xy = (s.x + s.vx * tau, s.y + s.vy * tau)
+        vn = gain * (self._hold_xy[0] - s.x)
+        ve = gain * (self._hold_xy[1] - s.y)
         if vn * s.vx + ve * s.vy > 0:  # still braking toward the point: PX4's own stop
             vn = ve = 0.0
         most = min(POSITION_HOLD_M_S, self.ob.limits.max_horizontal_m_s,

@@ -2,7 +2,8 @@
 
 :class:`FlightStack` is what the agent runtime and ``batmobility mission run`` hold. After
 ``start()`` it requests PX4's telemetry rates (:data:`TELEMETRY_RATES_HZ`, via
-MAV_CMD_SET_MESSAGE_INTERVAL) and runs the flow keep-alive; the runtime then calls
+MAV_CMD_SET_MESSAGE_INTERVAL), reads the position hold's gains (:attr:`FlightStack.tuning`:
+MPC_XY_P, MPC_XY_VEL_P_ACC) and runs the flow keep-alive; the runtime then calls
 ``stack.flow.send(...)`` per downward update and ``stack.avoidance.update(...)`` per forward
 update; ``stack.executor(mission)`` builds a :class:`MissionExecutor`. Switching to real PX4
 is ``LinkConfig.connection`` (``udpin:0.0.0.0:14540`` for SITL, ``/dev/ttyTHS1`` for TELEM2).
@@ -10,20 +11,24 @@ is ``LinkConfig.connection`` (``udpin:0.0.0.0:14540`` for SITL, ``/dev/ttyTHS1``
 
 from __future__ import annotations
 
+import logging
+import math
 import threading
 from collections.abc import Callable
 from typing import Any
 
 from onboard_agent.background import Background
+from onboard_agent.errors import UserError
 from onboard_agent.flight.avoidance import Avoidance, AvoidanceConfig
 from onboard_agent.flight.clock import Clock
-from onboard_agent.flight.executor import MissionEvent, MissionExecutor
+from onboard_agent.flight.executor import HoldTuning, MissionEvent, MissionExecutor
 from onboard_agent.flight.failsafe import FailsafeConfig, Failsafes
 from onboard_agent.flight.flow import FlowLimits, FlowMount, FlowSender
 from onboard_agent.flight.link import CommandResult, LinkConfig, MavLink
 from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.obstacle_map import Pose2D
 from onboard_agent.flight.offboard import Offboard, SetpointLimits
+from onboard_agent.flight.params import ParamClient
 from onboard_agent.flight.telemetry import Telemetry
 
 # message id -> rate we ask PX4 for on the companion link (Hz)
@@ -36,6 +41,10 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
     147: 1.0,  # BATTERY_STATUS
 }
 MEMORY_MIN_ALTITUDE_M = 0.5  # m above the ground
+# PX4's own ranges for the position hold's gains (parameter metadata), 1/s
+TUNING_RANGES = {"MPC_XY_P": (0.0, 2.0), "MPC_XY_VEL_P_ACC": (1.2, 5.0)}
+
+log = logging.getLogger(__name__)
 
 
 class FlightStack:
@@ -62,6 +71,8 @@ class FlightStack:
         self.offboard = Offboard(self.link, self.telemetry, setpoint_limits)
         self.avoidance = Avoidance(avoidance, self.clock, pose=self._pose)
         self.failsafes = Failsafes(self.link, self.telemetry, self.flow, gs_last_seen, failsafe)
+        self.params = ParamClient(self.link)
+        self.tuning = HoldTuning()  # PX4's defaults until read from the vehicle
         self.rate_results: dict[int, CommandResult] = {}
         self._rates_done = threading.Event()
         self._rates = Background("px4-rates", self._request_rates, clock=self.clock)
@@ -100,14 +111,36 @@ class FlightStack:
     def _request_rates(self) -> None:
         for msg_id, hz in TELEMETRY_RATES_HZ.items():
             self.rate_results[msg_id] = self.link.set_message_interval(msg_id, hz)
+        self.tuning = self._read_tuning()
         self._rates_done.set()
+
+    def _read_tuning(self) -> HoldTuning:
+        """The position hold's gains from PX4's MPC_XY_P and MPC_XY_VEL_P_ACC; PX4's
+        defaults for any that does not answer or lies outside PX4's own range."""
+        got: dict[str, float] = {}
+        for name, (lo, hi) in TUNING_RANGES.items():
+            try:
+                value = self.params.read(name, timeout_s=1.0, retries=2)
+            except UserError:
+                log.warning("PX4 did not answer %s: the position hold uses PX4's default", name)
+                continue
+            if math.isfinite(value) and lo <= value <= hi and value > 0:
+                got[name] = value
+            else:
+                log.warning("PX4's %s = %r is outside [%g, %g]: the position hold uses PX4's "
+                            "default", name, value, lo, hi)
+        d = HoldTuning()
+        return HoldTuning(got.get("MPC_XY_P", d.position_gain),
+                          1.0 / got["MPC_XY_VEL_P_ACC"] if "MPC_XY_VEL_P_ACC" in got
+                          else d.brake_tau_s)
 
     def executor(
         self, mission: Mission, on_event: Callable[[MissionEvent], None] | None = None,
         on_state: Callable[[str], None] | None = None,
     ) -> MissionExecutor:
         return MissionExecutor(mission, self.offboard, self.telemetry, self.avoidance,
-                               self.failsafes, on_event, on_state=on_state)
+                               self.failsafes, on_event, on_state=on_state,
+                               tuning=self.tuning)
 
     def close(self) -> None:
         self.offboard.stop_stream()

@@ -1,4 +1,5 @@
-"""PX4 parameters: bytewise int encoding and `batmobility px4 params --apply` over UDP."""
+"""PX4 parameters: bytewise int encoding, `batmobility px4 params --apply` and the position
+hold's gains read from PX4, over UDP."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from typer.testing import CliRunner
 
 from batmobility.cli import app
 from onboard_agent.flight.clock import WallClock
+from onboard_agent.flight.link import LinkConfig
+from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.params import (
     PARAM_INT32,
     PARAM_REAL32,
@@ -18,6 +21,7 @@ from onboard_agent.flight.params import (
     encode_param,
     recommended_params,
 )
+from onboard_agent.flight.stack import FlightStack
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
 
@@ -75,3 +79,27 @@ def test_cli_px4_sim_runs_and_rejects_bad_ports() -> None:
     bad = runner.invoke(app, ["px4", "sim", "--port", "70000"])
     assert bad.exit_code != 0
     assert "listen_port" in str(bad.exception) and "70000" in str(bad.exception)
+
+
+@pytest.mark.parametrize(("vel_p", "expected_tau"), [(3.0, 1 / 3.0), (9.0, 1 / 1.8)])
+def test_the_position_hold_takes_its_gains_from_px4(vel_p: float, expected_tau: float) -> None:
+    """A stop holds where the vehicle comes to rest: about v / MPC_XY_VEL_P_ACC ahead on the
+    vehicle's own tuning (a stiffer PX4 stops sooner; PX4's default projected 9 cm too far
+    at 0.4 m/s and MPC_XY_VEL_P_ACC 3). A value outside PX4's range keeps the default."""
+    v = SimVehicle(SimVehicleConfig(listen_port=0), WallClock(),
+                   params={"MPC_XY_P": 0.6, "MPC_XY_VEL_P_ACC": vel_p}).start()
+    stack = FlightStack(LinkConfig(connection=f"udpout:127.0.0.1:{v.port}"), 40.0)
+    try:
+        stack.start(wait_link_s=5.0)
+        assert stack.tuning.position_gain == pytest.approx(0.6)  # float32 on the wire
+        assert stack.tuning.brake_tau_s == pytest.approx(expected_tau)
+        assert stack.executor(_hover_mission()).tuning == stack.tuning
+    finally:
+        stack.close()
+        v.close()
+
+
+def _hover_mission() -> Mission:
+    return Mission.model_validate({"name": "h", "steps": [
+        {"type": "takeoff", "altitude_m": 1.0}, {"type": "hover", "duration_s": 1},
+        {"type": "land"}]})

@@ -26,6 +26,7 @@ PX4_DEFAULTS: dict[str, tuple[float, int]] = {
     "MPC_TKO_RAMP_T": (3.0, PARAM_REAL32),
     "MPC_THR_HOVER": (0.5, PARAM_REAL32),
     "MPC_Z_VEL_P_ACC": (4.0, PARAM_REAL32),
+    "MPC_XY_P": (0.95, PARAM_REAL32),
     "MPC_XY_VEL_P_ACC": (1.8, PARAM_REAL32),
     "MPC_XY_VEL_I_ACC": (0.4, PARAM_REAL32),
     "MPC_XY_VEL_D_ACC": (0.2, PARAM_REAL32),
