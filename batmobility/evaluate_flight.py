@@ -5,8 +5,8 @@ agent's radar flow alone. By default in lockstep (:mod:`batmobility.lockstep`: s
 time, one thread at a time, the same flight for the same seed on any computer); with
 ``lockstep=False`` (``--realtime``) in real time (:func:`batmobility.demo.start_demo`). The
 profile switch always flies in real time (the switch time is the radar's wall-clock
-restart), and so do the segment missions of an evaluation that names ``auto`` (``auto``
-switches radars live, and the fixed profiles it is compared with fly the same way).
+restart); ``auto``'s switches fly in lockstep with a modelled restart
+(:data:`batmobility.lockstep.RESTART_S`).
 
 - loiter: take off to 1 m, hold ``hold_s`` seconds, land; deviation of the true position
   from the position at the start of the hold (median, p95), per profile;
@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from batmobility.cpu_load import CpuLoad
 from batmobility.demo import Demo, arena_walls, start_demo
 from batmobility.evaluate_profiles import SegmentRun, segment_flight, segment_report
 from batmobility.lockstep import LockstepDemo, start_lockstep
@@ -91,8 +92,10 @@ class FlightEvaluation:
     command: str = ""
     """The command line that made it (the report's "Reproduce" line)."""
     lockstep: bool = True
-    """Flown in simulated time (the switch, and segment missions compared with ``auto``, in
-    real time regardless; a real-time segment run has its ``load_avg``)."""
+    """Flown in simulated time (the switch in real time regardless; a real-time segment run
+    has its ``load_avg``)."""
+    cpu_load: int = 0
+    """Busy processes beside each real-time flight."""
 
 
 def open_flight(profile: str, lockstep: bool, seed: int = 0, models_dir: Path | None = None,
@@ -231,11 +234,19 @@ LOCKSTEP_CPUS = 1.0
 
 
 def flight_job(kind: str, arg: Any, hold_s: float, mission_s: float, models_dir: Path | None,
-               lockstep: bool = True) -> MissionResult | SwitchResult | LoiterResult | SegmentRun:
+               lockstep: bool = True, cpu_load: int = 0
+               ) -> MissionResult | SwitchResult | LoiterResult | SegmentRun:
     """One flight of the evaluation: ``mission`` (``arg`` = seed), ``switch``, ``loiter``
     (``arg`` = profile) or ``segment`` (``arg`` = (profile, floor, seed)); a segment mission
     that did not get off the ground (e.g. a radar stall at start-up) is flown once more
-    (in lockstep it would fly the same again: once)."""
+    (in lockstep it would fly the same again: once). ``cpu_load``: busy processes beside
+    a real-time flight (:class:`~batmobility.cpu_load.CpuLoad`)."""
+    with CpuLoad(0 if lockstep else cpu_load):
+        return _flight_job(kind, arg, hold_s, mission_s, models_dir, lockstep)
+
+
+def _flight_job(kind: str, arg: Any, hold_s: float, mission_s: float, models_dir: Path | None,
+                lockstep: bool) -> MissionResult | SwitchResult | LoiterResult | SegmentRun:
     if kind == "mission":
         return explore_mission(int(arg), mission_s, models_dir, lockstep)
     if kind == "switch":
@@ -243,7 +254,7 @@ def flight_job(kind: str, arg: Any, hold_s: float, mission_s: float, models_dir:
     if kind == "segment":
         profile, floor, seed = arg
         run = segment_flight(profile, floor, int(seed), models_dir, lockstep=lockstep)
-        if run.segments or (lockstep and profile != "auto"):
+        if run.segments or lockstep:
             return run
         return segment_flight(profile, floor, int(seed), models_dir, lockstep=lockstep)
     return loiter(str(arg), hold_s, models_dir, lockstep=lockstep)
@@ -254,35 +265,35 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
                     progress: Callable[[str], None] = print, segment_seeds: int = 0,
                     floors: tuple[str, ...] = ("carpet", "wood"), loiter_runs: bool = True,
                     switch_run: bool = True, command: str = "", runner: JobRunner | None = None,
-                    cpus: float | None = None, lockstep: bool = True) -> FlightEvaluation:
+                    cpus: float | None = None, lockstep: bool = True, cpu_load: int = 0
+                    ) -> FlightEvaluation:
     """Every flight one job on ``runner`` (default: one local process, one flight after
     another); the report is rewritten as flights finish, in job order (missions by seed,
     the switch, loiters by rate, segment missions by seed, floor and profile). ``profiles``
     may name ``auto``: it flies the segment mission with the adaptive policy (the loiter runs
-    are per fixed profile and skip it; with ``auto`` all segment missions fly in real time).
-    ``lockstep``: simulated time (module doc); the flights that stay real time (the switch,
-    segment missions with ``auto``) then run as a second stage,
+    are per fixed profile and skip it).
+    ``lockstep``: simulated time (module doc); the flight that stays real time (the switch)
+    then runs as a second stage,
     ``flight real-time``. ``cpus`` per flight, default :data:`LOCKSTEP_CPUS` in lockstep,
-    :data:`FLIGHT_CPUS` in real time."""
+    :data:`FLIGHT_CPUS` in real time. ``cpu_load``: busy processes beside each real-time
+    flight (a loaded companion computer; lockstep flights ignore it)."""
     models_dir = models_dir.resolve() if models_dir is not None else None
-    common = (hold_s, mission_s, models_dir, lockstep)
+    common = (hold_s, mission_s, models_dir, lockstep, cpu_load)
     jobs: list[tuple[Any, ...]] = [("mission", seed, *common) for seed in range(missions)]
     if switch_run:
         jobs.append(("switch", "40hz->50hz", *common))
     jobs += [("loiter", p, *common) for p in (profiles if loiter_runs else []) if p != "auto"]
-    # fixed profiles against auto (real time) is compared like for like: all in real time
-    seg = (*common[:3], lockstep and "auto" not in profiles)
-    jobs += [("segment", (p, floor, seed), *seg)
+    jobs += [("segment", (p, floor, seed), *common)
              for seed in range(segment_seeds) for floor in floors for p in profiles]
     done: dict[int, Any] = {}
 
     def report(i: int, result: Any) -> None:
         done[i] = result
         progress(f"{jobs[i][0]} {jobs[i][1]} done")
-        write_report(_evaluation(done, command, lockstep), out)
+        write_report(_evaluation(done, command, lockstep, cpu_load), out)
 
     def real_time(job: tuple[Any, ...]) -> bool:
-        return job[0] == "switch" or not job[-1]
+        return job[0] == "switch" or not job[5]
 
     stages = [("flight", [i for i, j in enumerate(jobs) if not real_time(j)], LOCKSTEP_CPUS),
               ("flight real-time" if lockstep else "flight",
@@ -296,12 +307,12 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
             cpus=cpus if cpus is not None else stage_cpus)
         for line in stats.summary():
             progress(line)
-    return _evaluation(done, command, lockstep)
+    return _evaluation(done, command, lockstep, cpu_load)
 
 
-def _evaluation(done: dict[int, Any], command: str = "", lockstep: bool = True
-                ) -> FlightEvaluation:
-    ev = FlightEvaluation(command=command, lockstep=lockstep)
+def _evaluation(done: dict[int, Any], command: str = "", lockstep: bool = True,
+                cpu_load: int = 0) -> FlightEvaluation:
+    ev = FlightEvaluation(command=command, lockstep=lockstep, cpu_load=cpu_load)
     for i in sorted(done):
         r = done[i]
         if isinstance(r, MissionResult):
@@ -327,11 +338,13 @@ def write_report(ev: FlightEvaluation, out: Path) -> Path:
             "missions": [{**asdict(m), "success": m.success} for m in ev.missions],
             "switch": asdict(ev.switch) if ev.switch else None, "paper": PAPER,
             "segments": [asdict(r) for r in ev.segments],
-            "clock": "lockstep" if ev.lockstep else "realtime"}
+            "clock": "lockstep" if ev.lockstep else "realtime", "cpu_load": ev.cpu_load}
     (out / "results.json").write_text(json.dumps(data, indent=2))
     command = ev.command or f"batmobility evaluate flight --out {out}"
-    timing = ("lockstep: simulated time; the switch, and segment missions with auto, in real "
-              "time" if ev.lockstep else "real time")
+    timing = ("lockstep: simulated time; the switch in real time" if ev.lockstep
+              else "real time")
+    if ev.cpu_load and not ev.lockstep:
+        timing += f", {ev.cpu_load} busy processes beside each flight"
     lines = [f"# Closed-loop flight evaluation (simulated arena, {timing})", "",
              f"Reproduce: `{command}`", ""]
     if ev.loiter:

@@ -12,10 +12,10 @@ The mission's speed rule (horizontal speed <= the profile's v_max) would refuse 
 cruise for the 15 and 30 Hz profiles; the evaluation waives it for them (the mission is
 validated against the fastest profile) so that every profile flies the same mission and the
 fast segment shows what the rule protects against. ``auto`` is uploaded the normal way.
-Fixed profiles may fly in lockstep (:mod:`batmobility.lockstep`: simulated time, the same
-run for the same seed; ``evaluate flight`` does when no ``auto`` is compared); ``auto``
-and ``lockstep=False`` runs are real time: on a loaded
-computer late updates and radar stalls change the result, so each records the load average.
+By default every run flies in lockstep (:mod:`batmobility.lockstep`: simulated time, the
+same run for the same seed, ``auto``'s switches included); ``lockstep=False`` runs are real
+time: on a loaded computer late updates and radar stalls change the result, so each records
+the load average.
 """
 
 from __future__ import annotations
@@ -135,18 +135,18 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
                    lockstep: bool = True) -> SegmentRun:
     """Fly :func:`segment_mission` once. ``profile``: a fixed profile, or ``"auto"`` (the
     policy on, starting on ``auto["start"]``, default the first hold preference; ``auto``'s
-    other keys go to the agent's ``[profile_auto]`` table; always real time).
-    ``lockstep``: a fixed profile flies in simulated time (``timeout_s`` of it)."""
+    other keys go to the agent's ``[profile_auto]`` table). ``lockstep``: in simulated
+    time (``timeout_s`` of it), else real time."""
     mission, kinds = segment_mission()
     opts = dict(auto or {})
     start = profile
     if profile == "auto":
         start = str(opts.pop("start", AutoProfileConfig(**opts).prefer_hold[0]))
     table = {**opts, "enabled": True} if profile == "auto" else {}
-    lockstep = lockstep and profile != "auto"
     demo: Demo | LockstepDemo
     if lockstep:
-        demo = start_lockstep(start, floor, seed, models_dir, max_speed_m_s=FAST_M_S + 0.1)
+        demo = start_lockstep(start, floor, seed, models_dir, max_speed_m_s=FAST_M_S + 0.1,
+                              profile_auto=table)
     else:
         demo = start_demo(start, floor=floor, station=False, viser=False,
                           models_dir=models_dir, seed=seed, data_dir=Path("data/eval"),

@@ -23,6 +23,13 @@ agent's ``CubeAssembler``), run the agent's pipeline on it and hand the update t
 (``FlowSender.send``) or to the avoidance (``Avoidance.update``). So the wall time the
 computer takes counts for nothing: the same seed flies the same flight on any computer,
 under any load, and as fast as the CPU allows.
+
+A profile switch (the agent's ``switch_to``: an operator's, or the adaptive policy's, whose
+``profile-auto`` thread runs here on the simulated clock) stops both radar threads, drops
+their undelivered frames and starts them again on the new profile :data:`RESTART_S` later,
+the switching thread blocked meanwhile as in flight (the agent's
+:class:`~onboard_agent.runtime.agent.RadarControl`). Late updates and CPU
+headroom do not exist in simulated time: what the policy reads of them stays zero.
 """
 
 from __future__ import annotations
@@ -48,7 +55,7 @@ from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.clock import LockstepClock
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame
-from onboard_agent.radar.profile import load_profile
+from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.radar.receiver import RawFrame
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import SourcesConfig
@@ -58,6 +65,10 @@ PROCESSING_S = {"down": 0.004, "front": 0.004}
 """Modelled time from a frame's last chirp to its update leaving the pipeline (s), per radar:
 the downward latency's median on the gated SITL flights (3.5-3.7 ms, docs/results.md),
 rounded up; the forward pipeline is given the same (it only feeds the avoidance)."""
+RESTART_S = 0.134
+"""Modelled radar stop / reconfigure / start of a profile switch (s): the first frame of the
+new profile starts this long after the switch (the demo's 40 -> 50 Hz switch in real time,
+docs/results.md: radar stop/start 134 ms). The FIFO starts empty, as in flight."""
 SHUTDOWN_S = 30.0
 """Real seconds the threads get to stop after a flight."""
 
@@ -95,7 +106,8 @@ class LockstepDemo:
 
     def __init__(self, profile: str = "40hz", floor: str = "carpet", seed: int = 0,
                  models_dir: Path | None = None, max_speed_m_s: float = 0.6,
-                 front: bool = True, floor_points: int = FLOOR_POINTS) -> None:
+                 front: bool = True, floor_points: int = FLOOR_POINTS,
+                 profile_auto: dict[str, Any] | None = None) -> None:
         self.profile = load_profile(profile)
         self.clock = LockstepClock()
         self.wire = MemoryWire(self.clock)
@@ -108,21 +120,23 @@ class LockstepDemo:
         cfg = demo_agent_config(profile, SourcesConfig(down="lockstep://down",
                                                        front="lockstep://front" if front
                                                        else None),
-                                "memory:lockstep", models_dir, Path("data/eval"), max_speed_m_s)
+                                "memory:lockstep", models_dir, Path("data/eval"), max_speed_m_s,
+                                profile_auto)
         stack = FlightStack(cfg.mavlink, self.profile.update_rate_hz, self.clock,
                             mount=cfg.mount, setpoint_limits=cfg.limits,
                             avoidance=cfg.avoidance, failsafe=cfg.failsafe,
                             connect=self.wire.connection)
-        self.agent = Agent(cfg, stack=stack)
-        self._radars = {role: Background(f"lockstep-{role}", self._radar, role,
-                                         clock=self.clock) for role in roles}
+        self.agent = Agent(cfg, stack=stack, radars=self)
+        self._roles = roles
+        self._radars: dict[str, Background] = {}
+        self._auto = Background("lockstep-profile-auto", self._run_auto, clock=self.clock)
 
     def start(self, wait_px4_s: float = 10.0) -> LockstepDemo:
         """The vehicle, the flight stack (waits for PX4, simulated time), then the radars."""
         self.vehicle.start()
         self.agent.stack.start(wait_px4_s)
-        for radar in self._radars.values():
-            radar.start()
+        self._start()
+        self._auto.start()
         return self
 
     def close(self) -> None:
@@ -132,12 +146,37 @@ class LockstepDemo:
         ex = self.agent.missions.executor
         if ex is not None:
             ex.wait(SHUTDOWN_S)
-        for radar in self._radars.values():
-            radar.stop()
+        self._auto.stop()
+        self.stop_radars()
         self.agent.stack.close()
         self.vehicle.close()
 
-    # ---- the radars ------------------------------------------------------------------
+    # ---- the radars (the agent's RadarControl) ------------------------------------------
+    def stop_radars(self) -> None:
+        """Stop both radars' threads; frames rendered but not yet delivered are dropped."""
+        for radar in self._radars.values():
+            radar.stop()
+        self._radars.clear()
+
+    def start_radars(self, profile: Profile) -> None:
+        """A profile switch: the radars take :data:`RESTART_S` of the switching thread's
+        time to restart (the rest of the flight runs meanwhile), then frame on ``profile``."""
+        self.clock.sleep(RESTART_S)
+        self.profile = profile
+        self._start()
+
+    def _start(self) -> None:
+        for role in self._roles:
+            radar = self._radars[role] = Background(f"lockstep-{role}", self._radar, role,
+                                                    clock=self.clock)
+            radar.start()
+
+    def _run_auto(self) -> None:
+        """The agent's ``profile-auto`` thread on the simulated clock."""
+        stop, period = self._auto.stopping, self.agent.config.profile_auto.period_s
+        while not self.clock.wait(stop, period):
+            self.agent.tick_auto()
+
     def _radar(self, role: str) -> None:
         """Frames of one radar, rendered at their start and delivered when processed."""
         radar = self.profile.radar(role)
@@ -196,9 +235,10 @@ class LockstepDemo:
 
 def start_lockstep(profile: str = "40hz", floor: str = "carpet", seed: int = 0,
                    models_dir: Path | None = None, max_speed_m_s: float = 0.6,
-                   front: bool = True, floor_points: int = FLOOR_POINTS) -> LockstepDemo:
+                   front: bool = True, floor_points: int = FLOOR_POINTS,
+                   profile_auto: dict[str, Any] | None = None) -> LockstepDemo:
     """Build and start a lockstep flight (:class:`LockstepDemo`; ``front`` False: without
     the forward radar, for flights that need no avoidance; ``floor_points``: the floor's
-    scatterers, fixed)."""
+    scatterers, fixed; ``profile_auto``: the agent's ``[profile_auto]`` table)."""
     return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s, front,
-                        floor_points).start()
+                        floor_points, profile_auto).start()

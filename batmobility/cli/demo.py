@@ -179,9 +179,11 @@ def evaluate_flight_command(
     lockstep: Annotated[bool, typer.Option(
         "--lockstep/--realtime",
         help="fly in simulated time, one thread at a time: the same numbers for the same "
-        "seeds on any computer and load (the switch, and segment missions with auto, stay "
-        "real time); "
+        "seeds on any computer and load (the switch stays real time); "
         "--realtime: the demo's real-time stack")] = True,
+    cpu_load: Annotated[int, typer.Option(
+        min=0, max=64, help="busy processes beside each real-time flight (a loaded companion "
+        "computer: late updates, which the auto policy reads); needs --realtime")] = 0,
     workers: WorkersOpt = None,
     ray_address: RayAddressOpt = None,
     max_retries: MaxRetriesOpt = MAX_RETRIES_DEFAULT,
@@ -201,6 +203,9 @@ def evaluate_flight_command(
     if unknown:
         raise typer.BadParameter(f"unknown profile(s) {', '.join(unknown)}; known: "
                                  f"{', '.join(available_profiles())}, auto", param_hint="--profile")
+    if cpu_load and lockstep:
+        raise typer.BadParameter("a lockstep flight's simulated time does not see the "
+                                 "computer: add --realtime", param_hint="--cpu-load")
     floors = tuple(floor or ["carpet", "wood"])
     bad = [f for f in floors if f not in SURFACES]
     if bad:
@@ -211,7 +216,7 @@ def evaluate_flight_command(
                         progress=typer.echo, segment_seeds=segment_seeds, floors=floors,
                         loiter_runs=loiter, switch_run=switch,
                         command=shlex.join(["batmobility", *sys.argv[1:]]), runner=runner,
-                        cpus=cpus, lockstep=lockstep)
+                        cpus=cpus, lockstep=lockstep, cpu_load=cpu_load)
     typer.echo(f"report: {out / 'report.md'}")
 
 

@@ -34,7 +34,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -88,16 +88,30 @@ SourceFactory = Callable[[str, Profile], RadarSource]
 GIL_SWITCH_INTERVAL_S = 0.0005
 
 
+class RadarControl(Protocol):
+    """Who stops and restarts the radars when the profile changes. Without one the agent
+    opens its configured sources and runs its own radar threads; a flight on a simulated
+    clock (:mod:`batmobility.lockstep`) renders and delivers the frames itself."""
+
+    def stop_radars(self) -> None:
+        """Stop both radars; frames not yet delivered are dropped (the FIFO restarts)."""
+
+    def start_radars(self, profile: Profile) -> None:
+        """Start both radars on ``profile``; raises UserError when a radar cannot start."""
+
+
 class Agent:
     """The onboard agent (see module docstring). ``start()``, then ``stop()``."""
 
     def __init__(self, config: AgentConfig, source_factory: SourceFactory | None = None,
-                 stack: FlightStack | None = None, open_url: UrlOpener = open_source) -> None:
+                 stack: FlightStack | None = None, open_url: UrlOpener = open_source,
+                 radars: RadarControl | None = None) -> None:
         single_threaded_blas()
         self.config = config
         self.models_dir = config.models_dir
         self._source_factory = source_factory or self._open_configured
         self._open_url = open_url  # the composition layer passes one that knows sim://
+        self._radars = radars
         self.counters = stats.Counters()
         # frame complete -> MAVLink sent (ms) of the newest updates; bounded memory in flight
         self.latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
@@ -190,9 +204,7 @@ class Agent:
             )
             self.gs.start()
             self.missions.send = self.gs.send
-        self._start_down()
-        if self.front_pipe is not None:
-            self._start_front()
+        self._start_radars()
         if self.config.recording.on_start:
             self.start_recording()
         self._spawn("housekeeping", self._housekeeping, nice=10)
@@ -394,9 +406,14 @@ class Agent:
     # ---- profile auto (onboard_agent.runtime.profile_auto) --------------------------------
     def _run_auto(self) -> None:
         period = self.config.profile_auto.period_s
-        while not self._stop.wait(period):
-            self.auto.tick(time.monotonic(), dict(self.counters.values),
-                           self.stack.telemetry.state, self.missions.executor, self.last_down)
+        while not self.stack.clock.wait(self._stop, period):
+            self.tick_auto()
+
+    def tick_auto(self) -> None:
+        """One step of the adaptive profile policy (it switches when it chooses), on the
+        flight's clock; the ``profile-auto`` thread calls it every ``period_s``."""
+        self.auto.tick(self.stack.clock.now(), dict(self.counters.values),
+                       self.stack.telemetry.state, self.missions.executor, self.last_down)
 
     def _auto_switch(self, name: str, reason: str) -> None:
         self.switch_to(self._load_profile(name), reason=f"auto: {reason}")
@@ -468,9 +485,11 @@ class Agent:
     def switch_to(self, prof: Profile, reason: str = "") -> float:
         """Switch the radars and pipelines to ``prof`` live; rolls back on failure. The
         Profile object itself goes to the source factory (no file in between). ``reason``
-        (an auto switch's) goes into the new recording's notes."""
+        (an auto switch's) goes into the new recording's notes. Returns the stop / start
+        time in ms of the flight's clock (a lockstep flight's radars model it)."""
+        clock = self.stack.clock
         with self._lock:
-            t0 = time.monotonic()
+            t0, c0 = time.monotonic(), clock.now()
             try:
                 pipe = self._pipeline(prof)
             except (ConfigError, ValueError) as exc:
@@ -479,35 +498,45 @@ class Agent:
             front_pipe = None
             if self.front_pipe is not None:
                 front_pipe = ForwardPipeline(prof, self.front_pipe.model)
-            self._stop_sources()
+            self._stop_radars()
             self.profile, self.down_pipe = prof, pipe
             self.front_pipe = front_pipe
             pipe.reset()
             self.stack.flow.rate_hz = prof.update_rate_hz
             try:
-                self._start_down()
-                if front_pipe is not None:
-                    self._start_front()
+                self._start_radars()
             except UserError as exc:
                 self.counters.inc("switch_failures")
-                self._stop_sources()
+                self._stop_radars()
                 self.profile, self.down_pipe, self.front_pipe = old
                 self.stack.flow.rate_hz = self.profile.update_rate_hz
                 self.down_pipe.reset()
-                self._start_down()
-                if self.front_pipe is not None:
-                    self._start_front()
+                self._start_radars()
                 raise UserError(f"switch to {prof.name} failed, kept {self.profile.name}: "
                                 f"{exc}") from None
             if self.recorder.active:  # the cfg changed: a new capture folder per profile
                 self.start_recording(reason)
-            self.auto.switched(prof.name, t0)
-            ms = round((time.monotonic() - t0) * 1e3, 1)
+            self.auto.switched(prof.name, c0)
+            ms = round((clock.now() - c0) * 1e3, 1)
             self._switch_started = t0
             self.counters.inc("switches")
             self.event("info", "profile", f"switched to {prof.name} in {ms:.0f} ms "
                                           f"(radar restarted, FIFO flushed)")
             return ms
+
+    def _stop_radars(self) -> None:
+        if self._radars is not None:
+            self._radars.stop_radars()
+        else:
+            self._stop_sources()
+
+    def _start_radars(self) -> None:
+        if self._radars is not None:
+            self._radars.start_radars(self.profile)
+            return
+        self._start_down()
+        if self.front_pipe is not None:
+            self._start_front()
 
     def _stop_sources(self) -> None:
         for name, attr in (("down", "_down_src"), ("front", "_front_src")):

@@ -44,11 +44,14 @@ FLYING_PHASES: tuple[Phase, ...] = ("hold", "cruise", "approach")
 """Phases in which the policy may switch (never ground, take-off or landing)."""
 
 
-DEFAULT_PREFERENCE = ("30hz", "40hz", "50hz", "15hz")
-"""Default preference of every phase. 30 Hz first: in the closed-loop runs of docs/results.md
-("Fixed profiles vs auto") it had the fewest late updates and no-flow samples of the 30 / 40 /
-50 Hz profiles, with hover and slow-cruise errors within the run-to-run spread of 40 / 50 Hz;
-15 Hz last (largest errors everywhere). The speed rule moves fast flight off 15 / 30 Hz."""
+DEFAULT_PREFERENCE = ("50hz", "40hz", "30hz", "15hz")
+"""Default preference of every phase: the fastest update first. In lockstep segment missions
+(docs/results.md, "Fixed profiles vs auto": simulated time, so the computer always keeps up)
+the flow error against the true velocity fell with the update rate on every segment, floor
+and height tried (hover, slow and fast cruise; carpet, wood, whiteboard at 2.5 m): a newer
+estimate beats a finer doppler bin. The slower profiles are the fallbacks when the faster
+ones are degraded (late updates when the computer cannot keep up, too few valid updates) or
+do not fit."""
 
 
 class AutoProfileConfig(BaseModel):

@@ -26,7 +26,7 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
     assert vehicle.profile == "15hz" and vehicle.profile_mode == "manual"
     ack = post(live, {"mode": "on"}).json()
     # the vehicle cruises at 0.8 m/s: the real policy leaves 15 Hz for the cruise preference
-    assert ack["ok"] and ack["detail"]["mode"] == "auto" and ack["detail"]["profile"] == "30hz"
+    assert ack["ok"] and ack["detail"]["mode"] == "auto" and ack["detail"]["profile"] == "50hz"
     assert "cruise at 0.80 m/s" in ack["detail"]["reason"]
     assert vehicle.commands[-1].body.kind == "profile_auto"
     # a manual switch while auto is on is refused with the reason
@@ -39,9 +39,8 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
         return body["latest"].get("state") or {}
 
     wait_for(lambda: state().get("profile_mode") == "auto")
-    assert "30hz is preferred for cruise" in str(state()["profile_reason"])
-    # in auto, a mission faster than the current profile's (30hz) v_max is accepted: the
-    # vehicle switches before the fast step
+    assert "50hz is preferred for cruise" in str(state()["profile_reason"])
+    # in auto, a mission up to the fastest candidate's v_max (1.84 m/s) is accepted
     fast = {"name": "fast", "limits": {"max_speed_m_s": 1.8},
             "steps": [{"type": "takeoff", "altitude_m": 1.0},
                       {"type": "velocity", "vx": 1.7, "duration_s": 1.0}, {"type": "land"}]}
@@ -50,7 +49,9 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
     assert up.status_code == 200 and up.json()["ok"], up.text
     assert post(live, {"mode": "off"}).json()["detail"]["mode"] == "manual"
     wait_for(lambda: state().get("profile_mode") == "manual")  # the station's view of it
-    # manual on 30hz: the same mission is refused (v_max 1.62 m/s)
+    # pinned on 30hz: the same mission is refused (v_max 1.62 m/s)
+    assert post(live, {"mode": "pin", "profile": "30hz"}).json()["ok"]
+    wait_for(lambda: state().get("profile") == "30hz")
     up = httpx.post(f"{live.http}/api/vehicles/sim1/mission", headers=OP_HEADERS,
                     json={"mission_id": "fast", "mission": fast})
     assert up.status_code == 422 and "1.62" in up.text
@@ -106,12 +107,12 @@ def test_dashboard_shows_the_auto_switch_and_its_reason(live: LiveStation,
         pg.locator("#profile-auto-on").click()
         expect(pg.locator("#profile-auto-result")).to_have_text("auto on")
         log = pg.locator("#event-log")
-        expect(log).to_contain_text("[profile] auto 15hz -> 30hz: cruise at 0.80 m/s")
-        expect(log).to_contain_text("30hz is preferred for cruise")
+        expect(log).to_contain_text("[profile] auto 15hz -> 50hz: cruise at 0.80 m/s")
+        expect(log).to_contain_text("50hz is preferred for cruise")
         expect(pg.locator("#profile-mode")).to_have_attribute("data-mode", "auto",
                                                               timeout=5000)
         expect(pg.locator("#profile-mode")).to_contain_text("cruise at 0.80 m/s")
-        expect(pg.locator("#st-profile")).to_have_text("30hz", timeout=5000)
+        expect(pg.locator("#st-profile")).to_have_text("50hz", timeout=5000)
         # auto off: manual again
         pg.locator("#profile-auto-off").click()
         expect(pg.locator("#profile-mode")).to_have_attribute("data-mode", "manual",

@@ -67,3 +67,44 @@ def test_another_seed_is_another_flight() -> None:
     a, b = _flight("40hz", seed=3), _flight("40hz", seed=4)
     assert a["state"] == b["state"] == "finished"
     assert a["track"] != b["track"]
+
+
+def _auto_flight() -> dict[str, Any]:
+    """Take off, hover, a cruise at 1.7 m/s (beyond the 30 Hz profile's v_max of 1.62 m/s),
+    hover, land, with ``profile auto`` on from 30 Hz and 30 Hz preferred (so that only the
+    speed rule moves it): the policy switches on the simulated clock, the radars restart on
+    the new profile."""
+    prefer = ["30hz", "40hz"]
+    auto = {"enabled": True, "candidates": prefer, "prefer_hold": prefer,
+            "prefer_cruise": prefer, "prefer_approach": prefer}
+    demo = start_lockstep("30hz", seed=3, front=False, floor_points=FLOOR_POINTS,
+                          max_speed_m_s=1.8, profile_auto=auto)
+    mission = {"name": "auto", "limits": {"max_speed_m_s": 1.8, "max_altitude_m": 2.0},
+               "steps": [{"type": "takeoff", "altitude_m": 1.0},
+                         {"type": "hover", "duration_s": 2.0},
+                         {"type": "velocity", "vy": 1.7, "duration_s": 1.0},
+                         {"type": "hover", "duration_s": 3.0}, {"type": "land"}]}
+    try:
+        state = fly_mission(demo, mission, None, 60.0)
+        events = [(e.source, e.text) for e in demo.agent.events if e.source == "profile"]
+        counters = dict(demo.agent.counters.values)
+        profile, t_end = demo.agent.profile.name, demo.clock.now()
+        periods = demo.world.query()["frame_period_ms"]
+    finally:
+        demo.close()
+    return {"state": state, "events": events, "counters": counters, "profile": profile,
+            "t_end": t_end, "periods": periods}
+
+
+def test_profile_auto_switches_in_lockstep_the_same_way_twice() -> None:
+    a = _auto_flight()
+    assert a == _auto_flight()  # the switches are part of the deterministic flight
+    assert a["state"] == "finished"
+    texts = [t for _, t in a["events"]]
+    auto = [t for t in texts if t.startswith("auto 30hz -> 40hz")]
+    assert auto and "30hz v_max 1.62 m/s does not fit" in auto[0]
+    # the agent's own switch event, the radar restart taking the modelled time
+    assert "switched to 40hz in 134 ms (radar restarted, FIFO flushed)" in texts
+    assert a["counters"]["switches"] == len([t for t in texts if t.startswith("switched")])
+    rate = float(a["profile"].removesuffix("hz"))  # the radar frames at the final profile
+    assert a["periods"]["down"] == pytest.approx(1000 / rate, rel=0.05)

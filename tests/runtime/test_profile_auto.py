@@ -60,8 +60,13 @@ class Recorder:
         self.events.append((level, source, text))
 
 
+PREFER = ["30hz", "40hz", "50hz", "15hz"]
+"""A preference that is not the default's (30 Hz first), so a hold at 40 Hz switches."""
+
+
 def runner(rec: Recorder, enabled: bool = True, start: str = "40hz") -> AutoProfile:
-    cfg = AutoProfileConfig(enabled=enabled, dwell_s=5.0)
+    cfg = AutoProfileConfig(enabled=enabled, dwell_s=5.0, prefer_hold=PREFER,
+                            prefer_cruise=PREFER, prefer_approach=PREFER)
     return AutoProfile(cfg, start, FACTS, rec.switch, rec.event)
 
 

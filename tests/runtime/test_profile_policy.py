@@ -51,7 +51,7 @@ def test_fast_cruise_leaves_a_profile_whose_v_max_does_not_fit():
 
 
 def test_hold_goes_to_the_hold_preference_and_stays():
-    state = PolicyState("50hz")
+    state = PolicyState("15hz")
     c = choose(situation(10.0, "hold"), SHIPPED, state, CFG)
     assert c is not None and c.profile == CFG.prefer_hold[0]
     assert "preferred for hold" in c.reason
@@ -82,16 +82,17 @@ def test_altitude_outside_the_range_limits_does_not_fit():
 
 
 def test_poor_flow_degrades_the_current_profile_for_a_while():
-    state = PolicyState("30hz")
+    first = CFG.prefer_hold[0]
+    state = PolicyState(first)
     bad = situation(10.0, "hold", updates=40, valid_fraction=0.3, late_fraction=0.0)
     c = choose(bad, SHIPPED, state, CFG)
-    assert c is not None and c.profile != "30hz" and "30hz degraded: only 30 %" in c.reason
+    assert c is not None and c.profile != first and f"{first} degraded: only 30 %" in c.reason
     # back to the preferred one only after degraded_s
     ok = dict(updates=40, valid_fraction=1.0, late_fraction=0.0)
     assert choose(situation(10.0 + CFG.dwell_s + 1, "hold", **ok), SHIPPED, state,
                   CFG) is None
     c = choose(situation(10.0 + CFG.degraded_s + 1, "hold", **ok), SHIPPED, state, CFG)
-    assert c is not None and c.profile == "30hz"
+    assert c is not None and c.profile == first
 
 
 def test_late_updates_and_baseline_disagreement_degrade():
@@ -105,7 +106,7 @@ def test_late_updates_and_baseline_disagreement_degrade():
 
 
 def test_a_preference_waits_for_the_speed_to_settle_a_limit_does_not():
-    # braking out of a fast cruise into a hover: 30hz is preferred but the vehicle still
+    # braking out of a fast cruise into a hover: 50hz is preferred but the vehicle still
     # moves at 1.4 m/s (commanded 0): wait
     braking = Situation(t_s=10.0, phase="hold", commanded_speed_m_s=0.0,
                         estimated_speed_m_s=1.4, altitude_m=1.0, step_speed_m_s=0.0)
@@ -113,12 +114,12 @@ def test_a_preference_waits_for_the_speed_to_settle_a_limit_does_not():
     settled = Situation(t_s=10.0, phase="hold", commanded_speed_m_s=0.0,
                         estimated_speed_m_s=0.1, altitude_m=1.0, step_speed_m_s=0.0)
     c = choose(settled, SHIPPED, PolicyState("40hz"), CFG)
-    assert c is not None and c.profile == "30hz"
+    assert c is not None and c.profile == CFG.prefer_hold[0] == "50hz"
     # accelerating into a fast cruise on a profile that does not fit: switch at once
     fast = Situation(t_s=10.0, phase="cruise", commanded_speed_m_s=1.7,
                      estimated_speed_m_s=0.2, altitude_m=1.0, step_speed_m_s=1.7)
     c = choose(fast, SHIPPED, PolicyState("30hz"), CFG)
-    assert c is not None and c.profile == "40hz"
+    assert c is not None and c.profile == "50hz"
 
 
 def test_speed_hysteresis_keeps_the_current_profile_near_its_limit():
