@@ -401,12 +401,11 @@ class Demo:
         if ex is None or ex.state != "landing":
             with contextlib.suppress(UserError):
                 self.agent.missions.land()
-        end = time.monotonic() + timeout_s
-        while not tel.state.landed:
-            if stop.wait(0.2):
-                return "stopped"
-            if time.monotonic() > end:
-                return "timeout"
+        down = tel.wait_for(lambda s: s.landed or stop.is_set(), timeout_s)
+        if stop.is_set():
+            return "stopped"
+        if not down:
+            return "timeout"
         ex = self.agent.missions.executor
         if ex is not None:  # let the mission see the touchdown and end
             ex.wait(5.0)

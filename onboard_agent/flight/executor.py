@@ -96,10 +96,10 @@ class MissionExecutor:
         on_event: Callable[[MissionEvent], None] | None = None,
         ready_timeout_s: float = 30.0,
         on_state: Callable[[str], None] | None = None,
-        tuning: HoldTuning | None = None,
+        tuning: Callable[[], HoldTuning] | None = None,
     ) -> None:
         self.mission = mission
-        self.tuning = tuning or HoldTuning()
+        self._tuning = tuning or HoldTuning
         self.ob = offboard
         self.tel = telemetry
         self.avoid = avoidance
@@ -123,6 +123,11 @@ class MissionExecutor:
         self._hold_m = math.nan  # height above the ground that level flight holds, m
         self._hold_xy: tuple[float, float] | None = None  # local (x, y) a stop holds, m
         self._taking_off = False  # the take-off step runs (the flow rule waits for 0.3 m)
+
+    @property
+    def tuning(self) -> HoldTuning:
+        """The hold's gains now (the stack re-reads PX4's at each link-up, mid-mission too)."""
+        return self._tuning()
 
     @property
     def state(self) -> str:

@@ -140,7 +140,7 @@ class FlightStack:
     ) -> MissionExecutor:
         return MissionExecutor(mission, self.offboard, self.telemetry, self.avoidance,
                                self.failsafes, on_event, on_state=on_state,
-                               tuning=self.tuning)
+                               tuning=lambda: self.tuning)
 
     def close(self) -> None:
         self.offboard.stop_stream()

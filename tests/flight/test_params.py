@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from batmobility.cli import app
 from onboard_agent.flight.clock import WallClock
+from onboard_agent.flight.executor import HoldTuning
 from onboard_agent.flight.link import LinkConfig
 from onboard_agent.flight.mission import Mission
 from onboard_agent.flight.params import (
@@ -22,6 +23,7 @@ from onboard_agent.flight.params import (
     recommended_params,
 )
 from onboard_agent.flight.stack import FlightStack
+from onboard_agent.sim.px4.params import PX4_DEFAULTS
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
 
@@ -93,7 +95,11 @@ def test_the_position_hold_takes_its_gains_from_px4(vel_p: float, expected_tau: 
         stack.start(wait_link_s=5.0)
         assert stack.tuning.position_gain == pytest.approx(0.6)  # float32 on the wire
         assert stack.tuning.brake_tau_s == pytest.approx(expected_tau)
-        assert stack.executor(_hover_mission()).tuning == stack.tuning
+        ex = stack.executor(_hover_mission())
+        assert ex.tuning == stack.tuning
+        # a later link-up (a PX4 reboot) re-reads the gains: a running mission uses them
+        stack.tuning = HoldTuning(0.5, 0.4)
+        assert ex.tuning == HoldTuning(0.5, 0.4)
     finally:
         stack.close()
         v.close()
@@ -103,3 +109,11 @@ def _hover_mission() -> Mission:
     return Mission.model_validate({"name": "h", "steps": [
         {"type": "takeoff", "altitude_m": 1.0}, {"type": "hover", "duration_s": 1},
         {"type": "land"}]})
+
+
+def test_the_hold_assumes_the_defaults_the_simulated_px4_has() -> None:
+    """Two homes of PX4's hold gains: the agent's assumption when PX4 does not answer
+    (HoldTuning) and the simulated PX4's parameter table; they must stay PX4's defaults."""
+    assumed = HoldTuning()
+    assert assumed.position_gain == pytest.approx(PX4_DEFAULTS["MPC_XY_P"][0])
+    assert assumed.brake_tau_s == pytest.approx(1 / PX4_DEFAULTS["MPC_XY_VEL_P_ACC"][0])
