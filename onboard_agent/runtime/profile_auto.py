@@ -141,8 +141,9 @@ class AutoProfile:
         """What the agent knows now: ``telemetry`` a flight.telemetry.VehicleState,
         ``executor`` the running MissionExecutor or None, ``last_down`` the newest
         DownUpdate or None."""
-        err = math.nan
-        if last_down is not None and last_down.valid and last_down.baseline is not None:
+        err = math.nan  # the model against physics: an ego-motion velocity is the physics
+        if (last_down is not None and last_down.valid and last_down.source == "model"
+                and last_down.baseline is not None):
             bx, by = last_down.baseline
             if math.isfinite(bx) and math.isfinite(by):
                 err = math.hypot(last_down.vx - bx, last_down.vy - by)

@@ -18,6 +18,7 @@ from onboard_agent.flight.telemetry import VehicleState
 from onboard_agent.radar.profile import available_profiles, load_profile
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, SourcesConfig
+from onboard_agent.runtime.pipeline import DownUpdate
 from onboard_agent.runtime.profile_auto import AutoProfile, mission_phase, profile_facts
 from onboard_agent.runtime.profile_policy import AutoProfileConfig
 from onboard_agent.sim.radar.source import open_source
@@ -119,6 +120,29 @@ def test_poor_valid_fraction_on_real_counters_degrades():
                     None, None)
     assert got is not None and got != "30hz"
     assert "30hz degraded: only 20 % of its updates valid" in rec.switches[-1][1]
+
+
+def _update(source: str) -> DownUpdate:
+    """A valid update at 1.0 m/s whose heatmap baseline reads 0.2 m/s."""
+    return DownUpdate(frame=1, t=0.0, vx=1.0, vy=0.0, flow_x=1.0, flow_y=0.0, altitude=1.0,
+                      quality=200, valid=True, reason="", heatmap=None, baseline=(0.2, 0.0),
+                      source=source)
+
+
+def test_the_baseline_rule_judges_the_learned_model_not_the_ego_motion():
+    """The physics baseline checks a learned velocity; an ego-motion velocity is the better
+    physics estimate of the two (at 1 m/s the baseline reading 0.2 m/s degraded 50 Hz in the
+    lockstep segment missions for nothing)."""
+    for source, degraded in (("ego-motion", False), ("model", True)):
+        rec = Recorder()
+        auto = runner(rec, start="30hz")  # the preference: no switch unless degraded
+        c0 = {"down_updates": 0, "down_valid": 0, "down_late": 0}
+        auto.tick(100.0, c0, IN_AIR, None, _update(source))
+        c1 = {"down_updates": 50, "down_valid": 50, "down_late": 0}
+        got = auto.tick(101.0, c1, IN_AIR, None, _update(source))
+        assert (got is not None) == degraded, source
+        if degraded:
+            assert "flow disagrees with the physics baseline by 0.80 m/s" in rec.switches[-1][1]
 
 
 def test_the_real_agent_takes_profile_auto_commands(tmp_path: Path) -> None:
