@@ -28,6 +28,7 @@ from typing import Any
 
 import ray
 
+from onboard_agent.errors import UserError
 from onboard_agent.jobs import (
     DEFAULT_MAX_RETRIES,
     SINGLE_THREAD_VARS,
@@ -104,6 +105,8 @@ class RayRunner:
     def run(self, stage: str, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]],
             on_result: OnResult, count: Count | None = None, initial: int = 0,
             cpus: float = 1.0, gpus: float = 0.0) -> StageProgress:
+        if args:
+            _check_fits(stage, cpus, gpus)
         stats = StageProgress(stage, initial + len(args), initial, self.show, count is not None)
         task = _remote_task.options(num_cpus=cpus, num_gpus=gpus, max_retries=0,
                                     retry_exceptions=False, name=f"batmobility:{stage}")
@@ -140,3 +143,15 @@ class RayRunner:
                 ray.cancel(ref, force=True)
             stats.close()
         return stats
+
+
+def _check_fits(stage: str, cpus: float, gpus: float) -> None:
+    """A task that asks for more than any live node has would wait for ever: refuse it."""
+    nodes = [n.get("Resources", {}) for n in ray.nodes() if n.get("Alive")]
+    most_cpus = max((r.get("CPU", 0.0) for r in nodes), default=0.0)
+    most_gpus = max((r.get("GPU", 0.0) for r in nodes), default=0.0)
+    if cpus > most_cpus or gpus > most_gpus:
+        raise UserError(
+            f"{stage}: each job asks for {cpus:g} CPUs and {gpus:g} GPUs, but the largest Ray "
+            f"node has {most_cpus:g} CPUs and {most_gpus:g} GPUs, so no job could start; give "
+            "the local instance more CPUs (--workers) or ask for fewer (--cpus)")

@@ -28,6 +28,7 @@ from scale_helpers import (  # noqa: E402
 )
 
 from batmobility.scale.ray_runner import RayRunner, ray_session  # noqa: E402
+from onboard_agent.errors import UserError  # noqa: E402
 from onboard_agent.jobs import JobFailed, PoolRunner, collect  # noqa: E402
 from onboard_agent.sim.datasets.dataset import read_manifest  # noqa: E402
 
@@ -99,6 +100,14 @@ def test_a_job_failing_every_time_stops_the_stage(session: None) -> None:
                        r"ValueError\('job 1 is broken'\)$"):
         collect(RayRunner(1, max_retries=1, show=False), "t", always_fails, [(1,)],
                 progress=None)
+
+
+def test_a_job_larger_than_any_node_is_refused_not_left_waiting(session: None) -> None:
+    """On the 2-CPU local instance a 3-CPU job could never start (``evaluate flight
+    --realtime --workers 1`` asked 2 CPUs of a 1-CPU instance and waited for ever)."""
+    with pytest.raises(UserError, match=r"^t: each job asks for 3 CPUs and 0 GPUs, but the "
+                       r"largest Ray node has 2 CPUs"):
+        collect(RayRunner(1, show=False), "t", always_fails, [(1,)], progress=None, cpus=3.0)
 
 
 def _cli(args: list[str]) -> list[str]:
