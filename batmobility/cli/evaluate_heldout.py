@@ -24,15 +24,19 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, get_args
 
 import numpy as np
 import typer
 
+from onboard_agent.radar.profile import VelocitySource
+
 FLOORS: dict[str, str] = {"rough": "asphalt", "moderate": "foam", "smooth": "polished_floor"}
 SPEEDS_M_S = (0.15, 0.4)
 DIRECTIONS_DEG = (0.0, 135.0)
-ESTIMATES = ("gated", "fused", "learned", "ego")
+SENT: tuple[VelocitySource, ...] = get_args(VelocitySource)
+"""The velocities the downward pipeline can send (``flow.velocity``)."""
+ESTIMATES = (*SENT, "ego")
 
 
 @dataclass(frozen=True)
@@ -125,7 +129,6 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
     from onboard_agent.sim.radar.scenes import make_down_scene
 
     prof = load_profile(profile_name)
-    velocities = [prof.with_velocity(v) for v in ("gated", "fused", "learned")]
     model = flow_model(prof, None if models is None else models / f"flow_{prof.name}.onnx")
     period = prof.down.frame_period_ms / 1000
     skip = math.ceil(prof.fifo_loops / prof.down.loops_per_frame)
@@ -155,23 +158,24 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
                                  down_impairments=imp)
         a = math.radians(direction)
         vx, vy = speed * math.cos(a), speed * math.sin(a)
-        pipes = [DownwardPipeline(p, model) for p in velocities]
+        pipes = {v: DownwardPipeline(prof.with_velocity(v), model) for v in SENT}
         ego, asm = EgoMotionEstimator(prof.down), CubeAssembler(prof.down)
         errs = out.errors.setdefault((cond, klass), {e: [] for e in ESTIMATES})
-        quality = out.quality.setdefault((cond, klass), {e: [] for e in ESTIMATES[:3]})
+        quality = out.quality.setdefault((cond, klass), {e: [] for e in SENT})
         for k in range(frames + skip):
             t = k * period
             state = TrueState(t, (vx * t, vy * t, -h), (vx, vy, 0.0), 0.0, 0.0, 0.0, 0.0, True)
             frame = asm.frame_bytes(world.step(state)[0], k)
-            ups = [p.process(frame) for p in pipes]
-            alt = ups[0].altitude if math.isfinite(ups[0].altitude) else None
+            ups = {v: p.process(frame) for v, p in pipes.items()}
+            alt = ups["gated"].altitude if math.isfinite(ups["gated"].altitude) else None
             e = ego.estimate_frame(frame, alt)
             if k < skip:
                 continue
-            estimates = [*((u.vx, u.vy) for u in ups), (e.vx, e.vy)]
-            for name, (ex, ey) in zip(ESTIMATES, estimates, strict=True):
+            estimates: dict[str, tuple[float, float]] = {v: (u.vx, u.vy) for v, u in ups.items()}
+            estimates["ego"] = (e.vx, e.vy)
+            for name, (ex, ey) in estimates.items():
                 errs[name].append(math.hypot(ex - vx, ey - vy) / h)
-            for name, u in zip(ESTIMATES, ups, strict=False):
+            for name, u in ups.items():
                 quality[name].append(u.quality)
     return out
 
@@ -179,7 +183,7 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
 def format_report(res: HeldOutResult, conditions: list[str]) -> str:
     """Markdown: median error (rad/s) per condition and estimate, per floor class for the
     three the pipeline can send."""
-    by_class = ("gated", "fused", "learned")
+    by_class = SENT
     lines = ["| condition | " + " | ".join(ESTIMATES) + " | ego declined | "
              + " | ".join(f"{e} {k}" for e in by_class for k in FLOORS) + " |",
              "|---|" + "---:|" * (len(ESTIMATES) + 1 + len(by_class) * len(FLOORS))]

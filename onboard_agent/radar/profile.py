@@ -29,6 +29,8 @@ from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.tomlio import load_model, read_toml
 
 FlowModel = Literal["resnet18", "mini", "micro", "nano"]
+VelocitySource = Literal["gated", "fused", "learned"]
+"""What the downward pipeline sends (``flow.velocity``, docs/profiles.md)."""
 FLOW_MODELS: tuple[str, ...] = ("resnet18", "mini", "micro", "nano")
 # The smallest heatmap side each architecture accepts: the stem and stages halve the input
 # (stride 2 conv, max-pool, then one stride-2 stage each after the first).
@@ -67,7 +69,7 @@ class FlowPreprocessing(BaseModel):
         description="radial velocity span [low, high) of the M rows, m/s; None: the FIFO's "
         "own doppler axis (+-v_max), area-resized",
     )
-    velocity: Literal["gated", "fused", "learned"] = Field(
+    velocity: VelocitySource = Field(
         default="gated",
         description="velocity sent to PX4: 'gated' = the Doppler ego-motion (physics) of each "
         "frame whenever it is valid, the learned model otherwise; 'fused' = both, weighted "
@@ -196,7 +198,7 @@ class Profile(BaseModel):
         """Fast-time samples kept after subsampling by K (samples 0, K, 2K, ...)."""
         return math.ceil(self.down.samples / self.flow.range_subsample)
 
-    def with_velocity(self, velocity: Literal["gated", "fused", "learned"]) -> Profile:
+    def with_velocity(self, velocity: VelocitySource) -> Profile:
         """This profile with ``flow.velocity`` set (what the downward pipeline sends)."""
         return self.model_copy(update={"flow": self.flow.model_copy(update={"velocity": velocity})})
 
