@@ -31,8 +31,7 @@ class CpuLoad:
         if processes < 0:
             raise ValueError(f"processes must be >= 0, got {processes}")
         self.processes = processes
-        self._ctx = mp.get_context("spawn")  # no fork of a process with running threads
-        self._stop = self._ctx.Event()
+        self._stop: Event | None = None  # made on entry, only when there are processes
         self._procs: list[mp.process.BaseProcess] = []
 
     @property
@@ -41,17 +40,21 @@ class CpuLoad:
         return [p.pid for p in self._procs if p.pid is not None]
 
     def __enter__(self) -> CpuLoad:
-        self._stop.clear()
+        if not self.processes:
+            return self
+        ctx = mp.get_context("spawn")  # no fork of a process with running threads
+        self._stop = ctx.Event()
         for i in range(self.processes):
-            p = self._ctx.Process(target=_spin, args=(self._stop,), name=f"cpu-load-{i}",
-                                  daemon=True)
+            p = ctx.Process(target=_spin, args=(self._stop,), name=f"cpu-load-{i}",
+                            daemon=True)
             p.start()
             self._procs.append(p)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        self._stop.set()
+        if self._stop is not None:
+            self._stop.set()
         for p in self._procs:
             p.join(5.0)
             if p.is_alive():

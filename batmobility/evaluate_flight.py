@@ -293,7 +293,8 @@ def evaluate_flight(out: Path, profiles: list[str], missions: int, hold_s: float
         write_report(_evaluation(done, command, lockstep, cpu_load), out)
 
     def real_time(job: tuple[Any, ...]) -> bool:
-        return job[0] == "switch" or not job[5]
+        kind, _arg, _hold, _mission, _models, in_lockstep, _load = job
+        return kind == "switch" or not in_lockstep
 
     stages = [("flight", [i for i, j in enumerate(jobs) if not real_time(j)], LOCKSTEP_CPUS),
               ("flight real-time" if lockstep else "flight",
