@@ -35,7 +35,7 @@ from onboard_agent.background import Background
 from onboard_agent.errors import UserError
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.mission import Mission, MissionLimits, step_seconds
-from onboard_agent.flight.params import recommended_for_rate
+from onboard_agent.flight.params import recommended_for_profile
 from onboard_agent.radar.capture import CaptureReader
 from onboard_agent.radar.chirp import RadarConfig
 from onboard_agent.radar.profile import Profile, load_profile
@@ -43,7 +43,12 @@ from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import AgentConfig, GroundStationConfig, SourcesConfig
 from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.runtime.station_telemetry import euler_quaternion
-from onboard_agent.sim.px4.hil_truth import SIH_DRAG_PER_S, SIH_TRUTH_CONNECTION, HilTruth
+from onboard_agent.sim.px4.hil_truth import (
+    SIH_DRAG_PER_S,
+    SIH_HOME_DECLINATION_DEG,
+    SIH_TRUTH_CONNECTION,
+    HilTruth,
+)
 from onboard_agent.sim.px4.ideal import Wall
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
 from onboard_agent.sim.px4.wire import MemoryWire
@@ -209,13 +214,12 @@ class ClosedLoopWorld:
 
 def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None) -> SimVehicle:
     """The demo's simulated PX4 for ``prof`` (on a free UDP port, or on ``wire``)."""
-    # the parameters `batmobility px4 params --apply` writes to a real PX4 (and that the
-    # SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2 settings
-    px4_params = {prm.name: prm.value for prm in recommended_for_rate(prof.update_rate_hz)}
-    # at PX4's default SITL home (47.398 N, 8.546 E, declination about 3.3 deg east), which
-    # EKF2 without GPS does not know (EKF2_MAG_DECL 0): SITL's heading ran 3-4 deg off;
-    # SIH's linear drag (SIH_KDV / SIH_MASS, 1/s)
-    return SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=3.3,
+    # the parameters `batmobility px4 params --apply --mag-decl-deg 3.4` writes to a real PX4
+    # (and that the SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2
+    # settings, at PX4's default SITL home with its declination; SIH's linear drag (1/s)
+    decl = SIH_HOME_DECLINATION_DEG
+    px4_params = {prm.name: prm.value for prm in recommended_for_profile(prof, mag_decl_deg=decl)}
+    return SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=decl,
                                        drag_per_s=SIH_DRAG_PER_S),
                       clock, params=px4_params, wire=wire)
 

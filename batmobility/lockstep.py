@@ -51,7 +51,6 @@ from batmobility.demo import (
     world_state,
 )
 from onboard_agent.background import Background
-from onboard_agent.flight.avoidance import ObstacleReading
 from onboard_agent.flight.clock import LockstepClock
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.radar.cube import CubeAssembler, RadarFrame
@@ -201,36 +200,18 @@ class LockstepDemo:
 
     def _down(self, frame: RadarFrame) -> None:
         """The agent's downward step (``Agent._run_down``) without its wall-clock
-        bookkeeping: pipeline, flow to PX4, counters, newest update."""
-        agent, c = self.agent, self.agent.counters
-        pipe = agent.down_pipe
-        c.inc("down_frames")
-        up = pipe.process(frame)
-        agent.stack.flow.send(int(self.clock.now() * 1e6), up.vx, up.vy, up.altitude,
-                              up.quality, round(1e6 / pipe.profile.update_rate_hz))
-        c.inc("flow_sent")
-        c.inc("down_updates")
-        if up.health:
-            c.inc("down_unhealthy")
-        if up.valid:
-            c.inc("down_valid")
-        agent.last_down = up
-        agent.last_down_t = self.clock.now()
+        bookkeeping (latency, late updates, events)."""
+        agent = self.agent
+        agent.counters.inc("down_frames")
+        agent.deliver_down(agent.down_pipe.process(frame), int(self.clock.now() * 1e6),
+                           self.clock.now())
 
     def _front(self, frame: RadarFrame) -> None:
-        """The agent's forward step (``Agent._run_front``): obstacle probabilities to the
-        avoidance."""
+        """The agent's forward step (``Agent._run_front``)."""
         agent = self.agent
-        pipe = agent.front_pipe
-        assert pipe is not None
+        assert agent.front_pipe is not None
         agent.counters.inc("front_frames")
-        up = pipe.process(frame)
-        if up.health:
-            agent.counters.inc("front_unhealthy")
-        agent.stack.avoidance.update(ObstacleReading(self.clock.now(), *up.probabilities,
-                                                     up.returns))
-        agent.counters.inc("front_updates")
-        agent.last_front_t = self.clock.now()
+        agent.deliver_front(agent.front_pipe.process(frame), self.clock.now())
 
 
 def start_lockstep(profile: str = "40hz", floor: str = "carpet", seed: int = 0,

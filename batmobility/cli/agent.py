@@ -28,6 +28,7 @@ def agent_command(
     failsafes, ground station URL; the station token from the environment variable named by
     groundstation.token_env). Prints a status line every 5 s; Ctrl-C stops cleanly.
     """
+    from onboard_agent.flight.params import setup_problems
     from onboard_agent.runtime.agent import Agent
     from onboard_agent.runtime.config import load_agent_config
     from onboard_agent.sim.radar.source import open_source
@@ -35,6 +36,9 @@ def agent_command(
     cfg = load_agent_config(config)
     logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(name)s %(message)s")
     agent = Agent(cfg, open_url=open_source).start(wait_px4)
+    if agent.stack.link.up:
+        for problem in setup_problems(agent.stack.params, agent.profile):
+            typer.echo(f"check: {problem}")
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -21,6 +21,7 @@ from batmobility.cli.scale_options import (
 )
 from onboard_agent.errors import UserError
 from onboard_agent.flight.arming import arming_hints, readiness_hints
+from onboard_agent.flight.params import setup_problems
 
 
 def demo_command(
@@ -74,6 +75,9 @@ def demo_command(
     try:
         typer.echo(f"dashboard: {demo.url}")
         typer.echo("tokens: " + ", ".join(f"{k}={v}" for k, v in demo.tokens.items()))
+        if px4 is not None:
+            for problem in setup_problems(agent.stack.params, agent.profile):
+                typer.echo(f"check: {problem}")
         if not headless:
             webbrowser.open(demo.url)
         if mission is not None and not idle:

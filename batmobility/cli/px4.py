@@ -10,7 +10,7 @@ import typer
 
 from onboard_agent.errors import UserError
 from onboard_agent.flight.link import LinkConfig, MavLink
-from onboard_agent.flight.params import ParamClient, recommended_for_rate
+from onboard_agent.flight.params import LATENCY_MS, ParamClient, recommended_for_profile
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.tomlio import load_model
 
@@ -21,15 +21,22 @@ px4_app = typer.Typer(help="PX4 setup for radar flow + range (no GPS).", no_args
 def params(
     apply: Annotated[str, typer.Option(help="pymavlink connection to write them to, e.g. "
                                             "udpin:0.0.0.0:14540 or /dev/ttyTHS1")] = "",
-    profile: Annotated[str, typer.Option(help="profile (sets the latency default)")] = "40hz",
-    latency_ms: Annotated[float, typer.Option(help="radar + link latency; default one "
-                                                   "frame period")] = -1.0,
+    profile: Annotated[str, typer.Option(help="profile flown (its frame sets the range "
+                                              "delay)")] = "40hz",
+    latency_ms: Annotated[float, typer.Option(help="a frame's last chirp -> its flow at PX4 "
+                                                   "(agent processing + link), ms; the demo "
+                                                   "prints the processing as 'latency'")
+                          ] = LATENCY_MS,
+    mag_decl_deg: Annotated[float | None, typer.Option(
+        help="the site's magnetic declination, deg east (EKF2_MAG_DECL): without GPS EKF2 "
+             "cannot look it up and its heading is off by it; PX4 SITL's default home: 3.4"
+    )] = None,
     baud: Annotated[int, typer.Option(help="serial baud rate")] = 921600,
 ) -> None:
     """Print the parameters (name, value, why); with --apply, write and verify each, then save
     them to PX4's storage (MAV_CMD_PREFLIGHT_STORAGE) so a reboot keeps them."""
     p = load_profile(profile)
-    plist = recommended_for_rate(p.update_rate_hz, latency_ms)
+    plist = recommended_for_profile(p, latency_ms, mag_decl_deg)
     if not apply:
         for prm in plist:
             reboot = "  (reboot)" if prm.reboot else ""

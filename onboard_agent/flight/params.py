@@ -15,14 +15,20 @@ import math
 import struct
 import threading
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from onboard_agent.errors import UserError
 from onboard_agent.flight import px4
 from onboard_agent.flight.link import MavLink
 
+if TYPE_CHECKING:
+    from onboard_agent.radar.profile import Profile
+
 PARAM_INT32 = 6  # MAV_PARAM_TYPE_INT32
 PARAM_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
+LATENCY_MS = 5.0
+"""Default latency from a frame's last chirp to its flow and range at PX4, ms: the agent's
+processing (p50 4-6 ms in the demo and SITL flights, docs/results.md) plus the link."""
 
 
 def encode_param(value: float, ptype: int) -> float:
@@ -59,12 +65,23 @@ class Param:
 
 
 def recommended_params(
-    min_distance_m: float, max_distance_m: float, max_flow_rad_s: float, latency_ms: float
+    min_distance_m: float, max_distance_m: float, max_flow_rad_s: float, flow_delay_ms: float,
+    range_delay_ms: float, mag_decl_deg: float | None = None,
 ) -> list[Param]:
-    """PX4 settings for flow + range from this radar and no GPS (values from its limits)."""
-    if not (math.isfinite(latency_ms) and 0 <= latency_ms <= 300):
-        raise UserError(f"latency_ms {latency_ms!r}: must be within [0, 300] (EKF2_OF_DELAY)")
+    """PX4 settings for flow + range from this radar and no GPS (values from its limits).
+    ``mag_decl_deg``: the site's magnetic declination (deg east); None leaves PX4's."""
+    for name, ms in (("flow", flow_delay_ms), ("range", range_delay_ms)):
+        if not (math.isfinite(ms) and 0 <= ms <= 300):
+            raise UserError(f"{name} delay {ms!r} ms: must be within [0, 300] "
+                            "(EKF2_OF_DELAY / EKF2_RNG_DELAY)")
+    if mag_decl_deg is not None and not (math.isfinite(mag_decl_deg)
+                                         and -180 <= mag_decl_deg <= 180):
+        raise UserError(f"magnetic declination {mag_decl_deg!r} deg: must be within "
+                        "[-180, 180] (EKF2_MAG_DECL)")
     i, f = PARAM_INT32, PARAM_REAL32
+    decl = ([] if mag_decl_deg is None else [
+        Param("EKF2_MAG_DECL", round(mag_decl_deg, 2), f, "site magnetic declination, deg east "
+              "(without GPS EKF2 cannot look it up; its heading is off by it otherwise)")])
     return [
         Param("EKF2_OF_CTRL", 1, i, "fuse optical flow (default 0 before v1.16)"),
         Param("EKF2_OF_QMIN", 1, i, "quality 0 = invalid, anything else may be fused"),
@@ -74,8 +91,11 @@ def recommended_params(
               "m/s per m of height)"),
         Param("EKF2_OF_N_MAX", 0.5, f, "flow noise at quality EKF2_OF_QMIN, rad/s (the agent "
               "sends the quality of its predicted noise between N_MIN and N_MAX)"),
-        Param("EKF2_OF_DELAY", round(latency_ms), f, "radar pipeline + link latency, ms", True),
-        Param("EKF2_RNG_DELAY", round(latency_ms), f, "same latency for the range", True),
+        Param("EKF2_OF_DELAY", round(flow_delay_ms), f, "last chirp -> flow at PX4, ms (the "
+              "message's integration time covers the chirps themselves)", True),
+        Param("EKF2_RNG_DELAY", round(range_delay_ms), f, "middle of the newest frame -> range "
+              "at PX4, ms", True),
+        *decl,
         Param("EKF2_GPS_CTRL", 0, i, "no GNSS fusion"),
         Param("SYS_HAS_GPS", 0, i, "no GPS on this vehicle", True),
         Param("COM_ARM_WO_GPS", 1, i, "allow arming without GPS"),
@@ -97,16 +117,52 @@ def recommended_params(
     ]
 
 
-def recommended_for_rate(update_rate_hz: float, latency_ms: float = -1.0) -> list[Param]:
-    """:func:`recommended_params` for the radar's limits (:class:`FlowLimits`) at a profile's
-    frame rate; the latency defaults to one frame period (what ``batmobility px4 params``
-    writes, and what the built-in simulated PX4 is given)."""
+def recommended_for_profile(profile: Profile, latency_ms: float = LATENCY_MS,
+                            mag_decl_deg: float | None = None) -> list[Param]:
+    """:func:`recommended_params` for the radar's limits (:class:`FlowLimits`) and a profile.
+
+    EKF2 places a flow sample at its arrival - EKF2_OF_DELAY - integration time / 2. The agent
+    declares as integration time the span of the chirps its velocity came from (one frame,
+    or the FIFO; ``DownUpdate.window_s``), so EKF2_OF_DELAY is the ``latency_ms`` from the
+    last chirp alone, the same for every profile and velocity source. A range is placed at
+    arrival - EKF2_RNG_DELAY and comes from the newest frame: the latency plus half that
+    frame's chirps. What `batmobility px4 params` writes, and what the built-in simulated PX4
+    is given."""
     from onboard_agent.flight.flow import FlowLimits
 
     lim = FlowLimits()
-    latency = latency_ms if latency_ms >= 0 else 1000.0 / update_rate_hz
     return recommended_params(lim.min_distance_m, lim.max_distance_m, lim.max_flow_rad_s,
-                              latency)
+                              latency_ms, latency_ms + profile.down.active_time_ms / 2,
+                              mag_decl_deg)
+
+
+SETUP_CHECKED = ("EKF2_OF_DELAY", "EKF2_RNG_DELAY", "EKF2_MAG_DECL")
+"""What :func:`setup_problems` reads from PX4: the values a vehicle set up before these
+recommendations (or by hand) most often has wrong, and which no arming check catches."""
+DELAY_TOLERANCE_MS = 5.0
+
+
+def setup_problems(client: ParamClient, profile: Profile) -> list[str]:
+    """What on this PX4 differs from :func:`recommended_for_profile` for ``profile`` in the
+    flow timing and heading (each with its fix); parameters PX4 does not answer are named."""
+    want = {p.name: p.value for p in recommended_for_profile(profile)}
+    out: list[str] = []
+    for name in SETUP_CHECKED:
+        try:
+            got = client.read(name, timeout_s=1.0, retries=2)
+        except UserError:
+            out.append(f"PX4 did not answer {name}: check it by hand (docs/px4.md)")
+            continue
+        if name == "EKF2_MAG_DECL":
+            if got == 0.0:
+                out.append("EKF2_MAG_DECL is 0: without GPS EKF2 cannot look the declination "
+                           "up, so its heading and position turn by the site's declination; "
+                           "`batmobility px4 params --apply CONNECTION --mag-decl-deg D`")
+        elif abs(got - want[name]) > DELAY_TOLERANCE_MS:
+            out.append(f"{name} is {got:g} ms, the agent's timing needs {want[name]:g} ms: EKF2 "
+                       f"fuses every sample {got - want[name]:+g} ms off its time; `batmobility "
+                       f"px4 params --apply CONNECTION --profile {profile.name}`, then reboot")
+    return out
 
 
 class ParamClient:

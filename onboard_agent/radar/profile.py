@@ -35,10 +35,10 @@ FLOW_MODELS: tuple[str, ...] = ("resnet18", "mini", "micro", "nano")
 # The smallest heatmap side each architecture accepts: the stem and stages halve the input
 # (stride 2 conv, max-pool, then one stride-2 stage each after the first).
 MIN_HEATMAP_SIDE: dict[str, int] = {"nano": 4, "micro": 8, "mini": 16, "resnet18": 16}
-MAX_FLOW_DELAY_MS = 300.0
-"""The most flow delay PX4's EKF2 compensates (EKF2_OF_DELAY's range, which
-``flight/params.py`` checks for the latency it sets), ms: the middle of the doppler window lags
-an update by T_int / 2 plus up to one frame, so this bounds T_int."""
+MAX_FLOW_DELAY_MS = 200.0
+"""The most flow delay PX4's EKF2 compensates at its default delayed horizon (EKF2_DELAY_MAX),
+ms: EKF2 places a learned sample at arrival - EKF2_OF_DELAY - T_int / 2 (docs/px4.md), which
+must lie inside the horizon; with up to one frame of latency this bounds T_int."""
 ROLES: tuple[str, ...] = ("down", "front")
 
 
@@ -289,8 +289,8 @@ class Profile(BaseModel):
                 f"flow.integration_time_ms: {t_int:g} ms puts the middle of the doppler window "
                 f"{delay:.0f} ms (T_int / 2 + one {self.frame_period_ms:.3g} ms frame) behind the "
                 f"update, more than the {MAX_FLOW_DELAY_MS:g} ms of flow delay PX4's EKF2 can "
-                f"compensate (EKF2_OF_DELAY); at {self.update_rate_hz:g} Hz T_int may be at most "
-                f"{most:.0f} ms"
+                f"compensate (EKF2_DELAY_MAX's default); at {self.update_rate_hz:g} Hz T_int may "
+                f"be at most {most:.0f} ms"
             )
         rows, cols = self.flow.heatmap_rows, self.flow.heatmap_cols
         if rows > self.fifo_loops:

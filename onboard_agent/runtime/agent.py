@@ -68,6 +68,7 @@ from onboard_agent.runtime.pipeline import (
     DownUpdate,
     DownwardPipeline,
     ForwardPipeline,
+    FrontUpdate,
     check_stream,
     single_threaded_blas,
 )
@@ -269,9 +270,7 @@ class Agent:
         assert src is not None
         pipe = self.down_pipe
         period = 1.0 / pipe.profile.update_rate_hz
-        integration_us = round(period * 1e6)
         asm = CubeAssembler(src.radar)
-        flow = self.stack.flow
         c = self.counters
         for raw in self._frames(src, "down"):
             t_got = time.perf_counter()
@@ -285,16 +284,10 @@ class Agent:
             self.recorder.offer("down", raw.data, frame.has_gaps)
             t_ready = time.perf_counter()
             up = pipe.process(frame, t_frame)
-            flow.send(int(time.time() * 1e6), up.vx, up.vy, up.altitude, up.quality,
-                      integration_us)
+            self.deliver_down(up, int(time.time() * 1e6), time.monotonic())
             if up.health:
-                c.inc("down_unhealthy")
                 self._report_health("down", up.health, up.reason)
             t_sent = time.perf_counter()
-            c.inc("flow_sent")
-            c.inc("down_updates")
-            if up.valid:
-                c.inc("down_valid")
             latency = t_sent - t_frame
             st = up.stages
             row = self.stage_times.add(t_frame, (t_got, t_ready, st.get("dsp"),
@@ -303,8 +296,6 @@ class Agent:
                 c.inc("down_late")
                 self._report_late(latency, period, row)
             self.latencies_ms.append(latency * 1e3)
-            self.last_down = up
-            self.last_down_t = time.monotonic()
             if self._switch_started is not None and up.heatmap is not None:
                 ms = (time.monotonic() - self._switch_started) * 1e3
                 self.switch_times_ms.append(ms)
@@ -315,6 +306,32 @@ class Agent:
             gs = self.gs
             if gs is not None and gs.connected:
                 self.streams.down(gs, up, pipe.axes, t_sent)
+
+    def deliver_down(self, up: DownUpdate, t_us: int, now: float) -> None:
+        """One downward update's step after the pipeline, the same in real time and in
+        lockstep: flow + range to PX4 (integration time = the span of its chirps), counters,
+        the newest update (``now``: ``last_down_t``, s)."""
+        self.stack.flow.send(t_us, up.vx, up.vy, up.altitude, up.quality,
+                             round(up.window_s * 1e6))
+        c = self.counters
+        c.inc("flow_sent")
+        c.inc("down_updates")
+        if up.health:
+            c.inc("down_unhealthy")
+        if up.valid:
+            c.inc("down_valid")
+        self.last_down = up
+        self.last_down_t = now
+
+    def deliver_front(self, up: FrontUpdate, now: float) -> None:
+        """One forward update's step after the pipeline: obstacle probabilities to the
+        avoidance, counters (``now``: ``last_front_t``, s)."""
+        if up.health:
+            self.counters.inc("front_unhealthy")
+        self.stack.avoidance.update(ObstacleReading(self.stack.clock.now(), *up.probabilities,
+                                                    up.returns))
+        self.counters.inc("front_updates")
+        self.last_front_t = now
 
     def _frames(self, src: RadarSource, role: str) -> Iterator[RawFrame]:
         """The source's frames; a silence is an error event and ``<role>_silent``, not the end
@@ -354,15 +371,11 @@ class Agent:
             self.counters.inc("front_frames")
             self.recorder.offer("front", raw.data, frame.has_gaps)
             up = pipe.process(frame, t_frame)
+            self.deliver_front(up, time.monotonic())
             if up.health:
-                self.counters.inc("front_unhealthy")
                 self._report_health("front", up.health, up.reason)
-            self.stack.avoidance.update(ObstacleReading(self.stack.clock.now(), *up.probabilities,
-                                                        up.returns))
-            self.counters.inc("front_updates")
             if time.perf_counter() - t_frame > period:
                 self.counters.inc("front_late")
-            self.last_front_t = time.monotonic()
             gs = self.gs
             if gs is not None and gs.connected:
                 self.streams.front(gs, up, pipe.dsp)

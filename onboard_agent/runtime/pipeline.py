@@ -83,6 +83,12 @@ class DownUpdate:
     stages: dict[str, float] = field(default_factory=dict)  # perf_counter seconds
     health: str = ""  # input-health failure (onboard_agent.radar.health), "" when healthy
     source: str = ""  # which estimate vx, vy are: "ego-motion", "model" or "fused" ("" if none)
+    window_s: float = 0.0  # span of the chirps vx, vy average, ending at ``t`` (s); see below
+
+    # ``window_s`` is what the agent declares to PX4 as OPTICAL_FLOW_RAD.integration_time_us:
+    # EKF2 places a sample at arrival - EKF2_OF_DELAY - integration / 2, so with the delay set
+    # to the latency from the last chirp to PX4 (flight/params.py) it lands on the middle of
+    # the chirps the velocity came from: one frame for the ego-motion, the FIFO for the model.
 
 
 @dataclass(frozen=True)
@@ -145,11 +151,10 @@ def adopt_stream(profile: Profile, role: str, stream: RadarConfig) -> Profile:
     return profile.model_copy(update={role: radar})
 
 
-def _invalid_down(frame: RadarFrame, reason: str, altitude: float,
-                  stages: dict[str, float], v: tuple[float, float] = (NAN, NAN),
-                  health: str = "") -> DownUpdate:
-    return DownUpdate(frame.index, frame.t_end_s, v[0], v[1], NAN, NAN, altitude, 0, False,
-                      reason, None, None, stages, health)
+def _invalid_down(frame: RadarFrame, reason: str, altitude: float, window_s: float,
+                  stages: dict[str, float], health: str = "") -> DownUpdate:
+    return DownUpdate(frame.index, frame.t_end_s, NAN, NAN, NAN, NAN, altitude, 0, False,
+                      reason, None, None, stages, health, window_s=window_s)
 
 
 class DownwardPipeline:
@@ -171,6 +176,8 @@ class DownwardPipeline:
         self.ego = (EgoMotionEstimator(profile.down) if profile.flow.velocity != "learned"
                     else None)
         self.fused = profile.flow.velocity == "fused"
+        self.frame_window_s = profile.down.active_time_ms * 1e-3
+        self.fifo_window_s = profile.realised_integration_ms * 1e-3
 
     def reset(self) -> None:
         """Flush the FIFO: the next update uses only frames that arrive after this call."""
@@ -184,30 +191,36 @@ class DownwardPipeline:
         health = self.health.check(frame)
         if not health.ok:
             stages["dsp"] = time.perf_counter()
-            return _invalid_down(frame, health.reason, NAN, stages, health=health.kind)
+            return _invalid_down(frame, health.reason, NAN, self.frame_window_s, stages,
+                                 health=health.kind)
         hm = self.dsp.update_frame(frame)
         stages["dsp"] = time.perf_counter()
         alt = hm.altitude
         altitude = alt.altitude_m if alt.valid else math.nan
         if not hm.valid or hm.heatmap is None:
-            return _invalid_down(frame, hm.reason, altitude, stages)
+            return _invalid_down(frame, hm.reason, altitude, self.frame_window_s, stages)
         heatmap = hm.heatmap  # a fresh array per update (FlowProcessor allocates it)
         ego = self.ego.estimate_frame(frame, altitude if alt.valid else None) if self.ego else None
         base = None
         if ego is not None and ego.valid and not self.fused:  # the physics is sure: no model run
             vx, vy, source, sigma = ego.vx, ego.vy, "ego-motion", ego.sigma_m_s
+            window = self.frame_window_s
         else:
             v = self.model.predict(heatmap)
             vx, vy, source, sigma = float(v[0]), float(v[1]), "model", NAN
+            window = self.fifo_window_s
             if ego is not None and ego.valid:  # fused: weigh both by their predicted noise
                 base = baseline_velocity(heatmap, self.axes)
-                (vx, vy), noise = fuse(
-                    (ego.vx, ego.vy), self.quality.ego_noise_scale * ego.sigma_m_s, (vx, vy),
-                    learned_noise((vx, vy), base, self.quality))
+                ego_noise = self.quality.ego_noise_scale * ego.sigma_m_s
+                (vx, vy), noise = fuse((ego.vx, ego.vy), ego_noise, (vx, vy),
+                                       learned_noise((vx, vy), base, self.quality))
                 source, sigma = "fused", noise / self.quality.ego_noise_scale
+                w_ego = (noise / ego_noise) ** 2  # the ego-motion's share of the average
+                window = w_ego * self.frame_window_s + (1.0 - w_ego) * self.fifo_window_s
         stages["inference"] = time.perf_counter()
         if not (math.isfinite(vx) and math.isfinite(vy)):
-            return _invalid_down(frame, "flow model output is not finite", altitude, stages)
+            return _invalid_down(frame, "flow model output is not finite", altitude,
+                                 self.fifo_window_s, stages)
         if base is None:  # the fused branch has it already
             base = baseline_velocity(heatmap, self.axes)
         if not alt.valid:
@@ -221,7 +234,7 @@ class DownwardPipeline:
         stages["quality"] = time.perf_counter()
         bvel = (float(base.velocity[0]), float(base.velocity[1]))
         return DownUpdate(frame.index, frame.t_end_s, vx, vy, fx, fy, altitude, q, q > 0,
-                          reason, heatmap, bvel, stages, source=source)
+                          reason, heatmap, bvel, stages, source=source, window_s=window)
 
 
 class ForwardPipeline:

@@ -20,9 +20,12 @@ from onboard_agent.flight.params import (
     PARAM_REAL32,
     decode_param,
     encode_param,
+    recommended_for_profile,
     recommended_params,
+    setup_problems,
 )
 from onboard_agent.flight.stack import FlightStack
+from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.px4.params import PX4_DEFAULTS
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
@@ -42,9 +45,10 @@ def test_int_round_trip(v: int) -> None:
 
 
 def test_recommended_values_follow_the_radar_limits() -> None:
-    p = {x.name: x for x in recommended_params(0.15, 8.0, 6.0, 25.0)}
+    p = {x.name: x for x in recommended_params(0.15, 8.0, 6.0, 5.0, 17.2)}
     assert p["SENS_FLOW_MINHGT"].value == 0.15 and p["SENS_FLOW_MAXHGT"].value == 8.0
-    assert p["SENS_FLOW_MAXR"].value == 6.0 and p["EKF2_OF_DELAY"].value == 25
+    assert p["SENS_FLOW_MAXR"].value == 6.0 and p["EKF2_OF_DELAY"].value == 5
+    assert p["EKF2_RNG_DELAY"].value == 17 and "EKF2_MAG_DECL" not in p
     assert p["EKF2_GPS_CTRL"].value == 0 and p["COM_OBL_RC_ACT"].value == 4
     assert p["SYS_HAS_GPS"].reboot and not p["EKF2_OF_CTRL"].reboot
 
@@ -62,7 +66,8 @@ def test_cli_prints_and_applies_params_to_the_simulated_px4() -> None:
         assert v.param("EKF2_GPS_CTRL") == 0 and v.param("COM_OBL_RC_ACT") == 4
         assert v.param("SENS_FLOW_MAXR") == 8.0
         assert v.param("SENS_FLOW_MINHGT") == pytest.approx(0.1)  # float32 on the wire
-        assert v.param("EKF2_OF_DELAY") == 25  # one 40 Hz frame
+        assert v.param("EKF2_OF_DELAY") == 5  # the latency after the last chirp
+        assert v.param("EKF2_RNG_DELAY") == 17  # + half a 40 Hz frame's 24.4 ms of chirps
         # saved to PX4's storage, so a reboot right after keeps them (a SITL check once
         # flew on defaults: PX4 was shut down before its autosave ran)
         assert "saved" in res.output
@@ -117,3 +122,28 @@ def test_the_hold_assumes_the_defaults_the_simulated_px4_has() -> None:
     assumed = HoldTuning()
     assert assumed.position_gain == pytest.approx(PX4_DEFAULTS["MPC_XY_P"][0])
     assert assumed.brake_tau_s == pytest.approx(1 / PX4_DEFAULTS["MPC_XY_VEL_P_ACC"][0])
+
+
+def test_setup_problems_name_a_px4_set_up_for_the_old_timing_and_clear_after_apply() -> None:
+    """PX4's defaults (EKF2_OF_DELAY 20, EKF2_RNG_DELAY 5, EKF2_MAG_DECL 0) and the one-frame
+    delay `px4 params` wrote before 2026-12-24 are all reported; the recommendations are not."""
+    prof = load_profile("40hz")
+    v = SimVehicle(SimVehicleConfig(listen_port=0), WallClock(),
+                   params={"EKF2_OF_DELAY": 25.0}).start()
+    stack = FlightStack(LinkConfig(connection=f"udpout:127.0.0.1:{v.port}"), 40.0)
+    try:
+        stack.start(wait_link_s=5.0)
+        found = setup_problems(stack.params, prof)
+        assert len(found) == 3
+        assert found[0].startswith("EKF2_OF_DELAY is 25 ms, the agent's timing needs 5 ms")
+        assert found[1].startswith("EKF2_RNG_DELAY is 5 ms, the agent's timing needs 17 ms")
+        assert "EKF2_MAG_DECL is 0" in found[2] and "--mag-decl-deg" in found[2]
+        for prm in recommended_for_profile(prof, mag_decl_deg=3.4):
+            stack.params.set(prm)
+        assert setup_problems(stack.params, prof) == []
+        # a 15 Hz flight on the 40 Hz setup: only the range delay differs (38 against 17 ms)
+        slow = setup_problems(stack.params, load_profile("15hz"))
+        assert len(slow) == 1 and slow[0].startswith("EKF2_RNG_DELAY is 17 ms")
+    finally:
+        stack.close()
+        v.close()

@@ -21,8 +21,8 @@ from onboard_agent.dsp.flow_quality import (
     px4_quality,
 )
 from onboard_agent.dsp.resize import area_weights
-from onboard_agent.flight.params import recommended_for_rate
-from onboard_agent.radar.profile import available_profiles, load_profile
+from onboard_agent.flight.params import recommended_for_profile
+from onboard_agent.radar.profile import available_profiles, load_profile, shipped_profile
 
 
 def test_axes_follow_the_fftshift_and_angle_grid_conventions() -> None:
@@ -109,7 +109,7 @@ def _est(v: tuple[float, float], contrast: float) -> BaselineEstimate:
 
 def _ekf2_flow_noise(quality: int) -> float:
     """EKF2's flow noise for a quality (PX4 ``calcOptFlowMeasVar``, the recommended params)."""
-    p = {x.name: x.value for x in recommended_for_rate(40.0)}
+    p = {x.name: x.value for x in recommended_for_profile(shipped_profile("40hz"))}
     n_min, n_max, qmin = max(p["EKF2_OF_N_MIN"], 0.05), p["EKF2_OF_N_MAX"], p["EKF2_OF_QMIN"]
     w = min(max((quality - qmin) / (255 - qmin), 0.0), 1.0)
     return n_min * w + n_max * (1 - w)
@@ -124,7 +124,7 @@ def test_quality_tells_ekf2_the_predicted_noise(noise: float, alt: float) -> Non
 
 
 def test_quality_parameters_are_the_ones_px4_is_given() -> None:
-    p = {x.name: x.value for x in recommended_for_rate(40.0)}
+    p = {x.name: x.value for x in recommended_for_profile(shipped_profile("40hz"))}
     cfg = QualityConfig()
     assert (cfg.px4_noise_min_rad_s, cfg.px4_noise_max_rad_s, cfg.px4_quality_min) == (
         p["EKF2_OF_N_MIN"], p["EKF2_OF_N_MAX"], p["EKF2_OF_QMIN"])

@@ -146,7 +146,7 @@ def test_every_limit_trips_with_a_message(
     [
         ("flow", {"integration_time_ms": 10.0}, "shorter than one 25 ms frame"),
         # the tuner once took T_int = 1000 ms as valid
-        ("flow", {"integration_time_ms": 1000.0}, "at 40 Hz T_int may be at most 550 ms"),
+        ("flow", {"integration_time_ms": 1000.0}, "at 40 Hz T_int may be at most 350 ms"),
         ("flow", {"heatmap_rows": 200, "heatmap_cols": 200}, "exceeds the 111 doppler bins"),
         ("flow", {"heatmap_rows": 6, "heatmap_cols": 6}, "input model 'micro' needs"),
         ("flow", {"theta_res_deg": 7.0}, "not a whole number"),

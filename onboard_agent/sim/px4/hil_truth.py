@@ -56,6 +56,9 @@ CM_S = 0.01  # the velocity fields' unit, m/s
 OBSERVER_RAD_S = 0.7  # the vertical position observer's natural frequency (critically damped)
 AIDED_RAD_S = 0.5  # the horizontal aided observer's triple pole, rad/s
 G = 9.80665
+SIH_HOME_DECLINATION_DEG = 3.4
+"""Magnetic declination at SIH's default home (SIH_LOC_LAT0/LON0 47.397742 N, 8.545594 E) in
+PX4's own world magnetic model table (lib/world_magnetic_model, bilinear: 3.41 deg east)."""
 SIH_DRAG_PER_S = 1.0  # SIH's linear drag over its mass: SIH_KDV 1.0 N/(m/s) / SIH_MASS 1.0 kg
 TRUTH_RATE_HZ = 250.0  # HIL_STATE_QUATERNION rate asked of PX4 (SIH steps at 250 Hz)
 MSG_HIL_STATE_QUATERNION = 115
