@@ -159,9 +159,11 @@ def setup_problems(client: ParamClient, profile: Profile) -> list[str]:
                            "up, so its heading and position turn by the site's declination; "
                            "`batmobility px4 params --apply CONNECTION --mag-decl-deg D`")
         elif abs(got - want[name]) > DELAY_TOLERANCE_MS:
+            side = "before" if got > want[name] else "after"
             out.append(f"{name} is {got:g} ms, the agent's timing needs {want[name]:g} ms: EKF2 "
-                       f"fuses every sample {got - want[name]:+g} ms off its time; `batmobility "
-                       f"px4 params --apply CONNECTION --profile {profile.name}`, then reboot")
+                       f"places every sample {abs(got - want[name]):g} ms {side} its time; "
+                       f"`batmobility px4 params --apply CONNECTION --profile {profile.name}`, "
+                       "then reboot")
     return out
 
 

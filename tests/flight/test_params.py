@@ -136,7 +136,9 @@ def test_setup_problems_name_a_px4_set_up_for_the_old_timing_and_clear_after_app
         found = setup_problems(stack.params, prof)
         assert len(found) == 3
         assert found[0].startswith("EKF2_OF_DELAY is 25 ms, the agent's timing needs 5 ms")
+        assert "places every sample 20 ms before its time" in found[0]
         assert found[1].startswith("EKF2_RNG_DELAY is 5 ms, the agent's timing needs 17 ms")
+        assert "12 ms after its time" in found[1]
         assert "EKF2_MAG_DECL is 0" in found[2] and "--mag-decl-deg" in found[2]
         for prm in recommended_for_profile(prof, mag_decl_deg=3.4):
             stack.params.set(prm)
