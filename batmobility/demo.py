@@ -46,6 +46,8 @@ from onboard_agent.runtime.station_telemetry import euler_quaternion
 from onboard_agent.sim.px4.hil_truth import (
     SIH_DRAG_PER_S,
     SIH_HOME_DECLINATION_DEG,
+    SIH_TILT_JITTER_MRAD,
+    SIH_TILT_JITTER_TAU_S,
     SIH_TRUTH_CONNECTION,
     HilTruth,
 )
@@ -220,7 +222,9 @@ def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None) ->
     decl = SIH_HOME_DECLINATION_DEG
     px4_params = {prm.name: prm.value for prm in recommended_for_profile(prof, mag_decl_deg=decl)}
     return SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=decl,
-                                       drag_per_s=SIH_DRAG_PER_S),
+                                       drag_per_s=SIH_DRAG_PER_S,
+                                       tilt_jitter_mrad=SIH_TILT_JITTER_MRAD,
+                                       tilt_jitter_tau_s=SIH_TILT_JITTER_TAU_S),
                       clock, params=px4_params, wire=wire)
 
 

@@ -9,22 +9,31 @@ level. Deterministic: the physics step is called directly (no thread, no clock).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
+import numpy as np
 import pytest
 
 from onboard_agent.flight import px4
-from onboard_agent.sim.px4.hil_truth import SIH_DRAG_PER_S
+from onboard_agent.sim.px4.hil_truth import (
+    SIH_DRAG_PER_S,
+    SIH_TILT_JITTER_MRAD,
+    SIH_TILT_JITTER_TAU_S,
+)
 from onboard_agent.sim.px4.land import G
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig
 
 DT = 0.005
 
 
-def _cruise(v_north: float, seconds: float, drag: float) -> SimVehicle:
+def _cruise(v_north: float, seconds: float, drag: float, jitter_mrad: float = 0.0,
+            seed: int = 0, on_step: Callable[[SimVehicle], None] | None = None) -> SimVehicle:
     """A vehicle in the air at 1 m, OFFBOARD with a north velocity setpoint, flown for
     ``seconds`` on an ideal IMU (no noise, no bias, so the estimate is the truth)."""
     cfg = SimVehicleConfig(listen_port=0, accel_bias_xy=(0.0, 0.0), accel_noise_m_s2=0.0,
-                           gyro_noise_rad_s=0.0, baro_walk_m_per_sqrt_s=0.0, drag_per_s=drag)
+                           gyro_noise_rad_s=0.0, baro_walk_m_per_sqrt_s=0.0, drag_per_s=drag,
+                           tilt_jitter_mrad=jitter_mrad, tilt_jitter_tau_s=SIH_TILT_JITTER_TAU_S,
+                           seed=seed)
     v = SimVehicle(cfg)
     v.armed, v.mode, v._took_off, v._ramp = True, px4.OFFBOARD, True, 1.0
     v.p, v.on_floor = [0.0, 0.0, -1.0], False
@@ -33,6 +42,8 @@ def _cruise(v_north: float, seconds: float, drag: float) -> SimVehicle:
     for _ in range(int(seconds / DT)):
         v._t += DT
         v._step(DT)
+        if on_step is not None:
+            on_step(v)
     return v
 
 
@@ -41,3 +52,29 @@ def test_cruise_leans_against_sihs_drag() -> None:
     assert s.velocity[0] == pytest.approx(0.4, abs=0.01)  # PX4's velocity PID (I term) holds it
     assert s.pitch == pytest.approx(-math.atan(SIH_DRAG_PER_S * 0.4 / G), abs=math.radians(0.2))
 
+
+
+def test_the_attitude_wanders_as_sihs_does_and_the_velocity_loop_holds() -> None:
+    """SIH hovering on the radar flow leans 1.5-2.1 mrad rms per axis about what it is asked
+    (its ulogs); the built-in vehicle leaned 0.4-0.5 mrad. With the jitter the true lean and
+    the acceleration the IMU feels carry it, the mean velocity stays on the setpoint, and the
+    same seed flies the same wander."""
+    rows: list[tuple[float, float, float, float]] = []
+
+    def keep(v: SimVehicle) -> None:
+        s = v.truth()
+        rows.append((s.roll, s.pitch, v.a[0], v.v[0]))
+
+    _cruise(0.0, 30.0, SIH_DRAG_PER_S, SIH_TILT_JITTER_MRAD, seed=3, on_step=keep)
+    a = np.asarray(rows[int(5.0 / DT):])
+    for axis in (0, 1):  # roll, pitch in mrad
+        assert 1.2 < float(np.std(a[:, axis])) * 1e3 < 1.9
+    assert float(np.std(a[:, 2])) > 0.01  # m/s^2: the IMU feels the wander
+    assert abs(float(np.mean(a[:, 3]))) < 0.003  # m/s: the hold is not pushed anywhere
+    first, second = (_cruise(0.0, 2.0, SIH_DRAG_PER_S, SIH_TILT_JITTER_MRAD, seed=3).truth()
+                     for _ in range(2))
+    assert (first.position, first.velocity, first.roll) == (second.position, second.velocity,
+                                                            second.roll)
+    calm = []
+    _cruise(0.0, 30.0, SIH_DRAG_PER_S, on_step=lambda v: calm.append(v.truth().roll))
+    assert float(np.std(calm[int(5.0 / DT):])) < 1e-4  # no jitter asked: a level hover

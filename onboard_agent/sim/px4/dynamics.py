@@ -43,6 +43,20 @@ class Dynamics(VehicleState):
             acc = [a * most / h for a in acc]
         return acc[0], acc[1]
 
+    def _jitter(self, dt: float) -> tuple[float, float]:
+        """The attitude's wander about the lean the velocity loop asks (rad, N and E): an
+        Ornstein-Uhlenbeck process of rms ``tilt_jitter_mrad`` and correlation time
+        ``tilt_jitter_tau_s``. The IMU feels it; the controller only sees it through EKF2."""
+        cfg = self.config
+        if cfg.tilt_jitter_mrad <= 0.0:
+            return 0.0, 0.0
+        decay = math.exp(-dt / cfg.tilt_jitter_tau_s)
+        kick = cfg.tilt_jitter_mrad * 1e-3 * math.sqrt(1.0 - decay * decay)
+        w = self._jitter_rng.standard_normal(2)
+        self.tilt_jitter = [decay * self.tilt_jitter[0] + kick * float(w[0]),
+                            decay * self.tilt_jitter[1] + kick * float(w[1])]
+        return self.tilt_jitter[0], self.tilt_jitter[1]
+
     def _step(self, dt: float) -> None:
         e = self.est
         cfg = self.config
@@ -85,7 +99,12 @@ class Dynamics(VehicleState):
             lag = min(1.0, dt * self.param("MC_ROLL_P"))
             ax = self.a_thrust[0] + (ax - self.a_thrust[0]) * lag
             ay = self.a_thrust[1] + (ay - self.a_thrust[1]) * lag
-        self.a_thrust = [ax, ay]
+            self.a_thrust = [ax, ay]
+            jn, je = self._jitter(dt)
+            ax, ay = ax + G * jn, ay + G * je
+        else:
+            self.a_thrust = [ax, ay]
+            self.tilt_jitter = [0.0, 0.0]
         kd = cfg.drag_per_s if not self.on_floor else 0.0  # SIH's linear drag
         self.a = [ax - kd * self.v[0], ay - kd * self.v[1], az - kd * self.v[2]]
         for i in range(3):

@@ -59,6 +59,12 @@ G = 9.80665
 SIH_HOME_DECLINATION_DEG = 3.4
 """Magnetic declination at SIH's default home (SIH_LOC_LAT0/LON0 47.397742 N, 8.545594 E) in
 PX4's own world magnetic model table (lib/world_magnetic_model, bilinear: 3.41 deg east)."""
+SIH_TILT_JITTER_MRAD = 1.5
+"""How far SIH's attitude wanders about what its velocity loop asks, hovering at 1 m on the
+radar flow, rms per axis, mrad (PX4 ulogs of 2026-12-24: vehicle_attitude_groundtruth against
+vehicle_attitude_setpoint, 1.4-2.8 mrad, correlation time 0.1-0.2 s; true tilt 1.5-2.1 mrad
+against the built-in vehicle's 0.4-0.5 mrad without it)."""
+SIH_TILT_JITTER_TAU_S = 0.15
 SIH_DRAG_PER_S = 1.0  # SIH's linear drag over its mass: SIH_KDV 1.0 N/(m/s) / SIH_MASS 1.0 kg
 TRUTH_RATE_HZ = 250.0  # HIL_STATE_QUATERNION rate asked of PX4 (SIH steps at 250 Hz)
 MSG_HIL_STATE_QUATERNION = 115

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -73,7 +74,15 @@ class SimVehicleConfig(BaseModel):
     )
     baro_walk_m_per_sqrt_s: float = Field(default=0.002, ge=0, le=0.1,
                                            description="baro height random walk, m/sqrt(s)")
-    seed: int = Field(default=0, ge=0, description="the baro random walk's seed")
+    tilt_jitter_mrad: float = Field(
+        default=0.0, ge=0, le=50,
+        description="rms of the attitude's wander about what the velocity loop asks, mrad "
+                    "(in the air): PX4's attitude and rate loops on a noisy IMU and lagging "
+                    "motors; SIH hovering: hil_truth.SIH_TILT_JITTER_MRAD")
+    tilt_jitter_tau_s: float = Field(default=0.15, gt=0, le=5,
+                                     description="its correlation time, s")
+    seed: int = Field(default=0, ge=0, description="the baro random walk's and the attitude "
+                                                    "jitter's seed")
     mag_declination_deg: float = Field(
         default=0.0, ge=-30, le=30,
         description="the site's magnetic declination, deg east; EKF2's heading is off by "
@@ -147,6 +156,8 @@ class VehicleState:
         self.v = [0.0, 0.0, 0.0]
         self.a = [0.0, 0.0, 0.0]  # true acceleration, NED m/s^2
         self.a_thrust = [0.0, 0.0]  # horizontal thrust acceleration (the attitude's lean)
+        self.tilt_jitter = [0.0, 0.0]  # the attitude's wander (N, E lean), rad
+        self._jitter_rng = np.random.default_rng([self.config.seed, 1])
         self.yaw = 0.0
         self.yaw_rate = 0.0
         self.armed = False
@@ -220,10 +231,12 @@ class VehicleState:
 
     def _make_truth(self) -> TrueState:
         """Roll and pitch lean the thrust: along the horizontal thrust acceleration (the
-        true acceleration plus the drag it works against)."""
+        true acceleration plus the drag it works against), the attitude's jitter included."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        a_fwd = c * self.a_thrust[0] + s * self.a_thrust[1]
-        a_right = -s * self.a_thrust[0] + c * self.a_thrust[1]
+        lean_n = self.a_thrust[0] + G * self.tilt_jitter[0]
+        lean_e = self.a_thrust[1] + G * self.tilt_jitter[1]
+        a_fwd = c * lean_n + s * lean_e
+        a_right = -s * lean_n + c * lean_e
         pitch = -math.atan2(a_fwd, G) if self.armed else 0.0
         roll = math.atan2(a_right, G) if self.armed else 0.0
         return TrueState(self._t, (self.p[0], self.p[1], self.p[2]),
