@@ -45,6 +45,8 @@ from onboard_agent.runtime.pipeline import single_threaded_blas
 from onboard_agent.runtime.station_telemetry import euler_quaternion
 from onboard_agent.sim.px4.hil_truth import (
     SIH_DRAG_PER_S,
+    SIH_HEADING_ALIGN_SD_DEG,
+    SIH_HEADING_CONVERGE_RAD,
     SIH_HOME_DECLINATION_DEG,
     SIH_TILT_JITTER_MRAD,
     SIH_TILT_JITTER_TAU_S,
@@ -214,8 +216,10 @@ class ClosedLoopWorld:
         return make
 
 
-def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None) -> SimVehicle:
-    """The demo's simulated PX4 for ``prof`` (on a free UDP port, or on ``wire``)."""
+def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None,
+                 seed: int = 0) -> SimVehicle:
+    """The demo's simulated PX4 for ``prof`` (on a free UDP port, or on ``wire``); ``seed``
+    draws its IMU, baro, attitude and heading errors."""
     # the parameters `batmobility px4 params --apply --mag-decl-deg 3.4` writes to a real PX4
     # (and that the SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2
     # settings, at PX4's default SITL home with its declination; SIH's linear drag (1/s)
@@ -224,7 +228,10 @@ def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None) ->
     return SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=decl,
                                        drag_per_s=SIH_DRAG_PER_S,
                                        tilt_jitter_mrad=SIH_TILT_JITTER_MRAD,
-                                       tilt_jitter_tau_s=SIH_TILT_JITTER_TAU_S),
+                                       tilt_jitter_tau_s=SIH_TILT_JITTER_TAU_S,
+                                       heading_align_sd_deg=SIH_HEADING_ALIGN_SD_DEG,
+                                       heading_converge_rad=SIH_HEADING_CONVERGE_RAD,
+                                       seed=seed),
                       clock, params=px4_params, wire=wire)
 
 
@@ -267,7 +274,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     vehicle: SimVehicle | None = None
     hil: HilTruth | None = None
     if px4_truth is None:
-        vehicle = demo_vehicle(prof, WallClock())
+        vehicle = demo_vehicle(prof, WallClock(), seed=seed)
         vehicle.on_step(log.record)
         vehicle.start()
         truth = vehicle.truth

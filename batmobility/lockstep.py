@@ -110,7 +110,7 @@ class LockstepDemo:
         self.profile = load_profile(profile)
         self.clock = LockstepClock()
         self.wire = MemoryWire(self.clock)
-        self.vehicle = demo_vehicle(self.profile, self.clock, self.wire)
+        self.vehicle = demo_vehicle(self.profile, self.clock, self.wire, seed)
         self.world = LockstepWorld(self)
         self.vehicle.on_step(self.world.log.record)
         self._scene = ClosedLoopWorld(self.vehicle.truth, floor, seed, budget_ms=0.0,

@@ -17,6 +17,8 @@ import pytest
 from onboard_agent.flight import px4
 from onboard_agent.sim.px4.hil_truth import (
     SIH_DRAG_PER_S,
+    SIH_HEADING_ALIGN_SD_DEG,
+    SIH_HEADING_CONVERGE_RAD,
     SIH_TILT_JITTER_MRAD,
     SIH_TILT_JITTER_TAU_S,
 )
@@ -78,3 +80,36 @@ def test_the_attitude_wanders_as_sihs_does_and_the_velocity_loop_holds() -> None
     calm = []
     _cruise(0.0, 30.0, SIH_DRAG_PER_S, on_step=lambda v: calm.append(v.truth().roll))
     assert float(np.std(calm[int(5.0 / DT):])) < 1e-4  # no jitter asked: a level hover
+
+
+def test_ekf2s_heading_alignment_error_decays_as_the_vehicle_turns() -> None:
+    """SIH's EKF2 took off 0.4-3.7 deg off in heading with EKF2_MAG_DECL right, and came to
+    within 0.2-0.8 deg after 160-200 deg of turns (its ulogs): one draw per boot and seed,
+    kept while the vehicle does not turn, an e-fold per SIH_HEADING_CONVERGE_RAD of turning."""
+    def boot(seed: int) -> SimVehicle:
+        return SimVehicle(SimVehicleConfig(listen_port=0, seed=seed,
+                                           heading_align_sd_deg=SIH_HEADING_ALIGN_SD_DEG,
+                                           heading_converge_rad=SIH_HEADING_CONVERGE_RAD))
+
+    draws = [boot(seed).heading_offset for seed in range(40)]
+    assert boot(7).heading_offset == draws[7]  # the seed's
+    assert math.degrees(float(np.std(draws))) == pytest.approx(SIH_HEADING_ALIGN_SD_DEG, rel=0.35)
+    v = boot(7)
+    start = v.heading_offset
+    assert v.yaw_error == pytest.approx(start)  # EKF2_MAG_DECL 0 at a 0 deg site: the draw alone
+    v.armed, v.mode, v._took_off, v._ramp = True, px4.OFFBOARD, True, 1.0
+    v.p, v.on_floor = [0.0, 0.0, -1.0], False
+    v.est.pd = -1.0 + v.config.baro_offset_m
+    v._sp = (0.0, 0.0, 0.0, 0.0)
+    for _ in range(int(2.0 / DT)):  # hovering without turning: kept
+        v._t += DT
+        v._step(DT)
+    assert v.heading_offset == pytest.approx(start)
+    v._sp = (0.0, 0.0, 0.0, 1.0)  # 1 rad/s of yaw for 2 pi rad
+    turned = 0.0
+    while turned < 2 * math.pi:
+        v._t += DT
+        v._step(DT)
+        turned += abs(v.yaw_rate) * DT
+    assert v.heading_offset == pytest.approx(start * math.exp(-turned / SIH_HEADING_CONVERGE_RAD),
+                                             rel=0.05)

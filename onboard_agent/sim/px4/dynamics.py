@@ -112,6 +112,8 @@ class Dynamics(VehicleState):
             self.p[i] += self.v[i] * dt
         self.yaw = math.atan2(math.sin(self.yaw + self.yaw_rate * dt),
                               math.cos(self.yaw + self.yaw_rate * dt))
+        if not self.on_floor:  # EKF2 learns its magnetometer's biases as the vehicle turns
+            self.heading_offset *= math.exp(-abs(self.yaw_rate) * dt / cfg.heading_converge_rad)
         if self.p[2] >= 0.0:  # floor contact
             self.p[2] = 0.0
             if self.v[2] > 0 or not self.on_floor:

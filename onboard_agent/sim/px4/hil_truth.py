@@ -65,6 +65,12 @@ radar flow, rms per axis, mrad (PX4 ulogs of 2026-12-24: vehicle_attitude_ground
 vehicle_attitude_setpoint, 1.4-2.8 mrad, correlation time 0.1-0.2 s; true tilt 1.5-2.1 mrad
 against the built-in vehicle's 0.4-0.5 mrad without it)."""
 SIH_TILT_JITTER_TAU_S = 0.15
+SIH_HEADING_ALIGN_SD_DEG = 2.1
+"""EKF2's heading error at take-off in SIH with EKF2_MAG_DECL right, rms over 8 boots, deg
+(ulogs of 2026-12-24: -1.5, +1.8, +0.5, +3.7, +0.4, +0.9, +3.7, +0.8 deg)."""
+SIH_HEADING_CONVERGE_RAD = 1.6
+"""Yaw turned in the air per e-fold of that error, rad (the same ulogs: 4.5 -> 0.8 deg over
+160 deg of turns, 1.7 -> 0.2 deg over 196 deg)."""
 SIH_DRAG_PER_S = 1.0  # SIH's linear drag over its mass: SIH_KDV 1.0 N/(m/s) / SIH_MASS 1.0 kg
 TRUTH_RATE_HZ = 250.0  # HIL_STATE_QUATERNION rate asked of PX4 (SIH steps at 250 Hz)
 MSG_HIL_STATE_QUATERNION = 115

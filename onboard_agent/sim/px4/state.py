@@ -81,8 +81,15 @@ class SimVehicleConfig(BaseModel):
                     "motors; SIH hovering: hil_truth.SIH_TILT_JITTER_MRAD")
     tilt_jitter_tau_s: float = Field(default=0.15, gt=0, le=5,
                                      description="its correlation time, s")
-    seed: int = Field(default=0, ge=0, description="the baro random walk's and the attitude "
-                                                    "jitter's seed")
+    heading_align_sd_deg: float = Field(
+        default=0.0, ge=0, le=30,
+        description="EKF2's heading error after its magnetometer alignment, rms, deg (one draw "
+                    "per boot, from the seed); it decays as the vehicle turns in the air "
+                    "(EKF2 learns the magnetometer's biases): SIH: hil_truth.SIH_HEADING_*")
+    heading_converge_rad: float = Field(
+        default=1.6, gt=0, le=50, description="yaw turned in the air per e-fold of that error, rad")
+    seed: int = Field(default=0, ge=0, description="seed of the baro random walk, the attitude "
+                                                    "jitter and the heading alignment")
     mag_declination_deg: float = Field(
         default=0.0, ge=-30, le=30,
         description="the site's magnetic declination, deg east; EKF2's heading is off by "
@@ -158,6 +165,9 @@ class VehicleState:
         self.a_thrust = [0.0, 0.0]  # horizontal thrust acceleration (the attitude's lean)
         self.tilt_jitter = [0.0, 0.0]  # the attitude's wander (N, E lean), rad
         self._jitter_rng = np.random.default_rng([self.config.seed, 1])
+        # EKF2's heading alignment error (rad): drawn once per boot, decays as the vehicle turns
+        self.heading_offset = math.radians(self.config.heading_align_sd_deg) * float(
+            np.random.default_rng([self.config.seed, 2]).standard_normal())
         self.yaw = 0.0
         self.yaw_rate = 0.0
         self.armed = False
@@ -219,7 +229,8 @@ class VehicleState:
         """EKF2's heading error (rad): from the magnetometer, referenced to EKF2_MAG_DECL
         instead of the site's declination. The whole estimate (velocity, position, the
         reported yaw) lives in a frame rotated by it, as on PX4."""
-        return math.radians(self.param("EKF2_MAG_DECL") - self.config.mag_declination_deg)
+        return (math.radians(self.param("EKF2_MAG_DECL") - self.config.mag_declination_deg)
+                + self.heading_offset)
 
     def _to_estimate_frame(self, n: float, e: float, sign: float = 1.0) -> tuple[float, float]:
         c, s = math.cos(sign * self.yaw_error), math.sin(sign * self.yaw_error)
