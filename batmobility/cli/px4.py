@@ -37,6 +37,9 @@ def params(
     them to PX4's storage (MAV_CMD_PREFLIGHT_STORAGE) so a reboot keeps them."""
     p = load_profile(profile)
     plist = recommended_for_profile(p, latency_ms, mag_decl_deg)
+    if mag_decl_deg is None:
+        typer.echo("EKF2_MAG_DECL is left as it is: without GPS give the site's declination "
+                   "with --mag-decl-deg D, or EKF2's heading is off by it")
     if not apply:
         for prm in plist:
             reboot = "  (reboot)" if prm.reboot else ""

@@ -57,6 +57,13 @@ def test_cli_prints_and_applies_params_to_the_simulated_px4() -> None:
     runner = CliRunner()
     out = runner.invoke(app, ["px4", "params"])
     assert out.exit_code == 0 and "EKF2_OF_CTRL" in out.output and "COM_OBL_RC_ACT" in out.output
+    rows = [line.split()[:2] for line in out.output.splitlines()]
+    assert "--mag-decl-deg" in out.output and "EKF2_MAG_DECL" not in [r[0] for r in rows[1:]]
+    with_decl = runner.invoke(app, ["px4", "params", "--mag-decl-deg", "3.4"])
+    assert with_decl.exit_code == 0
+    assert ["EKF2_MAG_DECL", "3.4"] in [line.split()[:2] for line in with_decl.output.splitlines()]
+    bad = runner.invoke(app, ["px4", "params", "--mag-decl-deg", "nan"])
+    assert bad.exit_code != 0 and "declination" in str(bad.exception)
     v = SimVehicle(SimVehicleConfig(listen_port=0), WallClock()).start()
     try:
         assert v.param("EKF2_GPS_CTRL") == 7 and v.param("SENS_FLOW_MAXR") == 8.0
