@@ -32,7 +32,9 @@ def test_square_mission_closes_the_square() -> None:
     for corner in [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]:
         assert min(math.dist(p, corner) for p in pts) < 0.12, corner
     end = r.track[-1]
-    assert math.hypot(end.position[0], end.position[1]) < 0.15
+    # the take-off drifts by the tilt error EKF2's boot levelling leaves (the simulated IMU's
+    # bias, flown until the velocity integrator takes it up; PX4 SITL: 9-13 cm, docs/px4.md)
+    assert math.hypot(end.position[0], end.position[1]) < 0.2
     assert end.altitude_m == 0.0 and not end.armed
     assert math.degrees(end.yaw) % 360 == pytest.approx(270, abs=5)
     assert r.flow_sent > 40 * 25 and r.setpoints_sent > 20 * 25
@@ -49,9 +51,11 @@ def test_biased_flow_makes_the_vehicle_drift() -> None:
     good = SimRun(m, 40.0, ScaledClock(SCALE)).run(timeout_s=120)
     bad = SimRun(m, 40.0, ScaledClock(SCALE), flow_bias_body_m_s=(0.3, 0.0)).run(timeout_s=120)
     assert good.state == bad.state == "finished", (good.events[-3:], bad.events[-3:])
-    # ideal flow; the last 0.2 m and the touchdown are blind (radar minimum range): IMU bias
-    # and noise carry the estimate until PX4's land detector calls it (docs/px4.md)
-    assert abs(good.track[-1].position[0]) < 0.08
+    # ideal flow; the take-off drifts by the tilt error EKF2's levelling leaves until the
+    # velocity integrator takes it up (PX4 SITL: 9-13 cm), and the last 0.2 m and the
+    # touchdown are blind (radar minimum range): IMU bias and noise carry the estimate until
+    # PX4's land detector calls it (docs/px4.md)
+    assert abs(good.track[-1].position[0]) < 0.15
     # hovering ~9 s (climb + hover + descent) on flow that claims +0.3 m/s
     assert bad.track[-1].position[0] < -1.5
     assert abs(bad.track[-1].position[1]) < 0.1

@@ -113,3 +113,31 @@ def test_ekf2s_heading_alignment_error_decays_as_the_vehicle_turns() -> None:
         turned += abs(v.yaw_rate) * DT
     assert v.heading_offset == pytest.approx(start * math.exp(-turned / SIH_HEADING_CONVERGE_RAD),
                                              rel=0.05)
+
+
+def test_ekf2s_tilt_error_is_flown_and_the_velocity_integrator_takes_it_up() -> None:
+    """PX4 levels the attitude EKF2 estimates. An accelerometer bias b makes EKF2 level
+    itself off by -b / g on the ground, so in the air the vehicle accelerates by b (EKF2's
+    velocity sees that: the IMU's reading through the wrong attitude cancels the bias) until
+    the velocity loop's integrator holds -b; then it hovers truly level. SITL after take-off:
+    a ~2 mrad tilt error against ~18 mm/s^2 of bias estimate. The built-in vehicle used to
+    fly the true attitude: no push, integrator at 0."""
+    bias = 0.05
+    v = SimVehicle(SimVehicleConfig(listen_port=0, accel_bias_xy=(bias, 0.0),
+                                    accel_noise_m_s2=0.0, gyro_noise_rad_s=0.0,
+                                    baro_walk_m_per_sqrt_s=0.0, drag_per_s=SIH_DRAG_PER_S))
+    assert v.est.axes[0].tilt_err == pytest.approx(-bias / G)
+    v.armed, v.mode, v._took_off, v._ramp = True, px4.OFFBOARD, True, 1.0
+    v.p, v.on_floor = [0.0, 0.0, -1.0], False
+    v.est.pd = -1.0 + v.config.baro_offset_m
+    v._sp = (0.0, 0.0, 0.0, 0.0)
+    peak = 0.0
+    for _ in range(int(30.0 / DT)):
+        v._t += DT
+        v._step(DT)
+        peak = max(peak, v.v[0])
+    assert peak > 0.01  # m/s: pushed north by the bias before the integrator caught it
+    assert v.p[0] > 0.01  # and carried off by it (no flow here to bring it back)
+    assert v._v_int[0] == pytest.approx(-bias, abs=0.005)
+    assert abs(v.v[0]) < 0.003
+    assert abs(v.truth().pitch) < 2e-4  # level in truth, EKF2 believing -b / g

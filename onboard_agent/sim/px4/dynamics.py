@@ -57,6 +57,17 @@ class Dynamics(VehicleState):
                             decay * self.tilt_jitter[1] + kick * float(w[1])]
         return self.tilt_jitter[0], self.tilt_jitter[1]
 
+    def _tilt_error_flown(self) -> tuple[float, float]:
+        """The lean (rad, true N and E) that EKF2's tilt error makes the attitude loop fly:
+        PX4 levels the *estimated* attitude, so a tilt estimate off by ``tilt_err`` tilts
+        the vehicle by ``-tilt_err``. EKF2's velocity does not see it (the IMU's reading
+        through the wrong attitude cancels it); the vehicle accelerates until the velocity
+        loop's integrator or the flow catches it. SITL: after take-off EKF2 carried a tilt
+        error of ~2 mrad against an accelerometer bias estimate of ~18 mm/s^2 (docs/px4.md)."""
+        n, e = (-ax.tilt_err for ax in self.est.axes)
+        self.tilt_flown = list(self._to_estimate_frame(n, e, -1.0))
+        return self.tilt_flown[0], self.tilt_flown[1]
+
     def _step(self, dt: float) -> None:
         e = self.est
         cfg = self.config
@@ -101,10 +112,12 @@ class Dynamics(VehicleState):
             ay = self.a_thrust[1] + (ay - self.a_thrust[1]) * lag
             self.a_thrust = [ax, ay]
             jn, je = self._jitter(dt)
-            ax, ay = ax + G * jn, ay + G * je
+            en, ee = self._tilt_error_flown()
+            ax, ay = ax + G * (jn + en), ay + G * (je + ee)
         else:
             self.a_thrust = [ax, ay]
             self.tilt_jitter = [0.0, 0.0]
+            self.tilt_flown = [0.0, 0.0]
         kd = cfg.drag_per_s if not self.on_floor else 0.0  # SIH's linear drag
         self.a = [ax - kd * self.v[0], ay - kd * self.v[1], az - kd * self.v[2]]
         for i in range(3):

@@ -164,6 +164,7 @@ class VehicleState:
         self.a = [0.0, 0.0, 0.0]  # true acceleration, NED m/s^2
         self.a_thrust = [0.0, 0.0]  # horizontal thrust acceleration (the attitude's lean)
         self.tilt_jitter = [0.0, 0.0]  # the attitude's wander (N, E lean), rad
+        self.tilt_flown = [0.0, 0.0]  # the lean EKF2's tilt error makes PX4 fly (N, E), rad
         self._jitter_rng = np.random.default_rng([self.config.seed, 1])
         # EKF2's heading alignment error (rad): drawn once per boot, decays as the vehicle turns
         self.heading_offset = math.radians(self.config.heading_align_sd_deg) * float(
@@ -242,10 +243,11 @@ class VehicleState:
 
     def _make_truth(self) -> TrueState:
         """Roll and pitch lean the thrust: along the horizontal thrust acceleration (the
-        true acceleration plus the drag it works against), the attitude's jitter included."""
+        true acceleration plus the drag it works against), the attitude's jitter and the lean
+        EKF2's tilt error makes it fly included."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        lean_n = self.a_thrust[0] + G * self.tilt_jitter[0]
-        lean_e = self.a_thrust[1] + G * self.tilt_jitter[1]
+        lean_n = self.a_thrust[0] + G * (self.tilt_jitter[0] + self.tilt_flown[0])
+        lean_e = self.a_thrust[1] + G * (self.tilt_jitter[1] + self.tilt_flown[1])
         a_fwd = c * lean_n + s * lean_e
         a_right = -s * lean_n + c * lean_e
         pitch = -math.atan2(a_fwd, G) if self.armed else 0.0
