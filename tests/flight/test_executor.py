@@ -58,7 +58,10 @@ def test_pause_resume_keeps_the_planned_distance() -> None:
     assert reference == pytest.approx(1.6, rel=0.2)
     flown, marks, kinds = _velocity_leg(pause=True)
     assert kinds.index("paused") < kinds.index("resumed")
-    assert abs(marks["x1"] - marks["x0"]) < 0.05  # held position while paused
+    # held while paused (a leg that went on would fly 1.2 m): a pause holds velocity, as PX4
+    # does, and the tilt error's push that the velocity integrator has not yet taken up
+    # carries it 1.5-5 cm in the 3 s
+    assert abs(marks["x1"] - marks["x0"]) < 0.1
     # the 4 s leg still flew its full distance: paused time did not count (a leg that counted
     # it would stop after 1.5 s, about 0.7 m; one that restarted would fly about 2.5 m)
     assert flown == pytest.approx(reference, abs=0.1)

@@ -97,3 +97,36 @@ def test_output_predictor_tracks_the_delayed_state_with_ekf2_tau_vel() -> None:
     tight = _rise_time(_step_response(0.05, tau_vel=0.001), 0.63)
     default = _rise_time(_step_response(0.05), 0.63)
     assert default > tight + 0.1
+
+
+def test_flow_during_a_climb_resplits_tilt_and_accelerometer_bias() -> None:
+    """Flow measures the body-frame velocity: through EKF2's attitude a tilt error e reads
+    a climb's vertical velocity as -e x v_down horizontally, so during a climb a flow
+    innovation also moves the tilt apart from the accelerometer bias, which the velocity
+    alone cannot tell apart (it sees g x tilt - bias). PX4 SITL: a take-off whose estimate
+    ran 30-50 mm/s off before flow fusion started left EKF2's bias at (-13.0, +17.6) mm/s^2,
+    from (+5.3, -1.9) (ulog of 2026-12-24 23:05; SIH's IMU has no bias); the simulated EKF2
+    moved it by about 1 mm/s^2 and kept its levelling's split for the whole flight."""
+    params = dict(PX4_DEFAULTS)
+    params["EKF2_OF_N_MIN"] = (0.05, params["EKF2_OF_N_MIN"][1])  # `px4 params`
+
+    def fly(v_down: float) -> Estimator:
+        """1 s at 0.15 m on zero flow, then 2 s at ``v_down`` with the flow 30 mm/s north
+        (an estimate that was off); the IMU biased 50 mm/s^2 north, so levelling left a tilt
+        error of -bias / g and a bias estimate of 0."""
+        est = Estimator(params, (0.05, 0.0), 0.0, 0.0, 0.0, gyro_noise=0.0)
+        t, next_flow, pd = 0.0, 0.0, -0.15
+        est.pd = pd  # the baro's height already settled
+        while t < 3.0:
+            t += DT
+            pd += (v_down if t > 1.0 else 0.0) * DT
+            est.predict(t, DT, (0.0, 0.0, 0.0), pd, False)
+            if t >= next_flow:
+                next_flow += FLOW_DT
+                est.flow(_flow(0.03 if t > 1.0 else 0.0, -pd), t, LEVEL, False)
+        return est
+
+    hover, climb = fly(0.0), fly(-0.5)
+    assert abs(hover.axes[0].bias) < 0.002  # m/s^2: the innovation went to velocity and tilt
+    assert climb.axes[0].bias > 0.01  # the climb moved the split towards the bias
+    assert abs(climb.axes[0].tilt_err) < abs(hover.axes[0].tilt_err)

@@ -14,7 +14,10 @@ Not EKF2's mathematics, its observable behaviour (PX4 parameters in brackets):
   horizontal aiding source is active) is shared between the three states by that
   covariance, so EKF2 explains part of every flow innovation as tilt or bias, and an error
   there keeps pushing the velocity estimate for seconds: the estimate's error is a slow
-  random walk of a few mm/s, not the flow's white noise. On the ground (landed) EKF2's
+  random walk of a few mm/s, not the flow's white noise. Flow measures the body-frame
+  velocity, so through a tilt error e it also reads -e x v_down (EKF2's flow Jacobian on
+  the attitude): only while climbing or descending can flow tell tilt from bias, which is
+  where EKF2 re-splits them (its take-off in SITL). On the ground (landed) EKF2's
   zero-velocity update (v = 0, sigma 0.2 m/s every 0.2 s) and gravity fusion (the
   accelerometer's horizontal reading, EKF2_GRAV_NOISE) align tilt against bias, and the
   reported velocity is zero. Flow noise comes from the quality as EKF2 maps it
@@ -116,12 +119,14 @@ class HorizontalAxis:
 @dataclass(frozen=True)
 class FlowSample:
     """A flow measurement waiting for the fusion horizon: sample time ``t_s`` (s), the
-    velocity it implies (north, east, m/s) and its variance ((m/s)^2)."""
+    velocity it implies (north, east, m/s), its variance ((m/s)^2) and the vertical
+    velocity at the sample (m/s, down positive)."""
 
     t_s: float
     north: float
     east: float
     var: float
+    down: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -317,22 +322,26 @@ class Estimator:
     def _fuse_flow(self, f: FlowSample) -> None:
         """Fuse one buffered flow sample at the horizon (gate, or reset after 1 s without
         fusion); a reset moves the output predictor by the same step, as EKF2's does."""
-        inn = (f.north - self.axes[0].v, f.east - self.axes[1].v)
+        # flow measures the body-frame velocity; through EKF2's attitude a tilt error e reads
+        # the vertical velocity as -e x v_down horizontally, so a climb or descent observes
+        # the tilt apart from the accelerometer bias (EKF2's flow Jacobian on the attitude)
+        inn = tuple(mv - ax.tilt_err * f.down - ax.v
+                    for ax, mv in zip(self.axes, (f.north, f.east), strict=True))
         gate = self.p("EKF2_OF_GATE")
         if any(i * i > gate * gate * (ax.P[0][0] + f.var)
                for i, ax in zip(inn, self.axes, strict=True)):
             if self._t - self.t_flow_fused < 1.0:
                 return  # gated
-            for k, (ax, mv) in enumerate(zip(self.axes, (f.north, f.east), strict=True)):
-                self._offset[k] += mv - ax.v  # reset the velocity to the flow
-                ax.v = mv
+            for k, (ax, i) in enumerate(zip(self.axes, inn, strict=True)):
+                self._offset[k] += i  # reset the velocity to the flow
+                ax.v += i
                 ax.P[0][0], ax.P[0][1], ax.P[0][2] = f.var, 0.0, 0.0
                 ax.P[1][0] = ax.P[2][0] = 0.0
             self.vn += inn[0]
             self.ve += inn[1]
             inn = (0.0, 0.0)
         for ax, i in zip(self.axes, inn, strict=True):
-            ax.fuse(i, f.var, (1.0, 0.0, 0.0))
+            ax.fuse(i, f.var, (1.0, f.down, 0.0))
         self.t_flow_fused = self._t
 
     def _fresh_range(self, t: float) -> bool:
@@ -392,5 +401,5 @@ class Estimator:
         t_s = t - dt / 2 - self.p("EKF2_OF_DELAY") * 1e-3
         if self._flows and t_s < self._flows[-1].t_s:
             return False  # older than one already buffered (EKF2's ring buffer)
-        self._flows.append(FlowSample(t_s, mn, me, sigma_v * sigma_v))
+        self._flows.append(FlowSample(t_s, mn, me, sigma_v * sigma_v, self.vd))
         return True
