@@ -15,14 +15,28 @@ import math
 import struct
 import threading
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from onboard_agent.errors import UserError
 from onboard_agent.flight import px4
 from onboard_agent.flight.link import MavLink
 
-if TYPE_CHECKING:
-    from onboard_agent.radar.profile import Profile
+
+class _DownRadar(Protocol):
+    @property
+    def active_time_ms(self) -> float: ...
+
+
+class Profile(Protocol):
+    """What the recommendations read of the profile flown (``radar.profile.Profile`` has
+    it; the flight package does not import the radar package): its name and the downward
+    radar's chirp time per frame, ms."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def down(self) -> _DownRadar: ...
+
 
 PARAM_INT32 = 6  # MAV_PARAM_TYPE_INT32
 PARAM_REAL32 = 9  # MAV_PARAM_TYPE_REAL32

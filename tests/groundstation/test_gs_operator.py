@@ -213,7 +213,7 @@ def test_tuner_checks_every_limit_before_apply(page: Page, vehicle):  # type: ig
     expect(apply).to_be_enabled()
     t_int = pg.locator("#tune-flow-integration_time_ms")
     t_int.fill("1000")  # once accepted and applied
-    expect(pg.locator("#tuner-problems")).to_contain_text("EKF2_OF_DELAY")
+    expect(pg.locator("#tuner-problems")).to_contain_text("EKF2_DELAY_MAX")
     expect(t_int).to_have_class(re.compile(r"\binvalid\b"))
     expect(apply).to_be_disabled()
     expect(pg.locator("#tuner-save")).to_be_disabled()
