@@ -27,14 +27,16 @@ def test_square_mission_closes_the_square() -> None:
     assert kinds[0] == "started" and kinds[-1] == "finished"
     assert [e.message for e in r.events if e.kind == "step"] == [s.type for s in m.steps]
     assert 0.95 <= r.max_altitude_m <= 1.1
-    # four 1 m legs with three right turns: corners at (1,0), (1,1), (0,1), back near start
-    pts = [(t.position[0], t.position[1]) for t in r.track]
+    # four 1 m legs with three right turns from where the first leg starts (the take-off
+    # drifts by the tilt error EKF2's levelling leaves, flown until the velocity integrator
+    # takes it up; PX4 SITL: 9-13 cm, docs/px4.md): corners at (1,0), (1,1), (0,1), back
+    t_leg = next(e.t for e in r.events if e.kind == "step" and e.message == "velocity")
+    o = min(r.track, key=lambda s: abs(s.t - t_leg)).position
+    pts = [(t.position[0] - o[0], t.position[1] - o[1]) for t in r.track]
     for corner in [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]:
         assert min(math.dist(p, corner) for p in pts) < 0.12, corner
     end = r.track[-1]
-    # the take-off drifts by the tilt error EKF2's boot levelling leaves (the simulated IMU's
-    # bias, flown until the velocity integrator takes it up; PX4 SITL: 9-13 cm, docs/px4.md)
-    assert math.hypot(end.position[0], end.position[1]) < 0.2
+    assert math.hypot(end.position[0] - o[0], end.position[1] - o[1]) < 0.15
     assert end.altitude_m == 0.0 and not end.armed
     assert math.degrees(end.yaw) % 360 == pytest.approx(270, abs=5)
     assert r.flow_sent > 40 * 25 and r.setpoints_sent > 20 * 25
