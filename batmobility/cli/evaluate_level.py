@@ -101,8 +101,10 @@ class FlowLevelResult:
 
 
 def flow_level(profile: Profile, cases: list[FlowCase], gains_db: tuple[float, ...],
-               frames: int = 10, progress: bool = True) -> FlowLevelResult:
-    """Run every case's frames at every gain through both velocity sources."""
+               frames: int = 10, progress: bool = True, models: Path | None = None
+               ) -> FlowLevelResult:
+    """Run every case's frames at every gain through both velocity sources; the flow model
+    from ``models`` (a folder with ``flow_<profile>.onnx``; default the shipped one)."""
     from tqdm import tqdm
 
     from onboard_agent.inference import flow_model
@@ -114,7 +116,7 @@ def flow_level(profile: Profile, cases: list[FlowCase], gains_db: tuple[float, .
     from onboard_agent.sim.radar.materials import SURFACES
 
     profiles = {s: profile.with_velocity(s) for s in VELOCITY_SOURCES}
-    model = flow_model(profile)
+    model = flow_model(profile, None if models is None else models / f"flow_{profile.name}.onnx")
     period = profile.down.frame_period_ms / 1000
     skip = math.ceil(profile.fifo_loops / profile.down.loops_per_frame)
     out = FlowLevelResult({g: {s: [] for s in VELOCITY_SOURCES} for g in gains_db})
@@ -193,14 +195,15 @@ def sector_decisions(capon: CaponProcessor, model: CollisionModel, frame: RadarF
 
 
 def collision_level(profile: Profile, jobs: int, gains_db: tuple[float, ...],
-                    progress: bool = True) -> CollisionLevelResult:
-    """The first ``jobs`` collision test scenes (seed 0) at every gain."""
+                    progress: bool = True, models: Path | None = None) -> CollisionLevelResult:
+    """The first ``jobs`` collision test scenes (seed 0) at every gain; the collision model
+    from ``models`` (a folder with ``collision.onnx``; default the shipped one)."""
     from onboard_agent.dsp.capon import CaponProcessor
     from onboard_agent.inference import collision_model
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.raw import scale_frame
 
-    model = collision_model()
+    model = collision_model(None if models is None else models / "collision.onnx")
     asm, capon = CubeAssembler(profile.front), CaponProcessor(profile)
     frames = collision_test_frames(profile, jobs, progress=progress)
     labels = np.asarray([t.labels for _, t in frames], dtype=np.int64)
@@ -237,6 +240,9 @@ def level_command(
     level: Annotated[str, typer.Option(help="'noise' (shipped) or 'fixed' (the paper's "
                                        "fixed windows)")] = "noise",
     out: Annotated[Path | None, typer.Option(help="also write the figures as JSON")] = None,
+    models: Annotated[Path | None, typer.Option(
+        help="folder with flow_<profile>.onnx and collision.onnx to score instead of the "
+             "shipped models")] = None,
 ) -> None:
     """Replay simulated frames with the raw samples scaled by each gain (-20..+10 dB by
     default, saturated at the ADC's range) and report how much the downward angular-flow
@@ -257,8 +263,8 @@ def level_command(
     single_threaded_blas()
     prof = with_level(load_profile(profile), "noise" if level == "noise" else "fixed")
     chosen = tuple(gain_list)
-    flow = flow_level(prof, flow_cases(), chosen, frames)
-    collision = collision_level(prof, jobs, chosen)
+    flow = flow_level(prof, flow_cases(), chosen, frames, models=models)
+    collision = collision_level(prof, jobs, chosen, models=models)
     typer.echo(format_report(flow, collision, chosen))
     if out is not None:
         data = {f"{x:g}": {"gated": flow.median(x, "gated"), "learned": flow.median(x, "learned"),

@@ -71,3 +71,21 @@ def test_scale_frame_scales_and_saturates_like_the_adc() -> None:
     assert up.real.max() <= 32767 and up.real.min() >= -32768
     down = decode_frame(scale_frame(raw, prof.down, -20.0), prof.down)
     np.testing.assert_allclose(down.imag, np.rint(cube.imag / 10), atol=1)
+
+
+def test_level_scores_the_models_it_is_given(tmp_path) -> None:
+    """``evaluate level --models DIR`` scores DIR's collision model: a copy of the shipped
+    one decides alike, a folder without one is refused by name."""
+    import shutil
+
+    from onboard_agent.errors import UserError
+    from onboard_agent.inference import COLLISION_MODEL
+
+    prof = load_profile("40hz")
+    shutil.copy(COLLISION_MODEL, tmp_path / "collision.onnx")
+    shipped = collision_level(prof, jobs=1, gains_db=(0.0,), progress=False)
+    copied = collision_level(prof, jobs=1, gains_db=(0.0,), progress=False, models=tmp_path)
+    np.testing.assert_array_equal(copied.decisions[0.0], shipped.decisions[0.0])
+    with pytest.raises(UserError, match="collision"):
+        collision_level(prof, jobs=1, gains_db=(0.0,), progress=False,
+                        models=tmp_path / "empty")
