@@ -129,7 +129,7 @@ def evaluate_held_out(profile_name: str, conditions: list[str], frames: int, see
     from onboard_agent.sim.radar.scenes import make_down_scene
 
     prof = load_profile(profile_name)
-    model = flow_model(prof, None if models is None else models / f"flow_{prof.name}.onnx")
+    model = flow_model(prof, prof.model_file(models))
     period = prof.down.frame_period_ms / 1000
     skip = math.ceil(prof.fifo_loops / prof.down.loops_per_frame)
     runs = [(c, k, h, s, d, seed) for c in conditions for k in FLOORS
@@ -257,11 +257,12 @@ def forward_held_out(profile_name: str, conditions: list[str], jobs: int,
     from batmobility.cli.evaluate_level import collision_test_frames, sector_decisions
     from onboard_agent.dsp.capon import CaponProcessor
     from onboard_agent.inference import collision_model
+    from onboard_agent.paths import collision_model_file
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.profile import load_profile
 
     prof = load_profile(profile_name)
-    model = collision_model(None if models is None else models / "collision.onnx")
+    model = collision_model(collision_model_file(models))
     out = ForwardResult()
     for cond in conditions:
         _, severity, density, physics = FORWARD_CONDITIONS[cond]

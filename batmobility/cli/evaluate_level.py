@@ -116,7 +116,7 @@ def flow_level(profile: Profile, cases: list[FlowCase], gains_db: tuple[float, .
     from onboard_agent.sim.radar.materials import SURFACES
 
     profiles = {s: profile.with_velocity(s) for s in VELOCITY_SOURCES}
-    model = flow_model(profile, None if models is None else models / f"flow_{profile.name}.onnx")
+    model = flow_model(profile, profile.model_file(models))
     period = profile.down.frame_period_ms / 1000
     skip = math.ceil(profile.fifo_loops / profile.down.loops_per_frame)
     out = FlowLevelResult({g: {s: [] for s in VELOCITY_SOURCES} for g in gains_db})
@@ -200,10 +200,11 @@ def collision_level(profile: Profile, jobs: int, gains_db: tuple[float, ...],
     from ``models`` (a folder with ``collision.onnx``; default the shipped one)."""
     from onboard_agent.dsp.capon import CaponProcessor
     from onboard_agent.inference import collision_model
+    from onboard_agent.paths import collision_model_file
     from onboard_agent.radar.cube import CubeAssembler
     from onboard_agent.radar.raw import scale_frame
 
-    model = collision_model(None if models is None else models / "collision.onnx")
+    model = collision_model(collision_model_file(models))
     asm, capon = CubeAssembler(profile.front), CaponProcessor(profile)
     frames = collision_test_frames(profile, jobs, progress=progress)
     labels = np.asarray([t.labels for _, t in frames], dtype=np.int64)
