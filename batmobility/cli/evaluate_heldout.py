@@ -65,9 +65,10 @@ CONDITIONS: dict[str, Physics] = {
     "textured": Physics("floor texture 3x and angular exponent 0.5x the material's (outside "
                         "the training jitter)", texture_scale=3.0, exponent_scale=0.5),
     "varied": Physics("the spans of dataset make --physics wide (floor statistics, clutter, "
-                      "tilt, leakage, multipath, antenna and receiver errors, gain -20..+10 "
-                      "dB; no vibration): held out for nominal-trained models, in the "
-                      "training range of wide-trained ones", wide=True),
+                      "tilt, leakage, multipath, antenna and receiver errors, receive gain "
+                      "-20..+10 dB on signal and noise; no vibration): held out for "
+                      "nominal-trained models, in the training range of wide-trained ones",
+                      wide=True),
 }
 
 

@@ -107,6 +107,23 @@ def test_spans_draw_inside_their_ranges() -> None:
         assert span.why, name
 
 
+def test_a_wide_units_receive_gain_scales_its_noise_with_its_signal() -> None:
+    """Regression (2026-12-25): the wide span's gain scaled the signal alone, so a -20 dB
+    unit also lost 20 dB of SNR. The signal-to-noise ratio of a drawn unit (signal gain
+    against noise, dB) must now stay inside what the unit gain and the noise figure span,
+    whatever its receive gain."""
+    s = variation.DOWN_SPANS
+    rng = np.random.default_rng(3)
+    imps = [variation.wide_impairments(rng, RADAR) for _ in range(400)]
+    gain = np.array([i.gain_db for i in imps])
+    snr = gain - 20 * np.log10([i.noise_counts for i in imps])
+    lo = s["unit_gain_db"].lo - 20 * math.log10(s["noise_counts"].hi)
+    hi = s["unit_gain_db"].hi - 20 * math.log10(s["noise_counts"].lo)
+    assert np.all((snr >= lo - 1e-9) & (snr <= hi + 1e-9))
+    assert gain.min() < -15 and gain.max() > 7  # the receive gain still spans -20..+10 dB
+    assert abs(float(np.corrcoef(gain, snr)[0, 1])) < 0.4
+
+
 def test_held_out_conditions_stay_outside_the_trained_spans() -> None:
     s = variation.DOWN_SPANS
     assert CONDITIONS["tilted"].tilt_deg > s["tilt_deg"].hi

@@ -62,7 +62,9 @@ from onboard_agent.sim.radar.materials import SURFACES
 from onboard_agent.sim.radar.scenes import SECTORS, make_down_scene, make_front_scene
 from onboard_agent.sim.radar.simulator import RadarSim
 
-GENERATOR_VERSION = "batmobility-sim 1.2"
+GENERATOR_VERSION = "batmobility-sim 1.3"
+"""Written into every manifest. 1.3: the wide physics' receive gain scales the noise with the
+signal (variation.py ``rx_gain_db``); nominal datasets keep the bytes of 1.2."""
 FLOW_SPLITS: dict[str, tuple[str, ...]] = {
     "train": ("carpet", "grass", "wood", "tile", "whiteboard"),
     "val": ("gravel", "concrete", "metal"),

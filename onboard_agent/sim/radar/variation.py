@@ -96,10 +96,14 @@ DOWN_SPANS: dict[str, Span] = {
     "dc_counts": Span(1.0, 30.0, True, "DC offset per RX, ADC counts"),
     "phase_noise_deg": Span(0.0, 2.0, False, "rms LO phase error per chirp after the range "
                             "correlation"),
-    "gain_db": Span(-20.0, 10.0, False, "unit gain: RX gain setting, antenna, unit; with "
-                    "strong returns the ADC clips (saturation is modelled)"),
-    "noise_counts": Span(2.0, 30.0, True, "thermal noise per I/Q, counts: noise figure and "
-                         "RX gain; nominal 4-14"),
+    "rx_gain_db": Span(-20.0, 10.0, False, "receive gain against the cfg's: RX gain setting "
+                       "and front-end gain; scales signal and thermal noise together (the "
+                       "SNR moves only by the ADC's rounding and, with strong returns, its "
+                       "clipping)"),
+    "unit_gain_db": Span(-4.0, 4.0, False, "signal gain alone: antenna efficiency, radome "
+                         "loss, unit to unit; nominal +-2"),
+    "noise_counts": Span(2.0, 30.0, True, "thermal noise per I/Q at the cfg's RX gain, "
+                         "counts (scaled by rx_gain_db): noise figure; nominal 4-14"),
 }
 
 
@@ -178,7 +182,12 @@ def wide_front_scene(rng: np.random.Generator, start: Pose) -> FrontScene:
 
 
 def wide_impairments(rng: np.random.Generator, radar: RadarConfig) -> Impairments:
-    """A radar unit with every receiver and antenna quantity of :data:`DOWN_SPANS` drawn."""
+    """A radar unit with every receiver and antenna quantity of :data:`DOWN_SPANS` drawn.
+
+    The receive gain ``rx_gain_db`` multiplies the signal and the thermal noise alike, as a
+    real RX gain setting does (the front end's noise is amplified with the signal); only
+    ``unit_gain_db`` and ``noise_counts`` move the SNR. The DC offset is the ADC's and is
+    not scaled."""
     s = DOWN_SPANS
     base = sample_impairments(rng, radar, s["residual"].draw(rng))
     nrx = radar.num_rx
@@ -186,10 +195,11 @@ def wide_impairments(rng: np.random.Generator, radar: RadarConfig) -> Impairment
         2j * math.pi * rng.uniform(0, 1, nrx))
     iq_g = s["iq_gain_db"].draw(rng) * rng.choice([-1.0, 1.0], nrx)
     iq_p = s["iq_phase_deg"].draw(rng) * rng.choice([-1.0, 1.0], nrx)
+    rx_db = s["rx_gain_db"].draw(rng)
     return replace(
         base,
-        noise_counts=s["noise_counts"].draw(rng),
-        gain_db=s["gain_db"].draw(rng),
+        noise_counts=s["noise_counts"].draw(rng) * 10 ** (rx_db / 20),
+        gain_db=rx_db + s["unit_gain_db"].draw(rng),
         iq_gain_db=iq_g,
         iq_phase_deg=iq_p,
         dc_offset=dc,
