@@ -97,6 +97,21 @@ def test_merge_joins_two_seeds_split_by_split(tmp_path: Path) -> None:
     with pytest.raises(UserError, match="not a finished collision dataset"):
         dataset.merge_datasets([roots[0], tmp_path / "nothing"], tmp_path / "x", "collision",
                                "40hz")
+    # one generator per physics: a 1.3 wide set joins a nominal one, never a 1.2 wide one
+    metas = [r / "collision_40hz" / "meta.json" for r in roots]
+    for path, physics, gen in ((metas[0], "nominal", "batmobility-sim 1.2"),
+                               (metas[1], "wide", "batmobility-sim 1.3")):
+        path.write_text(json.dumps({**json.loads(path.read_text()), "physics": physics,
+                                    "generator": gen}))
+    mixed = dataset.merge_datasets(roots, tmp_path / "mixed", "collision", "40hz",
+                                   progress=lambda _: None)
+    assert json.loads((mixed / "meta.json").read_text())["generator"] == (
+        "batmobility-sim 1.2 + batmobility-sim 1.3")
+    metas[0].write_text(json.dumps({**json.loads(metas[0].read_text()), "physics": "wide",
+                                    "generator": "batmobility-sim 1.2"}))
+    with pytest.raises(UserError, match="the wide sources come from different generators"):
+        dataset.merge_datasets(roots, tmp_path / "x", "collision", "40hz")
+    metas[0].write_text(json.dumps({**json.loads(metas[0].read_text()), "physics": "nominal"}))
     test1 = roots[1] / "collision_40hz" / "test.npz"
     with np.load(test1) as z:
         arrays = {k: z[k] for k in z.files}

@@ -62,9 +62,10 @@ from onboard_agent.sim.radar.materials import SURFACES
 from onboard_agent.sim.radar.scenes import SECTORS, make_down_scene, make_front_scene
 from onboard_agent.sim.radar.simulator import RadarSim
 
-GENERATOR_VERSION = "batmobility-sim 1.3"
-"""Written into every manifest. 1.3: the wide physics' receive gain scales the noise with the
-signal (variation.py ``rx_gain_db``); nominal datasets keep the bytes of 1.2."""
+GENERATOR_VERSIONS = {"nominal": "batmobility-sim 1.2", "wide": "batmobility-sim 1.3"}
+"""The generator of each physics, written into every manifest and raised when that physics'
+bytes change. Wide 1.3 (2026-12-25): the receive gain scales the noise with the signal
+(variation.py ``rx_gain_db``)."""
 FLOW_SPLITS: dict[str, tuple[str, ...]] = {
     "train": ("carpet", "grass", "wood", "tile", "whiteboard"),
     "val": ("gravel", "concrete", "metal"),
@@ -313,9 +314,9 @@ def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
 def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
                    progress: Callable[[str], None] = print) -> Path:
     """Write ``<out_root>/<kind>_<profile>/`` as the split-by-split union of that folder under
-    each of ``sources`` (at least two, same generator, same arrays and sample shapes); returns
-    the folder. Balanced sources give a balanced union; splits stay disjoint as long as the
-    sources' scenes are (different seeds)."""
+    each of ``sources`` (at least two; one generator per physics; same arrays and sample
+    shapes); returns the folder. Balanced sources give a balanced union; splits stay disjoint
+    as long as the sources' scenes are (different seeds)."""
     if kind not in ("flow", "collision"):
         raise UserError(f"--kind {kind!r}: must be flow or collision")
     if len(sources) < 2:
@@ -331,10 +332,14 @@ def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
             metas.append(json.loads((d / "meta.json").read_text()))
         except (OSError, json.JSONDecodeError) as exc:
             raise UserError(f"{d}: not a finished {kind} dataset ({exc})") from None
-    gens = {m.get("generator") for m in metas}
-    if len(gens) > 1:
-        raise UserError(f"merge: the sources come from different generators "
-                        f"{sorted(map(str, gens))}")
+    # A source that is itself a merge contributes its own sources, so the list stays flat.
+    origins = [o for s, m in zip(sources, metas, strict=True)
+               for o in m.get("merged_from", [dict(m, root=str(s))])]
+    for physics in sorted({str(o.get("physics", "nominal")) for o in origins}):
+        gens = {str(o.get("generator")) for o in origins if o.get("physics", "nominal") == physics}
+        if len(gens) > 1:
+            raise UserError(f"merge: the {physics} sources come from different generators "
+                            f"{sorted(gens)}")
     merged = {split: _concat([d / f"{split}.npz" for d in dirs])
               for split in ("train", "val", "test")}
     out.mkdir(parents=True, exist_ok=True)
@@ -342,12 +347,11 @@ def merge_datasets(sources: list[Path], out_root: Path, kind: str, profile: str,
     for split, arrays in merged.items():
         _save(out / f"{split}.npz", arrays)
         counts[split] = int(next(iter(arrays.values())).shape[0])
-    # A source that is itself a merge contributes its own sources, so the list stays flat.
-    origins = [o for s, m in zip(sources, metas, strict=True)
-               for o in m.get("merged_from", [dict(m, root=str(s))])]
     meta = {
         "kind": kind, "profile": profile, "seed": [o.get("seed") for o in origins],
-        "counts": counts, "generator": metas[0].get("generator"), "merged_from": origins,
+        "counts": counts, "generator": " + ".join(sorted({str(o.get("generator"))
+                                                          for o in origins})),
+        "merged_from": origins,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2))
     progress(f"{name}: {counts} from {len(sources)} datasets")
@@ -378,7 +382,7 @@ def make_flow(root: Path, profile: Profile, seed: int, sizes: DatasetSizes, work
         "kind": "flow", "profile": profile.name, "seed": seed, "counts": counts,
         "surfaces": {k: list(v) for k, v in FLOW_SPLITS.items()},
         "surface_classes": {k: SURFACES[k].klass for k in SURFACES},
-        "heatmap_shape": list(profile.heatmap_shape), "generator": GENERATOR_VERSION,
+        "heatmap_shape": list(profile.heatmap_shape), "generator": GENERATOR_VERSIONS[physics],
         "physics": physics,
         "labels": "velocity: mean radar-frame (X=col, Y=row) velocity over the FIFO, m/s; "
                   "altitude: true height over the newest frame, m; altitude_radar: DSP "
@@ -439,7 +443,7 @@ def make_collision(root: Path, profile: Profile, seed: int, sizes: DatasetSizes,
         "kind": "collision", "profile": profile.name, "seed": seed, "counts": counts,
         "frames": {"train_val": sizes.collision_frames, "test": sizes.collision_test_frames},
         "positive_fraction": positives, "crop_log_range": list(CROP_LOG_RANGE),
-        "sectors": [s[0] for s in SECTORS], "generator": GENERATOR_VERSION,
+        "sectors": [s[0] for s in SECTORS], "generator": GENERATOR_VERSIONS[physics],
         "physics": physics,
         "split": "train/val 80/20 by scene, test = separate scenes; balanced per split",
         "label": "1 = an obstacle surface within 1 m in the sector (architecture.md 4.2)",
