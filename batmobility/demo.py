@@ -200,12 +200,17 @@ class ClosedLoopWorld:
         self.front_scene = walls_scene([(m, w.a, w.b) for m, w in arena_walls()], rng, floor)
         self.budget_ms = budget_ms
 
+    def renderer(self, role: str, radar: RadarConfig) -> RadarRenderer:
+        """A renderer of ``role``'s scene for ``radar`` (a random stream of its own: one per
+        thread)."""
+        scene = self.down_scene if role == "down" else self.front_scene
+        return RadarRenderer(radar, role, scene, np.random.default_rng(self.seeds.spawn(1)[0]))
+
     def frames_for(self, role: str) -> Callable[[RadarConfig], FrameBytes]:
-        """``EmulatedRadar`` callback: the frame source for the cfg the sensor was sent."""
+        """``EmulatedRadar`` callback: the frame source for the cfg the sensor was sent
+        (each frame rendered at its start, the motion extrapolated from that state)."""
         def make(radar: RadarConfig) -> FrameBytes:
-            scene = self.down_scene if role == "down" else self.front_scene
-            rng = np.random.default_rng(self.seeds.spawn(1)[0])  # one generator per thread
-            renderer = RadarRenderer(radar, role, scene, rng)
+            renderer = self.renderer(role, radar)
 
             def frame(_index: int) -> bytes:
                 raw = renderer.render(self.truth())

@@ -7,7 +7,8 @@ What flies is what the demo flies (:mod:`batmobility.demo`), on a
   dynamics, land detector), its MAVLink 2 bytes over an in-memory
   :class:`~onboard_agent.sim.px4.wire.MemoryWire` instead of loopback UDP;
 - the demo's arena and radars (:class:`~batmobility.demo.ClosedLoopWorld`: the raw DCA1000
-  bytes of each frame rendered from the vehicle's true state at the frame's start), with a
+  bytes of each frame rendered from the vehicle's true states at the frame's start and at
+  the end of its chirps), with a
   fixed floor density (``floor_points``, by default the demo's starting 400; the demo adapts
   it to its render budget in wall time);
 - the agent's pipelines, mission control and flight stack, built by
@@ -17,8 +18,9 @@ What flies is what the demo flies (:mod:`batmobility.demo`), on a
   they do in flight, scheduled by the clock one at a time.
 
 Per radar one thread does, in simulated time: at each frame start (every frame period
-from the radar's start) render the frame; when the frame's chirps are over
-(``active_time_ms``) plus :data:`PROCESSING_S` of modelled processing, assemble it (the
+from the radar's start) take the vehicle's true state; when the frame's chirps are over
+(``active_time_ms``) render the frame from the motion between that state and the state
+then; :data:`PROCESSING_S` of modelled processing later, assemble it (the
 agent's ``CubeAssembler``), run the agent's pipeline on it and hand the update to PX4
 (``FlowSender.send``) or to the avoidance (``Avoidance.update``). So the wall time the
 computer takes counts for nothing: the same seed flies the same flight on any computer,
@@ -58,6 +60,7 @@ from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.radar.receiver import RawFrame
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import SourcesConfig
+from onboard_agent.sim.px4.vehicle import TrueState
 from onboard_agent.sim.px4.wire import MemoryWire
 
 PROCESSING_S = {"down": 0.004, "front": 0.004}
@@ -177,25 +180,34 @@ class LockstepDemo:
             self.agent.tick_auto()
 
     def _radar(self, role: str) -> None:
-        """Frames of one radar, rendered at their start and delivered when processed."""
+        """Frames of one radar: the vehicle's state taken at a frame's start, the frame
+        rendered when its chirps are over (the motion between the two states), delivered
+        :data:`PROCESSING_S` later."""
         radar = self.profile.radar(role)
-        render = self._scene.frames_for(role)(radar)
+        renderer = self._scene.renderer(role, radar)
+        truth = self.vehicle.truth
         asm = CubeAssembler(radar)
         period = radar.frame_period_ms / 1000
-        ready_after = radar.active_time_ms / 1000 + PROCESSING_S[role]
+        active = radar.active_time_ms / 1000
         deliver = self._down if role == "down" else self._front
         stop = self._radars[role].stopping
         t0, k = self.clock.now(), 0
+        chirping: deque[tuple[float, int, TrueState]] = deque()  # (chirps over, index, start)
         pending: deque[tuple[float, RawFrame]] = deque()  # (time it is processed, frame)
         while True:
             t_frame = t0 + k * period
-            t_next = min(t_frame, pending[0][0]) if pending else t_frame
+            t_next = min([t_frame, *(q[0][0] for q in (chirping, pending) if q)])
             if self.clock.wait(stop, t_next - self.clock.now()):
                 return
-            if pending and pending[0][0] <= self.clock.now():
+            now = self.clock.now()
+            if pending and pending[0][0] <= now:
                 deliver(asm.frame(pending.popleft()[1]))
-            elif t_frame <= self.clock.now():
-                pending.append((t_frame + ready_after, RawFrame(k, render(k), 0)))
+            elif chirping and chirping[0][0] <= now:
+                t_over, index, start = chirping.popleft()
+                raw = renderer.render(start, truth())
+                pending.append((t_over + PROCESSING_S[role], RawFrame(index, raw, 0)))
+            elif t_frame <= now:
+                chirping.append((t_frame + active, k, truth()))
                 k += 1
 
     def _down(self, frame: RadarFrame) -> None:

@@ -4,13 +4,17 @@ heatmaps follow the vehicle's motion."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from onboard_agent.dsp.capon import CaponProcessor
+from onboard_agent.dsp.ego_motion import EgoMotionConfig, EgoMotionEstimator
 from onboard_agent.dsp.flow import FlowProcessor
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.px4.vehicle import TrueState
-from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars
+from onboard_agent.sim.radar.closed_loop import ClosedLoopRadars, Interpolated, RadarRenderer
+from onboard_agent.sim.radar.motion import MOUNT_DOWN, ypr_matrix
+from onboard_agent.sim.radar.scenes import make_down_scene
 
 PROFILE = load_profile("40hz")
 
@@ -71,3 +75,52 @@ def test_a_radar_resting_on_the_floor_renders_every_surface() -> None:
         with np.errstate(invalid="raise", divide="raise"):
             down, _ = loop.step(state)
         assert len(down) == PROFILE.down.bytes_per_frame, surface
+
+
+def _state(t: float, a: float, v0: float, yaw: float = 0.0, yaw_rate: float = 0.0) -> TrueState:
+    """Level flight north from the origin at 1 m height, accelerating at ``a`` (m/s^2)."""
+    return TrueState(t, (v0 * t + 0.5 * a * t * t, 0.0, -1.0), (v0 + a * t, 0.0, 0.0), 0.0,
+                     0.0, yaw + yaw_rate * t, yaw_rate, True)
+
+
+def test_interpolated_motion_is_exact_for_a_constant_acceleration() -> None:
+    start, end = _state(0.3, 2.0, 0.2, yaw=3.1, yaw_rate=1.0), _state(0.366, 2.0, 0.2,
+                                                                        yaw=3.1, yaw_rate=1.0)
+    traj = Interpolated(start, end, MOUNT_DOWN)
+    t = np.linspace(0.3, 0.366, 7)
+    want = np.array([_state(x, 2.0, 0.2).position for x in t])
+    assert np.allclose(traj.position(t), want, atol=1e-12)
+    assert np.allclose(traj.velocity(t)[:, 0], 0.2 + 2.0 * t, atol=1e-12)
+    # the yaw crosses +-pi between the two states: the short way round
+    mid = traj.rotation(np.array([0.333]))[0] @ MOUNT_DOWN.T
+    assert np.allclose(mid, ypr_matrix(np.array([3.1 + 0.333]), np.zeros(1),
+                                       np.zeros(1))[0], atol=1e-9)
+
+
+def test_a_frame_rendered_between_two_states_reads_the_motion_over_its_chirps() -> None:
+    """Regression (2026-12-25): every frame was extrapolated from the state at its start, so
+    a 15 Hz frame (66 ms of chirps) of an accelerating vehicle read the velocity at its start;
+    given its end state it reads the mean over its chirps, as a real radar does."""
+    prof = load_profile("15hz")
+    radar = prof.down
+    est = EgoMotionEstimator(radar, EgoMotionConfig())
+    asm = CubeAssembler(radar)
+    active = radar.active_time_ms * 1e-3
+    a, v0 = 2.0, 0.2
+    ends, starts = [], []  # reading minus the mean velocity over the chirps, m/s
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        scene = make_down_scene("carpet", rng, 400, center=(0.0, 0.0))
+        renderer = RadarRenderer(radar, "down", scene, rng)
+        for k in range(3):
+            t = 0.2 * k
+            start, end = _state(t, a, v0), _state(t + active, a, v0)
+            mean_v = v0 + a * (t + active / 2)
+            for out, raw in ((ends, renderer.render(start, end)),
+                             (starts, renderer.render(start))):
+                e = est.estimate(asm.frame_bytes(raw, k).cube, 1.0)
+                assert e.valid
+                out.append(e.vx - mean_v)
+    half = a * active / 2  # 66 mm/s: what the start's velocity misses of the mean
+    assert abs(float(np.median(ends))) < 0.015
+    assert float(np.median(starts)) == pytest.approx(-half, abs=0.015)

@@ -3,8 +3,10 @@
 The simulated PX4 (:mod:`onboard_agent.sim.px4.vehicle`) integrates the flight; at every radar
 frame time the demo passes its :class:`TrueState` here and gets the downward and forward raw
 frames the radars would stream (same bytes as hardware). Within a frame the motion is
-extrapolated from that state (constant velocity and yaw rate, fixed roll and pitch: a 25 ms
-frame is short against the vehicle's dynamics). The world is fixed for the whole run: one
+extrapolated from that state (constant velocity and yaw rate, fixed roll and pitch), or,
+where the state at the frame's end is known (lockstep flights render a frame when its chirps
+are over), interpolated between the two: at 15 Hz a frame lasts 66 ms, and a hovering
+vehicle's velocity changes by several mm/s over it. The world is fixed for the whole run: one
 floor surface (re-sampled around the vehicle as it travels) and one forward scene: a random
 ``layout`` placed relative to the first pose, or the ``front_scene`` given (e.g. the
 obstacles of a mission course, built from :mod:`onboard_agent.sim.radar.scenes` parts); likewise
@@ -76,6 +78,45 @@ class Extrapolated:
         return motion.ypr_matrix(yaw, np.full(n, s.pitch), np.full(n, s.roll)) @ self.mount
 
 
+@dataclass(frozen=True)
+class Interpolated:
+    """A :class:`~onboard_agent.sim.radar.fmcw.Trajectory` between two states of the vehicle:
+    position and velocity by the cubic (Hermite) through both ends' positions and velocities,
+    attitude linear between them; radar mounted with ``mount``. The motion a frame's chirps
+    saw, once the state at its end is known."""
+
+    start: VehicleState
+    end: VehicleState
+    mount: np.ndarray
+
+    def _s(self, t: np.ndarray) -> tuple[np.ndarray, float]:
+        span = max(self.end.t - self.start.t, 1e-9)
+        return (np.asarray(t, dtype=float) - self.start.t) / span, span
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        s, span = self._s(t)
+        p0, p1 = np.asarray(self.start.position), np.asarray(self.end.position)
+        v0, v1 = np.asarray(self.start.velocity) * span, np.asarray(self.end.velocity) * span
+        s2, s3 = s * s, s * s * s
+        return ((2 * s3 - 3 * s2 + 1)[:, None] * p0 + (s3 - 2 * s2 + s)[:, None] * v0
+                + (-2 * s3 + 3 * s2)[:, None] * p1 + (s3 - s2)[:, None] * v1)
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        s, span = self._s(t)
+        p0, p1 = np.asarray(self.start.position), np.asarray(self.end.position)
+        v0, v1 = np.asarray(self.start.velocity) * span, np.asarray(self.end.velocity) * span
+        s2 = s * s
+        return ((6 * s2 - 6 * s)[:, None] * (p0 - p1) + (3 * s2 - 4 * s + 1)[:, None] * v0
+                + (3 * s2 - 2 * s)[:, None] * v1) / span
+
+    def rotation(self, t: np.ndarray) -> np.ndarray:
+        s, _ = self._s(t)
+        a, b = self.start, self.end
+        dyaw = math.remainder(b.yaw - a.yaw, 2 * math.pi)
+        return motion.ypr_matrix(a.yaw + s * dyaw, a.pitch + s * (b.pitch - a.pitch),
+                                 a.roll + s * (b.roll - a.roll)) @ self.mount
+
+
 class RadarRenderer:
     """One radar over one scene, rendered on demand from the vehicle's state.
 
@@ -97,10 +138,13 @@ class RadarRenderer:
         self.last_ms = 0.0
         self._t_mid = float(self.synth.chirp_times_s[len(self.synth.chirp_times_s) // 2])
 
-    def render(self, state: VehicleState) -> bytes:
-        """Raw LVDS bytes of the frame that starts at ``state.t``."""
+    def render(self, state: VehicleState, end: VehicleState | None = None) -> bytes:
+        """Raw LVDS bytes of the frame that starts at ``state.t``: the motion extrapolated
+        from ``state``, or, given the state at the frame's ``end``, interpolated between the
+        two (:class:`Interpolated`)."""
         t0 = time.perf_counter()
-        traj = Extrapolated(state, self.mount)
+        traj: Extrapolated | Interpolated = (Extrapolated(state, self.mount) if end is None
+                                             else Interpolated(state, end, self.mount))
         groups = self.scene.scatterers(Pose.of(traj, state.t + self._t_mid))
         cube = self.synth.frame(traj, state.t, groups, self.imp)
         raw = self.adc.encode(cube, self.imp, self.rng)
