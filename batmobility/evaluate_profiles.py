@@ -4,9 +4,17 @@ One mission (:func:`segment_mission`) with hover, slow cruise (0.4 m/s) and fast
 (1.7 m/s, faster than the 15 and 30 Hz profiles' unambiguous velocity of 1.62 m/s), flown
 in closed loop in the simulated arena (the demo's full stack, real time) with each fixed
 profile and with ``auto``, on each floor and seed. :func:`segment_flight` flies one and
-returns a :class:`SegmentRun` (per segment: flow error of the agent's newest velocity against
-the true velocity, hold deviation, late updates, no-flow fraction; per run: collisions,
-switches with their reasons, a timeline).
+returns a :class:`SegmentRun` (per segment: flow error at capture and now, hold deviation,
+late updates, no-flow fraction; per run: collisions, switches with their reasons, a
+timeline).
+
+Two flow errors. *At capture* (lockstep runs): each valid update's velocity against the true
+velocity averaged over the chirps it came from (``window_s`` ending
+:data:`~batmobility.lockstep.PROCESSING_S` before the update left the pipeline), the error
+PX4 fuses, since EKF2 places every flow sample at its own time (``EKF2_OF_DELAY`` and the
+integration time, docs/px4.md), and the error a capture's evaluation measures. *Now*: the
+newest valid velocity against the true velocity, sampled at :data:`SAMPLE_HZ`: the age of the
+estimate counts as error.
 
 The mission's speed rule (horizontal speed <= the profile's v_max) would refuse the fast
 cruise for the 15 and 30 Hz profiles; the evaluation waives it for them (the mission is
@@ -30,12 +38,14 @@ from typing import Any
 import numpy as np
 
 from batmobility.demo import Demo, start_demo
-from batmobility.lockstep import LockstepDemo, start_lockstep
+from batmobility.lockstep import PROCESSING_S, LockstepDemo, start_lockstep
 from onboard_agent.background import Background
 from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.mission import mission_from_dict
 from onboard_agent.radar.profile import load_profile
+from onboard_agent.runtime.pipeline import DownUpdate
 from onboard_agent.runtime.profile_policy import AutoProfileConfig
+from onboard_agent.sim.px4.vehicle import TrueState
 
 FAST_M_S = 1.7
 SLOW_M_S = 0.4
@@ -80,7 +90,7 @@ class SegmentStats:
     """One segment kind of one run (all its steps together)."""
 
     kind: str
-    flow_error_m_s: float  # mean |v_est - v_true| over the samples with flow
+    flow_error_m_s: float  # now: mean |newest v_est - v_true| over the samples with flow
     flow_error_p95_m_s: float
     samples: int  # at SAMPLE_HZ
     no_flow_fraction: float  # samples without a fresh valid update
@@ -88,6 +98,7 @@ class SegmentStats:
     late_updates: int
     hold_deviation_m: float = math.nan  # hover: median horizontal deviation from its start
     profiles: dict[str, float] = field(default_factory=dict)  # share of samples per profile
+    capture_error_m_s: float = math.nan  # at capture: mean over the segment's valid updates
 
 
 @dataclass
@@ -98,18 +109,34 @@ class SegmentRun:
     state: str
     collisions: int
     min_clearance_m: float
-    flow_error_m_s: float  # whole mission (all segments' samples)
+    flow_error_m_s: float  # now, whole mission (all segments' samples)
     segments: list[SegmentStats] = field(default_factory=list)
+    capture_error_m_s: float = math.nan  # at capture, whole mission (all segments' updates)
     switches: list[str] = field(default_factory=list)  # "t=12.3 s: 15hz -> 40hz: reason"
     switch_times_s: list[float] = field(default_factory=list)
     min_switch_gap_s: float = math.inf
     closest: str = ""  # where the closest approach to a wall was (vehicle NE, m)
     load_avg: float = math.nan  # 1-min load average at the end of a real-time run
     timeline: list[tuple[float, float, float, float]] = field(default_factory=list)
-    """(t s from take-off, update rate Hz, true speed m/s, flow error m/s or NaN)."""
+    """(t s from take-off, update rate Hz, true speed m/s, flow error now m/s or NaN)."""
+    capture_timeline: list[tuple[float, float]] = field(default_factory=list)
+    """(t s from take-off, flow error at capture m/s) of each valid update."""
 
     def segment(self, kind: str) -> SegmentStats | None:
         return next((s for s in self.segments if s.kind == kind), None)
+
+
+@dataclass
+class Capture:
+    """One valid downward update and the truth of its chirps (vehicle time, s; m/s)."""
+
+    t_end: float  # the last chirp of the update's window, the flight's clock, s
+    window_s: float
+    vx: float
+    vy: float
+    step: int  # the mission step it was sent in
+    error_m_s: float = math.nan  # |v - mean true velocity over the window| (array frame)
+    t_vehicle: float = math.nan  # t_end in vehicle time, s
 
 
 @dataclass
@@ -123,11 +150,27 @@ class _Sample:
     late: int
 
 
-def _array_velocity(state: dict[str, Any], mount: FlowMount) -> tuple[float, float]:
-    """True NED velocity -> the downward array frame (level flight, the vehicle's yaw)."""
-    vn, ve = state["velocity"][0], state["velocity"][1]
-    c, s = math.cos(state["yaw"]), math.sin(state["yaw"])
+def _array_velocity(vn: float, ve: float, yaw: float, mount: FlowMount
+                    ) -> tuple[float, float]:
+    """True NED velocity (m/s) -> the downward array frame (level flight, ``yaw`` rad)."""
+    c, s = math.cos(yaw), math.sin(yaw)
     return mount.body_to_array(c * vn + s * ve, -s * vn + c * ve)
+
+
+def capture_errors(captures: list[Capture], truth: np.ndarray, mount: FlowMount,
+                   offset_s: float = 0.0) -> None:
+    """Set each capture's error against ``truth`` (rows: vehicle t s, north and east
+    velocity m/s, yaw rad, at the vehicle's physics rate; vehicle t = clock + ``offset_s``):
+    the true velocity averaged over the steps inside its window (the nearest step when none
+    is)."""
+    for c in captures:
+        end = c.t_vehicle = c.t_end + offset_s
+        rows = truth[(truth[:, 0] > end - c.window_s) & (truth[:, 0] <= end)]
+        if not len(rows):
+            rows = truth[[int(np.argmin(np.abs(truth[:, 0] - end)))]]
+        ax, ay = _array_velocity(float(rows[:, 1].mean()), float(rows[:, 2].mean()),
+                                 float(rows[:, 3].mean()), mount)
+        c.error_m_s = math.hypot(c.vx - ax, c.vy - ay)
 
 
 def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None = None,
@@ -156,6 +199,21 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
     samples: list[_Sample] = []
     stop = threading.Event()
     t_takeoff = [math.nan]
+    captures: list[Capture] = []
+    truth: list[tuple[float, float, float, float]] = []  # vehicle t, vn, ve, yaw
+    offsets: list[float] = []  # vehicle time - clock time at each sample, s
+    if isinstance(demo, LockstepDemo):  # the modelled processing time is known
+        def on_step(tr: TrueState) -> None:
+            truth.append((tr.t, tr.velocity[0], tr.velocity[1], tr.yaw))
+
+        def on_down(up: DownUpdate, now: float) -> None:
+            ex = agent.missions.executor
+            if up.valid and ex is not None and ex.step >= 0:
+                captures.append(Capture(now - PROCESSING_S["down"], up.window_s, up.vx,
+                                        up.vy, ex.step))
+
+        demo.vehicle.on_step(on_step)
+        agent.on_down(on_down)
 
     def sample() -> None:
         mount = agent.config.mount
@@ -166,12 +224,13 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
                 continue
             if math.isnan(t_takeoff[0]):
                 t_takeoff[0] = float(st["t"])
+            offsets.append(float(st["t"]) - clock.now())
             up, prof = agent.last_down, agent.profile
             period = 1.0 / prof.update_rate_hz
             err = math.nan
             fresh = clock.now() - agent.last_down_t < STALE_PERIODS * period
             if up is not None and up.valid and fresh:
-                ax, ay = _array_velocity(st, mount)
+                ax, ay = _array_velocity(st["velocity"][0], st["velocity"][1], st["yaw"], mount)
                 err = math.hypot(up.vx - ax, up.vy - ay)
             samples.append(_Sample(float(st["t"]), ex.step, prof.name, prof.update_rate_hz,
                                    math.hypot(st["velocity"][0], st["velocity"][1]), err,
@@ -205,20 +264,25 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
     finally:
         stop.set()
         demo.close()
+    if truth and offsets:
+        capture_errors(captures, np.asarray(truth, dtype=float), agent.config.mount,
+                       float(np.median(offsets)))
     run = _summarise(profile, floor, seed, state, summary, track, samples, kinds, events,
-                     t_takeoff[0])
+                     t_takeoff[0], captures)
     run.load_avg = load
     return run
 
 
 def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[str, float],
                track: np.ndarray, samples: list[_Sample], kinds: list[str], events: list[Any],
-               t0: float) -> SegmentRun:
+               t0: float, captures: list[Capture]) -> SegmentRun:
     flown = [s for s in samples if 0 <= s.step < len(kinds) and kinds[s.step]]
     errs = np.array([s.error_m_s for s in flown if math.isfinite(s.error_m_s)])
+    caught = [c for c in captures if c.step < len(kinds) and kinds[c.step]]
     run = SegmentRun(profile, floor, seed, state, int(summary["collisions"]),
                      float(summary["min_clearance_m"]),
-                     float(errs.mean()) if errs.size else math.nan)
+                     float(errs.mean()) if errs.size else math.nan,
+                     capture_error_m_s=_mean([c.error_m_s for c in caught]))
     for kind in SEGMENT_KINDS:
         seg = [s for s in flown if kinds[s.step] == kind]
         if not seg:
@@ -233,7 +297,8 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
             kind, float(e.mean()) if e.size else math.nan,
             float(np.percentile(e, 95)) if e.size else math.nan, len(seg),
             1.0 - e.size / len(seg), float(np.mean([s.speed_m_s for s in seg])), late,
-            profiles={n: names.count(n) / len(names) for n in sorted(set(names))})
+            profiles={n: names.count(n) / len(names) for n in sorted(set(names))},
+            capture_error_m_s=_mean([c.error_m_s for c in caught if kinds[c.step] == kind]))
         if kind == "hover":
             devs = []
             for step in sorted({s.step for s in seg}):
@@ -255,6 +320,7 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
     gaps = np.diff(run.switch_times_s)
     run.min_switch_gap_s = float(gaps.min()) if gaps.size else math.inf
     run.timeline = [(s.t - t0, s.rate_hz, s.speed_m_s, s.error_m_s) for s in samples]
+    run.capture_timeline = [(c.t_vehicle - t0, c.error_m_s) for c in captures]
     return run
 
 
@@ -277,6 +343,7 @@ def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[
                 segs = [s for r in rs if (s := r.segment(kind)) is not None]
                 per.setdefault(kind, {})[prof] = {
                     "flow_error_m_s": _mean([s.flow_error_m_s for s in segs]),
+                    "capture_error_m_s": _mean([s.capture_error_m_s for s in segs]),
                     "hold_deviation_m": _mean([s.hold_deviation_m for s in segs]),
                     "late_updates": _mean([float(s.late_updates) for s in segs]),
                     "no_flow_fraction": _mean([s.no_flow_fraction for s in segs]),
@@ -284,6 +351,7 @@ def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[
                     "runs": float(len(segs))}
             per.setdefault("mission", {})[prof] = {
                 "flow_error_m_s": _mean([r.flow_error_m_s for r in rs]),
+                "capture_error_m_s": _mean([r.capture_error_m_s for r in rs]),
                 "collisions": float(sum(r.collisions for r in rs)),
                 "finished": float(sum(r.state == "finished" for r in rs)),
                 "switches": _mean([float(len(r.switch_times_s)) for r in rs]),
@@ -298,32 +366,43 @@ def _profile_order(name: str) -> tuple[int, float]:
     return (1, 0.0) if name == "auto" else (0, float(name.removesuffix("hz") or 0))
 
 
+METRICS = {"capture_error_m_s": "at capture", "flow_error_m_s": "now"}
+"""The two flow errors of :func:`segment_table` (module doc) and their names."""
+
+
 def bar_check(table: dict[str, dict[str, dict[str, dict[str, float]]]],
-              tolerance: float = 0.10, min_gap_s: float = 5.0) -> list[str]:
-    """The issue's bar, one line per item, each starting with PASS or FAIL."""
+              tolerance: float = 0.10, min_gap_s: float = 5.0,
+              metrics: tuple[str, ...] = ("capture_error_m_s",)) -> list[str]:
+    """The issue's bar, one line per item, each starting with PASS or FAIL: the segments and
+    the whole mission on each flow error of ``metrics`` (keys of :data:`METRICS`), then the
+    switch rate and the collisions."""
     lines = []
     for floor, per in table.items():
-        for kind in SEGMENT_KINDS:
-            row = per.get(kind, {})
-            fixed = {p: v["flow_error_m_s"] for p, v in row.items()
-                     if p != "auto" and math.isfinite(v["flow_error_m_s"])}
-            if "auto" not in row or not fixed:
-                continue
-            best = min(fixed, key=lambda p: fixed[p])
-            a = row["auto"]["flow_error_m_s"]
-            ok = math.isfinite(a) and a <= (1 + tolerance) * fixed[best]
-            lines.append(f"{'PASS' if ok else 'FAIL'} {floor} {kind}: auto {a:.3f} m/s vs best "
-                         f"fixed {best} {fixed[best]:.3f} m/s (limit +{100 * tolerance:.0f} %)")
+        for metric in metrics:
+            name = METRICS[metric]
+            for kind in SEGMENT_KINDS:
+                row = per.get(kind, {})
+                fixed = {p: v[metric] for p, v in row.items()
+                         if p != "auto" and math.isfinite(v[metric])}
+                if "auto" not in row or not fixed:
+                    continue
+                best = min(fixed, key=lambda p: fixed[p])
+                a = row["auto"][metric]
+                ok = math.isfinite(a) and a <= (1 + tolerance) * fixed[best]
+                lines.append(f"{'PASS' if ok else 'FAIL'} {floor} {kind} ({name}): auto "
+                             f"{a:.3f} m/s vs best fixed {best} {fixed[best]:.3f} m/s (limit "
+                             f"+{100 * tolerance:.0f} %)")
+            m = per.get("mission", {})
+            others = {p: v[metric] for p, v in m.items() if p != "auto"}
+            if "auto" in m and others:
+                a = m["auto"][metric]
+                worse = [p for p, e in others.items() if not (math.isfinite(a) and a < e)]
+                lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission "
+                             f"({name}): auto {a:.3f} m/s vs "
+                             + ", ".join(f"{p} {e:.3f}" for p, e in others.items())
+                             + (f" (not beaten: {', '.join(worse)})" if worse else ""))
         m = per.get("mission", {})
         if "auto" in m:
-            a = m["auto"]["flow_error_m_s"]
-            others = {p: v["flow_error_m_s"] for p, v in m.items() if p != "auto"}
-            worse = [p for p, e in others.items() if not (math.isfinite(a) and a < e)]
-            if others:
-                lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission: auto "
-                             f"{a:.3f} m/s vs " + ", ".join(f"{p} {e:.3f}"
-                                                          for p, e in others.items())
-                             + (f" (not beaten: {', '.join(worse)})" if worse else ""))
             gap = m["auto"]["min_switch_gap_s"]
             lines.append(f"{'PASS' if gap >= min_gap_s else 'FAIL'} {floor} switch rate: "
                          f"shortest gap between auto switches {gap:.1f} s (>= {min_gap_s:g} s)")
@@ -339,25 +418,30 @@ def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
     table = segment_table(runs)
     lines = ["## Fixed profiles vs auto (hover, slow cruise, fast cruise)", "",
              f"Mission: `batmobility.evaluate_profiles.segment_mission` (slow {SLOW_M_S} m/s, "
-             f"fast {FAST_M_S} m/s); seeds means. Flow error = |newest valid velocity - true "
-             f"velocity| sampled at {SAMPLE_HZ:g} Hz (array frame); no flow = no valid update "
-             f"in the last {STALE_PERIODS:g} frame periods. 15 / 30 Hz fly the fast cruise "
-             "with the speed rule waived (their v_max is 1.62 m/s).", ""]
+             f"fast {FAST_M_S} m/s); seeds means. Flow error at capture = |each valid "
+             "update's velocity - the true velocity averaged over its chirps| (lockstep runs "
+             "only); now = |newest valid velocity - true velocity| sampled at "
+             f"{SAMPLE_HZ:g} Hz (the estimate's age counts); both in the array frame. No flow "
+             f"= no valid update in the last {STALE_PERIODS:g} frame periods. 15 / 30 Hz fly "
+             "the fast cruise with the speed rule waived (their v_max is 1.62 m/s).", ""]
     for floor, per in table.items():
         lines += [f"### Floor: {floor}", "",
-                  "| segment | profile | flow error (m/s) | hold dev (m) | late | no flow | "
-                  "true speed (m/s) | runs |", "|---|---|---|---|---|---|---|---|"]
+                  "| segment | profile | flow error at capture (m/s) | flow error now (m/s) | "
+                  "hold dev (m) | late | no flow | true speed (m/s) | runs |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for kind in SEGMENT_KINDS:
             for prof, v in per.get(kind, {}).items():
-                lines.append(f"| {kind} | {prof} | {v['flow_error_m_s']:.3f} | "
+                lines.append(f"| {kind} | {prof} | {v['capture_error_m_s']:.4f} | "
+                             f"{v['flow_error_m_s']:.3f} | "
                              f"{v['hold_deviation_m']:.3f} | {v['late_updates']:.1f} | "
                              f"{100 * v['no_flow_fraction']:.0f} % | {v['speed_m_s']:.2f} | "
                              f"{v['runs']:.0f} |")
-        lines += ["", "| profile | mission flow error (m/s) | finished | collisions | "
-                  "switches / run | shortest switch gap (s) | load avg |",
+        lines += ["", "| profile | mission flow error at capture / now (m/s) | finished | "
+                  "collisions | switches / run | shortest switch gap (s) | load avg |",
                   "|---|---|---|---|---|---|---|"]
         for prof, v in per.get("mission", {}).items():
-            lines.append(f"| {prof} | {v['flow_error_m_s']:.3f} | {v['finished']:.0f}/"
+            lines.append(f"| {prof} | {v['capture_error_m_s']:.4f} / "
+                         f"{v['flow_error_m_s']:.3f} | {v['finished']:.0f}/"
                          f"{v['runs']:.0f} | {v['collisions']:.0f} | {v['switches']:.1f} | "
                          f"{v['min_switch_gap_s']:.1f} | {v['load_avg']:.1f} |")
         lines.append("")
@@ -369,7 +453,8 @@ def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
             lines += [f"![auto profile over time, {floor}]({png})", "",
                       f"Switches of auto, {floor} seed {first.seed}:", "", "```",
                       *first.switches, "```", ""]
-    lines += ["### Bar", "", *[f"- {b}" for b in bar_check(table)], ""]
+    lines += ["### Bar", "", "On the error at capture; the error now (age counted) beside it:",
+              "", *[f"- {b}" for b in bar_check(table, metrics=tuple(METRICS))], ""]
     return lines
 
 
@@ -388,8 +473,12 @@ def _timeline_png(run: SegmentRun, path: Path) -> None:
     axes[1].axhline(1.62, color="gray", ls=":", label="v_max 15/30 Hz")
     axes[1].set_ylabel("true speed (m/s)")
     axes[1].legend(loc="upper right")
-    axes[2].plot(tl[:, 0], tl[:, 3], ".", ms=2)
+    axes[2].plot(tl[:, 0], tl[:, 3], ".", ms=2, label=f"now (sampled at {SAMPLE_HZ:g} Hz)")
+    if run.capture_timeline:
+        ct = np.asarray(run.capture_timeline, dtype=float)
+        axes[2].plot(ct[:, 0], ct[:, 1], ".", ms=2, label="at capture (each update)")
     axes[2].set_ylabel("flow error (m/s)")
+    axes[2].legend(loc="upper right")
     axes[2].set_xlabel("time since take-off (s)")
     axes[0].set_title(f"auto, {run.floor}, seed {run.seed}")
     fig.tight_layout()

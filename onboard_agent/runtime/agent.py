@@ -160,6 +160,7 @@ class Agent:
         self.last_down: DownUpdate | None = None
         self.last_front_t = -math.inf
         self.last_down_t = -math.inf
+        self._down_handlers: list[Callable[[DownUpdate, float], None]] = []
         self._switch_started: float | None = None
 
     # ---- setup ---------------------------------------------------------------------------
@@ -322,6 +323,13 @@ class Agent:
             c.inc("down_valid")
         self.last_down = up
         self.last_down_t = now
+        for handler in self._down_handlers:
+            handler(up, now)
+
+    def on_down(self, handler: Callable[[DownUpdate, float], None]) -> None:
+        """Call ``handler(update, now)`` after each downward update went to PX4 (on the
+        downward radar's thread; ``now`` as ``last_down_t``, s)."""
+        self._down_handlers.append(handler)
 
     def deliver_front(self, up: FrontUpdate, now: float) -> None:
         """One forward update's step after the pipeline: obstacle probabilities to the

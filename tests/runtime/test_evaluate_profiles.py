@@ -9,31 +9,38 @@ import itertools
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from batmobility.evaluate_flight import FlightEvaluation, write_report
 from batmobility.evaluate_profiles import (
+    METRICS,
     SEGMENT_KINDS,
+    Capture,
     SegmentRun,
     SegmentStats,
     bar_check,
+    capture_errors,
     segment_mission,
     segment_table,
 )
 from onboard_agent.errors import ConfigError
+from onboard_agent.flight.flow import FlowMount
 from onboard_agent.flight.mission import mission_from_dict
 
 
 def run(profile: str, errors: tuple[float, float, float], mission: float,
         switches: tuple[float, ...] = (), collisions: int = 0, seed: int = 0) -> SegmentRun:
     r = SegmentRun(profile, "carpet", seed, "finished", collisions, 0.8, mission,
+                   capture_error_m_s=mission / 2,
                    switch_times_s=list(switches),
                    switches=[f"auto a -> b: reason {i}" for i in range(len(switches))],
                    min_switch_gap_s=min((b - a for a, b in itertools.pairwise(switches)),
                                         default=math.inf),
                    timeline=[(0.0, 40.0, 0.0, 0.01), (1.0, 30.0, 0.4, 0.02)])
     r.segments = [SegmentStats(k, e, 2 * e, 100, 0.05, 0.4, 1, 0.02 if k == "hover"
-                               else math.nan) for k, e in zip(SEGMENT_KINDS, errors, strict=True)]
+                               else math.nan, capture_error_m_s=e / 2)
+                  for k, e in zip(SEGMENT_KINDS, errors, strict=True)]
     return r
 
 
@@ -45,11 +52,13 @@ def test_the_bar_passes_only_when_auto_earns_it():
     lines = bar_check(segment_table([*FIXED, good]))
     assert all(line.startswith("PASS") for line in lines), lines
     assert len(lines) == 3 + 3  # three segments, whole mission, switch rate, collisions
+    both = bar_check(segment_table([*FIXED, good]), metrics=tuple(METRICS))
+    assert len(both) == 2 * 4 + 2 and sum("(now)" in x for x in both) == 4
     # 11 % worse than the best fixed profile on one segment
     bad = run("auto", (0.0446, 0.031, 0.210), 0.060, switches=(10.0, 20.0))
     fails = [x for x in bar_check(segment_table([*FIXED, bad])) if x.startswith("FAIL")]
-    assert fails == ["FAIL carpet hover: auto 0.045 m/s vs best fixed 30hz 0.040 m/s "
-                     "(limit +10 %)"]
+    assert fails == ["FAIL carpet hover (at capture): auto 0.022 m/s vs best fixed 30hz "
+                     "0.020 m/s (limit +10 %)"]
     # not better than every fixed profile on the whole mission
     tie = run("auto", (0.042, 0.031, 0.210), 0.070)
     fails = [x for x in bar_check(segment_table([*FIXED, tie])) if x.startswith("FAIL")]
@@ -69,7 +78,7 @@ def test_seed_means_and_the_report(tmp_path: Path):
     assert table["carpet"]["mission"]["30hz"]["runs"] == 2
     ev = FlightEvaluation(segments=runs)
     report = write_report(ev, tmp_path).read_text()
-    assert "## Fixed profiles vs auto" in report and "| hover | auto | 0.042 |" in report
+    assert "## Fixed profiles vs auto" in report and "| hover | auto | 0.0210 | 0.042 |" in report
     assert "auto a -> b: reason 1" in report
     assert (tmp_path / "auto_timeline_carpet.png").stat().st_size > 10_000
 
@@ -80,3 +89,26 @@ def test_the_mission_is_flyable_by_the_fast_profiles_only():
     mission_from_dict(mission, "segments", 1.84)  # 40 / 50 Hz v_max
     with pytest.raises(ConfigError, match=r"exceeds the limit 1\.62 m/s"):
         mission_from_dict(mission, "segments", 1.62)  # 15 / 30 Hz v_max
+
+
+def test_the_error_at_capture_is_against_the_velocity_of_the_updates_chirps():
+    """An update's error is against the true velocity averaged over its window (vehicle time
+    = clock + offset), not the velocity when it arrives: on a ramp of 1 m/s^2 an update
+    that reads the window's mean exactly has no error, one that reads the final velocity
+    is off by half the window's change."""
+    t = np.arange(0.0, 2.0, 0.005)
+    yaw = math.pi / 2  # facing east: north velocity is the body's -y
+    truth = np.column_stack([t, t * 1.0, np.zeros_like(t), np.full_like(t, yaw)])
+    mount = FlowMount()
+    offset, end, window = 0.25, 1.0, 0.1  # the update's window ends at vehicle t 1.25 s
+    inside = (t > end + offset - window) & (t <= end + offset)
+    mean_vn = float(truth[inside, 1].mean())
+    ax, ay = mount.body_to_array(0.0, -mean_vn)
+    fx, fy = mount.body_to_array(0.0, -(end + offset))
+    good = Capture(end, window, ax, ay, 1)
+    late = Capture(end, window, fx, fy, 1)
+    capture_errors([good, late], truth, mount, offset)
+    assert good.error_m_s == pytest.approx(0.0, abs=1e-9)
+    assert late.error_m_s == pytest.approx(end + offset - mean_vn, rel=1e-6)
+    assert late.error_m_s == pytest.approx(window / 2, abs=0.003)
+    assert good.t_vehicle == pytest.approx(end + offset)
