@@ -155,36 +155,41 @@ class AutoProfile:
         first, last = self._window[0], self._window[-1]
         n = last.updates - first.updates
         errs = [s.baseline_error for s in self._window if math.isfinite(s.baseline_error)]
-        phase, commanded, own = self._mission(t, telemetry, executor)
+        phase, commanded, own, committed = self._mission(t, telemetry, executor)
         return Situation(
             t_s=t, phase=phase, commanded_speed_m_s=commanded, step_speed_m_s=own,
+            committed_speed_m_s=committed,
             estimated_speed_m_s=math.hypot(telemetry.vx, telemetry.vy),
             altitude_m=telemetry.height_m, updates=n,
             valid_fraction=(last.valid - first.valid) / n if n > 0 else math.nan,
             late_fraction=(last.late - first.late) / n if n > 0 else math.nan,
             baseline_error_m_s=statistics.median(errs) if errs else math.nan)
 
-    def _mission(self, t: float, tel: Any, ex: Any) -> tuple[Phase, float, float]:
-        """Phase, commanded speed (current step + steps within the lookahead) and the
-        current step's own commanded speed (NaN without a mission)."""
+    def _mission(self, t: float, tel: Any, ex: Any) -> tuple[Phase, float, float, float]:
+        """Phase, commanded speed (current step + steps within the lookahead), the current
+        step's own commanded speed (NaN without a mission) and the commanded speed of the
+        steps within the lookahead and the dwell (NaN without a mission)."""
         if tel.landed_state == px4.LANDED_TAKEOFF:  # PX4's word first, whatever the mission
-            return "takeoff", 0.0, math.nan
+            return "takeoff", 0.0, math.nan, math.nan
         if tel.landed_state == px4.LANDED_LANDING:
-            return "landing", 0.0, math.nan
+            return "landing", 0.0, math.nan, math.nan
         if not tel.in_air:
-            return "ground", 0.0, math.nan
+            return "ground", 0.0, math.nan, math.nan
         active = ex is not None and ex.state in ("running", "paused") and ex.step >= 0
         if not active:
             self._step = (-1, math.nan)
             speed = math.hypot(tel.vx, tel.vy)
-            return ("hold" if speed < self.cfg.hold_speed_m_s else "cruise"), 0.0, math.nan
+            return (("hold" if speed < self.cfg.hold_speed_m_s else "cruise"), 0.0, math.nan,
+                    math.nan)
         i = min(ex.step, len(ex.mission.steps) - 1)
         if self._step[0] != i:
             self._step = (i, t)
         running = ex.state == "running"
-        phase, speed = mission_phase(ex.mission.steps, i, running, t - self._step[1],
-                                     self.cfg.lookahead_s)
-        return phase, speed, step_speed(ex.mission.steps[i]) if running else 0.0
+        steps, elapsed = ex.mission.steps, t - self._step[1]
+        phase, speed = mission_phase(steps, i, running, elapsed, self.cfg.lookahead_s)
+        _, committed = mission_phase(steps, i, running, elapsed,
+                                     self.cfg.lookahead_s + self.cfg.dwell_s)
+        return phase, speed, step_speed(steps[i]) if running else 0.0, committed
 
     def tick(self, t: float, counters: dict[str, int], telemetry: Any, executor: Any,
              last_down: Any) -> str | None:

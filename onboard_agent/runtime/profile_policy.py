@@ -17,7 +17,9 @@ Rules, in order (docs/runtime.md, "Adaptive profile selection"):
    range limits, the speed (the larger of the commanded speed, with the mission steps of
    the next ``lookahead_s``, and the estimated speed) is at most ``speed_fit`` times its
    unambiguous velocity (``speed_exit`` for the current profile: hysteresis), and it is not
-   degraded;
+   degraded; a profile other than the current one must also fit the steps starting within
+   ``lookahead_s + dwell_s`` (a switch holds it for ``dwell_s``, so a slower profile is never
+   taken just before a step it could not fly);
 5. the pick is the first eligible profile of the phase's preference list (``hold``,
    ``cruise``, ``approach``); with none eligible the current profile stays unless the speed
    does not fit it, then the eligible-by-limits profile with the largest unambiguous
@@ -159,6 +161,7 @@ class Situation:
     estimated_speed_m_s: float  # PX4's horizontal velocity estimate
     altitude_m: float  # height above the ground
     step_speed_m_s: float = math.nan  # the current step's own commanded speed (NaN: none)
+    committed_speed_m_s: float = math.nan  # commanded, steps within lookahead + dwell (NaN: =)
     updates: int = 0  # updates of the current profile in the window
     valid_fraction: float = math.nan  # of those, valid
     late_fraction: float = math.nan  # of those, late (frame complete -> sent > period)
@@ -226,13 +229,17 @@ def choose(s: Situation, facts: dict[str, ProfileFacts], state: PolicyState,
     if why_bad and cur in facts:
         state.degraded_until[cur] = s.t_s + cfg.degraded_s
     speed = max(s.commanded_speed_m_s, s.estimated_speed_m_s)
+    committed = speed if math.isnan(s.committed_speed_m_s) else max(speed,
+                                                                     s.committed_speed_m_s)
 
     def limits_ok(name: str) -> bool:
         p = facts.get(name)
         if p is None or not p.model_ok or not _fits_altitude(p, s.altitude_m,
                                                             cfg.altitude_margin_m):
             return False
-        return _fits_speed(p, speed, cfg.speed_exit if name == cur else cfg.speed_fit)
+        if name == cur:
+            return _fits_speed(p, speed, cfg.speed_exit)
+        return _fits_speed(p, committed, cfg.speed_fit)
 
     def eligible(name: str) -> bool:
         return limits_ok(name) and state.degraded_until.get(name, -math.inf) <= s.t_s

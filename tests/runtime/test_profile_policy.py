@@ -50,6 +50,21 @@ def test_fast_cruise_leaves_a_profile_whose_v_max_does_not_fit():
     assert state.current == c.profile and state.last_switch_t == 10.0
 
 
+def test_no_switch_to_a_profile_that_cannot_fly_a_step_within_the_dwell():
+    """Regression (2026-12-25): with 15 Hz preferred in a hold, the policy left 50 Hz in the
+    hover 3.3 s before a 1.7 m/s step (beyond the 3 s lookahead), and the 5 s dwell then kept
+    it on 15 Hz through that step. A new profile must fit the steps of the coming dwell."""
+    cfg = AutoProfileConfig(prefer_hold=["15hz", "30hz", "50hz", "40hz"])
+    state = PolicyState("50hz")
+    coming = situation(10.0, "hold", committed_speed_m_s=1.7)
+    assert choose(coming, SHIPPED, state, cfg) is None
+    c = choose(situation(10.0, "hold", committed_speed_m_s=0.4), SHIPPED, state, cfg)
+    assert c is not None and c.profile == "15hz"
+    # the current profile itself is judged on the lookahead alone: 15 Hz stays in a hold
+    # whose next fast step lies beyond the lookahead (the switch comes when it is within)
+    assert choose(situation(20.0, "hold", committed_speed_m_s=1.7), SHIPPED, state, cfg) is None
+
+
 def test_hold_goes_to_the_hold_preference_and_stays():
     state = PolicyState("15hz")
     c = choose(situation(10.0, "hold"), SHIPPED, state, CFG)
@@ -157,6 +172,7 @@ def flights(draw: st.DrawFn) -> list[Situation]:
             estimated_speed_m_s=draw(st.floats(0.0, 2.5)),
             altitude_m=draw(st.one_of(st.just(math.nan), st.floats(0.0, 6.0))),
             step_speed_m_s=draw(st.one_of(st.just(math.nan), st.floats(0.0, 2.5))),
+            committed_speed_m_s=draw(st.one_of(st.just(math.nan), st.floats(0.0, 2.5))),
             updates=updates, valid_fraction=draw(st.floats(0.0, 1.0)),
             late_fraction=draw(st.floats(0.0, 1.0)),
             baseline_error_m_s=draw(st.floats(0.0, 1.0))))
@@ -187,6 +203,8 @@ def test_properties_over_random_flights(seq: list[Situation], start: str, dwell:
         # never a profile without a model, or whose v_max / range do not fit
         p = facts[c.profile]
         speed = max(s.commanded_speed_m_s, s.estimated_speed_m_s)
+        if math.isfinite(s.committed_speed_m_s):  # ... nor the steps of the coming dwell
+            speed = max(speed, s.committed_speed_m_s)
         assert p.model_ok
         assert speed <= cfg.speed_fit * p.v_max_m_s
         if math.isfinite(s.altitude_m):
