@@ -98,7 +98,7 @@ class SegmentStats:
     late_updates: int
     hold_deviation_m: float = math.nan  # hover: median horizontal deviation from its start
     profiles: dict[str, float] = field(default_factory=dict)  # share of samples per profile
-    capture_error_m_s: float = math.nan  # at capture: mean over the segment's valid updates
+    capture_error_m_s: float = math.nan  # at capture: time mean over the segment's updates
 
 
 @dataclass
@@ -111,7 +111,7 @@ class SegmentRun:
     min_clearance_m: float
     flow_error_m_s: float  # now, whole mission (all segments' samples)
     segments: list[SegmentStats] = field(default_factory=list)
-    capture_error_m_s: float = math.nan  # at capture, whole mission (all segments' updates)
+    capture_error_m_s: float = math.nan  # at capture, whole mission (time mean)
     switches: list[str] = field(default_factory=list)  # "t=12.3 s: 15hz -> 40hz: reason"
     switch_times_s: list[float] = field(default_factory=list)
     min_switch_gap_s: float = math.inf
@@ -135,6 +135,7 @@ class Capture:
     vx: float
     vy: float
     step: int  # the mission step it was sent in
+    period_s: float = 0.0  # its profile's update period: its weight in a time average
     error_m_s: float = math.nan  # |v - mean true velocity over the window| (array frame)
     t_vehicle: float = math.nan  # t_end in vehicle time, s
 
@@ -210,7 +211,7 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
             ex = agent.missions.executor
             if up.valid and ex is not None and ex.step >= 0:
                 captures.append(Capture(now - PROCESSING_S["down"], up.window_s, up.vx,
-                                        up.vy, ex.step))
+                                        up.vy, ex.step, 1.0 / agent.profile.update_rate_hz))
 
         demo.vehicle.on_step(on_step)
         agent.on_down(on_down)
@@ -282,7 +283,7 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
     run = SegmentRun(profile, floor, seed, state, int(summary["collisions"]),
                      float(summary["min_clearance_m"]),
                      float(errs.mean()) if errs.size else math.nan,
-                     capture_error_m_s=_mean([c.error_m_s for c in caught]))
+                     capture_error_m_s=_time_mean(caught))
     for kind in SEGMENT_KINDS:
         seg = [s for s in flown if kinds[s.step] == kind]
         if not seg:
@@ -298,7 +299,7 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
             float(np.percentile(e, 95)) if e.size else math.nan, len(seg),
             1.0 - e.size / len(seg), float(np.mean([s.speed_m_s for s in seg])), late,
             profiles={n: names.count(n) / len(names) for n in sorted(set(names))},
-            capture_error_m_s=_mean([c.error_m_s for c in caught if kinds[c.step] == kind]))
+            capture_error_m_s=_time_mean([c for c in caught if kinds[c.step] == kind]))
         if kind == "hover":
             devs = []
             for step in sorted({s.step for s in seg}):
@@ -322,6 +323,14 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
     run.timeline = [(s.t - t0, s.rate_hz, s.speed_m_s, s.error_m_s) for s in samples]
     run.capture_timeline = [(c.t_vehicle - t0, c.error_m_s) for c in captures]
     return run
+
+
+def _time_mean(captures: list[Capture]) -> float:
+    """Mean error of ``captures``, each weighted by its update period: an average over the
+    flight's time, not over the updates, so a profile is not weighed by its update rate."""
+    ok = [c for c in captures if math.isfinite(c.error_m_s)]
+    w = sum(c.period_s for c in ok)
+    return sum(c.error_m_s * c.period_s for c in ok) / w if w > 0 else math.nan
 
 
 def _mean(xs: list[float]) -> float:
@@ -419,9 +428,10 @@ def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
     lines = ["## Fixed profiles vs auto (hover, slow cruise, fast cruise)", "",
              f"Mission: `batmobility.evaluate_profiles.segment_mission` (slow {SLOW_M_S} m/s, "
              f"fast {FAST_M_S} m/s); seeds means. Flow error at capture = |each valid "
-             "update's velocity - the true velocity averaged over its chirps| (lockstep runs "
-             "only); now = |newest valid velocity - true velocity| sampled at "
-             f"{SAMPLE_HZ:g} Hz (the estimate's age counts); both in the array frame. No flow "
+             "update's velocity - the true velocity averaged over its chirps|, averaged over "
+             "time (each update weighted by its period; lockstep runs only); now = |newest "
+             f"valid velocity - true velocity| sampled at {SAMPLE_HZ:g} Hz (the estimate's "
+             "age counts); both in the array frame. No flow "
              f"= no valid update in the last {STALE_PERIODS:g} frame periods. 15 / 30 Hz fly "
              "the fast cruise with the speed rule waived (their v_max is 1.62 m/s).", ""]
     for floor, per in table.items():

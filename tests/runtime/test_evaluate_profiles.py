@@ -19,6 +19,8 @@ from batmobility.evaluate_profiles import (
     Capture,
     SegmentRun,
     SegmentStats,
+    _Sample,
+    _summarise,
     bar_check,
     capture_errors,
     segment_mission,
@@ -105,10 +107,26 @@ def test_the_error_at_capture_is_against_the_velocity_of_the_updates_chirps():
     mean_vn = float(truth[inside, 1].mean())
     ax, ay = mount.body_to_array(0.0, -mean_vn)
     fx, fy = mount.body_to_array(0.0, -(end + offset))
-    good = Capture(end, window, ax, ay, 1)
-    late = Capture(end, window, fx, fy, 1)
+    good = Capture(end, window, ax, ay, 1, 1 / 15)
+    late = Capture(end, window, fx, fy, 1, 1 / 15)
     capture_errors([good, late], truth, mount, offset)
     assert good.error_m_s == pytest.approx(0.0, abs=1e-9)
     assert late.error_m_s == pytest.approx(end + offset - mean_vn, rel=1e-6)
     assert late.error_m_s == pytest.approx(window / 2, abs=0.003)
     assert good.t_vehicle == pytest.approx(end + offset)
+
+
+def test_the_error_at_capture_is_a_mean_over_time_not_over_updates():
+    """Three 50 Hz updates of error 0.03 and one 15 Hz update of error 0.01 in one segment:
+    0.03 x 0.06 s + 0.01 x 0.067 s over 0.127 s, not the updates' mean of 0.025."""
+    caps = [Capture(0.0, 0.02, 0.0, 0.0, 1, 1 / 50, error_m_s=0.03) for _ in range(3)]
+    caps.append(Capture(0.0, 0.066, 0.0, 0.0, 1, 1 / 15, error_m_s=0.01))
+    caps.append(Capture(0.0, 0.066, 0.0, 0.0, 1, 1 / 15))  # no truth: not counted
+    run = _summarise("auto", "carpet", 0, "finished", {"collisions": 0.0,
+                                                       "min_clearance_m": 1.0},
+                     np.zeros((0, 4)), [_Sample(0.0, 1, "15hz", 15.0, 0.0, 0.01, 0)],
+                     ["", "hover"], [], 0.0, caps)
+    want = (0.03 * 3 / 50 + 0.01 / 15) / (3 / 50 + 1 / 15)
+    assert run.capture_error_m_s == pytest.approx(want)
+    seg = run.segment("hover")
+    assert seg is not None and seg.capture_error_m_s == pytest.approx(want)
