@@ -55,6 +55,7 @@ STALE_PERIODS = 3.0
 HOLD_SETTLE_S = 1.0
 """The hold deviation is measured from this long after a hover step starts."""
 SEGMENT_KINDS = ("hover", "slow cruise", "fast cruise")
+SEGMENT_SPEEDS_M_S = {"hover": 0.0, "slow cruise": SLOW_M_S, "fast cruise": FAST_M_S}
 
 
 def segment_mission() -> tuple[dict[str, Any], list[str]]:
@@ -379,37 +380,49 @@ METRICS = {"capture_error_m_s": "at capture", "flow_error_m_s": "now"}
 """The two flow errors of :func:`segment_table` (module doc) and their names."""
 
 
+def flies(profile: str, kind: str) -> bool:
+    """Whether a fixed ``profile`` may fly segment ``kind`` (``"mission"``: every segment)
+    under the mission's speed rule (commanded speed <= the profile's v_max)."""
+    kinds = SEGMENT_KINDS if kind == "mission" else (kind,)
+    v_max = load_profile(profile).down.v_max_m_s
+    return all(SEGMENT_SPEEDS_M_S[k] <= v_max for k in kinds)
+
+
 def bar_check(table: dict[str, dict[str, dict[str, dict[str, float]]]],
               tolerance: float = 0.10, min_gap_s: float = 5.0,
               metrics: tuple[str, ...] = ("capture_error_m_s",)) -> list[str]:
     """The issue's bar, one line per item, each starting with PASS or FAIL: the segments and
     the whole mission on each flow error of ``metrics`` (keys of :data:`METRICS`), then the
-    switch rate and the collisions."""
+    switch rate and the collisions. Auto is compared with the fixed profiles that may fly the
+    segment (:func:`flies`); those flown beyond their v_max with the rule waived are named
+    beside the verdict, not compared (auto never flies a profile beyond its limits)."""
     lines = []
     for floor, per in table.items():
         for metric in metrics:
             name = METRICS[metric]
-            for kind in SEGMENT_KINDS:
+            for kind in (*SEGMENT_KINDS, "mission"):
                 row = per.get(kind, {})
-                fixed = {p: v[metric] for p, v in row.items()
-                         if p != "auto" and math.isfinite(v[metric])}
+                errors = {p: v[metric] for p, v in row.items()
+                          if p != "auto" and math.isfinite(v[metric])}
+                fixed = {p: e for p, e in errors.items() if flies(p, kind)}
                 if "auto" not in row or not fixed:
                     continue
-                best = min(fixed, key=lambda p: fixed[p])
                 a = row["auto"][metric]
+                waived = "".join(f"; {p} {e:.4f} beyond its v_max, not compared"
+                                 for p, e in errors.items() if p not in fixed)
+                if kind == "mission":
+                    worse = [p for p, e in fixed.items() if not (math.isfinite(a) and a < e)]
+                    lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission "
+                                 f"({name}): auto {a:.4f} m/s vs "
+                                 + ", ".join(f"{p} {e:.4f}" for p, e in fixed.items())
+                                 + (f" (not beaten: {', '.join(worse)})" if worse else "")
+                                 + waived)
+                    continue
+                best = min(fixed, key=lambda p: fixed[p])
                 ok = math.isfinite(a) and a <= (1 + tolerance) * fixed[best]
                 lines.append(f"{'PASS' if ok else 'FAIL'} {floor} {kind} ({name}): auto "
-                             f"{a:.3f} m/s vs best fixed {best} {fixed[best]:.3f} m/s (limit "
-                             f"+{100 * tolerance:.0f} %)")
-            m = per.get("mission", {})
-            others = {p: v[metric] for p, v in m.items() if p != "auto"}
-            if "auto" in m and others:
-                a = m["auto"][metric]
-                worse = [p for p, e in others.items() if not (math.isfinite(a) and a < e)]
-                lines.append(f"{'PASS' if not worse else 'FAIL'} {floor} whole mission "
-                             f"({name}): auto {a:.3f} m/s vs "
-                             + ", ".join(f"{p} {e:.3f}" for p, e in others.items())
-                             + (f" (not beaten: {', '.join(worse)})" if worse else ""))
+                             f"{a:.4f} m/s vs best fixed {best} {fixed[best]:.4f} m/s (limit "
+                             f"+{100 * tolerance:.0f} %){waived}")
         m = per.get("mission", {})
         if "auto" in m:
             gap = m["auto"]["min_switch_gap_s"]

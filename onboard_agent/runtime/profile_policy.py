@@ -46,14 +46,16 @@ FLYING_PHASES: tuple[Phase, ...] = ("hold", "cruise", "approach")
 """Phases in which the policy may switch (never ground, take-off or landing)."""
 
 
-DEFAULT_PREFERENCE = ("50hz", "40hz", "30hz", "15hz")
-"""Default preference of every phase: the fastest update first. In lockstep segment missions
-(docs/results.md, "Fixed profiles vs auto": simulated time, so the computer always keeps up)
-the flow error against the true velocity fell with the update rate on every segment, floor
-and height tried (hover, slow and fast cruise; carpet, wood, whiteboard at 2.5 m): a newer
-estimate beats a finer doppler bin. The slower profiles are the fallbacks when the faster
-ones are degraded (late updates when the computer cannot keep up, too few valid updates) or
-do not fit."""
+FINEST_FIRST = ("15hz", "30hz", "40hz", "50hz")
+"""Default preference in a hold and in cruise: the finest doppler first. In lockstep segment
+missions (docs/results.md, "Fixed profiles vs auto", 2026-12-25) the flow error at capture
+(each update against the true velocity over its chirps, what EKF2 fuses at the sample's
+time) fell with the frame's length in the hovers and the slow cruises on both floors (15 Hz
+0.0038-0.0053 m/s against 50 Hz 0.0059-0.0098); in the fast cruise all four were within
+0.0113-0.0139 m/s, and there the speed rule leaves 40 / 50 Hz."""
+FASTEST_FIRST = ("50hz", "40hz", "30hz", "15hz")
+"""Default preference toward obstacles: the forward radar frames at the profile's rate, so
+the fastest profile lets the avoidance decide soonest."""
 
 
 class AutoProfileConfig(BaseModel):
@@ -72,10 +74,10 @@ class AutoProfileConfig(BaseModel):
     dwell_s: float = Field(default=5.0, ge=1.0, le=600.0,
                            description="minimum time between two switches, s")
     lookahead_s: float = Field(
-        default=3.0, ge=0.0, le=60.0,
+        default=1.0, ge=0.0, le=60.0,
         description="mission steps starting within this count toward the commanded speed, s "
         "(so the switch for a fast step happens in the hold before it: a switch takes about "
-        "0.2 s to the first heatmap, plus the policy period)")
+        "0.2 s to the first heatmap, plus the policy period of 0.5 s)")
     speed_fit: float = Field(
         default=0.95, gt=0.2, le=1.0,
         description="a profile fits a speed up to this fraction of its unambiguous velocity "
@@ -106,12 +108,12 @@ class AutoProfileConfig(BaseModel):
         description="quality rules wait for this many updates of the current profile")
     degraded_s: float = Field(default=30.0, ge=0.0, le=3600.0,
                               description="a degraded profile is avoided this long, s")
-    prefer_hold: list[str] = Field(default_factory=lambda: list(DEFAULT_PREFERENCE),
+    prefer_hold: list[str] = Field(default_factory=lambda: list(FINEST_FIRST),
                                    min_length=1, description="preference order in a hold")
-    prefer_cruise: list[str] = Field(default_factory=lambda: list(DEFAULT_PREFERENCE),
+    prefer_cruise: list[str] = Field(default_factory=lambda: list(FINEST_FIRST),
                                      min_length=1, description="preference order in cruise")
     prefer_approach: list[str] = Field(
-        default_factory=lambda: list(DEFAULT_PREFERENCE), min_length=1,
+        default_factory=lambda: list(FASTEST_FIRST), min_length=1,
         description="preference order toward obstacles (explore, forward_until_blocked)")
 
     @model_validator(mode="after")

@@ -21,12 +21,12 @@ def post(live: LiveStation, body: object, headers: dict[str, str] = OP_HEADERS) 
 
 
 def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
-    r = post(live, {"mode": "pin", "profile": "15hz"})
+    r = post(live, {"mode": "pin", "profile": "50hz"})
     assert r.status_code == 200 and r.json()["ok"], r.text
-    assert vehicle.profile == "15hz" and vehicle.profile_mode == "manual"
+    assert vehicle.profile == "50hz" and vehicle.profile_mode == "manual"
     ack = post(live, {"mode": "on"}).json()
-    # the vehicle cruises at 0.8 m/s: the real policy leaves 15 Hz for the cruise preference
-    assert ack["ok"] and ack["detail"]["mode"] == "auto" and ack["detail"]["profile"] == "50hz"
+    # the vehicle cruises at 0.8 m/s: the real policy leaves 50 Hz for the cruise preference
+    assert ack["ok"] and ack["detail"]["mode"] == "auto" and ack["detail"]["profile"] == "15hz"
     assert "cruise at 0.80 m/s" in ack["detail"]["reason"]
     assert vehicle.commands[-1].body.kind == "profile_auto"
     # a manual switch while auto is on is refused with the reason
@@ -39,7 +39,7 @@ def test_pin_on_off_round_trip(live: LiveStation, vehicle: SyntheticVehicle):
         return body["latest"].get("state") or {}
 
     wait_for(lambda: state().get("profile_mode") == "auto")
-    assert "50hz is preferred for cruise" in str(state()["profile_reason"])
+    assert "15hz is preferred for cruise" in str(state()["profile_reason"])
     # in auto, a mission up to the fastest candidate's v_max (1.84 m/s) is accepted
     fast = {"name": "fast", "limits": {"max_speed_m_s": 1.8},
             "steps": [{"type": "takeoff", "altitude_m": 1.0},
@@ -97,22 +97,22 @@ def test_dashboard_shows_the_auto_switch_and_its_reason(live: LiveStation,
         pg.goto(f"{live.http}/#token={OPERATOR}")
         wait_js(pg, "document.body.dataset.ready === '1'")
         expect = sync_api.expect
-        # pin 15 Hz: select it, pin it
-        pg.locator("#profile-buttons button[data-profile='15hz']").click()
-        expect(pg.locator("#profile-detail")).to_have_attribute("data-profile", "15hz")
+        # pin 50 Hz: select it, pin it
+        pg.locator("#profile-buttons button[data-profile='50hz']").click()
+        expect(pg.locator("#profile-detail")).to_have_attribute("data-profile", "50hz")
         pg.locator("#profile-pin").click()
-        expect(pg.locator("#profile-auto-result")).to_have_text("pinned 15hz")
-        expect(pg.locator("#st-profile")).to_have_text("15hz", timeout=5000)
+        expect(pg.locator("#profile-auto-result")).to_have_text("pinned 50hz")
+        expect(pg.locator("#st-profile")).to_have_text("50hz", timeout=5000)
         # auto on: the vehicle's policy switches, the event log says why, the panel too
         pg.locator("#profile-auto-on").click()
         expect(pg.locator("#profile-auto-result")).to_have_text("auto on")
         log = pg.locator("#event-log")
-        expect(log).to_contain_text("[profile] auto 15hz -> 50hz: cruise at 0.80 m/s")
-        expect(log).to_contain_text("50hz is preferred for cruise")
+        expect(log).to_contain_text("[profile] auto 50hz -> 15hz: cruise at 0.80 m/s")
+        expect(log).to_contain_text("15hz is preferred for cruise")
         expect(pg.locator("#profile-mode")).to_have_attribute("data-mode", "auto",
                                                               timeout=5000)
         expect(pg.locator("#profile-mode")).to_contain_text("cruise at 0.80 m/s")
-        expect(pg.locator("#st-profile")).to_have_text("50hz", timeout=5000)
+        expect(pg.locator("#st-profile")).to_have_text("15hz", timeout=5000)
         # auto off: manual again
         pg.locator("#profile-auto-off").click()
         expect(pg.locator("#profile-mode")).to_have_attribute("data-mode", "manual",

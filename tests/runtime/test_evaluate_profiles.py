@@ -46,38 +46,44 @@ def run(profile: str, errors: tuple[float, float, float], mission: float,
     return r
 
 
-FIXED = [run("30hz", (0.040, 0.030, 0.300), 0.080), run("40hz", (0.050, 0.040, 0.200), 0.070)]
+FIXED = [run("15hz", (0.030, 0.020, 0.100), 0.050),  # beyond its v_max in the fast cruise
+         run("40hz", (0.040, 0.030, 0.300), 0.080), run("50hz", (0.050, 0.040, 0.200), 0.070)]
 
 
 def test_the_bar_passes_only_when_auto_earns_it():
-    good = run("auto", (0.042, 0.031, 0.210), 0.060, switches=(10.0, 20.0))
+    good = run("auto", (0.031, 0.021, 0.210), 0.060, switches=(10.0, 20.0))
     lines = bar_check(segment_table([*FIXED, good]))
     assert all(line.startswith("PASS") for line in lines), lines
     assert len(lines) == 3 + 3  # three segments, whole mission, switch rate, collisions
+    # the fast cruise and the whole mission against 40 / 50 Hz only: 15 Hz is named beside
+    fast = next(x for x in lines if "fast cruise" in x)
+    assert "best fixed 50hz 0.1000" in fast and "15hz 0.0500 beyond its v_max" in fast
+    whole = next(x for x in lines if "whole mission" in x)
+    assert "40hz 0.0400, 50hz 0.0350" in whole and "15hz 0.0250 beyond its v_max" in whole
     both = bar_check(segment_table([*FIXED, good]), metrics=tuple(METRICS))
     assert len(both) == 2 * 4 + 2 and sum("(now)" in x for x in both) == 4
-    # 11 % worse than the best fixed profile on one segment
-    bad = run("auto", (0.0446, 0.031, 0.210), 0.060, switches=(10.0, 20.0))
+    # 13 % worse than the best fixed profile on one segment
+    bad = run("auto", (0.034, 0.021, 0.210), 0.060, switches=(10.0, 20.0))
     fails = [x for x in bar_check(segment_table([*FIXED, bad])) if x.startswith("FAIL")]
-    assert fails == ["FAIL carpet hover (at capture): auto 0.022 m/s vs best fixed 30hz "
-                     "0.020 m/s (limit +10 %)"]
-    # not better than every fixed profile on the whole mission
-    tie = run("auto", (0.042, 0.031, 0.210), 0.070)
+    assert fails == ["FAIL carpet hover (at capture): auto 0.0170 m/s vs best fixed 15hz "
+                     "0.0150 m/s (limit +10 %)"]
+    # not better than every fixed profile that can fly the mission
+    tie = run("auto", (0.031, 0.021, 0.210), 0.070)
     fails = [x for x in bar_check(segment_table([*FIXED, tie])) if x.startswith("FAIL")]
-    assert len(fails) == 1 and "not beaten: 40hz" in fails[0]
+    assert len(fails) == 1 and "not beaten: 50hz" in fails[0]
     # switches 4 s apart, a collision
-    fast = run("auto", (0.042, 0.031, 0.210), 0.060, switches=(10.0, 14.0), collisions=1)
-    fails = [x for x in bar_check(segment_table([*FIXED, fast])) if x.startswith("FAIL")]
+    quick = run("auto", (0.031, 0.021, 0.210), 0.060, switches=(10.0, 14.0), collisions=1)
+    fails = [x for x in bar_check(segment_table([*FIXED, quick])) if x.startswith("FAIL")]
     assert [f.split(":")[0] for f in fails] == ["FAIL carpet switch rate",
                                                 "FAIL carpet collisions with auto"]
 
 
 def test_seed_means_and_the_report(tmp_path: Path):
-    runs = [*FIXED, run("30hz", (0.060, 0.050, 0.400), 0.100, seed=1),
+    runs = [*FIXED, run("15hz", (0.070, 0.050, 0.400), 0.100, seed=1),
             run("auto", (0.042, 0.031, 0.210), 0.060, switches=(10.0, 20.0))]
     table = segment_table(runs)
-    assert math.isclose(table["carpet"]["hover"]["30hz"]["flow_error_m_s"], 0.050)
-    assert table["carpet"]["mission"]["30hz"]["runs"] == 2
+    assert math.isclose(table["carpet"]["hover"]["15hz"]["flow_error_m_s"], 0.050)
+    assert table["carpet"]["mission"]["15hz"]["runs"] == 2
     ev = FlightEvaluation(segments=runs)
     report = write_report(ev, tmp_path).read_text()
     assert "## Fixed profiles vs auto" in report and "| hover | auto | 0.0210 | 0.042 |" in report

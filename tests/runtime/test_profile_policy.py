@@ -66,7 +66,7 @@ def test_no_switch_to_a_profile_that_cannot_fly_a_step_within_the_dwell():
 
 
 def test_hold_goes_to_the_hold_preference_and_stays():
-    state = PolicyState("15hz")
+    state = PolicyState(CFG.prefer_hold[-1])
     c = choose(situation(10.0, "hold"), SHIPPED, state, CFG)
     assert c is not None and c.profile == CFG.prefer_hold[0]
     assert "preferred for hold" in c.reason
@@ -121,7 +121,7 @@ def test_late_updates_and_baseline_disagreement_degrade():
 
 
 def test_a_preference_waits_for_the_speed_to_settle_a_limit_does_not():
-    # braking out of a fast cruise into a hover: 50hz is preferred but the vehicle still
+    # braking out of a fast cruise into a hover: 15hz is preferred but the vehicle still
     # moves at 1.4 m/s (commanded 0): wait
     braking = Situation(t_s=10.0, phase="hold", commanded_speed_m_s=0.0,
                         estimated_speed_m_s=1.4, altitude_m=1.0, step_speed_m_s=0.0)
@@ -129,12 +129,13 @@ def test_a_preference_waits_for_the_speed_to_settle_a_limit_does_not():
     settled = Situation(t_s=10.0, phase="hold", commanded_speed_m_s=0.0,
                         estimated_speed_m_s=0.1, altitude_m=1.0, step_speed_m_s=0.0)
     c = choose(settled, SHIPPED, PolicyState("40hz"), CFG)
-    assert c is not None and c.profile == CFG.prefer_hold[0] == "50hz"
-    # accelerating into a fast cruise on a profile that does not fit: switch at once
+    assert c is not None and c.profile == CFG.prefer_hold[0] == "15hz"
+    # accelerating into a fast cruise on a profile that does not fit: switch at once, to the
+    # first of the cruise preference that fits
     fast = Situation(t_s=10.0, phase="cruise", commanded_speed_m_s=1.7,
                      estimated_speed_m_s=0.2, altitude_m=1.0, step_speed_m_s=1.7)
     c = choose(fast, SHIPPED, PolicyState("30hz"), CFG)
-    assert c is not None and c.profile == "50hz"
+    assert c is not None and c.profile == "40hz"
 
 
 def test_speed_hysteresis_keeps_the_current_profile_near_its_limit():
