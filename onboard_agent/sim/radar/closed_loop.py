@@ -93,18 +93,22 @@ class Interpolated:
         span = max(self.end.t - self.start.t, 1e-9)
         return (np.asarray(t, dtype=float) - self.start.t) / span, span
 
+    def _ends(self, span: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Both ends' positions (m) and velocities scaled to the unit interval (m)."""
+        a, b = self.start, self.end
+        return (np.asarray(a.position), np.asarray(b.position),
+                np.asarray(a.velocity) * span, np.asarray(b.velocity) * span)
+
     def position(self, t: np.ndarray) -> np.ndarray:
         s, span = self._s(t)
-        p0, p1 = np.asarray(self.start.position), np.asarray(self.end.position)
-        v0, v1 = np.asarray(self.start.velocity) * span, np.asarray(self.end.velocity) * span
+        p0, p1, v0, v1 = self._ends(span)
         s2, s3 = s * s, s * s * s
         return ((2 * s3 - 3 * s2 + 1)[:, None] * p0 + (s3 - 2 * s2 + s)[:, None] * v0
                 + (-2 * s3 + 3 * s2)[:, None] * p1 + (s3 - s2)[:, None] * v1)
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
         s, span = self._s(t)
-        p0, p1 = np.asarray(self.start.position), np.asarray(self.end.position)
-        v0, v1 = np.asarray(self.start.velocity) * span, np.asarray(self.end.velocity) * span
+        p0, p1, v0, v1 = self._ends(span)
         s2 = s * s
         return ((6 * s2 - 6 * s)[:, None] * (p0 - p1) + (3 * s2 - 4 * s + 1)[:, None] * v0
                 + (3 * s2 - 2 * s)[:, None] * v1) / span
