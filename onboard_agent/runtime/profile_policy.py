@@ -23,7 +23,8 @@ Rules, in order (docs/runtime.md, "Adaptive profile selection"):
 5. the pick is the first eligible profile of the phase's preference list (``hold``,
    ``cruise``, ``approach``); with none eligible the current profile stays unless the speed
    does not fit it, then the eligible-by-limits profile with the largest unambiguous
-   velocity is taken;
+   velocity is taken (when the speed fits no candidate, the one with the largest
+   unambiguous velocity whose model and altitude fit: the closest to fitting);
 6. a switch for preference alone (the current profile is still eligible) waits until the
    estimated speed is within ``settle_m_s`` of the step's commanded speed.
 
@@ -249,22 +250,27 @@ def choose(s: Situation, facts: dict[str, ProfileFacts], state: PolicyState,
     pick = next((n for n in cfg.preference(s.phase) if eligible(n)), None)
     if pick is not None and pick != cur and eligible(cur) and _unsettled(s, cfg):
         return None  # a preference alone waits for the speed to settle
+    beyond = False  # no candidate fits the speed: the closest to fitting is taken
     if pick is None:
         if limits_ok(cur):
             return None
         fitting = [facts[n] for n in cfg.candidates if limits_ok(n)]
         if not fitting:
+            beyond = True
+            fitting = [p for n in cfg.candidates if (p := facts.get(n)) is not None
+                       and p.model_ok and _fits_altitude(p, s.altitude_m, cfg.altitude_margin_m)]
+        if not fitting:
             return None
-        pick = max(fitting, key=lambda p: p.v_max_m_s).name
+        pick = max(fitting, key=lambda p: (p.v_max_m_s, p.name == cur)).name
     if pick == cur:
         return None
-    reason = _reason(s, speed, facts, cur, pick, why_bad, cfg)
+    reason = _reason(s, speed, facts, cur, pick, why_bad, cfg, beyond)
     state.current, state.last_switch_t, state.reason = pick, s.t_s, reason
     return Choice(pick, reason)
 
 
 def _reason(s: Situation, speed: float, facts: dict[str, ProfileFacts], cur: str, pick: str,
-            why_bad: str, cfg: AutoProfileConfig) -> str:
+            why_bad: str, cfg: AutoProfileConfig, beyond: bool = False) -> str:
     p = facts[pick]
     head = f"{s.phase} at {speed:.2f} m/s, {s.altitude_m:.2f} m"
     old = facts.get(cur)
@@ -278,5 +284,7 @@ def _reason(s: Situation, speed: float, facts: dict[str, ProfileFacts], cur: str
                    "not fit")
     else:
         because = f"{pick} is preferred for {s.phase}"
+    verdict = ("has the largest v_max (no candidate fits "
+               f"{100 * cfg.speed_fit:.0f} % of its v_max)" if beyond else "fits")
     return (f"{head}: {because}; {pick} (v_max {p.v_max_m_s:.2f} m/s, "
-            f"{p.update_rate_hz:g} Hz) fits")
+            f"{p.update_rate_hz:g} Hz) {verdict}")

@@ -50,6 +50,19 @@ def test_fast_cruise_leaves_a_profile_whose_v_max_does_not_fit():
     assert state.current == c.profile and state.last_switch_t == 10.0
 
 
+def test_a_speed_beyond_every_profile_takes_the_largest_v_max():
+    """Regression (2026-12-25): at 1.8 m/s commanded (within the 40 / 50 Hz v_max of 1.84
+    m/s, beyond their 95 % fit) no candidate fitted, and auto stayed on 15 Hz through the
+    step, its doppler aliasing at 1.7 m/s true. The closest to fitting is taken, and kept."""
+    state = PolicyState("15hz")
+    c = choose(situation(10.0, "cruise", 1.8), SHIPPED, state, CFG)
+    assert c is not None and c.profile in ("40hz", "50hz")
+    assert "no candidate fits 95 % of its v_max" in c.reason
+    assert choose(situation(20.0, "cruise", 1.8), SHIPPED, state, CFG) is None
+    # a tie in v_max keeps the current profile
+    assert choose(situation(10.0, "cruise", 1.8), SHIPPED, PolicyState("50hz"), CFG) is None
+
+
 def test_no_switch_to_a_profile_that_cannot_fly_a_step_within_the_dwell():
     """Regression (2026-12-25): with 15 Hz preferred in a hold, the policy left 50 Hz in the
     hover 3.3 s before a 1.7 m/s step (beyond the 3 s lookahead), and the 5 s dwell then kept
@@ -207,7 +220,13 @@ def test_properties_over_random_flights(seq: list[Situation], start: str, dwell:
         if math.isfinite(s.committed_speed_m_s):  # ... nor the steps of the coming dwell
             speed = max(speed, s.committed_speed_m_s)
         assert p.model_ok
-        assert speed <= cfg.speed_fit * p.v_max_m_s
+        usable = [f for f in facts.values() if f.model_ok and (
+            not math.isfinite(s.altitude_m) or f.min_altitude_m + cfg.altitude_margin_m
+            <= s.altitude_m <= f.max_altitude_m - cfg.altitude_margin_m)]
+        if any(speed <= cfg.speed_fit * f.v_max_m_s for f in usable):
+            assert speed <= cfg.speed_fit * p.v_max_m_s
+        else:  # beyond every candidate: the closest to fitting
+            assert p.v_max_m_s == max(f.v_max_m_s for f in usable)
         if math.isfinite(s.altitude_m):
             assert p.min_altitude_m + cfg.altitude_margin_m <= s.altitude_m
             assert s.altitude_m <= p.max_altitude_m - cfg.altitude_margin_m
