@@ -222,16 +222,17 @@ class ClosedLoopWorld:
 
 
 def demo_vehicle(prof: Profile, clock: Clock, wire: MemoryWire | None = None,
-                 seed: int = 0) -> SimVehicle:
+                 seed: int = 0, drag_per_s: float = SIH_DRAG_PER_S) -> SimVehicle:
     """The demo's simulated PX4 for ``prof`` (on a free UDP port, or on ``wire``); ``seed``
-    draws its IMU, baro, attitude and heading errors."""
+    draws its IMU, baro, attitude and heading errors; ``drag_per_s``: its linear drag over
+    mass, 1/s (SIH's airframe by default)."""
     # the parameters `batmobility px4 params --apply --mag-decl-deg 3.4` writes to a real PX4
     # (and that the SITL flights of docs/px4.md fly with), so both vehicles fly the same EKF2
     # settings, at PX4's default SITL home with its declination; SIH's linear drag (1/s)
     decl = SIH_HOME_DECLINATION_DEG
     px4_params = {prm.name: prm.value for prm in recommended_for_profile(prof, mag_decl_deg=decl)}
     return SimVehicle(SimVehicleConfig(listen_port=0, mag_declination_deg=decl,
-                                       drag_per_s=SIH_DRAG_PER_S,
+                                       drag_per_s=drag_per_s,
                                        tilt_jitter_mrad=SIH_TILT_JITTER_MRAD,
                                        tilt_jitter_tau_s=SIH_TILT_JITTER_TAU_S,
                                        heading_align_sd_deg=SIH_HEADING_ALIGN_SD_DEG,
@@ -261,7 +262,7 @@ def _replayed(path: Path) -> Callable[[RadarConfig], FrameBytes]:
 
 def _world_main(conn: Connection, profile: str, floor: str, seed: int,
                 budget_ms: float, replay: dict[str, Path] | None = None,
-                px4_truth: str | None = None) -> None:
+                px4_truth: str | None = None, drag_per_s: float = SIH_DRAG_PER_S) -> None:
     """The simulated hardware's process: PX4, both radar rigs, the true-state log.
 
     The radars render the arena from the vehicle's true state, or, with ``replay``, stream
@@ -279,7 +280,7 @@ def _world_main(conn: Connection, profile: str, floor: str, seed: int,
     vehicle: SimVehicle | None = None
     hil: HilTruth | None = None
     if px4_truth is None:
-        vehicle = demo_vehicle(prof, WallClock(), seed=seed)
+        vehicle = demo_vehicle(prof, WallClock(), seed=seed, drag_per_s=drag_per_s)
         vehicle.on_step(log.record)
         vehicle.start()
         truth = vehicle.truth
@@ -330,12 +331,13 @@ class SimWorld:
 
     def __init__(self, profile: str, floor: str = "carpet", seed: int = 0,
                  budget_ms: float = 8.0, replay: dict[str, Path] | None = None,
-                 px4_truth: str | None = None) -> None:
+                 px4_truth: str | None = None, drag_per_s: float = SIH_DRAG_PER_S) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._lock = threading.Lock()
         self.proc = ctx.Process(target=_world_main, args=(child, profile, floor, seed,
-                                                          budget_ms, replay, px4_truth),
+                                                          budget_ms, replay, px4_truth,
+                                                          drag_per_s),
                                 name="sim-world",
                                 daemon=True)
         self.proc.start()
@@ -491,16 +493,19 @@ def start_demo(profile: str = "40hz", floor: str = "carpet", port: int = 8000,
                data_dir: Path = Path("data/demo"), budget_ms: float = 8.0,
                models_dir: Path | None = None, px4: str | None = None,
                px4_truth: str = SIH_TRUTH_CONNECTION, max_speed_m_s: float = 0.6,
-               profile_auto: dict[str, Any] | None = None) -> Demo:
+               profile_auto: dict[str, Any] | None = None,
+               drag_per_s: float = SIH_DRAG_PER_S) -> Demo:
     """Start the simulated world, the radars, PX4, the agent and the ground station.
 
     ``px4``: fly a real PX4 SITL (pymavlink connection string, e.g. ``udpin:0.0.0.0:14540``)
     instead of the built-in vehicle; the radars then follow SIH's ground truth received on
     ``px4_truth`` (HIL_STATE_QUATERNION). ``max_speed_m_s``: the agent's horizontal setpoint
-    limit; ``profile_auto``: the agent's ``[profile_auto]`` table (adaptive profiles).
+    limit; ``profile_auto``: the agent's ``[profile_auto]`` table (adaptive profiles);
+    ``drag_per_s``: the built-in vehicle's linear drag over mass, 1/s.
     """
     prof = load_profile(profile)
-    world = SimWorld(profile, floor, seed, budget_ms, px4_truth=px4_truth if px4 else None)
+    world = SimWorld(profile, floor, seed, budget_ms, px4_truth=px4_truth if px4 else None,
+                     drag_per_s=drag_per_s)
     connection = px4 or f"udpout:127.0.0.1:{world.vehicle_port}"
     tokens = {k: secrets.token_urlsafe(18) for k in ("operator", "viewer")}
     key = None

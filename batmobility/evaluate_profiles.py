@@ -1,9 +1,10 @@
 """``batmobility evaluate flight --segment-seeds N``: fixed profiles against ``auto``.
 
 One mission (:func:`segment_mission`) with hover, slow cruise (0.4 m/s) and fast cruise
-(1.7 m/s, faster than the 15 and 30 Hz profiles' unambiguous velocity of 1.62 m/s), flown
-in closed loop in the simulated arena (the demo's full stack, real time) with each fixed
-profile and with ``auto``, on each floor and seed. :func:`segment_flight` flies one and
+(1.75 m/s commanded; the vehicle reaches 1.72-1.78 m/s, above the 15 and 30 Hz profiles'
+unambiguous velocity of 1.62 m/s for about 0.8 s of each fast step), flown in closed loop in
+the simulated arena (the demo's full stack) with each fixed profile and with ``auto``, on
+each floor and seed. :func:`segment_flight` flies one and
 returns a :class:`SegmentRun` (per segment: flow error at capture and now, hold deviation,
 late updates, no-flow fraction; per run: collisions, switches with their reasons, a
 timeline).
@@ -24,6 +25,11 @@ By default every run flies in lockstep (:mod:`batmobility.lockstep`: simulated t
 same run for the same seed, ``auto``'s switches included); ``lockstep=False`` runs are real
 time: on a loaded computer late updates and radar stalls change the result, so each records
 the load average.
+
+The vehicle is the demo's, with a quadrotor's rotor drag (:data:`EVAL_DRAG_PER_S`) instead of
+SIH's 1/s: against SIH's drag PX4's velocity loop (P 1.8/s, I 0.4/s^2) holds 64 % of its
+setpoint until its integrator catches up, so 1.84 m/s commanded (the 40 / 50 Hz v_max) reaches
+1.44 m/s after 3 s and 1.62 m/s only after 7 s and 9.6 m, longer than the 6 m arena.
 """
 
 from __future__ import annotations
@@ -47,8 +53,15 @@ from onboard_agent.runtime.pipeline import DownUpdate
 from onboard_agent.runtime.profile_policy import AutoProfileConfig
 from onboard_agent.sim.px4.vehicle import TrueState
 
-FAST_M_S = 1.7
+FAST_M_S = 1.75
+"""The fast cruise's commanded speed, m/s: what the policy's 95 % fit of the 40 / 50 Hz v_max
+(1.84 m/s) allows."""
+FAST_S = 2.2
+"""Each fast step's duration, s."""
 SLOW_M_S = 0.4
+EVAL_DRAG_PER_S = 0.3
+"""The evaluation vehicle's linear drag over mass, 1/s: the rotor drag identified on a ~1 kg
+quadrotor (Faessler et al., RA-L 2018: 0.26-0.28 /s in x and y)."""
 SAMPLE_HZ = 20.0
 STALE_PERIODS = 3.0
 """An update older than this many frame periods counts as no flow (switch, FIFO fill)."""
@@ -63,25 +76,25 @@ def segment_mission() -> tuple[dict[str, Any], list[str]]:
 
     Body-frame velocity steps from the start point (2 m south of the arena centre, facing
     north): 1 m north slowly, then along the east-west corridor 1 m north of the start (2 m
-    from the south wall, 1.6 m from the net and the panel): 1 m west slowly, 2.2 m east and
-    back fast (1.3 s each, 1.8-2 m from the side walls: room for the overshoot of a profile
-    that under-reads the speed), hovers between."""
+    from the south wall, 1.6 m from the net and the panel): 1.8 m west slowly, about 3.7 m
+    east and back fast (:data:`FAST_S` each, coming to rest about 1 m from the side walls),
+    hovers between."""
     steps: list[tuple[dict[str, Any], str]] = [
         ({"type": "takeoff", "altitude_m": 1.0}, ""),
         ({"type": "hover", "duration_s": 6.0}, "hover"),
         ({"type": "velocity", "vx": SLOW_M_S, "duration_s": 2.5}, "slow cruise"),
         ({"type": "hover", "duration_s": 3.0}, "hover"),
-        ({"type": "velocity", "vy": -SLOW_M_S, "duration_s": 2.5}, "slow cruise"),
+        ({"type": "velocity", "vy": -SLOW_M_S, "duration_s": 4.5}, "slow cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
-        ({"type": "velocity", "vy": FAST_M_S, "duration_s": 1.3}, "fast cruise"),
+        ({"type": "velocity", "vy": FAST_M_S, "duration_s": FAST_S}, "fast cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
-        ({"type": "velocity", "vy": -FAST_M_S, "duration_s": 1.3}, "fast cruise"),
+        ({"type": "velocity", "vy": -FAST_M_S, "duration_s": FAST_S}, "fast cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
         ({"type": "land"}, ""),
     ]
     mission = {"name": "profile-segments",
                "description": "hover, slow cruise, fast cruise (profile evaluation)",
-               "limits": {"max_speed_m_s": 1.8, "max_altitude_m": 2.0},
+               "limits": {"max_speed_m_s": FAST_M_S, "max_altitude_m": 2.0},
                "steps": [s for s, _ in steps]}
     return mission, [k for _, k in steps]
 
@@ -191,11 +204,12 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
     demo: Demo | LockstepDemo
     if lockstep:
         demo = start_lockstep(start, floor, seed, models_dir, max_speed_m_s=FAST_M_S + 0.1,
-                              profile_auto=table)
+                              profile_auto=table, drag_per_s=EVAL_DRAG_PER_S)
     else:
         demo = start_demo(start, floor=floor, station=False, viser=False,
                           models_dir=models_dir, seed=seed, data_dir=Path("data/eval"),
-                          max_speed_m_s=FAST_M_S + 0.1, profile_auto=table)
+                          max_speed_m_s=FAST_M_S + 0.1, profile_auto=table,
+                          drag_per_s=EVAL_DRAG_PER_S)
     agent = demo.agent
     clock = agent.stack.clock  # the sampler and the polling run on the flight's clock
     samples: list[_Sample] = []

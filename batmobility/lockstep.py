@@ -60,6 +60,7 @@ from onboard_agent.radar.profile import Profile, load_profile
 from onboard_agent.radar.receiver import RawFrame
 from onboard_agent.runtime.agent import Agent
 from onboard_agent.runtime.config import SourcesConfig
+from onboard_agent.sim.px4.hil_truth import SIH_DRAG_PER_S
 from onboard_agent.sim.px4.vehicle import TrueState
 from onboard_agent.sim.px4.wire import MemoryWire
 
@@ -109,11 +110,12 @@ class LockstepDemo:
     def __init__(self, profile: str = "40hz", floor: str = "carpet", seed: int = 0,
                  models_dir: Path | None = None, max_speed_m_s: float = 0.6,
                  front: bool = True, floor_points: int = FLOOR_POINTS,
-                 profile_auto: dict[str, Any] | None = None) -> None:
+                 profile_auto: dict[str, Any] | None = None,
+                 drag_per_s: float = SIH_DRAG_PER_S) -> None:
         self.profile = load_profile(profile)
         self.clock = LockstepClock()
         self.wire = MemoryWire(self.clock)
-        self.vehicle = demo_vehicle(self.profile, self.clock, self.wire, seed)
+        self.vehicle = demo_vehicle(self.profile, self.clock, self.wire, seed, drag_per_s)
         self.world = LockstepWorld(self)
         self.vehicle.on_step(self.world.log.record)
         self._scene = ClosedLoopWorld(self.vehicle.truth, floor, seed, budget_ms=0.0,
@@ -229,9 +231,11 @@ class LockstepDemo:
 def start_lockstep(profile: str = "40hz", floor: str = "carpet", seed: int = 0,
                    models_dir: Path | None = None, max_speed_m_s: float = 0.6,
                    front: bool = True, floor_points: int = FLOOR_POINTS,
-                   profile_auto: dict[str, Any] | None = None) -> LockstepDemo:
+                   profile_auto: dict[str, Any] | None = None,
+                   drag_per_s: float = SIH_DRAG_PER_S) -> LockstepDemo:
     """Build and start a lockstep flight (:class:`LockstepDemo`; ``front`` False: without
     the forward radar, for flights that need no avoidance; ``floor_points``: the floor's
-    scatterers, fixed; ``profile_auto``: the agent's ``[profile_auto]`` table)."""
+    scatterers, fixed; ``profile_auto``: the agent's ``[profile_auto]`` table;
+    ``drag_per_s``: the vehicle's linear drag over mass, 1/s, SIH's by default)."""
     return LockstepDemo(profile, floor, seed, models_dir, max_speed_m_s, front,
-                        floor_points, profile_auto).start()
+                        floor_points, profile_auto, drag_per_s).start()
