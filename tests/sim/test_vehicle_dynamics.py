@@ -141,3 +141,21 @@ def test_ekf2s_tilt_error_is_flown_and_the_velocity_integrator_takes_it_up() -> 
     assert v._v_int[0] == pytest.approx(-bias, abs=0.005)
     assert abs(v.v[0]) < 0.003
     assert abs(v.truth().pitch) < 2e-4  # level in truth, EKF2 believing -b / g
+
+
+def test_the_profile_evaluations_fast_step_is_faster_than_15_hz_can_read() -> None:
+    """The fast cruise of ``evaluate flight --segment-seeds`` must pass the 15 / 30 Hz v_max
+    in truth, not only as a command. Against SIH's drag PX4's velocity loop holds 64 % of a
+    step until its integrator catches up: 1.75 m/s for 2.2 s never passes 1.62 m/s (it did
+    not in the 2026-12-25 evaluation, whose fast cruise peaked at 1.2 m/s); with the
+    evaluation vehicle's rotor drag it does, and stays below the 40 / 50 Hz v_max."""
+    from batmobility.evaluate_profiles import EVAL_DRAG_PER_S, FAST_M_S, FAST_S
+    from onboard_agent.radar.profile import load_profile
+
+    slow, fast = (load_profile(p).down.v_max_m_s for p in ("15hz", "50hz"))
+    for drag, faster in ((EVAL_DRAG_PER_S, True), (SIH_DRAG_PER_S, False)):
+        speeds: list[float] = []
+        _cruise(FAST_M_S, FAST_S, drag, on_step=lambda v: speeds.append(v.truth().velocity[0]))
+        above = sum(s > slow for s in speeds) * DT
+        assert (above > 0.5) == faster, (drag, max(speeds), above)
+        assert max(speeds) < fast
