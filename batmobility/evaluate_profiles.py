@@ -59,6 +59,7 @@ FAST_M_S = 1.75
 FAST_S = 2.2
 """Each fast step's duration, s."""
 SLOW_M_S = 0.4
+TURN_DEG_S = 60.0
 EVAL_DRAG_PER_S = 0.3
 """The evaluation vehicle's linear drag over mass, 1/s: the rotor drag identified on a ~1 kg
 quadrotor (Faessler et al., RA-L 2018: 0.26-0.28 /s in x and y)."""
@@ -74,21 +75,30 @@ SEGMENT_SPEEDS_M_S = {"hover": 0.0, "slow cruise": SLOW_M_S, "fast cruise": FAST
 def segment_mission() -> tuple[dict[str, Any], list[str]]:
     """The mission and each step's segment kind ("" = take-off / landing, not a segment).
 
-    Body-frame velocity steps from the start point (2 m south of the arena centre, facing
-    north): 1 m north slowly, then along the east-west corridor 1 m north of the start (2 m
-    from the south wall, 1.6 m from the net and the panel): 1.8 m west slowly, about 3.7 m
-    east and back fast (:data:`FAST_S` each, coming to rest about 1 m from the side walls),
-    hovers between."""
+    Forward flight along the east-west line through the start point (2 m south of the
+    arena centre, 1 m from the south wall, 2.6 m from the net and the panel), the forward
+    radar looking where the vehicle goes: turn west, 1.8 m slowly, turn east, about 3.7 m
+    fast, turn west, back fast (:data:`FAST_S` each, coming to rest about 1 m from the side
+    walls), hovers between. The turns belong to no segment.
+
+    Forward, because the avoidance sees only ahead: a sideways leg cut short by its gate (a
+    false alarm in the right sector, issue 20's false alarms beyond 1 m, made one side
+    "occupied" in a first version of this mission that flew the legs sideways) leaves the
+    next leg to fly blind into a wall; flown forward, the next leg is watched."""
     steps: list[tuple[dict[str, Any], str]] = [
         ({"type": "takeoff", "altitude_m": 1.0}, ""),
         ({"type": "hover", "duration_s": 6.0}, "hover"),
-        ({"type": "velocity", "vx": SLOW_M_S, "duration_s": 2.5}, "slow cruise"),
+        ({"type": "turn", "angle_deg": -90.0, "rate_deg_s": TURN_DEG_S}, ""),
         ({"type": "hover", "duration_s": 3.0}, "hover"),
-        ({"type": "velocity", "vy": -SLOW_M_S, "duration_s": 4.5}, "slow cruise"),
+        ({"type": "velocity", "vx": SLOW_M_S, "duration_s": 4.5}, "slow cruise"),
+        ({"type": "hover", "duration_s": 3.0}, "hover"),
+        ({"type": "turn", "angle_deg": 180.0, "rate_deg_s": TURN_DEG_S}, ""),
+        ({"type": "hover", "duration_s": 3.0}, "hover"),
+        ({"type": "velocity", "vx": FAST_M_S, "duration_s": FAST_S}, "fast cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
-        ({"type": "velocity", "vy": FAST_M_S, "duration_s": FAST_S}, "fast cruise"),
-        ({"type": "hover", "duration_s": 4.0}, "hover"),
-        ({"type": "velocity", "vy": -FAST_M_S, "duration_s": FAST_S}, "fast cruise"),
+        ({"type": "turn", "angle_deg": 180.0, "rate_deg_s": TURN_DEG_S}, ""),
+        ({"type": "hover", "duration_s": 3.0}, "hover"),
+        ({"type": "velocity", "vx": FAST_M_S, "duration_s": FAST_S}, "fast cruise"),
         ({"type": "hover", "duration_s": 4.0}, "hover"),
         ({"type": "land"}, ""),
     ]

@@ -33,8 +33,8 @@ def test_mission_phases_and_the_lookahead_on_the_segment_mission():
     assert kinds[0] == "takeoff" and kinds[-1] == "land"
     assert mission_phase(STEPS, 0, True, 0.0, 6.0)[0] == "takeoff"
     assert mission_phase(STEPS, len(STEPS) - 1, True, 0.0, 6.0)[0] == "landing"
-    fast = next(i for i, s in enumerate(STEPS) if getattr(s, "vy", 0) == FAST_M_S)
-    # the hover before the fast cruise already asks for its speed (lookahead 6 s > 4 s)
+    fast = next(i for i, s in enumerate(STEPS) if getattr(s, "vx", 0) == FAST_M_S)
+    # the hover before the fast cruise already asks for its speed (lookahead 6 s > 3 s)
     assert mission_phase(STEPS, fast - 1, True, 0.0, 6.0) == ("hold", FAST_M_S)
     # ... but not with a short lookahead, until the hover is nearly over
     assert mission_phase(STEPS, fast - 1, True, 0.0, 2.0) == ("hold", 0.0)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pytest
@@ -143,6 +144,10 @@ def test_ekf2s_tilt_error_is_flown_and_the_velocity_integrator_takes_it_up() -> 
     assert abs(v.truth().pitch) < 2e-4  # level in truth, EKF2 believing -b / g
 
 
+def _record_north_speed(out: list[float], v: SimVehicle) -> None:
+    out.append(v.truth().velocity[0])
+
+
 def test_the_profile_evaluations_fast_step_is_faster_than_15_hz_can_read() -> None:
     """The fast cruise of ``evaluate flight --segment-seeds`` must pass the 15 / 30 Hz v_max
     in truth, not only as a command. Against SIH's drag PX4's velocity loop holds 64 % of a
@@ -155,7 +160,7 @@ def test_the_profile_evaluations_fast_step_is_faster_than_15_hz_can_read() -> No
     slow, fast = (load_profile(p).down.v_max_m_s for p in ("15hz", "50hz"))
     for drag, faster in ((EVAL_DRAG_PER_S, True), (SIH_DRAG_PER_S, False)):
         speeds: list[float] = []
-        _cruise(FAST_M_S, FAST_S, drag, on_step=lambda v: speeds.append(v.truth().velocity[0]))
+        _cruise(FAST_M_S, FAST_S, drag, on_step=partial(_record_north_speed, speeds))
         above = sum(s > slow for s in speeds) * DT
         assert (above > 0.5) == faster, (drag, max(speeds), above)
         assert max(speeds) < fast
