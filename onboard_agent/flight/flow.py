@@ -27,13 +27,17 @@ signal_quality 1 (invalid), which PX4 rejects.
 
 :class:`FlowSender` can also run a keep-alive: when the runtime stops calling ``send`` for
 ``stale_periods`` update periods (radar stream lost), it keeps sending quality-0 flow at the
-profile rate so PX4 sees "no valid flow" instead of silence.
+profile rate so PX4 sees "no valid flow" instead of silence. The same thread sends each
+DISTANCE_SENSOR ``range_hold_s`` after its flow (``flight.params.range_hold_s``: one
+EKF2_RNG_DELAY for every profile); without the keep-alive running, or with no hold, the
+range goes out with the flow.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -217,6 +221,9 @@ class FlowSender:
         self.sent = 0
         # called with each sent range (m; None when invalid): the ground estimate of Telemetry
         self.on_range: Callable[[float | None], None] | None = None
+        self.range_hold_s = 0.0  # each DISTANCE_SENSOR goes out this long after its flow, s
+        self._held: deque[tuple[float, Message]] = deque()  # (due clock time, message)
+        self._wake = threading.Event()
         self._lock = threading.Lock()
         self._keeper = Background("flow-keepalive", self._keepalive, clock=self.clock)
         self._stop = self._keeper.stopping
@@ -257,24 +264,44 @@ class FlowSender:
         return self
 
     def stop(self) -> None:
+        self._keeper.stopping.set()
+        self._wake.set()
         self._keeper.stop()
+        with self._lock:  # what is still held goes out now rather than never
+            while self._held:
+                self.link.send(self._held.popleft()[1])
 
     def _emit(self, s: FlowSample) -> None:
         flow, dist = encode_flow(self.link.encoder, s, self.limits)
         self.link.send(flow)
-        self.link.send(dist)
+        if self.range_hold_s > 0.0 and self._keeper.running:
+            self._held.append((self.clock.now() + self.range_hold_s, dist))
+            self._wake.set()
+        else:
+            self.link.send(dist)
         self.last = s
         self.sent += 1
         if self.on_range is not None:
             self.on_range(s.distance_m if s.distance_valid else None)
 
     def _keepalive(self) -> None:
-        while not self.clock.wait(self._stop, 1.0 / self.rate_hz):
+        check = self.clock.now() + 1.0 / self.rate_hz  # next stale check
+        while not self._stop.is_set():
+            self._wake.clear()
             with self._lock:
-                if not self.stream_stale:
+                due = self._held[0][0] if self._held else math.inf
+            self.clock.wait(self._wake, max(0.0, min(check, due) - self.clock.now()))
+            now = self.clock.now()
+            with self._lock:
+                while self._held and self._held[0][0] <= now:
+                    self.link.send(self._held.popleft()[1])
+                if now < check or self._stop.is_set():
                     continue
                 period = 1.0 / self.rate_hz
-                t_us = int(self.clock.now() * 1e6)
+                check = now + period
+                if not self.stream_stale:
+                    continue
+                t_us = int(now * 1e6)
                 s = FlowSample(t_us, 0.0, 0.0, int(1e6 * period), 0, -1.0, False,
                                "radar stream lost")
                 self._emit(s)

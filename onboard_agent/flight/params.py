@@ -29,13 +29,15 @@ class _DownRadar(Protocol):
 
 class Profile(Protocol):
     """What the recommendations read of the profile flown (``radar.profile.Profile`` has
-    it; the flight package does not import the radar package): its name and the downward
-    radar's chirp time per frame, ms."""
+    it; the flight package does not import the radar package): its name, the downward
+    radar's chirp time per frame and the span EKF2_RNG_DELAY is set for, ms."""
 
     @property
     def name(self) -> str: ...
     @property
     def down(self) -> _DownRadar: ...
+    @property
+    def range_span_ms(self) -> float: ...
 
 
 PARAM_INT32 = 6  # MAV_PARAM_TYPE_INT32
@@ -131,6 +133,13 @@ def recommended_params(
     ]
 
 
+def range_hold_s(profile: Profile) -> float:
+    """How long the agent holds each range back (s): half the difference between the
+    profile's ``range_span_ms`` and its own frame, so that a range reaches PX4 as long after
+    the middle of its frame's chirps on every profile (40 Hz: 20.8 ms, 15 Hz: 0)."""
+    return (profile.range_span_ms - profile.down.active_time_ms) / 2 * 1e-3
+
+
 def recommended_for_profile(profile: Profile, latency_ms: float = LATENCY_MS,
                             mag_decl_deg: float | None = None) -> list[Param]:
     """:func:`recommended_params` for the radar's limits (:class:`FlowLimits`) and a profile.
@@ -139,14 +148,16 @@ def recommended_for_profile(profile: Profile, latency_ms: float = LATENCY_MS,
     declares as integration time the span of the chirps its velocity came from (one frame,
     or the FIFO; ``DownUpdate.window_s``), so EKF2_OF_DELAY is the ``latency_ms`` from the
     last chirp alone, the same for every profile and velocity source. A range is placed at
-    arrival - EKF2_RNG_DELAY and comes from the newest frame: the latency plus half that
-    frame's chirps. What `batmobility px4 params` writes, and what the built-in simulated PX4
-    is given."""
+    arrival - EKF2_RNG_DELAY and comes from the newest frame; the agent holds it back by
+    :func:`range_hold_s`, so EKF2_RNG_DELAY is the latency plus half of the profile's
+    ``range_span_ms``, the same for every shipped profile: a profile switch in flight
+    (``profile auto``) keeps both delays right. What `batmobility px4 params` writes, and
+    what the built-in simulated PX4 is given."""
     from onboard_agent.flight.flow import FlowLimits
 
     lim = FlowLimits()
     return recommended_params(lim.min_distance_m, lim.max_distance_m, lim.max_flow_rad_s,
-                              latency_ms, latency_ms + profile.down.active_time_ms / 2,
+                              latency_ms, latency_ms + profile.range_span_ms / 2,
                               mag_decl_deg)
 
 

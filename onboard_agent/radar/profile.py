@@ -14,6 +14,7 @@ Heatmaps are M rows (doppler) x N columns (angle); the doppler-angle FIFO holds 
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any, Literal
@@ -198,6 +199,14 @@ class Profile(BaseModel):
         """Fast-time samples kept after subsampling by K (samples 0, K, 2K, ...)."""
         return math.ceil(self.down.samples / self.flow.range_subsample)
 
+    @property
+    def range_span_ms(self) -> float:
+        """The chirp span (ms) PX4's EKF2_RNG_DELAY is set for: the longest downward frame of
+        the shipped profiles (15 Hz: 66 ms), or this profile's own when longer, so that one
+        range delay fits every profile the agent may switch to in flight (flight/params.py,
+        ``range_hold_s``)."""
+        return max(_longest_shipped_chirps_ms(), self.down.active_time_ms)
+
     def with_velocity(self, velocity: VelocitySource) -> Profile:
         """This profile with ``flow.velocity`` set (what the downward pipeline sends)."""
         return self.model_copy(update={"flow": self.flow.model_copy(update={"velocity": velocity})})
@@ -377,6 +386,11 @@ def profile_name(ref: str | None) -> str | None:
         return ref
     stem = Path(ref).stem
     return stem if is_name(stem) else None
+
+
+@functools.cache
+def _longest_shipped_chirps_ms() -> float:
+    return max(load_profile(n).down.active_time_ms for n in available_profiles())
 
 
 def load_profile(name_or_path: str | Path) -> Profile:

@@ -43,6 +43,7 @@ from onboard_agent import protocol as proto
 from onboard_agent.background import Background, set_nice
 from onboard_agent.errors import ConfigError, UserError
 from onboard_agent.flight.avoidance import ObstacleReading
+from onboard_agent.flight.params import range_hold_s
 from onboard_agent.flight.stack import FlightStack
 from onboard_agent.inference import COLLISION_MODEL, collision_model, flow_model
 from onboard_agent.paths import collision_model_file
@@ -149,6 +150,7 @@ class Agent:
             setpoint_limits=config.limits, avoidance=config.avoidance,
             failsafe=config.failsafe, gs_last_seen=gs_seen,
         )
+        self._fit_flow(self.profile)
         self.recorder = Recorder(config.recording.dir, config.recording.queue_frames)
         self.missions = MissionControl(self.stack, self._speed_cap, self.event, None)
         self.handle_command = CommandHandler(command_table(self, self.missions), self.counters,
@@ -307,6 +309,11 @@ class Agent:
             gs = self.gs
             if gs is not None and gs.connected:
                 self.streams.down(gs, up, pipe.axes, t_sent)
+
+    def _fit_flow(self, prof: Profile) -> None:
+        """The flow sender's rate and range hold for ``prof`` (flight/params.py)."""
+        self.stack.flow.rate_hz = prof.update_rate_hz
+        self.stack.flow.range_hold_s = range_hold_s(prof)
 
     def deliver_down(self, up: DownUpdate, t_us: int, now: float) -> None:
         """One downward update's step after the pipeline, the same in real time and in
@@ -523,14 +530,14 @@ class Agent:
             self.profile, self.down_pipe = prof, pipe
             self.front_pipe = front_pipe
             pipe.reset()
-            self.stack.flow.rate_hz = prof.update_rate_hz
+            self._fit_flow(prof)
             try:
                 self._start_radars()
             except UserError as exc:
                 self.counters.inc("switch_failures")
                 self._stop_radars()
                 self.profile, self.down_pipe, self.front_pipe = old
-                self.stack.flow.rate_hz = self.profile.update_rate_hz
+                self._fit_flow(self.profile)
                 self.down_pipe.reset()
                 self._start_radars()
                 raise UserError(f"switch to {prof.name} failed, kept {self.profile.name}: "

@@ -218,3 +218,37 @@ def test_rates_are_requested_again_after_px4_comes_back(
         assert s.estimator_flags & px4.EST_ATTITUDE
     finally:
         stack.close()
+
+
+def test_the_range_goes_out_its_hold_after_the_flow() -> None:
+    """A raw UDP peer sees each DISTANCE_SENSOR ``range_hold_s`` after its OPTICAL_FLOW_RAD
+    (the hold that gives every profile one EKF2_RNG_DELAY), and at once without a hold."""
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(2.0)
+    clock = WallClock()
+    lk = MavLink(LinkConfig(connection=f"udpout:127.0.0.1:{peer.getsockname()[1]}"),
+                 clock).start()
+    flow = FlowSender(lk, 40.0).start_keepalive()
+    parser = mavlink2.MAVLink(None)
+
+    def arrivals(n: int) -> list[tuple[str, float]]:
+        out: list[tuple[str, float]] = []
+        while len(out) < n:
+            data, _ = peer.recvfrom(4096)
+            at = clock.now()
+            out += [(m.get_type(), at) for m in parser.parse_buffer(data) or []
+                    if m.get_type() in ("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR")]
+        return out
+
+    try:
+        for hold in (0.0, 0.05):
+            flow.range_hold_s = hold
+            flow.send(int(clock.now() * 1e6), 0.3, 0.0, 1.0, 200, 25_000)
+            (kind_a, t_a), (kind_b, t_b) = arrivals(2)
+            assert (kind_a, kind_b) == ("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR")
+            assert hold <= t_b - t_a < hold + 0.03
+    finally:
+        flow.stop()
+        lk.close()
+        peer.close()

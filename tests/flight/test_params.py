@@ -74,7 +74,7 @@ def test_cli_prints_and_applies_params_to_the_simulated_px4() -> None:
         assert v.param("SENS_FLOW_MAXR") == 8.0
         assert v.param("SENS_FLOW_MINHGT") == pytest.approx(0.1)  # float32 on the wire
         assert v.param("EKF2_OF_DELAY") == 5  # the latency after the last chirp
-        assert v.param("EKF2_RNG_DELAY") == 17  # + half a 40 Hz frame's 24.4 ms of chirps
+        assert v.param("EKF2_RNG_DELAY") == 38  # + half the 15 Hz frame's 66 ms, for every profile
         # saved to PX4's storage, so a reboot right after keeps them (a SITL check once
         # flew on defaults: PX4 was shut down before its autosave ran)
         assert "saved" in res.output
@@ -144,15 +144,16 @@ def test_setup_problems_name_a_px4_set_up_for_the_old_timing_and_clear_after_app
         assert len(found) == 3
         assert found[0].startswith("EKF2_OF_DELAY is 25 ms, the agent's timing needs 5 ms")
         assert "places every sample 20 ms before its time" in found[0]
-        assert found[1].startswith("EKF2_RNG_DELAY is 5 ms, the agent's timing needs 17 ms")
-        assert "12 ms after its time" in found[1]
+        assert found[1].startswith("EKF2_RNG_DELAY is 5 ms, the agent's timing needs 38 ms")
+        assert "33 ms after its time" in found[1]
         assert "EKF2_MAG_DECL is 0" in found[2] and "--mag-decl-deg" in found[2]
         for prm in recommended_for_profile(prof, mag_decl_deg=3.4):
             stack.params.set(prm)
         assert setup_problems(stack.params, prof) == []
-        # a 15 Hz flight on the 40 Hz setup: only the range delay differs (38 against 17 ms)
-        slow = setup_problems(stack.params, load_profile("15hz"))
-        assert len(slow) == 1 and slow[0].startswith("EKF2_RNG_DELAY is 17 ms")
+        # one setup fits every shipped profile (the agent holds the range back, so a
+        # switch in flight keeps EKF2_RNG_DELAY right; it was 17 ms here and 38 at 15 Hz)
+        for name in ("15hz", "30hz", "50hz"):
+            assert setup_problems(stack.params, load_profile(name)) == []
     finally:
         stack.close()
         v.close()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard_agent.flight.params import LATENCY_MS, recommended_for_profile
+from onboard_agent.flight.params import LATENCY_MS, range_hold_s, recommended_for_profile
 from onboard_agent.inference import flow_model
 from onboard_agent.radar.cube import CubeAssembler
 from onboard_agent.radar.profile import load_profile
@@ -56,10 +56,16 @@ def test_ekf2_places_the_flow_at_the_middle_of_its_chirps(name: str, velocity: s
     assert checked >= 2
 
 
-def test_the_range_delay_reaches_the_middle_of_the_newest_frame() -> None:
-    prof = load_profile("15hz")
-    params = {p.name: p.value for p in recommended_for_profile(prof)}
+@pytest.mark.parametrize("setup", ["15hz", "40hz", "50hz"])
+@pytest.mark.parametrize("name", ["15hz", "30hz", "40hz", "50hz"])
+def test_the_range_delay_reaches_the_middle_of_the_newest_frame(setup: str, name: str) -> None:
+    """On a PX4 set up for any profile, the range of every profile lands on the middle of
+    its frame. Regression (2026-12-25): EKF2_RNG_DELAY followed the profile set up (15 Hz:
+    38 ms, 40 Hz: 17 ms), so after ``profile auto`` switched 15 -> 40 Hz every range was
+    placed 21 ms early, and the 40 Hz fast cruise read 15 % worse than on a 40 Hz setup."""
+    params = {p.name: p.value for p in recommended_for_profile(load_profile(setup))}
+    prof = load_profile(name)
     mid = float(chirp_times(prof.down).mean())
     end = prof.down.active_time_ms * 1e-3
-    placed = end + LATENCY_MS * 1e-3 - params["EKF2_RNG_DELAY"] * 1e-3
+    placed = end + LATENCY_MS * 1e-3 + range_hold_s(prof) - params["EKF2_RNG_DELAY"] * 1e-3
     assert placed == pytest.approx(mid, abs=1e-3)

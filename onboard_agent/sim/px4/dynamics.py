@@ -147,5 +147,6 @@ class Dynamics(VehicleState):
         if self.armed:
             self.battery_pct = max(0.0, self.battery_pct - cfg.battery_drain_pct_s * dt)
         self._truth = self._make_truth()
+        self._record_tilt()
         for handler in list(self._step_handlers):
             handler(self._truth)

@@ -144,13 +144,16 @@ class MavlinkEndpoint(Modes):
 
     def _flow(self, m: Any) -> None:
         self.flow_quality_counts[m.quality > 0] += 1
-        self.est.flow(m, self._t, self._attitude(), self.landed)
+        taken = (self._t - int(m.integration_time_us) * 0.5e-6
+                 - self.param("EKF2_OF_DELAY") * 1e-3)
+        self.est.flow(m, self._t, self._attitude_at(taken), self.landed)
 
     def _range(self, m: Any) -> None:
         if m.orientation != px4.ORIENTATION_PITCH_270_DOWN:
             return
         self._t_dist_msg = self._t
-        self.est.range(m, self._t, self._attitude())
+        taken = self._t - self.param("EKF2_RNG_DELAY") * 1e-3
+        self.est.range(m, self._t, self._attitude_at(taken))
 
     def _param(self, m: Any) -> None:
         if m.target_system != self.config.sysid:

@@ -27,7 +27,9 @@ Not EKF2's mathematics, its observable behaviour (PX4 parameters in brackets):
   below EKF2_OF_QMIN (on the ground EKF2_OF_QMIN_GND) is not fused.
 - Delay: EKF2 fuses every measurement against the state at the time it says the
   measurement was taken: a flow sample at ``arrival - integration / 2 - EKF2_OF_DELAY``, a
-  range at ``arrival - EKF2_RNG_DELAY``. A delay set wrong against the real sensor latency
+  range at ``arrival - EKF2_RNG_DELAY``, each with the roll and pitch of that time (a
+  range's tilt correction and a flow's rotation; until 2026-12-25 the attitude at arrival,
+  which made a range held back longer read a later tilt). A delay set wrong against the real sensor latency
   costs accuracy, as on PX4. The horizontal filter runs, as EKF2's does, at a delayed
   horizon :data:`HORIZON_S` behind the IMU: each IMU sample and each flow sample waits in
   a buffer until the horizon reaches it. What PX4's controllers read is EKF2's output
@@ -349,7 +351,8 @@ class Estimator:
 
     # ---- measurements -------------------------------------------------------------------
     def range(self, m: Any, t: float, att: Attitude) -> None:
-        """DISTANCE_SENSOR (cm) arrived at ``t``: a valid downward range feeds the terrain."""
+        """DISTANCE_SENSOR (cm) arrived at ``t``: a valid downward range feeds the terrain
+        (``att``: the attitude at ``t - EKF2_RNG_DELAY``, when EKF2 says it was taken)."""
         cur, lo, hi = m.current_distance / 100.0, m.min_distance / 100.0, m.max_distance / 100.0
         if not lo <= cur <= hi or getattr(m, "signal_quality", 0) == 1:
             return
@@ -365,8 +368,8 @@ class Estimator:
         self.hagl_m, self.t_range, self.range_seen = hagl, t, True
 
     def flow(self, m: Any, t: float, att: Attitude, landed: bool) -> bool:
-        """OPTICAL_FLOW_RAD arrived at ``t``; True when it was buffered for fusion at the
-        horizon (:meth:`_fuse_flow`)."""
+        """OPTICAL_FLOW_RAD arrived at ``t`` (``att``: the attitude at the sample's time);
+        True when it was buffered for fusion at the horizon (:meth:`_fuse_flow`)."""
         self.t_flow_msg = t
         self.flow_samples += 1
         dt = int(m.integration_time_us) * 1e-6

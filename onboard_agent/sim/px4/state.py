@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -31,6 +32,8 @@ from onboard_agent.sim.px4.params import PX4_DEFAULTS
 from onboard_agent.sim.px4.wire import MemoryWire
 
 LOOPBACK = "127.0.0.1"
+TILT_HISTORY_S = 0.5
+"""Roll and pitch kept for fusion at a measurement's time, s: longer than any EKF2 delay."""
 # message id -> default rate (Hz) on an onboard link; PX4's onboard defaults, thinned
 DEFAULT_STREAMS: dict[int, float] = {
     30: 20.0,  # ATTITUDE
@@ -196,6 +199,7 @@ class VehicleState:
         self._next_stream: dict[int, float] = {}
         self._next_hb = 0.0
         self._truth = self._make_truth()
+        self._tilts: deque[tuple[float, float, float]] = deque()  # (t, roll, pitch), rad
 
     def _run(self) -> None:
         """The simulator thread's loop (:class:`~.vehicle.SimVehicle`)."""
@@ -240,6 +244,28 @@ class VehicleState:
     def _attitude(self) -> Attitude:
         """The attitude EKF2 estimates (true roll and pitch, its yaw)."""
         return Attitude(self._truth.roll, self._truth.pitch, self.yaw + self.yaw_error)
+
+    def _record_tilt(self) -> None:
+        """Keep the roll and pitch of the last :data:`TILT_HISTORY_S` (one per step)."""
+        tr = self._truth
+        self._tilts.append((tr.t, tr.roll, tr.pitch))
+        while self._tilts and self._tilts[0][0] < tr.t - TILT_HISTORY_S:
+            self._tilts.popleft()
+
+    def _attitude_at(self, t: float) -> Attitude:
+        """The attitude EKF2 has at its fusion time ``t`` (s): roll and pitch then (the
+        newest step at or before ``t``; now when none is kept), its yaw now (the heading
+        moves slowly against the tilt). EKF2 fuses a measurement against the state at the
+        time it says it was taken, so a range's tilt correction and a flow's rotation use
+        the attitude then, not at arrival."""
+        best = None
+        for entry in reversed(self._tilts):
+            if entry[0] <= t:
+                best = entry
+                break
+        if best is None:
+            return self._attitude()
+        return Attitude(best[1], best[2], self.yaw + self.yaw_error)
 
     def _make_truth(self) -> TrueState:
         """Roll and pitch lean the thrust: along the horizontal thrust acceleration (the
