@@ -164,3 +164,19 @@ def test_the_profile_evaluations_fast_step_is_faster_than_15_hz_can_read() -> No
         above = sum(s > slow for s in speeds) * DT
         assert (above > 0.5) == faster, (drag, max(speeds), above)
         assert max(speeds) < fast
+
+
+def test_measurements_are_fused_with_the_attitude_of_their_time() -> None:
+    """EKF2 fuses a range at arrival - EKF2_RNG_DELAY against the state then, its tilt
+    correction included. Regression (2026-12-25): the simulated EKF2 used the attitude at
+    arrival, so a range held back longer (the agent's hold, flight/params.py) read a later
+    tilt, and in a fast step's acceleration the 40 Hz flight changed with the range delay."""
+    pitches: list[tuple[float, float]] = []
+    v = _cruise(1.75, 0.2, SIH_DRAG_PER_S,
+                on_step=lambda veh: pitches.append((veh.truth().t, veh.truth().pitch)))
+    delay = 0.038
+    t_then, pitch_then = next((t, p) for t, p in reversed(pitches) if t <= pitches[-1][0] - delay)
+    then = v._attitude_at(pitches[-1][0] - delay)
+    assert then.pitch == pytest.approx(pitch_then) and abs(pitch_then - pitches[-1][1]) > 0.01
+    assert v._attitude_at(pitches[-1][0]).pitch == pytest.approx(pitches[-1][1])
+    assert t_then > pitches[0][0]
