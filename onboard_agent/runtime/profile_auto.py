@@ -32,6 +32,7 @@ from onboard_agent.flight.mission import (
 )
 from onboard_agent.radar.profile import Profile
 from onboard_agent.runtime.profile_policy import (
+    FLYING_PHASES,
     AutoProfileConfig,
     Phase,
     PolicyState,
@@ -141,21 +142,24 @@ class AutoProfile:
         """What the agent knows now: ``telemetry`` a flight.telemetry.VehicleState,
         ``executor`` the running MissionExecutor or None, ``last_down`` the newest
         DownUpdate or None."""
+        phase, commanded, own, committed = self._mission(t, telemetry, executor)
         err = math.nan  # the model against physics: an ego-motion velocity is the physics
         if (last_down is not None and last_down.valid and last_down.source == "model"
                 and last_down.baseline is not None):
             bx, by = last_down.baseline
             if math.isfinite(bx) and math.isfinite(by):
                 err = math.hypot(last_down.vx - bx, last_down.vy - by)
-        self._window.append(_Sample(t, counters.get("down_updates", 0),
-                                    counters.get("down_valid", 0), counters.get("down_late", 0),
-                                    err))
+        now = _Sample(t, counters.get("down_updates", 0), counters.get("down_valid", 0),
+                      counters.get("down_late", 0), err)
+        if phase in FLYING_PHASES:
+            self._window.append(now)
+        else:  # the quality rules judge flight: a climb's or a landing's updates would be
+            self._window.clear()  # judged in the hold after it
         while self._window and self._window[0].t < t - self.cfg.window_s:
             self._window.popleft()
-        first, last = self._window[0], self._window[-1]
+        first, last = (self._window[0], self._window[-1]) if self._window else (now, now)
         n = last.updates - first.updates
         errs = [s.baseline_error for s in self._window if math.isfinite(s.baseline_error)]
-        phase, commanded, own, committed = self._mission(t, telemetry, executor)
         return Situation(
             t_s=t, phase=phase, commanded_speed_m_s=commanded, step_speed_m_s=own,
             committed_speed_m_s=committed,

@@ -145,6 +145,26 @@ def test_the_baseline_rule_judges_the_learned_model_not_the_ego_motion():
             assert "flow disagrees with the physics baseline by 0.80 m/s" in rec.switches[-1][1]
 
 
+def test_the_quality_rules_judge_the_flight_not_the_take_off():
+    """Regression (2026-12-25): the window kept the climb's updates, and in the first hold
+    after a take-off on wood their baseline disagreement (0.33 m/s median) degraded 15 Hz
+    for 30 s. Samples outside the flying phases leave the window."""
+    rec = Recorder()
+    auto = runner(rec, start="30hz")  # the preference: no switch unless degraded
+    climbing = VehicleState(link_up=True, armed=True, landed_state=px4.LANDED_TAKEOFF, z=-0.5)
+    c = {"down_updates": 0, "down_valid": 0, "down_late": 0}
+    for k, t in enumerate((100.0, 100.5, 101.0)):
+        c = {"down_updates": 20 * k, "down_valid": 20 * k, "down_late": 0}
+        assert auto.tick(t, c, climbing, None, _update("model")) is None
+    agreeing = DownUpdate(frame=2, t=0.0, vx=1.0, vy=0.0, flow_x=1.0, flow_y=0.0,
+                          altitude=1.0, quality=200, valid=True, reason="", heatmap=None,
+                          baseline=(1.0, 0.0), source="model")
+    for k, t in enumerate((101.5, 102.0, 102.5), start=3):
+        c = {"down_updates": 20 * k, "down_valid": 20 * k, "down_late": 0}
+        assert auto.tick(t, c, IN_AIR, None, agreeing) is None, rec.switches
+    assert rec.switches == []
+
+
 def test_the_real_agent_takes_profile_auto_commands(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as px4_port:
         px4_port.bind(("127.0.0.1", 0))

@@ -25,19 +25,19 @@ Not EKF2's mathematics, its observable behaviour (PX4 parameters in brackets):
   sigmas are rejected (after 1 s without fusion EKF2 resets to the flow instead), flow
   faster than SENS_FLOW_MAXR or outside SENS_FLOW_MINHGT..MAXHGT is not fused, quality
   below EKF2_OF_QMIN (on the ground EKF2_OF_QMIN_GND) is not fused.
-- Delay: EKF2 fuses every measurement against the state at the time it says the
-  measurement was taken: a flow sample at ``arrival - integration / 2 - EKF2_OF_DELAY``, a
-  range at ``arrival - EKF2_RNG_DELAY``, each with the roll and pitch of that time (a
-  range's tilt correction and a flow's rotation; until 2026-12-25 the attitude at arrival,
-  which made a range held back longer read a later tilt). A delay set wrong against the real sensor latency
-  costs accuracy, as on PX4. The horizontal filter runs, as EKF2's does, at a delayed
-  horizon :data:`HORIZON_S` behind the IMU: each IMU sample and each flow sample waits in
-  a buffer until the horizon reaches it. What PX4's controllers read is EKF2's output
-  predictor (``OutputPredictor``): the IMU integrated up to now, pulled towards the
-  delayed state by a complementary filter (velocity and position gains ``dt / EKF2_TAU_VEL``
-  and ``dt / EKF2_TAU_POS`` on the error at the horizon, plus 0.1 x gain^2 times its
-  running sum, applied to the whole output history). In PX4 SITL's hovers that filter
-  added 2-4 mm/s of slow velocity error on top of the delayed state's (docs/px4.md).
+- Delay: EKF2 fuses every measurement against the state at the time it says the measurement
+  was taken: a flow sample at ``arrival - integration / 2 - EKF2_OF_DELAY``, a range at
+  ``arrival - EKF2_RNG_DELAY``, each with the roll and pitch of that time (a range's tilt
+  correction and a flow's rotation; until 2026-12-25 the attitude at arrival, which made a
+  range held back longer read a later tilt). A delay set wrong against the real sensor
+  latency costs accuracy, as on PX4. The horizontal filter runs, as EKF2's does, at a delayed
+  horizon :data:`HORIZON_S` behind the IMU: each IMU sample and each flow sample waits in a
+  buffer until the horizon reaches it. What PX4's controllers read is EKF2's output predictor
+  (``OutputPredictor``): the IMU integrated up to now, pulled towards the delayed state by a
+  complementary filter (velocity and position gains ``dt / EKF2_TAU_VEL`` and ``dt /
+  EKF2_TAU_POS`` on the error at the horizon, plus 0.1 x gain^2 times its running sum,
+  applied to the whole output history). In PX4 SITL's hovers that filter added 2-4 mm/s of
+  slow velocity error on top of the delayed state's (docs/px4.md).
 - Height: the local z follows the barometer (EKF2_HGT_REF = 0), which reads the true height
   plus ``baro_offset_m`` (PX4 SITL rests at z = -0.10 m: its origin is not the ground) plus
   a slow random walk; with EKF2_HGT_REF = 2 it follows the range (ground at z = 0). The
