@@ -51,9 +51,9 @@ FINEST_FIRST = ("15hz", "30hz", "40hz", "50hz")
 """Default preference in a hold and in cruise: the finest doppler first. In lockstep segment
 missions (docs/results.md, "Fixed profiles vs auto", 2026-12-25) the flow error at capture
 (each update against the true velocity over its chirps, what EKF2 fuses at the sample's
-time) fell with the frame's length in the hovers and the slow cruises on both floors (15 Hz
-0.0038-0.0053 m/s against 50 Hz 0.0059-0.0098); in the fast cruise all four were within
-0.0113-0.0139 m/s, and there the speed rule leaves 40 / 50 Hz."""
+time) fell with the frame's length in the slow cruises on both floors (15 Hz 0.0070 m/s
+against 50 Hz 0.0100-0.0103); beyond 1.62 m/s the speed rule leaves 40 / 50 Hz, and there
+15 Hz read 3.5-4x worse than 40 Hz."""
 FASTEST_FIRST = ("50hz", "40hz", "30hz", "15hz")
 """Default preference toward obstacles: the forward radar frames at the profile's rate, so
 the fastest profile lets the avoidance decide soonest."""
