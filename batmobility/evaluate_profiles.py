@@ -1,8 +1,8 @@
 """``batmobility evaluate flight --segment-seeds N``: fixed profiles against ``auto``.
 
 One mission (:func:`segment_mission`) with hover, slow cruise (0.4 m/s) and fast cruise
-(1.75 m/s commanded; the vehicle reaches 1.72-1.78 m/s, above the 15 and 30 Hz profiles'
-unambiguous velocity of 1.62 m/s for about 0.8 s of each fast step), flown in closed loop in
+(1.75 m/s commanded; the vehicle reaches 1.71-1.81 m/s, above the 15 and 30 Hz profiles'
+unambiguous velocity of 1.62 m/s for 0.4-0.9 s of each fast step), flown in closed loop in
 the simulated arena (the demo's full stack) with each fixed profile and with ``auto``, on
 each floor and seed. :func:`segment_flight` flies one and
 returns a :class:`SegmentRun` (per segment: flow error at capture and now, hold deviation,
