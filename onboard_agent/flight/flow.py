@@ -264,7 +264,7 @@ class FlowSender:
         return self
 
     def stop(self) -> None:
-        self._keeper.stopping.set()
+        self._stop.set()  # before the wake, so the woken loop sees it
         self._wake.set()
         self._keeper.stop()
         with self._lock:  # what is still held goes out now rather than never

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -129,6 +130,14 @@ class FlowSample:
     east: float
     var: float
     down: float = 0.0
+
+
+def newest_at(history: Sequence[tuple[float, ...]], t: float) -> tuple[float, ...] | None:
+    """The newest entry of a time-ordered ``history`` of (t, ...) rows at or before ``t``."""
+    for entry in reversed(history):
+        if entry[0] <= t:
+            return entry
+    return None
 
 
 @dataclass(frozen=True)
@@ -212,12 +221,10 @@ class Estimator:
 
     def _pd_at(self, t: float) -> float:
         """Buffered local z (m) at time ``t`` (the oldest kept when ``t`` is older)."""
-        best = self._history[0] if self._history else (t, self.pd)
-        for entry in reversed(self._history):
-            if entry[0] <= t:
-                best = entry
-                break
-        return best[1]
+        entry = newest_at(self._history, t)
+        if entry is None:
+            return self._history[0][1] if self._history else self.pd
+        return entry[1]
 
     # ---- prediction ---------------------------------------------------------------------
     def predict(self, t: float, dt: float, accel: tuple[float, float, float],

@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from onboard_agent.background import Background
 from onboard_agent.flight import px4
 from onboard_agent.flight.clock import Clock, WallClock
-from onboard_agent.sim.px4.estimator import Attitude, Estimator
+from onboard_agent.sim.px4.estimator import Attitude, Estimator, newest_at
 from onboard_agent.sim.px4.land import G, LandDetector, VerticalThrust
 from onboard_agent.sim.px4.params import PX4_DEFAULTS
 from onboard_agent.sim.px4.wire import MemoryWire
@@ -258,11 +258,7 @@ class VehicleState:
         moves slowly against the tilt). EKF2 fuses a measurement against the state at the
         time it says it was taken, so a range's tilt correction and a flow's rotation use
         the attitude then, not at arrival."""
-        best = None
-        for entry in reversed(self._tilts):
-            if entry[0] <= t:
-                best = entry
-                break
+        best = newest_at(self._tilts, t)
         if best is None:
             return self._attitude()
         return Attitude(best[1], best[2], self.yaw + self.yaw_error)
