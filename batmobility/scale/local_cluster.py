@@ -11,12 +11,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import ray
-import ray._private.ray_constants as ray_constants
 from ray.cluster_utils import Cluster
 
-LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
-"""Set to 0, Ray gives every node the loopback address (read by the processes it starts;
-the driver's copy, read when Ray was imported, is set here too)."""
+from batmobility.scale.ray_runner import loopback_only
 
 
 @contextmanager
@@ -25,27 +22,24 @@ def simulated_cluster(nodes: int = 2, cpus_per_node: int = 1) -> Iterator[str]:
     it to :func:`batmobility.scale.open_runner`). Everything is stopped on exit."""
     temp = tempfile.mkdtemp(prefix="bm-rayc-")
     os.makedirs(os.path.join(temp, "ray"))
-    saved = {k: os.environ.get(k) for k in (LOOPBACK_ENV, "RAY_TMPDIR")}
-    saved_flag = ray_constants.ENABLE_RAY_CLUSTER
-    os.environ.update({LOOPBACK_ENV: "0", "RAY_TMPDIR": temp})
-    ray_constants.ENABLE_RAY_CLUSTER = False
+    saved = os.environ.get("RAY_TMPDIR")
+    os.environ["RAY_TMPDIR"] = temp
     cluster = None
     try:
-        cluster = Cluster(initialize_head=True, head_node_args={
-            "num_cpus": cpus_per_node, "include_dashboard": False,
-            "temp_dir": os.path.join(temp, "ray")})
-        for _ in range(nodes - 1):
-            cluster.add_node(num_cpus=cpus_per_node)
-        yield str(cluster.address)
+        with loopback_only():
+            cluster = Cluster(initialize_head=True, head_node_args={
+                "num_cpus": cpus_per_node, "include_dashboard": False,
+                "temp_dir": os.path.join(temp, "ray")})
+            for _ in range(nodes - 1):
+                cluster.add_node(num_cpus=cpus_per_node)
+            yield str(cluster.address)
     finally:
         if ray.is_initialized():
             ray.shutdown()
         if cluster is not None:
             cluster.shutdown()
-        ray_constants.ENABLE_RAY_CLUSTER = saved_flag
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        if saved is None:
+            os.environ.pop("RAY_TMPDIR", None)
+        else:
+            os.environ["RAY_TMPDIR"] = saved
         shutil.rmtree(temp, ignore_errors=True)

@@ -1,10 +1,10 @@
 """The Ray runner: each job one Ray task, results through the object store to the driver.
 
 :func:`ray_session` starts a local Ray instance (``num_cpus`` = workers, no dashboard, its
-logs in a temporary folder, bound to 127.0.0.1) or connects to a cluster by address; a
-session already open in this process (a test's cluster) is used as it is. Every worker gets
-single-threaded BLAS / OpenMP through the job's runtime environment, so a job's bytes do not
-depend on where it runs.
+logs in a temporary folder, every server bound to 127.0.0.1: :func:`loopback_only`) or
+connects to a cluster by address; a session already open in this process (a test's cluster)
+is used as it is. Every worker gets single-threaded BLAS / OpenMP through the job's runtime
+environment, so a job's bytes do not depend on where it runs.
 
 :class:`RayRunner` keeps at most ``workers`` tasks in flight, each asking for the job's
 ``cpus`` / ``gpus``, and times each from submission to result (a task is submitted only
@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import ray
+import ray._private.ray_constants as ray_constants
 
 from onboard_agent.errors import UserError
 from onboard_agent.jobs import (
@@ -41,6 +42,10 @@ from onboard_agent.jobs import (
 )
 
 LOCAL_HOST = "127.0.0.1"
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+"""Set to 0 (with the driver's copy of the flag, read when Ray was imported), Ray gives its
+node the loopback address and binds its servers to it; otherwise it takes the machine's
+address and listens on every interface, whatever ``_node_ip_address`` says (ray 2.60)."""
 WAIT_S = 0.5
 """Longest wait for a result before the driver looks again (s)."""
 
@@ -48,6 +53,23 @@ WAIT_S = 0.5
 def runtime_env() -> dict[str, Any]:
     """The job-level runtime environment: single-threaded BLAS / OpenMP in every worker."""
     return {"env_vars": {v: "1" for v in SINGLE_THREAD_VARS}}
+
+
+@contextmanager
+def loopback_only() -> Iterator[None]:
+    """Ray nodes started inside take 127.0.0.1 and listen on it alone (GCS, raylet, object
+    manager, workers); the environment and Ray's flag are restored on exit."""
+    saved, saved_flag = os.environ.get(LOOPBACK_ENV), ray_constants.ENABLE_RAY_CLUSTER
+    os.environ[LOOPBACK_ENV] = "0"
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = saved_flag
+        if saved is None:
+            os.environ.pop(LOOPBACK_ENV, None)
+        else:
+            os.environ[LOOPBACK_ENV] = saved
 
 
 @contextmanager
@@ -62,9 +84,10 @@ def ray_session(address: str | None, num_cpus: int | None) -> Iterator[None]:
                  logging_level=logging.WARNING)
     else:
         temp = tempfile.mkdtemp(prefix="bm-ray-")
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, _temp_dir=temp,
-                 _node_ip_address=LOCAL_HOST, runtime_env=runtime_env(), log_to_driver=False,
-                 logging_level=logging.WARNING)
+        with loopback_only():
+            ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
+                     _temp_dir=temp, _node_ip_address=LOCAL_HOST, runtime_env=runtime_env(),
+                     log_to_driver=False, logging_level=logging.WARNING)
     try:
         yield
     finally:

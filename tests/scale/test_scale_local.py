@@ -110,6 +110,37 @@ def test_a_job_larger_than_any_node_is_refused_not_left_waiting(session: None) -
         collect(RayRunner(1, show=False), "t", always_fails, [(1,)], progress=None, cpus=3.0)
 
 
+LOOPBACK_HEX = {"0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
+"""127.0.0.1, ::ffff:127.0.0.1 and ::1 as /proc/net/tcp{,6} write them (32-bit words in host
+order)."""
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses (hex, as in /proc/net/tcp and tcp6) of the sockets listening on
+    ``port``."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            host, hex_port = local.split(":")
+            if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
+                found.add(host)
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads Linux's socket tables")
+def test_the_local_instance_listens_on_loopback_only(session: None) -> None:
+    """Ray 2.60 ignored ``_node_ip_address``: the GCS, the raylet and the object manager
+    listened on every interface of the machine (``ss -ltn``: ``*:port``)."""
+    node = ray.nodes()[0]
+    assert node["NodeManagerAddress"] == "127.0.0.1"
+    gcs_host, gcs_port = ray.get_runtime_context().gcs_address.rsplit(":", 1)
+    assert gcs_host == "127.0.0.1"
+    for port in (int(gcs_port), node["NodeManagerPort"], node["ObjectManagerPort"]):
+        addresses = listening_addresses(port)
+        assert addresses and addresses <= LOOPBACK_HEX, (port, addresses)
+
+
 def _cli(args: list[str]) -> list[str]:
     return [sys.executable, "-c", "from batmobility.cli import main; main()", *args]
 
