@@ -3,6 +3,7 @@ and matching its schema. Kept short: a few examples per operation."""
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,15 +18,18 @@ from groundstation.app import create_app
 schemathesis = pytest.importorskip("schemathesis")
 from schemathesis.checks import positive_data_acceptance  # noqa: E402
 
-APP = create_app(make_settings(Path(tempfile.mkdtemp(prefix="batmobility-gs-fuzz-"))))
+DATA_DIR = Path(tempfile.mkdtemp(prefix="batmobility-gs-fuzz-"))  # the app exists at import
+APP = create_app(make_settings(DATA_DIR))
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 
 
 @pytest.fixture(scope="module", autouse=True)
 def station() -> Iterator[None]:
-    """Run the app's lifespan (the station) around the module's fuzz cases."""
+    """Run the app's lifespan (the station) around the module's fuzz cases, then remove its
+    data folder (it holds the vehicle keys)."""
     with TestClient(APP):
         yield
+    shutil.rmtree(DATA_DIR, ignore_errors=True)
 
 
 authorize_as_operator(schema)

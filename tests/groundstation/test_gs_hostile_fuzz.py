@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -42,8 +43,10 @@ JSON = {"Content-Type": "application/json"}
 
 @pytest.fixture(scope="module", autouse=True)
 def station() -> Iterator[TestClient]:
+    """The app's lifespan around the module's cases, then its data folder (vehicle keys) goes."""
     with TestClient(APP) as client:
         yield client
+    shutil.rmtree(DATA_DIR, ignore_errors=True)
 
 
 authorize_as_operator(schema)
