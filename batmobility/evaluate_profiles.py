@@ -70,6 +70,11 @@ HOLD_SETTLE_S = 1.0
 """The hold deviation is measured from this long after a hover step starts."""
 SEGMENT_KINDS = ("hover", "slow cruise", "fast cruise")
 SEGMENT_SPEEDS_M_S = {"hover": 0.0, "slow cruise": SLOW_M_S, "fast cruise": FAST_M_S}
+FLOWN_FRACTION = 0.8
+"""A velocity step counts as flown when the true speed reached this fraction of its commanded
+speed. A leg that avoidance held back (its gate closed by an obstacle call, issue 20's false
+alarms) is spent hovering: counted, it would lower its profile's cruise error by the hover's
+small one, so a profile would score better for having been stopped."""
 
 
 def segment_mission() -> tuple[dict[str, Any], list[str]]:
@@ -123,6 +128,7 @@ class SegmentStats:
     hold_deviation_m: float = math.nan  # hover: median horizontal deviation from its start
     profiles: dict[str, float] = field(default_factory=dict)  # share of samples per profile
     capture_error_m_s: float = math.nan  # at capture: time mean over the segment's updates
+    legs_unflown: int = 0  # velocity steps below FLOWN_FRACTION of their speed: not counted
 
 
 @dataclass
@@ -133,9 +139,10 @@ class SegmentRun:
     state: str
     collisions: int
     min_clearance_m: float
-    flow_error_m_s: float  # now, whole mission (all segments' samples)
+    flow_error_m_s: float  # now, whole mission (segments weighted by the mission's time)
     segments: list[SegmentStats] = field(default_factory=list)
-    capture_error_m_s: float = math.nan  # at capture, whole mission (time mean)
+    capture_error_m_s: float = math.nan  # at capture, whole mission (the same weights)
+    unflown_steps: list[int] = field(default_factory=list)  # mission steps not counted
     switches: list[str] = field(default_factory=list)  # "t=12.3 s: 15hz -> 40hz: reason"
     switch_times_s: list[float] = field(default_factory=list)
     min_switch_gap_s: float = math.inf
@@ -299,19 +306,48 @@ def segment_flight(profile: str, floor: str, seed: int, models_dir: Path | None 
     return run
 
 
+def _segment_seconds() -> dict[str, float]:
+    """Each segment kind's planned time in :func:`segment_mission`, s."""
+    mission, kinds = segment_mission()
+    out: dict[str, float] = {}
+    for step, kind in zip(mission["steps"], kinds, strict=True):
+        if kind:
+            out[kind] = out.get(kind, 0.0) + float(step["duration_s"])
+    return out
+
+
+def _unflown(samples: list[_Sample], kinds: list[str]) -> list[int]:
+    """The velocity steps whose true speed never reached :data:`FLOWN_FRACTION` of the
+    commanded speed."""
+    peak: dict[int, float] = {}
+    for s in samples:
+        if 0 <= s.step < len(kinds) and SEGMENT_SPEEDS_M_S.get(kinds[s.step], 0.0) > 0:
+            peak[s.step] = max(peak.get(s.step, 0.0), s.speed_m_s)
+    return sorted(st for st, v in peak.items()
+                  if v < FLOWN_FRACTION * SEGMENT_SPEEDS_M_S[kinds[st]])
+
+
 def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[str, float],
                track: np.ndarray, samples: list[_Sample], kinds: list[str], events: list[Any],
                t0: float, captures: list[Capture]) -> SegmentRun:
-    flown = [s for s in samples if 0 <= s.step < len(kinds) and kinds[s.step]]
-    errs = np.array([s.error_m_s for s in flown if math.isfinite(s.error_m_s)])
-    caught = [c for c in captures if c.step < len(kinds) and kinds[c.step]]
+    """The run's statistics. Velocity steps not flown (:func:`_unflown`) count in no error;
+    the whole mission's errors weigh each segment's by its planned time, so a run whose legs
+    were all flown gets the plain time mean, and one that lost a leg is not scored on fewer
+    fast seconds (NaN when a segment lost every leg)."""
+    unflown = _unflown(samples, kinds)
+    flown = [s for s in samples if 0 <= s.step < len(kinds) and kinds[s.step]
+             and s.step not in unflown]
+    caught = [c for c in captures if c.step < len(kinds) and kinds[c.step]
+              and c.step not in unflown]
     run = SegmentRun(profile, floor, seed, state, int(summary["collisions"]),
-                     float(summary["min_clearance_m"]),
-                     float(errs.mean()) if errs.size else math.nan,
-                     capture_error_m_s=_time_mean(caught))
+                     float(summary["min_clearance_m"]), math.nan, unflown_steps=unflown)
     for kind in SEGMENT_KINDS:
         seg = [s for s in flown if kinds[s.step] == kind]
+        lost = sum(kinds[st] == kind for st in unflown)
         if not seg:
+            if lost:
+                run.segments.append(SegmentStats(kind, math.nan, math.nan, 0, 1.0, 0.0, 0,
+                                                 legs_unflown=lost))
             continue
         e = np.array([s.error_m_s for s in seg if math.isfinite(s.error_m_s)])
         late = 0
@@ -324,7 +360,8 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
             float(np.percentile(e, 95)) if e.size else math.nan, len(seg),
             1.0 - e.size / len(seg), float(np.mean([s.speed_m_s for s in seg])), late,
             profiles={n: names.count(n) / len(names) for n in sorted(set(names))},
-            capture_error_m_s=_time_mean([c for c in caught if kinds[c.step] == kind]))
+            capture_error_m_s=_time_mean([c for c in caught if kinds[c.step] == kind]),
+            legs_unflown=lost)
         if kind == "hover":
             devs = []
             for step in sorted({s.step for s in seg}):
@@ -334,6 +371,10 @@ def _summarise(profile: str, floor: str, seed: int, state: str, summary: dict[st
                     devs.extend(np.linalg.norm(rows[:, 1:3] - rows[0, 1:3], axis=1))
             stats.hold_deviation_m = float(np.median(devs)) if devs else math.nan
         run.segments.append(stats)
+    seconds = _segment_seconds()
+    run.flow_error_m_s = _weighted([(s.flow_error_m_s, seconds[s.kind]) for s in run.segments])
+    run.capture_error_m_s = _weighted([(s.capture_error_m_s, seconds[s.kind])
+                                       for s in run.segments])
     prev = None
     for s in samples:
         if prev is not None and s.profile != prev.profile:
@@ -358,6 +399,13 @@ def _time_mean(captures: list[Capture]) -> float:
     return sum(c.error_m_s * c.period_s for c in ok) / w if w > 0 else math.nan
 
 
+def _weighted(pairs: list[tuple[float, float]]) -> float:
+    """Σ w·x / Σ w over (x, w); NaN when any x is NaN (a segment with no error) or none."""
+    if not pairs or not all(math.isfinite(x) for x, _ in pairs):
+        return math.nan
+    return sum(x * w for x, w in pairs) / sum(w for _, w in pairs)
+
+
 def _mean(xs: list[float]) -> float:
     xs = [x for x in xs if math.isfinite(x)]
     return float(np.mean(xs)) if xs else math.nan
@@ -365,7 +413,8 @@ def _mean(xs: list[float]) -> float:
 
 def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
     """floor -> kind (segment kinds and "mission") -> profile -> seed means of flow error
-    (m/s), hold deviation (m), late updates, no-flow fraction, collisions, switches, runs."""
+    (m/s), hold deviation (m), late updates, no-flow fraction, collisions, switches, runs;
+    the legs not flown (summed over the seeds)."""
     out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
     for floor in sorted({r.floor for r in runs}):
         per: dict[str, dict[str, dict[str, float]]] = {}
@@ -382,6 +431,7 @@ def segment_table(runs: list[SegmentRun]) -> dict[str, dict[str, dict[str, dict[
                     "late_updates": _mean([float(s.late_updates) for s in segs]),
                     "no_flow_fraction": _mean([s.no_flow_fraction for s in segs]),
                     "speed_m_s": _mean([s.speed_m_s for s in segs]),
+                    "legs_unflown": float(sum(s.legs_unflown for s in segs)),
                     "runs": float(len(segs))}
             per.setdefault("mission", {})[prof] = {
                 "flow_error_m_s": _mean([r.flow_error_m_s for r in rs]),
@@ -470,19 +520,22 @@ def segment_report(runs: list[SegmentRun], out: Path) -> list[str]:
              f"valid velocity - true velocity| sampled at {SAMPLE_HZ:g} Hz (the estimate's "
              "age counts); both in the array frame. No flow "
              f"= no valid update in the last {STALE_PERIODS:g} frame periods. 15 / 30 Hz fly "
-             "the fast cruise with the speed rule waived (their v_max is 1.62 m/s).", ""]
+             "the fast cruise with the speed rule waived (their v_max is 1.62 m/s). A cruise "
+             f"leg whose true speed stayed below {100 * FLOWN_FRACTION:.0f} % of its command "
+             "(avoidance held it back) counts in no error (legs not flown); the whole "
+             "mission weighs each segment by its planned time.", ""]
     for floor, per in table.items():
         lines += [f"### Floor: {floor}", "",
                   "| segment | profile | flow error at capture (m/s) | flow error now (m/s) | "
-                  "hold dev (m) | late | no flow | true speed (m/s) | runs |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "hold dev (m) | late | no flow | true speed (m/s) | legs not flown | runs |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for kind in SEGMENT_KINDS:
             for prof, v in per.get(kind, {}).items():
                 lines.append(f"| {kind} | {prof} | {v['capture_error_m_s']:.4f} | "
                              f"{v['flow_error_m_s']:.3f} | "
                              f"{v['hold_deviation_m']:.3f} | {v['late_updates']:.1f} | "
                              f"{100 * v['no_flow_fraction']:.0f} % | {v['speed_m_s']:.2f} | "
-                             f"{v['runs']:.0f} |")
+                             f"{v['legs_unflown']:.0f} | {v['runs']:.0f} |")
         lines += ["", "| profile | mission flow error at capture / now (m/s) | finished | "
                   "collisions | switches / run | shortest switch gap (s) | load avg |",
                   "|---|---|---|---|---|---|---|"]

@@ -136,3 +136,37 @@ def test_the_error_at_capture_is_a_mean_over_time_not_over_updates():
     assert run.capture_error_m_s == pytest.approx(want)
     seg = run.segment("hover")
     assert seg is not None and seg.capture_error_m_s == pytest.approx(want)
+
+
+def test_a_leg_that_avoidance_held_back_counts_in_no_error():
+    """Two fast legs: one flown at 1.75 m/s with error 0.05, one held back at 0.01 m/s (its
+    gate closed) with the hover's error 0.003. The fast cruise's error is the flown leg's,
+    not their mean of 0.027, and the whole mission weighs hover and fast cruise by their
+    planned seconds, not by the samples left after the lost leg."""
+    kinds = ["", "hover", "fast cruise", "hover", "fast cruise"]
+
+    def samples(step: int, speed: float, err: float) -> list[_Sample]:
+        return [_Sample(step + i / 20, step, "40hz", 40.0, speed, err, 0) for i in range(20)]
+
+    flight = [*samples(1, 0.0, 0.004), *samples(2, 1.75, 0.05), *samples(3, 0.0, 0.004),
+              *samples(4, 0.01, 0.003)]
+    caps = [Capture(0.0, 0.025, 0.0, 0.0, st, 1 / 40, error_m_s=e)
+            for st, e in ((1, 0.002), (2, 0.02), (3, 0.002), (4, 0.001))]
+    run = _summarise("40hz", "carpet", 0, "finished", {"collisions": 0.0,
+                                                       "min_clearance_m": 1.0},
+                     np.zeros((0, 4)), flight, kinds, [], 0.0, caps)
+    fast = run.segment("fast cruise")
+    assert fast is not None and fast.flow_error_m_s == pytest.approx(0.05)
+    assert fast.capture_error_m_s == pytest.approx(0.02)
+    assert run.unflown_steps == [4] and fast.legs_unflown == 1
+    hover_s, fast_s = 6.0 + 4 * 3.0 + 2 * 4.0, 2 * 2.2  # segment_mission's planned seconds
+    assert run.flow_error_m_s == pytest.approx(
+        (0.004 * hover_s + 0.05 * fast_s) / (hover_s + fast_s))
+    assert run.capture_error_m_s == pytest.approx(
+        (0.002 * hover_s + 0.02 * fast_s) / (hover_s + fast_s))
+    # a slow cruise leg at 0.35 m/s (88 % of 0.4) is flown
+    slow = _summarise("40hz", "carpet", 0, "finished", {"collisions": 0.0,
+                                                        "min_clearance_m": 1.0},
+                      np.zeros((0, 4)), samples(1, 0.35, 0.01), ["", "slow cruise"], [],
+                      0.0, [])
+    assert slow.unflown_steps == [] and slow.flow_error_m_s == pytest.approx(0.01)
