@@ -203,3 +203,29 @@ def test_no_pose_no_memory_and_clear_sectors_add_nothing() -> None:
     clock.t += 0.025
     av.update(ObstacleReading(clock.t, 0.0, 0.9, 0.0, (pt, pt * 2, pt)))  # center blocked
     np.testing.assert_allclose(av.map.points(clock.t), [[0.8, 0.0]])
+
+
+def test_a_false_alarm_that_cleared_does_not_hold_the_next_leg() -> None:
+    """The segment mission's regression (carpet seed 3, 40 Hz): a center false alarm at the
+    end of a turn gave returns at 0.38 m; the center read clear again, the vehicle crept
+    4 cm forward, and the remembered points, now nearer than the returns the radar uses,
+    zeroed the next leg for the whole memory. What the radar has seen free again is
+    forgotten: the leg flies. A point out of the sector's view stays."""
+    clock = FakeTime()
+    pose: list[Pose2D] = [(0.0, 0.0, -math.pi / 2)]  # facing west
+    cfg = AvoidanceConfig(window=3, enter_votes=2, exit_votes=0)
+    av = Avoidance(cfg, clock, pose=_pose_source(pose))
+    ghost = np.array([[0.36, -0.05], [0.36, 0.0], [0.6, 0.05]])  # forward, right (m)
+    beside = np.array([[0.3, -0.5]])  # left sector, 59 deg off the nose: out of view later
+    none = np.empty((0, 2))
+    for _ in range(3):
+        clock.t += 0.025
+        av.update(ObstacleReading(clock.t, 0.9, 0.9, 0.0, (beside, ghost, none)))
+    assert av.blocked == (True, True, False)
+    for _ in range(3):
+        clock.t += 0.025
+        av.update(ObstacleReading(clock.t, 0.9, 0.1, 0.0, (beside, none, none)))
+    assert av.blocked == (True, False, False)
+    pose[0] = (0.0, -0.04, -math.pi / 2)  # crept 4 cm west: the ghost 0.31 m ahead (5 cm cells)
+    assert av.gate(Setpoint(vx=1.75)) == Setpoint(vx=1.75)
+    assert av.map.points(clock.t).shape == (1, 2)  # the left sector's point is kept
