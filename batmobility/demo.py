@@ -56,8 +56,10 @@ from onboard_agent.sim.px4.hil_truth import (
 from onboard_agent.sim.px4.ideal import Wall
 from onboard_agent.sim.px4.vehicle import SimVehicle, SimVehicleConfig, TrueState
 from onboard_agent.sim.px4.wire import MemoryWire
+from onboard_agent.sim.radar.adc import reconfigured, sample_impairments
 from onboard_agent.sim.radar.closed_loop import RadarRenderer
 from onboard_agent.sim.radar.dca1000_emulator import EmulatedRadar, FrameBytes
+from onboard_agent.sim.radar.fmcw import Impairments
 from onboard_agent.sim.radar.obstacles import nominal_thickness
 from onboard_agent.sim.radar.scenes import make_down_scene, walls_scene
 from onboard_agent.tomlio import load_model
@@ -199,12 +201,21 @@ class ClosedLoopWorld:
         self.down_scene = make_down_scene(floor, rng, floor_points, center=(0.0, 0.0))
         self.front_scene = walls_scene([(m, w.a, w.b) for m, w in arena_walls()], rng, floor)
         self.budget_ms = budget_ms
+        self._units: dict[str, tuple[Impairments, RadarConfig]] = {}  # role -> unit, its cfg
+        self._units_lock = threading.Lock()
 
     def renderer(self, role: str, radar: RadarConfig) -> RadarRenderer:
         """A renderer of ``role``'s scene for ``radar`` (a random stream of its own: one per
-        thread)."""
+        thread). Every renderer of a role is the same radar unit: the first draws it, a
+        profile switch sends it another cfg (:func:`reconfigured`) instead of another board
+        (before, each switch drew a new unit, noise 4-14 counts among it)."""
         scene = self.down_scene if role == "down" else self.front_scene
-        return RadarRenderer(radar, role, scene, np.random.default_rng(self.seeds.spawn(1)[0]))
+        rng = np.random.default_rng(self.seeds.spawn(1)[0])
+        with self._units_lock:
+            if role not in self._units:
+                self._units[role] = (sample_impairments(rng, radar), radar)
+            unit, was = self._units[role]
+        return RadarRenderer(radar, role, scene, rng, impairments=reconfigured(unit, was, radar))
 
     def frames_for(self, role: str) -> Callable[[RadarConfig], FrameBytes]:
         """``EmulatedRadar`` callback: the frame source for the cfg the sensor was sent

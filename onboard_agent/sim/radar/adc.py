@@ -12,6 +12,8 @@ the simulated scene through the exact hardware path.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from onboard_agent.radar.chirp import RadarConfig
@@ -34,6 +36,18 @@ def sample_impairments(rng: np.random.Generator, radar: RadarConfig,
         range_bias_m=radar.range_bias_m + float(rng.normal(0, 0.005 * severity)),
         gain_db=float(rng.uniform(-2, 2) * severity),
     )
+
+
+def reconfigured(unit: Impairments, was: RadarConfig, radar: RadarConfig) -> Impairments:
+    """The same radar unit (``unit``, drawn for cfg ``was``) under cfg ``radar``: a board
+    keeps its noise, channel, receiver and antenna errors when it is sent another cfg, and
+    its range bias stays its own offset from what the new cfg's compensation corrects."""
+    if radar.num_virtual != was.num_virtual:
+        raise ValueError(f"a unit of {was.num_virtual} virtual channels cannot run a cfg of "
+                         f"{radar.num_virtual}")
+    if radar.range_bias_m == was.range_bias_m:
+        return unit
+    return replace(unit, range_bias_m=radar.range_bias_m + unit.range_bias_m - was.range_bias_m)
 
 
 class AdcStage:
