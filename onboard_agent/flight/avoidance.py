@@ -26,12 +26,7 @@ local frame. A remembered point in the strip the vehicle would sweep (``path_rea
 the policy then stops and turns away from the point (``path_turn_left`` / ``path_turn_right``;
 it keeps the direction of a turn already under way, so a corner does not make it turn back and
 forth) and never veers into such a strip. This is what keeps the vehicle off an obstacle it has
-turned or slid beside, out of the sectors' view. A sector that reads clear (its vote and its
-filtered state) forgets the remembered points in its wedge from ``view_near_m`` to
-``clear_far_m``: the radar has looked there again and seen it free, so a false alarm's
-points do not outlive it (a center false alarm at the end of a turn left returns at 0.38 m
-that held the next leg for the whole 8 s of memory once the vehicle had crept within 0.35 m
-of them, out of the live sectors' reach).
+turned or slid beside, out of the sectors' view.
 
 :meth:`Avoidance.gate` is the safety gate applied to every setpoint sent to PX4: forward
 motion is zeroed while the center is blocked, sideways motion toward an occupied side is
@@ -55,7 +50,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from onboard_agent.flight.clock import Clock, WallClock
 from onboard_agent.flight.obstacle_map import ObstacleMap, Pose2D
 from onboard_agent.flight.offboard import Setpoint
-from onboard_agent.sectors import RETURNS_NEAR_M, SECTOR_NAMES, SECTORS_DEG
+from onboard_agent.sectors import RETURNS_NEAR_M, SECTOR_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -95,10 +90,6 @@ class AvoidanceConfig(BaseModel):
     view_near_m: float = Field(
         default=RETURNS_NEAR_M, ge=0, le=1,
         description="... unless nearer than this (the radar's returns there are not used)")
-    clear_far_m: float = Field(
-        default=1.0, gt=0, le=3,
-        description="a clear sector forgets remembered points from view_near_m to this, m "
-                    "(the collision model's obstacle range)")
 
     @model_validator(mode="after")
     def _votes(self) -> AvoidanceConfig:
@@ -179,14 +170,10 @@ class Avoidance:
             self._last = reading
             seen = [pts for pts, vote, b in zip(reading.returns, (v[-1] for v in self._votes),
                                                  self._blocked, strict=False) if vote and b]
-            free = [SECTORS_DEG[n] for n, v, b in zip(SECTOR_NAMES, self._votes, self._blocked,
-                                                      strict=True) if not v[-1] and not b]
-        pose = self.pose() if (seen or free) and c.memory_s > 0 else None
+        pose = self.pose() if seen and c.memory_s > 0 else None
         if pose is not None:
             for pts in seen:
                 self.map.add(reading.t, pts, pose)
-            for wedge in free:
-                self.map.clear(pose, wedge, c.view_near_m, c.clear_far_m)
         return self.blocked
 
     def path_blocked(self, vx: float, vy: float) -> float:

@@ -8,8 +8,6 @@ with the vehicle's estimated pose (PX4's LOCAL_POSITION_NED and yaw) on a ``cell
 (:meth:`ObstacleMap.ahead`): a point counts when it lies 0 .. ``reach_m`` along the motion
 and less than ``half_width_m`` across it, distances from the vehicle's centre. The pose
 estimate drifts slowly (flow-integrated), so the memory is seconds, not a map of the room.
-What the radar sees free again is forgotten (:meth:`ObstacleMap.clear`): a remembered point
-is kept for what is out of view, not against the radar's newer look.
 """
 
 from __future__ import annotations
@@ -82,22 +80,3 @@ class ObstacleMap:
             return math.nan
         k = int(np.argmin(np.where(inside, along, np.inf)))
         return float(across[k])
-
-    def clear(self, pose: Pose2D, bearing_deg: tuple[float, float], near_m: float,
-              far_m: float) -> int:
-        """Forget the cells the radar has just seen free: bearing (deg from the nose, + =
-        right) within ``bearing_deg`` and ``near_m`` .. ``far_m`` from ``pose``. Returns how
-        many were forgotten."""
-        north, east, yaw = pose
-        lo, hi = (math.radians(b) for b in bearing_deg)
-        with self._lock:
-            gone = []
-            for k in self._cells:
-                dn, de = k[0] * self.cell_m - north, k[1] * self.cell_m - east
-                r = math.hypot(dn, de)
-                bearing = math.remainder(math.atan2(de, dn) - yaw, math.tau)
-                if near_m <= r <= far_m and lo <= bearing <= hi:
-                    gone.append(k)
-            for k in gone:
-                del self._cells[k]
-        return len(gone)

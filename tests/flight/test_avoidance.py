@@ -205,27 +205,30 @@ def test_no_pose_no_memory_and_clear_sectors_add_nothing() -> None:
     np.testing.assert_allclose(av.map.points(clock.t), [[0.8, 0.0]])
 
 
-def test_a_false_alarm_that_cleared_does_not_hold_the_next_leg() -> None:
-    """The segment mission's regression (carpet seed 3, 40 Hz): a center false alarm at the
-    end of a turn gave returns at 0.38 m; the center read clear again, the vehicle crept
-    4 cm forward, and the remembered points, now nearer than the returns the radar uses,
-    zeroed the next leg for the whole memory. What the radar has seen free again is
-    forgotten: the leg flies. A point out of the sector's view stays."""
+def test_a_miss_in_view_does_not_forget_a_remembered_surface() -> None:
+    """Arena seed 0's regression (a clear sector forgot the points in its wedge, 2026-12-25):
+    a metal panel end seen in the left sector at 0.6 m, 30 deg, then read clear for a whole
+    vote window while it was still there (a specular edge at a grazing angle returns little),
+    then passed beside the path, out of view: the forgotten end let the vehicle on to 0.17 m
+    of the panel (0.49 m with the memory kept). A clear reading is no proof of free space;
+    only the memory's age forgets."""
     clock = FakeTime()
-    pose: list[Pose2D] = [(0.0, 0.0, -math.pi / 2)]  # facing west
-    cfg = AvoidanceConfig(window=3, enter_votes=2, exit_votes=0)
+    pose: list[Pose2D] = [(0.0, 0.0, 0.0)]
+    cfg = AvoidanceConfig(window=3, enter_votes=2, exit_votes=0, memory_s=4.0)
     av = Avoidance(cfg, clock, pose=_pose_source(pose))
-    ghost = np.array([[0.36, -0.05], [0.36, 0.0], [0.6, 0.05]])  # forward, right (m)
-    beside = np.array([[0.3, -0.5]])  # left sector, 59 deg off the nose: out of view later
+    end = np.array([[0.6 * math.cos(math.radians(-30)), 0.6 * math.sin(math.radians(-30))]])
     none = np.empty((0, 2))
     for _ in range(3):
         clock.t += 0.025
-        av.update(ObstacleReading(clock.t, 0.9, 0.9, 0.0, (beside, ghost, none)))
-    assert av.blocked == (True, True, False)
-    for _ in range(3):
-        clock.t += 0.025
-        av.update(ObstacleReading(clock.t, 0.9, 0.1, 0.0, (beside, none, none)))
+        av.update(ObstacleReading(clock.t, 0.95, 0.1, 0.0, (end, none, none)))
     assert av.blocked == (True, False, False)
-    pose[0] = (0.0, -0.04, -math.pi / 2)  # crept 4 cm west: the ghost 0.31 m ahead (5 cm cells)
-    assert av.gate(Setpoint(vx=1.75)) == Setpoint(vx=1.75)
-    assert av.map.points(clock.t).shape == (1, 2)  # the left sector's point is kept
+    for _ in range(2 * cfg.window):  # missed where it was seen, in the left sector's wedge
+        clock.t += 0.025
+        av.update(ObstacleReading(clock.t, 0.05, 0.1, 0.0, (none, none, none)))
+    assert av.blocked == (False, False, False)
+    heading = math.radians(40)  # turned right and slid on: the end 51 deg left, 0.32 m away
+    fwd, right = (math.cos(heading), math.sin(heading)), (-math.sin(heading), math.cos(heading))
+    n_end, e_end = end[0]
+    pose[0] = (n_end - 0.2 * fwd[0] + 0.25 * right[0], e_end - 0.2 * fwd[1] + 0.25 * right[1],
+               heading)
+    assert av.gate(Setpoint(vx=0.4)) == Setpoint()

@@ -48,17 +48,3 @@ def test_strip_follows_the_motion_in_any_pose(yaw: float, n: float, e: float, al
     assert math.isnan(m.ahead(0.0, pose, (-d[0], -d[1]), reach_m=0.5, half_width_m=0.3))
     if abs(across) > 0.01:
         assert math.isnan(m.ahead(0.0, pose, d, reach_m=0.5, half_width_m=abs(across) - 0.005))
-
-
-def test_clear_forgets_only_the_wedge_it_saw() -> None:
-    m = ObstacleMap(memory_s=5.0, cell_m=0.01)
-    pose: Pose2D = (1.0, 2.0, math.pi / 2)  # facing east
-    # body (forward, right): 0.5 m ahead; 0.5 m at +30 deg; 0.2 m ahead (too near); 1.5 m
-    # ahead (too far); 0.5 m behind
-    pts = np.array([[0.5, 0.0], [0.5 * math.cos(0.5236), 0.5 * math.sin(0.5236)],
-                    [0.2, 0.0], [1.5, 0.0], [-0.5, 0.0]])
-    m.add(0.0, pts, pose)
-    assert m.clear(pose, (-15.0, 15.0), 0.35, 1.0) == 1
-    got = sorted(map(tuple, (m.points(0.0) - [1.0, 2.0]).round(2).tolist()))
-    assert got == sorted([(-0.25, 0.43), (0.0, 0.2), (0.0, 1.5), (0.0, -0.5)])
-    assert m.clear(pose, (15.0, 45.0), 0.35, 1.0) == 1  # the +30 deg point (south of east)
