@@ -11,7 +11,7 @@ import pytest
 from batmobility.demo import ClosedLoopWorld
 from onboard_agent.radar.profile import load_profile
 from onboard_agent.sim.px4.vehicle import TrueState
-from onboard_agent.sim.radar.adc import reconfigured, sample_impairments
+from onboard_agent.sim.radar.adc import AdcStage, reconfigured, sample_impairments
 
 
 def _world(seed: int = 0) -> ClosedLoopWorld:
@@ -51,3 +51,24 @@ def test_a_reconfigured_unit_keeps_its_offset_from_the_cfgs_range_bias() -> None
     assert reconfigured(unit, radar, radar) is unit
     with pytest.raises(ValueError, match="virtual channels"):
         reconfigured(replace(unit), radar, load_profile("40hz").front)
+
+
+def test_a_new_phase_compensation_leaves_the_boards_raw_response() -> None:
+    """A cfg with another compRangeBiasAndRxChanPhase (a recalibration sent live): the same
+    physical cube comes out of the ADC as the same raw values, the board's channels being
+    its own; the residual after compensation is what moves."""
+    radar = load_profile("40hz").down
+    unit = sample_impairments(np.random.default_rng(2), radar)
+    comp = list(radar.rx_phase_comp)
+    comp[2:4] = [0.0, 1.0]  # (TX0, RX1) rotated by 90 degrees
+    moved = radar.model_copy(update={"rx_phase_comp": tuple(comp)})
+    got = reconfigured(unit, radar, moved)
+    assert got.channel_error is not None and unit.channel_error is not None
+    cube = np.random.default_rng(3).standard_normal(
+        (radar.loops_per_frame, radar.num_virtual, radar.samples)).astype(np.complex64)
+    before = AdcStage(radar).assembler.to_adc(cube * unit.channel_error[None, :, None],
+                                              saturate=False)
+    after = AdcStage(moved).assembler.to_adc(cube * got.channel_error[None, :, None],
+                                             saturate=False)
+    np.testing.assert_allclose(after, before, rtol=1e-4, atol=1e-3)
+    assert not np.allclose(got.channel_error, unit.channel_error)

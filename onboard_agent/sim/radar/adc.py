@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from onboard_agent.radar.chirp import RadarConfig
-from onboard_agent.radar.cube import CubeAssembler
+from onboard_agent.radar.cube import CubeAssembler, channel_gains
 from onboard_agent.radar.raw import encode_frame
 from onboard_agent.sim.radar.fmcw import Impairments
 
@@ -40,14 +40,22 @@ def sample_impairments(rng: np.random.Generator, radar: RadarConfig,
 
 def reconfigured(unit: Impairments, was: RadarConfig, radar: RadarConfig) -> Impairments:
     """The same radar unit (``unit``, drawn for cfg ``was``) under cfg ``radar``: a board
-    keeps its noise, channel, receiver and antenna errors when it is sent another cfg, and
-    its range bias stays its own offset from what the new cfg's compensation corrects."""
+    keeps its noise, channel, receiver and antenna errors when it is sent another cfg. What
+    the cfg's compRangeBiasAndRxChanPhase corrects moves the residuals: the range bias stays
+    the unit's own offset from the new bias, and each channel's true response
+    (``channel_error / comp``) stays the board's under the new phase compensation (a channel
+    the old cfg zeroed keeps its residual)."""
     if radar.num_virtual != was.num_virtual:
         raise ValueError(f"a unit of {was.num_virtual} virtual channels cannot run a cfg of "
                          f"{radar.num_virtual}")
-    if radar.range_bias_m == was.range_bias_m:
+    error = unit.channel_error
+    if error is not None and radar.rx_phase_comp != was.rx_phase_comp:
+        new, old = channel_gains(radar, radar.board_spec), channel_gains(was, was.board_spec)
+        error = error * np.divide(new, old, out=np.ones_like(new), where=old != 0)
+    elif radar.range_bias_m == was.range_bias_m:
         return unit
-    return replace(unit, range_bias_m=radar.range_bias_m + unit.range_bias_m - was.range_bias_m)
+    return replace(unit, channel_error=error,
+                   range_bias_m=radar.range_bias_m + unit.range_bias_m - was.range_bias_m)
 
 
 class AdcStage:
