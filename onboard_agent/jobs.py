@@ -179,19 +179,27 @@ def collect(runner: JobRunner, stage: str, fn: Callable[..., Any],
 
 
 @contextmanager
-def single_thread_blas() -> Iterator[None]:
-    """Within: processes spawned get single-threaded BLAS / OpenMP, so their results do not
-    depend on the number of workers (threaded BLAS sums in a different order)."""
-    saved = {v: os.environ.get(v) for v in SINGLE_THREAD_VARS}
-    os.environ.update({v: "1" for v in SINGLE_THREAD_VARS})
+def environment(values: dict[str, str]) -> Iterator[None]:
+    """Within: these environment variables set (processes spawned inherit them); each is
+    restored, or removed, on exit."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
     try:
         yield
     finally:
-        for v, val in saved.items():
+        for k, val in saved.items():
             if val is None:
-                os.environ.pop(v, None)
+                os.environ.pop(k, None)
             else:
-                os.environ[v] = val
+                os.environ[k] = val
+
+
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """Within: processes spawned get single-threaded BLAS / OpenMP, so their results do not
+    depend on the number of workers (threaded BLAS sums in a different order)."""
+    with environment({v: "1" for v in SINGLE_THREAD_VARS}):
+        yield
 
 
 @dataclass

@@ -14,6 +14,7 @@ import ray
 from ray.cluster_utils import Cluster
 
 from batmobility.scale.ray_runner import loopback_only
+from onboard_agent.jobs import environment
 
 
 @contextmanager
@@ -22,24 +23,20 @@ def simulated_cluster(nodes: int = 2, cpus_per_node: int = 1) -> Iterator[str]:
     it to :func:`batmobility.scale.open_runner`). Everything is stopped on exit."""
     temp = tempfile.mkdtemp(prefix="bm-rayc-")
     os.makedirs(os.path.join(temp, "ray"))
-    saved = os.environ.get("RAY_TMPDIR")
-    os.environ["RAY_TMPDIR"] = temp
     cluster = None
     try:
-        with loopback_only():
-            cluster = Cluster(initialize_head=True, head_node_args={
-                "num_cpus": cpus_per_node, "include_dashboard": False,
-                "temp_dir": os.path.join(temp, "ray")})
-            for _ in range(nodes - 1):
-                cluster.add_node(num_cpus=cpus_per_node)
-            yield str(cluster.address)
+        with environment({"RAY_TMPDIR": temp}), loopback_only():
+            try:
+                cluster = Cluster(initialize_head=True, head_node_args={
+                    "num_cpus": cpus_per_node, "include_dashboard": False,
+                    "temp_dir": os.path.join(temp, "ray")})
+                for _ in range(nodes - 1):
+                    cluster.add_node(num_cpus=cpus_per_node)
+                yield str(cluster.address)
+            finally:
+                if ray.is_initialized():
+                    ray.shutdown()
+                if cluster is not None:
+                    cluster.shutdown()
     finally:
-        if ray.is_initialized():
-            ray.shutdown()
-        if cluster is not None:
-            cluster.shutdown()
-        if saved is None:
-            os.environ.pop("RAY_TMPDIR", None)
-        else:
-            os.environ["RAY_TMPDIR"] = saved
         shutil.rmtree(temp, ignore_errors=True)

@@ -39,6 +39,7 @@ from onboard_agent.jobs import (
     Outcome,
     StageProgress,
     call_job,
+    environment,
 )
 
 LOCAL_HOST = "127.0.0.1"
@@ -59,17 +60,13 @@ def runtime_env() -> dict[str, Any]:
 def loopback_only() -> Iterator[None]:
     """Ray nodes started inside take 127.0.0.1 and listen on it alone (GCS, raylet, object
     manager, workers); the environment and Ray's flag are restored on exit."""
-    saved, saved_flag = os.environ.get(LOOPBACK_ENV), ray_constants.ENABLE_RAY_CLUSTER
-    os.environ[LOOPBACK_ENV] = "0"
+    saved_flag = ray_constants.ENABLE_RAY_CLUSTER
     ray_constants.ENABLE_RAY_CLUSTER = False
     try:
-        yield
+        with environment({LOOPBACK_ENV: "0"}):
+            yield
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = saved_flag
-        if saved is None:
-            os.environ.pop(LOOPBACK_ENV, None)
-        else:
-            os.environ[LOOPBACK_ENV] = saved
 
 
 @contextmanager
