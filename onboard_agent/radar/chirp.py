@@ -42,7 +42,8 @@ class RadarConfig(BaseModel):
     idle_us: float = Field(ge=0, description="profileCfg idleTime, us")
     adc_start_us: float = Field(ge=0, description="profileCfg adcStartTime, us")
     ramp_end_us: float = Field(gt=0, description="profileCfg rampEndTime, us")
-    slope_mhz_us: float = Field(gt=0, description="profileCfg freqSlopeConst, MHz/us")
+    slope_mhz_us: float = Field(gt=0, le=1000.0, description="profileCfg freqSlopeConst, MHz/us "
+                                "(a bound far above any board's, so derived values stay finite)")
     samples: int = Field(ge=2, description="profileCfg numAdcSamples")
     sample_rate_ksps: float = Field(gt=0, description="profileCfg digOutSampleRate, ksps")
     tx_start_us: float = Field(default=1.0, description="profileCfg txStartTime, us")

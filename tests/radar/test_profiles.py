@@ -182,3 +182,12 @@ def test_board_geometry_matches_architecture() -> None:
     cols = boost.virtual_positions()[:, 1].tolist()
     assert cols == list(range(8))
     assert math.isclose(boost.band_width_ghz, 5.0)
+
+
+def test_a_huge_slope_is_refused_not_overflowed() -> None:
+    """The ground station's fuzz found it: freqSlopeConst 1e308 passed the schema, then the
+    firmware rounding (floor of slope / LSB = inf) raised OverflowError inside /api/validate
+    (a 500). Now the value itself is refused."""
+    radar = load_profile("40hz").front
+    with pytest.raises(ValueError, match="slope_mhz_us"):
+        type(radar).model_validate({**radar.model_dump(), "slope_mhz_us": 1e308})
